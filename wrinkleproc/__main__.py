@@ -1,0 +1,3 @@
+from wrinkleproc.cli import main
+
+raise SystemExit(main())
