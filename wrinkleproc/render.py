@@ -1,0 +1,129 @@
+"""Headless previews by ray casting (trimesh + embreex), no GPU or display needed.
+
+One primary ray per pixel through a :class:`~wrinkleproc.camera.Camera`; shading uses
+smooth (barycentric-interpolated) vertex normals, an ambient term, a key light and an
+optional low raking light so shallow grooves show.  ``render`` also returns the hit face
+and depth per pixel, which the annotation page uses to map clicks to the surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from wrinkleproc.camera import Camera
+
+
+@dataclass
+class Render:
+    """image : (h, w, 3) uint8; face : (h, w) int64 hit face or -1; depth : (h, w) float
+    distance along the ray (inf where nothing was hit); points : (h, w, 3) hit positions."""
+
+    image: np.ndarray
+    face: np.ndarray
+    depth: np.ndarray
+    points: np.ndarray
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.face >= 0
+
+
+def intersector(mesh: trimesh.Trimesh):
+    """Embree-backed intersector when embreex is installed, trimesh's pure one otherwise."""
+    try:
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+    except Exception:  # pragma: no cover - embreex missing
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+
+        return RayMeshIntersector(mesh)
+
+
+def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, rmi=None):
+    """First hit per ray. Returns (face (n,) int64 with -1 for a miss, points (n, 3), t (n,))."""
+    rmi = rmi or intersector(mesh)
+    n = len(origins)
+    face = np.full(n, -1, dtype=np.int64)
+    pts = np.full((n, 3), np.nan)
+    if n == 0:
+        return face, pts, np.full(n, np.inf)
+    tri, ray, loc = rmi.intersects_id(origins, directions, multiple_hits=False, return_locations=True)
+    face[ray] = tri
+    pts[ray] = loc
+    t = np.full(n, np.inf)
+    t[ray] = np.einsum("ij,ij->i", loc - origins[ray], directions[ray])
+    return face, pts, t
+
+
+def smooth_normals_at(mesh: trimesh.Trimesh, face: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(n, 3) interpolated vertex normals at ``points`` lying on faces ``face`` (all >= 0)."""
+    tris = mesh.triangles[face]
+    bary = trimesh.triangles.points_to_barycentric(tris, points)
+    vn = mesh.vertex_normals[mesh.faces[face]]  # (n, 3, 3)
+    n = np.einsum("ij,ijk->ik", bary, vn)
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
+    return n
+
+
+def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=None, rake=None,
+           colors: np.ndarray | None = None, background=(255, 255, 255), rmi=None,
+           supersample: int = 1) -> Render:
+    """Render ``mesh`` seen by ``camera``.
+
+    key, rake : (3,) world directions *towards* the lights; default: key from the camera's
+        upper left, rake grazing from the camera's side at 75 degrees from the view axis.
+    colors : optional (n_faces, 3) float RGB in [0, 1] per face (e.g. a heat map); grey otherwise.
+    supersample : render at s x s rays per pixel and average (anti-aliasing).
+    """
+    s = int(max(1, supersample))
+    w, h = camera.width, camera.height
+    ys, xs = np.mgrid[0:h * s, 0:w * s]
+    px = np.column_stack([(xs.ravel() + 0.5) / s - 0.5, (ys.ravel() + 0.5) / s - 0.5])
+    origins, dirs = camera.rays(px)
+    face, pts, t = first_hits(mesh, origins, dirs, rmi)
+    hit = face >= 0
+    to_cam = -camera.view_dir
+    right, up = camera.R[0], -camera.R[1]
+    if key is None:
+        key = to_cam * 0.8 + up * 0.45 - right * 0.35
+    if rake is None:
+        rake = to_cam * np.cos(np.radians(75)) + (up * 0.7 - right * 0.7) * np.sin(np.radians(75))
+    key = np.asarray(key, float) / np.linalg.norm(key)
+    rake = np.asarray(rake, float) / np.linalg.norm(rake)
+    img = np.empty((len(face), 3))
+    img[:] = np.asarray(background, float) / 255.0
+    if hit.any():
+        n = smooth_normals_at(mesh, face[hit], pts[hit])
+        # face the viewer: flip normals seen from behind (open scans, inside views)
+        flip = np.einsum("ij,ij->i", n, dirs[hit]) > 0
+        n[flip] *= -1
+        lam = 0.18 + 0.62 * np.clip(n @ key, 0, None) + raking * 0.55 * np.clip(n @ rake, 0, None) ** 1.5
+        half = (key + to_cam) / np.linalg.norm(key + to_cam)
+        spec = 0.12 * np.clip(n @ half, 0, None) ** 40
+        base = np.full((hit.sum(), 3), (0.86, 0.80, 0.74)) if colors is None else np.asarray(colors)[face[hit]]
+        img[hit] = np.clip(base * lam[:, None] + spec[:, None], 0, 1)
+    img = img.reshape(h * s, w * s, 3)
+    if s > 1:
+        img = img.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        face = face.reshape(h * s, w * s)[s // 2::s, s // 2::s]
+        t = t.reshape(h * s, w * s)[s // 2::s, s // 2::s]
+        pts = pts.reshape(h * s, w * s, 3)[s // 2::s, s // 2::s]
+    return Render((img * 255 + 0.5).astype(np.uint8).reshape(h, w, 3), face.reshape(h, w),
+                  t.reshape(h, w), pts.reshape(h, w, 3))
+
+
+def save_png(path, image: np.ndarray) -> None:
+    """Write an (h, w, 3) uint8 RGB image atomically as PNG."""
+    import io
+
+    from PIL import Image
+
+    from wrinkleproc.fileio import write_bytes
+
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", optimize=True)
+    write_bytes(path, buf.getvalue())
