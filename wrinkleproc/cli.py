@@ -29,7 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     from wrinkleproc import __version__
 
-    parser = argparse.ArgumentParser(prog="wrinkleproc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="wrinkleproc", description="wrinkleproc: face scan + portrait photo -> print-ready figurine with real wrinkles.")
     parser.add_argument("--version", action="version", version=f"wrinkleproc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules: dict[str, object] = {}
