@@ -1,0 +1,112 @@
+"""Mesh files in and out: load any scan as one trimesh welded by position, save STL/PLY atomically.
+
+A plain ``trimesh.load`` splits vertices at UV and normal seams, so a closed textured head
+reads as many open bodies; :func:`load_mesh` loads without processing and merges vertices
+by position only.  Writers go through :func:`wrinkleproc.fileio.atomic_path` so a killed
+run never leaves a truncated STL under the final name.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from wrinkleproc.fileio import atomic_path
+
+SUPPORTED_SUFFIXES = (".stl", ".ply", ".obj", ".off", ".glb", ".gltf", ".3mf")
+
+
+class MeshFileError(ValueError):
+    """A mesh file cannot be read as a triangle mesh (missing, unknown format, empty, corrupt).
+
+    ``what`` says what is wrong in shop language, ``fix`` what the operator should do.
+    """
+
+    def __init__(self, path: str | os.PathLike, what: str, fix: str):
+        self.path = Path(path)
+        self.what = what
+        self.fix = fix
+        super().__init__(f"{self.path.name}: {what} Fix: {fix}")
+
+
+def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
+    """Read a mesh file as one triangle mesh with vertices merged by position.
+
+    Returns a ``trimesh.Trimesh`` with (n, 3) float64 vertices and (m, 3) int64 faces.
+    Multi-object files (OBJ groups, scenes) are concatenated; quads are triangulated.
+    Faces are kept as they are (no duplicate or degenerate removal: that is repair's job).
+    Raises :class:`MeshFileError` when the file is missing, of an unknown format, empty or
+    unreadable.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshFileError(path, "the mesh file does not exist.", "check the file name in the customer folder.")
+    if path.suffix.lower() not in SUPPORTED_SUFFIXES:
+        raise MeshFileError(
+            path,
+            f"'{path.suffix}' is not a mesh format wrinkleproc reads.",
+            f"export the scan as one of {', '.join(SUPPORTED_SUFFIXES)}.",
+        )
+    if path.stat().st_size == 0:
+        raise MeshFileError(path, "the mesh file is empty (0 bytes).", "copy the scan again; the transfer failed.")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise MeshFileError(
+            path, f"the mesh file could not be read ({type(exc).__name__}: {exc}).", "re-export the scan from the scanner software."
+        ) from exc
+    if isinstance(loaded, trimesh.Scene):  # force="mesh" with no geometry gives an empty scene
+        geoms = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
+        loaded = trimesh.util.concatenate(geoms) if geoms else trimesh.Trimesh()
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshFileError(path, "the file holds no triangles (a point cloud or an empty mesh).", "export the scan as a surface mesh, not a point cloud.")
+    vertices = np.asarray(loaded.vertices, dtype=np.float64)
+    faces = np.asarray(loaded.faces, dtype=np.int64)
+    if not np.isfinite(vertices).all():
+        raise MeshFileError(path, "the mesh has vertices with NaN or infinite coordinates.", "re-export the scan from the scanner software.")
+    return weld(vertices, faces)
+
+
+def weld(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    """Merge vertices with identical positions; vertices (n, 3) float, faces (m, 3) int.
+
+    Returns an unprocessed trimesh (no face removal), so defects stay visible to repair.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    uniq, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    faces = inverse.reshape(-1)[faces]
+    return trimesh.Trimesh(uniq, faces, process=False)
+
+
+def save_stl(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
+    """Write ``mesh`` as binary STL (millimetres), atomically. Returns the path."""
+    path = Path(path)
+    data = trimesh.exchange.stl.export_stl(mesh)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
+save_stl_binary = save_stl
+
+
+def save_ply(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
+    """Write ``mesh`` as binary PLY, atomically (keeps vertex colours if present)."""
+    path = Path(path)
+    data = trimesh.exchange.ply.export_ply(mesh, encoding="binary")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
+def save_3mf(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
+    """Write ``mesh`` as 3MF (needs lxml); raises ImportError when it is not installed."""
+    path = Path(path)
+    data = trimesh.exchange.threemf.export_3MF(mesh)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path

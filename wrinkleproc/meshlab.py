@@ -1,0 +1,118 @@
+"""Every pymeshlab call of wrinkleproc, in one place.
+
+pymeshlab renames filters between releases, so the version is pinned
+(``PYMESHLAB_VERSION``) and every filter name used appears only in this module.
+Functions take and return plain arrays: vertices (n, 3) float64, faces (m, 3) int64.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymeshlab
+
+PYMESHLAB_VERSION = "2025.7.post1"
+
+
+def _meshset(vertices: np.ndarray, faces: np.ndarray) -> pymeshlab.MeshSet:
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(
+        pymeshlab.Mesh(
+            vertex_matrix=np.ascontiguousarray(vertices, dtype=np.float64),
+            face_matrix=np.ascontiguousarray(faces, dtype=np.int32),
+        )
+    )
+    return ms
+
+
+def _arrays(ms: pymeshlab.MeshSet) -> tuple[np.ndarray, np.ndarray]:
+    m = ms.current_mesh()
+    return np.asarray(m.vertex_matrix(), dtype=np.float64), np.asarray(m.face_matrix(), dtype=np.int64)
+
+
+def clean(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Remove duplicate vertices and faces, null faces, repair non-manifold edges (by
+    removing faces) then vertices (by splitting), drop unreferenced vertices and orient
+    faces coherently per component.
+
+    Orientation is only made *consistent*; whether a component is inside-out is decided by
+    the caller from its signed volume (``re_orient`` once left a whole mesh inside-out).
+    Returns (vertices (n', 3), faces (m', 3)).
+    """
+    if len(faces) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    ms = _meshset(vertices, faces)
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    # Non-manifold edges: method 0 removes the smallest faces until the edge is manifold.
+    ms.meshing_repair_non_manifold_edges(method=0)
+    ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
+    ms.meshing_remove_unreferenced_vertices()
+    if ms.current_mesh().face_number() > 0:
+        ms.meshing_re_orient_faces_coherently()
+    return _arrays(ms)
+
+
+def reorient(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Make face winding coherent per component (the inside-out sign is left to the caller)."""
+    if len(faces) == 0:
+        return vertices, faces
+    ms = _meshset(vertices, faces)
+    ms.meshing_re_orient_faces_coherently()
+    return _arrays(ms)
+
+
+def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Boolean mask (m,) of faces that intersect another face of the same mesh."""
+    if len(faces) == 0:
+        return np.zeros(0, dtype=bool)
+    ms = _meshset(vertices, faces)
+    ms.compute_selection_by_self_intersections_per_face()
+    return np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
+
+
+def close_holes(vertices: np.ndarray, faces: np.ndarray, max_edges: int) -> tuple[np.ndarray, np.ndarray]:
+    """Close every hole bounded by at most ``max_edges`` boundary edges.
+
+    pymeshlab counts edges, not millimetres: the caller chooses ``max_edges`` from the
+    loops it wants closed. Patches that would self-intersect are refused by pymeshlab
+    (those holes stay open; the caller re-checks). Returns (vertices, faces).
+    """
+    ms = _meshset(vertices, faces)
+    ms.meshing_close_holes(maxholesize=int(max_edges), selfintersection=True, refinehole=False)
+    return _arrays(ms)
+
+
+def remove_faces_and_close(
+    vertices: np.ndarray, faces: np.ndarray, remove: np.ndarray, max_edges: int, dilate: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Delete the faces flagged in ``remove`` (m,) bool (grown by ``dilate`` rings), clean
+    the result and close the holes left behind (up to ``max_edges`` edges each).
+
+    Used to cut self-intersecting patches out of a closed shell and refill them.
+    """
+    ms = _meshset(vertices, faces)
+    m = ms.current_mesh()
+    sel = np.asarray(remove, dtype=bool)
+    if not sel.any():
+        return _arrays(ms)
+    # pymeshlab has no setter for selection arrays in every release: use a face quality
+    # scalar and select by it.
+    ms.set_selection_none()
+    q = sel.astype(np.float64)
+    m_new = pymeshlab.Mesh(
+        vertex_matrix=m.vertex_matrix(), face_matrix=m.face_matrix(), f_scalar_array=q
+    )
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(m_new)
+    ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
+    for _ in range(int(dilate)):
+        ms.apply_selection_dilatation()
+    ms.meshing_remove_selected_faces()
+    ms.meshing_remove_unreferenced_vertices()
+    ms.meshing_repair_non_manifold_edges(method=0)
+    ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
+    ms.meshing_remove_unreferenced_vertices()
+    ms.meshing_close_holes(maxholesize=int(max_edges), selfintersection=True, refinehole=False)
+    return _arrays(ms)

@@ -1,0 +1,579 @@
+"""Repair: turn a scan into one closed, outward-oriented solid with a flat base at the neck.
+
+Order of stages (each step is in :func:`repair_mesh`):
+
+1. diagnose the input (boundary loops, non-manifold edges, shells, self-intersections,
+   orientation) for the report;
+2. clean with pymeshlab (duplicates, null faces, non-manifold edges and vertices,
+   coherent orientation);
+3. remove debris (components much smaller than the main body);
+4. find the neck (the largest boundary loop, or the lowest large loop along ``up``), close
+   every other hole up to ``hole_max_mm`` across; larger holes reject the scan;
+5. cap the neck with a fan and orient every shell outward by its signed volume
+   (pymeshlab's re-orientation can leave a mesh inside-out; manifold3d accepts inside-out
+   meshes with negative volume, so the sign is checked here);
+6. hand the closed shells to manifold3d, union overlapping shells, trim the capped neck
+   flat with ``trim_by_plane`` just above the rim;
+7. cut out and refill self-intersecting patches (manifold3d does not test for them);
+8. prove the result: manifold3d status NoError, positive volume, one shell.
+
+Repair runs BEFORE carving in the pipeline: carving keeps a closed mesh closed, so the
+wrinkles are never exposed to hole filling or cleaning. Running repair after carving is
+also safe (a test proves the groove survives): a carved closed solid passes through
+cleaning untouched.
+
+Core functions work on vertices (n, 3) float64 and faces (m, 3) int64 in millimetres.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import manifold3d as m3
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.sparse.csgraph import connected_components
+
+from wrinkleproc import meshlab
+from wrinkleproc.errors import MeshRejected, Problem
+
+#: defaults; the ``print.repair`` section of config/config.yaml overrides them
+DEFAULTS: dict = {
+    "hole_max_mm": 25.0,        # holes up to this diameter are closed; larger ones reject (except the neck)
+    "neck_min_mm": 40.0,        # a boundary loop must be at least this wide to count as the neck
+    "debris_frac": 0.05,        # components with bbox diagonal below this fraction of the main body are debris
+    "base_margin_mm": 1.0,      # the flat base is cut this far above the highest point of the neck rim
+    "min_shell_volume_frac": 0.001,  # after union, shells below this fraction of the main volume are dropped
+    "self_intersection_rounds": 3,   # cut-and-refill rounds for self-intersecting patches
+    "check_self_intersections": True,
+}
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+def edges_of(faces: np.ndarray) -> np.ndarray:
+    """Directed edges (3m, 2) of faces (m, 3): (a,b), (b,c), (c,a) per face, face-major."""
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Labels (m,) of face-connected components (faces sharing a vertex are connected)."""
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    rows = np.repeat(np.arange(m), 3)
+    g = sp.coo_matrix((np.ones(3 * m), (rows, faces.reshape(-1) + m)), shape=(m + n_vertices, m + n_vertices))
+    _, labels = connected_components(g, directed=False)
+    _, labels = np.unique(labels[:m], return_inverse=True)
+    return labels.astype(np.int64)
+
+
+def signed_volumes(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray:
+    """Signed volume per component (k,) (or a 1-array for the whole mesh); > 0 = outward."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    if labels is None:
+        return np.array([vol.sum()])
+    return np.bincount(labels, weights=vol)
+
+
+def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Undirected unique edges (e, 2), how many faces use each (e,), inverse (3m,)."""
+    d = edges_of(faces)
+    und = np.sort(d, axis=1)
+    uniq, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    return uniq, counts, inv.reshape(-1)
+
+
+def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
+    """Ordered boundary loops: list of vertex index arrays, each walked in the direction of
+    its faces' edges (so a cap face (b, a, centre) on edge a→b matches the orientation).
+
+    Loops that cannot be walked cleanly (a vertex with several outgoing boundary edges)
+    are returned as the vertex set of their connected boundary component, unordered.
+    """
+    if len(faces) == 0:
+        return []
+    d = edges_of(faces)
+    _, counts, inv = edge_counts(faces)
+    bd = d[counts[inv] == 1]
+    if len(bd) == 0:
+        return []
+    verts, local = np.unique(bd, return_inverse=True)
+    local = local.reshape(-1, 2)
+    n = len(verts)
+    g = sp.coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(n, n))
+    ncomp, lab = connected_components(g, directed=False)
+    out_deg = np.bincount(local[:, 0], minlength=n)
+    nxt = np.full(n, -1, dtype=np.int64)
+    nxt[local[:, 0]] = local[:, 1]
+    loops = []
+    for k in range(ncomp):
+        members = np.flatnonzero(lab == k)
+        if (out_deg[members] != 1).any():
+            loops.append(verts[members])
+            continue
+        order = np.empty(len(members), dtype=np.int64)
+        cur = members[0]
+        for i in range(len(members)):  # loop over the rim's vertices only (hundreds), not the mesh
+            order[i] = cur
+            cur = nxt[cur]
+        loops.append(verts[order])
+    return loops
+
+
+def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
+    """Diameter, perimeter, centroid, unit normal (vector area direction) of a loop."""
+    p = vertices[loop]
+    centre = p.mean(axis=0)
+    diam = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    perim = float(np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1).sum())
+    area_vec = 0.5 * np.cross(p - centre, np.roll(p, -1, axis=0) - centre).sum(axis=0)
+    norm = np.linalg.norm(area_vec)
+    normal = area_vec / norm if norm > 0 else np.zeros(3)
+    # size = diameter of the disk of the same (vector) area: a zero-width crack left by a
+    # needle triangle is long but has size ~0; a round hole's size is its diameter
+    size = float(2.0 * np.sqrt(norm / np.pi))
+    return {"diameter": diam, "size": size, "perimeter": perim, "centre": centre, "normal": normal,
+            "edges": int(len(loop))}
+
+
+def fan_cap(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Close an ordered boundary loop with a fan around its centroid (one new vertex)."""
+    c = len(vertices)
+    new_v = np.vstack([vertices, vertices[loop].mean(axis=0)])
+    a = loop
+    b = np.roll(loop, -1)
+    cap = np.column_stack([b, a, np.full(len(loop), c)])
+    return new_v, np.vstack([faces, cap])
+
+
+def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: bool = True) -> dict:
+    """What is wrong with a mesh, as plain numbers for the report.
+
+    Keys: vertices, faces, boundary_edges, boundary_loops, non_manifold_edges, shells,
+    duplicate_faces, degenerate_faces, winding_consistent, watertight, signed_volume
+    (None unless watertight), self_intersecting_faces (None when not computed).
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    out: dict = {"vertices": int(len(vertices)), "faces": int(len(faces))}
+    if len(faces) == 0:
+        out.update(boundary_edges=0, boundary_loops=0, non_manifold_edges=0, shells=0, duplicate_faces=0,
+                   degenerate_faces=0, winding_consistent=True, watertight=False, signed_volume=None,
+                   self_intersecting_faces=0)
+        return out
+    _, counts, _ = edge_counts(faces)
+    d = edges_of(faces)
+    _, dcounts = np.unique(d, axis=0, return_counts=True)
+    area2 = np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                                    vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
+    scale = float(np.ptp(vertices, axis=0).max()) or 1.0
+    _, fcount = np.unique(np.sort(faces, axis=1), axis=0, return_counts=True)
+    watertight = bool((counts == 2).all())
+    out.update(
+        boundary_edges=int((counts == 1).sum()),
+        boundary_loops=len(boundary_loops(faces)),
+        non_manifold_edges=int((counts > 2).sum()),
+        shells=int(face_components(faces, len(vertices)).max() + 1),
+        duplicate_faces=int((fcount - 1).sum()),
+        degenerate_faces=int((area2 <= 1e-12 * scale * scale).sum()),
+        winding_consistent=bool((dcounts == 1).all()),
+        watertight=watertight,
+        signed_volume=float(signed_volumes(vertices, faces)[0]) if watertight else None,
+        self_intersecting_faces=int(meshlab.self_intersecting_faces(vertices, faces).sum()) if self_intersections else None,
+    )
+    return out
+
+
+# --------------------------------------------------------------------------- manifold3d
+
+
+def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
+    """manifold3d solid from arrays (float32 positions, as manifold3d stores them)."""
+    mesh = m3.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+                   tri_verts=np.ascontiguousarray(faces, dtype=np.uint32))
+    return m3.Manifold(mesh)
+
+
+def from_manifold(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    """Arrays (vertices (n, 3) float64, faces (m, 3) int64) of a manifold3d solid."""
+    mesh = man.to_mesh()
+    v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    f = np.asarray(mesh.tri_verts, dtype=np.int64)
+    return v, f
+
+
+def prove(vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """manifold3d's verdict on a mesh: status name, volume, number of shells."""
+    man = to_manifold(vertices, faces)
+    status = man.status()
+    shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
+    return {"status": status.name, "volume": float(man.volume()), "shells": shells}
+
+
+# --------------------------------------------------------------------------- report
+
+
+@dataclass
+class RepairReport:
+    """What repair found and did. ``before``/``after`` are :func:`diagnose` dicts;
+    ``proof`` is manifold3d's verdict on the output; ``actions`` in order of execution."""
+
+    customer: str
+    file: str
+    before: dict
+    after: dict = field(default_factory=dict)
+    proof: dict = field(default_factory=dict)
+    actions: list[str] = field(default_factory=list)
+    neck: dict | None = None
+    holes_closed: int = 0
+    debris_removed: int = 0
+    shells_flipped: int = 0
+    self_intersections_removed: int = 0
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        if d["neck"] is not None:
+            d["neck"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d["neck"].items()}
+        return d
+
+
+def _reject(customer: str, file: str, message: str, fix: str, code: str) -> MeshRejected:
+    return MeshRejected(Problem(customer, file, message, fix, code))
+
+
+# --------------------------------------------------------------------------- repair
+
+
+def repair_mesh(
+    mesh: trimesh.Trimesh,
+    *,
+    customer: str = "",
+    file: str = "scan",
+    up: np.ndarray | None = None,
+    settings: dict | None = None,
+) -> tuple[trimesh.Trimesh, RepairReport]:
+    """Repair a scan (mm) into one closed, outward-oriented solid with a flat base at the neck.
+
+    mesh : the scan, vertices welded by position (see :func:`wrinkleproc.meshio.load_mesh`)
+    up   : optional (3,) unit vector of the head's up direction in scan coordinates; without
+           it the neck is the largest boundary loop and "up" points from it into the body.
+    Returns (solid as ``trimesh.Trimesh(process=False)``, :class:`RepairReport`).
+    Raises :class:`MeshRejected` naming what is wrong in shop language.
+    """
+    t0 = time.perf_counter()
+    s = {**DEFAULTS, **(settings or {})}
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    if len(f) == 0 or len(v) < 4:
+        raise _reject(customer, file, "the scan holds no surface (no triangles).", "rescan or re-export the scan.", "empty-mesh")
+    if not np.isfinite(v).all():
+        raise _reject(customer, file, "the scan has vertices with invalid (NaN/infinite) coordinates.",
+                      "re-export the scan from the scanner software.", "bad-coordinates")
+    rep = RepairReport(customer, file, before=diagnose(v, f, self_intersections=s["check_self_intersections"]))
+
+    # 2. clean
+    v, f = meshlab.clean(v, f)
+    rep.actions.append("cleaned (duplicates, null faces, non-manifold edges/vertices, coherent winding)")
+    if len(f) == 0:
+        raise _reject(customer, file, "nothing is left of the scan after removing broken triangles.",
+                      "rescan; the file holds no usable surface.", "no-surface")
+
+    # 3. debris
+    v, f, n_debris = _remove_debris(v, f, s["debris_frac"])
+    rep.debris_removed = n_debris
+    if n_debris:
+        rep.actions.append(f"removed {n_debris} small loose part(s) (debris)")
+
+    # 4. holes and neck
+    up_vec = None if up is None else np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    loops = boundary_loops(f)
+    geoms = [loop_geometry(v, lp) for lp in loops]
+    neck_i = _pick_neck(v, loops, geoms, up_vec, s)
+    others = [i for i in range(len(loops)) if i != neck_i]
+    large = [i for i in others if geoms[i]["size"] > s["hole_max_mm"]]
+    if large:
+        sizes = ", ".join(f"{geoms[i]['size']:.0f}" for i in sorted(large, key=lambda i: -geoms[i]["size"])[:5])
+        raise _reject(
+            customer, file,
+            f"scan has {len(large)} hole(s) larger than {s['hole_max_mm']:.0f} mm (across: {sizes} mm) besides the neck.",
+            "rescan the person, covering the areas with holes (top of the head, under the chin, behind the ears).",
+            "large-holes",
+        )
+    neck = None
+    if neck_i is not None:
+        neck_loop = loops[neck_i]
+        neck = geoms[neck_i]
+        rim = v[neck_loop]
+        if up_vec is None:
+            body_dir = v.mean(axis=0) - neck["centre"]
+            n = neck["normal"] if np.linalg.norm(neck["normal"]) > 0 else body_dir / (np.linalg.norm(body_dir) or 1.0)
+            up_vec = n if np.dot(n, body_dir) >= 0 else -n
+        neck = {**neck, "up": up_vec, "rim_top": float((rim @ up_vec).max()), "rim_bottom": float((rim @ up_vec).min())}
+        if neck_loop.ndim == 1 and _is_ordered(f, neck_loop):
+            v, f = fan_cap(v, f, neck_loop)
+    if others:
+        max_edges = max(geoms[i]["edges"] for i in others) + 1
+        v, f = meshlab.close_holes(v, f, max_edges)
+    # fallback for holes pymeshlab refused: fan caps
+    for lp in boundary_loops(f):
+        g = loop_geometry(v, lp)
+        if g["size"] <= max(s["hole_max_mm"], neck["size"] if neck else 0) * 1.01 and _is_ordered(f, lp):
+            v, f = fan_cap(v, f, lp)
+    rep.holes_closed = len(others)
+    if others:
+        rep.actions.append(f"closed {len(others)} small hole(s)")
+    v, f, healed = _heal_topology(v, f)
+    if healed:
+        rep.actions.append(f"cut out and refilled {healed} triangle(s) around edges that could not be oriented")
+    rest = boundary_loops(f)
+    if rest:
+        # an open part that cannot be closed: drop it if it is small, reject otherwise
+        v, f = meshlab.clean(v, f)
+        v, f, _ = _drop_open_components(v, f)
+        if len(f) == 0:
+            raise _reject(customer, file, "the scan is a loose set of surfaces that do not enclose a volume.",
+                          "rescan the person as one closed surface (or export the scanner's 'watertight' model).",
+                          "not-closable")
+
+    # 5. orientation: coherent winding (patches and caps included), then sign by signed volume
+    v, f = meshlab.reorient(v, f)
+    v, f, flipped, n_flat = _orient_outward(v, f)
+    rep.shells_flipped = flipped
+    if flipped:
+        rep.actions.append(f"turned {flipped} inside-out shell(s) outward (signed volume)")
+    if len(f) == 0:
+        raise _reject(customer, file, "the scan's surfaces enclose no volume (flat or paper-thin parts only).",
+                      "rescan the person as one closed surface.", "no-volume")
+
+    # 6. manifold3d: union of shells, flat base at the neck
+    man = to_manifold(v, f)
+    if man.status() != m3.Error.NoError:
+        raise _reject(customer, file, f"the scan could not be made into a closed surface (manifold3d: {man.status().name}).",
+                      "rescan, or export the scanner's closed ('watertight') model.", "not-manifold")
+    man = _union_shells(man)
+    if neck is not None:
+        margin = min(s["base_margin_mm"], 0.02 * float(np.ptp(v @ neck["up"])))
+        offset = neck["rim_top"] + margin
+        man = man.trim_by_plane(tuple(map(float, neck["up"])), float(offset))
+        neck["base_offset"] = float(offset)
+        rep.actions.append(f"capped the neck ({neck['diameter']:.1f} mm across) and cut a flat base {margin:.2f} mm above its rim")
+        rep.neck = neck
+    v, f = from_manifold(man)
+
+    # 7. self-intersections
+    if s["check_self_intersections"]:
+        for _ in range(int(s["self_intersection_rounds"])):
+            bad = meshlab.self_intersecting_faces(v, f)
+            if not bad.any():
+                break
+            v2, f2 = meshlab.remove_faces_and_close(v, f, bad, max_edges=max(1000, int(bad.sum()) * 6))
+            v2, f2, _ = _drop_open_components(*meshlab.clean(v2, f2))
+            v2, f2, _, _ = _orient_outward(v2, f2)
+            man2 = to_manifold(v2, f2)
+            if man2.status() != m3.Error.NoError or man2.is_empty():
+                break
+            man2 = _union_shells(man2)
+            if len(man2.decompose()) > len(to_manifold(v, f).decompose()):
+                break  # cutting split the body (two lobes fused into one shell): keep the solid
+            rep.self_intersections_removed += int(bad.sum())
+            v, f = from_manifold(man2)
+        if rep.self_intersections_removed:
+            rep.actions.append(f"cut out and refilled {rep.self_intersections_removed} self-intersecting triangle(s)")
+
+    # 8. keep one body, prove
+    man = to_manifold(v, f)
+    parts = man.decompose() if man.status() == m3.Error.NoError else []
+    if len(parts) > 1:
+        vols = np.array([p.volume() for p in parts])
+        main = int(np.argmax(vols))
+        significant = vols >= s["min_shell_volume_frac"] * vols[main] * 10
+        if significant.sum() > 1:
+            raise _reject(
+                customer, file,
+                f"the scan consists of {int(significant.sum())} separate bodies (not joined into one solid).",
+                "send a scan of one person as one piece, or join the parts in the scanner software.",
+                "separate-bodies",
+            )
+        rep.actions.append(f"dropped {len(parts) - 1} tiny separate piece(s)")
+        man = parts[main]
+        v, f = from_manifold(man)
+    proof = prove(v, f)
+    rep.proof = proof
+    if proof["status"] != "NoError" or proof["volume"] <= 0 or proof["shells"] != 1:
+        raise _reject(customer, file, f"repair could not produce one closed solid (manifold3d {proof['status']}, "
+                      f"{proof['shells']} shell(s), volume {proof['volume']:.3g}).",
+                      "rescan, or export the scanner's closed ('watertight') model.", "repair-failed")
+    rep.after = diagnose(v, f, self_intersections=s["check_self_intersections"])
+    if rep.after.get("self_intersecting_faces"):
+        rep.warnings.append(f"{rep.after['self_intersecting_faces']} triangle(s) still intersect each other; "
+                            "slicers usually cope, check the preview")
+    rep.seconds = time.perf_counter() - t0
+    return trimesh.Trimesh(v, f, process=False), rep
+
+
+def _bad_faces(f: np.ndarray) -> np.ndarray:
+    """Mask (m,) of faces touching an edge that is open, non-manifold, or traversed the same
+    way by both of its faces (orientation conflict)."""
+    _, counts, inv = edge_counts(f)
+    d = edges_of(f)
+    _, dinv, dcounts = np.unique(d, axis=0, return_inverse=True, return_counts=True)
+    bad_edge = (counts[inv] != 2) | (dcounts[dinv.reshape(-1)] > 1)
+    return bad_edge.reshape(-1, 3).any(axis=1)
+
+
+def _heal_topology(v: np.ndarray, f: np.ndarray, rounds: int = 3) -> tuple[np.ndarray, np.ndarray, int]:
+    """Cut out faces around orientation conflicts and non-manifold edges, refill, re-orient.
+
+    A scan whose winding cannot be made coherent (a locally non-orientable patch) gives
+    edges walked the same way by both faces; removing a ring of faces there and refilling
+    the hole makes it orientable. Returns (v, f, faces removed in total)."""
+    total = 0
+    for _ in range(rounds):
+        bad = _bad_faces(f)
+        if not bad.any():
+            break
+        total += int(bad.sum())
+        v, f = meshlab.remove_faces_and_close(v, f, bad, max_edges=max(1000, 8 * int(bad.sum())))
+        v, f = meshlab.reorient(v, f)
+    return v, f, total
+
+
+def _is_ordered(faces: np.ndarray, loop: np.ndarray) -> bool:
+    return loop.ndim == 1 and len(loop) >= 3 and len(np.unique(loop)) == len(loop)
+
+
+def _remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Drop components whose bounding-box diagonal is below ``frac`` × the largest one's."""
+    lab = face_components(f, len(v))
+    k = lab.max() + 1
+    if k == 1:
+        return v, f, 0
+    corner = v[f].reshape(-1, 3)
+    lab3 = np.repeat(lab, 3)
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, lab3, corner)
+    np.maximum.at(hi, lab3, corner)
+    diag = np.linalg.norm(hi - lo, axis=1)
+    keep = diag >= frac * diag.max()
+    v2, f2 = _subset(v, f, keep[lab])
+    return v2, f2, int((~keep).sum())
+
+
+def _subset(v: np.ndarray, f: np.ndarray, face_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    f = f[face_mask]
+    used, inv = np.unique(f, return_inverse=True)
+    return v[used], inv.reshape(-1, 3).astype(np.int64)
+
+
+def _drop_open_components(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Remove every component that still has a boundary or non-manifold edge."""
+    if len(f) == 0:
+        return v, f, 0
+    lab = face_components(f, len(v))
+    _, counts, inv = edge_counts(f)
+    bad_face = (counts[inv] != 2).reshape(-1, 3).any(axis=1)
+    bad_comp = np.zeros(lab.max() + 1, dtype=bool)
+    bad_comp[lab[bad_face]] = True
+    v2, f2 = _subset(v, f, ~bad_comp[lab])
+    return v2, f2, int(bad_comp.sum())
+
+
+def _orient_outward(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Flip closed shells with negative signed volume; drop shells of (near) zero volume.
+
+    Returns (v, f, shells flipped, shells dropped as flat)."""
+    if len(f) == 0:
+        return v, f, 0, 0
+    lab = face_components(f, len(v))
+    vol = signed_volumes(v, f, lab)
+    ext = float(np.ptp(v, axis=0).max())
+    flat = np.abs(vol) <= 1e-9 * ext ** 3
+    flip = (vol < 0) & ~flat
+    f = f.copy()
+    rows = flip[lab]
+    f[rows] = f[rows][:, ::-1]
+    if flat.any():
+        v, f = _subset(v, f, ~flat[lab])
+    return v, f, int(flip.sum()), int(flat.sum())
+
+
+def _union_shells(man: m3.Manifold) -> m3.Manifold:
+    """Union of a manifold's shells (overlapping closed shells become one solid)."""
+    parts = man.decompose()
+    if len(parts) <= 1:
+        return man
+    return m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+
+
+def _pick_neck(v: np.ndarray, loops: list[np.ndarray], geoms: list[dict], up: np.ndarray | None, s: dict) -> int | None:
+    """Index of the neck loop or None: the widest loop at least ``neck_min_mm`` across;
+    with ``up`` given, only loops facing down (normal within 60° of ±up) in the lower
+    half of the scan count."""
+    cand = [i for i, g in enumerate(geoms) if g["size"] >= s["neck_min_mm"] and loops[i].ndim == 1]
+    if up is not None:
+        h = v @ up
+        mid = 0.5 * (h.min() + h.max())
+        cand = [i for i in cand if abs(np.dot(geoms[i]["normal"], up)) >= 0.5 and geoms[i]["centre"] @ up <= mid]
+    if not cand:
+        return None
+    return max(cand, key=lambda i: geoms[i]["perimeter"])
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", help="scan mesh (STL, PLY, OBJ, OFF, GLB), in millimetres")
+    parser.add_argument("output", help="repaired solid (.stl binary or .ply)")
+    parser.add_argument("--json", metavar="REPORT", help="write the repair report as JSON")
+    parser.add_argument("--customer", default="", help="customer id for messages")
+    parser.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), help="head up direction in scan coordinates")
+    parser.add_argument("--config", help="configuration file (default config/config.yaml)")
+
+
+def repair_settings(cfg: dict) -> dict:
+    """The ``print.repair`` section of a loaded configuration merged over DEFAULTS."""
+    return {**DEFAULTS, **((cfg.get("print") or {}).get("repair") or {})}
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from wrinkleproc import meshio
+    from wrinkleproc.config import load_config
+    from wrinkleproc.fileio import write_json
+
+    name = Path(args.input).name
+    try:
+        mesh = meshio.load_mesh(args.input)
+        solid, rep = repair_mesh(mesh, customer=args.customer, file=name, up=args.up,
+                                 settings=repair_settings(load_config(args.config)))
+    except meshio.MeshFileError as exc:
+        print(f"rejected: {args.customer + '/' if args.customer else ''}{name}: {exc.what} Fix: {exc.fix}", file=sys.stderr)
+        return 1
+    except MeshRejected as exc:
+        for line in exc.reasons:
+            print(f"rejected: {line}", file=sys.stderr)
+        if args.json:
+            write_json(args.json, {"status": "rejected", "problems": [p.to_json() for p in exc.problems]})
+        return 1
+    out = Path(args.output)
+    (meshio.save_ply if out.suffix.lower() == ".ply" else meshio.save_stl)(solid, out)
+    if args.json:
+        write_json(args.json, {"status": "ok", **rep.to_json()})
+    print(f"repaired {name}: {len(solid.faces)} triangles, volume {rep.proof['volume']:.1f} mm^3 -> {out}")
+    for a in rep.actions:
+        print(f"  - {a}")
+    for w in rep.warnings:
+        print(f"  [warning] {w}")
+    return 0
