@@ -437,7 +437,10 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
     out = []
     ids: set[str] = set()
     max_d, max_w = float(limits.get("max_depth_mm", 5.0)), float(limits.get("max_width_mm", 20.0))
+    all_ok = True
     for i, wr in enumerate(data["wrinkles"]):
+        all_ok = all_ok and ok
+        ok = True
         wid = wr["id"]
         tag = f"wrinkle '{wid}'"
         if wid in ids:
@@ -491,7 +494,7 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
                          f"give the {key[:-3]} on the face in mm (typical: depth 0.1-1, width 0.5-3).", f"{key}-range")
                 ok = False
         out.append(p)
-    return out if ok else None
+    return out if (all_ok and ok) else None
 
 
 def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[dict, bool] | None:
@@ -611,6 +614,7 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
     mesh = check_scan(pl, scan_path, limits) if scan_path else None
 
     landmarks = None
+    parsed_landmarks = None
     if LANDMARKS not in entries:
         pl.error(LANDMARKS, "is missing.", "place the landmarks in the annotation page (wrinkleproc annotate).",
                  "missing-landmarks")
@@ -618,8 +622,11 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
         data = read_json(pl, folder, LANDMARKS, "fix the JSON syntax or place the landmarks again (wrinkleproc annotate).")
         if data is not None:
             landmarks = check_landmarks(pl, data, photo_size, int(limits.get("min_shared_landmarks", 6)))
-    if landmarks is not None:
-        check_scale(pl, landmarks, mesh, mm_per_unit, units_given, limits)
+            if landmarks is None and not any(p.code in ("schema", "nonfinite") for p in pl.problems
+                                             if p.file == LANDMARKS):
+                parsed_landmarks = data
+    if landmarks is not None or parsed_landmarks is not None:
+        check_scale(pl, landmarks or parsed_landmarks, mesh, mm_per_unit, units_given, limits)
 
     wrinkles = None
     if STROKES not in entries:

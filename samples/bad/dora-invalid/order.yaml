@@ -1,0 +1,3 @@
+printer: sandstone_color
+height_mm: 100
+scan_units: cm
