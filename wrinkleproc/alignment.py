@@ -1,0 +1,757 @@
+"""Alignment of scan and photo from landmark pairs (method.md §6-§7, paper §2.2.1).
+
+Recovers how the scan (world coordinates, mm) sits in the photo (pixels, origin top-left,
+y down) from ~13 landmark pairs, with one of three camera models:
+
+``procrustes``
+    The paper's method: photo points padded with z = 0, similarity Procrustes (centre,
+    normalise, SVD of the target-first cross matrix, Umeyama's reflection fix).  The
+    implied camera is orthographic along the camera z axis.  Known limitation: it cannot
+    recover head yaw from a turned photo (the z = 0 padding rewards flattening the face
+    onto the image plane), so ``auto`` never picks it.
+``weak_perspective``
+    Scaled orthographic camera ``u = s * R[:2] @ X + t``: affine camera by linear least
+    squares, nearest scaled rotation (SVD), Levenberg-Marquardt refinement of
+    (rotation, scale, translation).
+``perspective``
+    Pinhole camera (``wrinkleproc.camera.Camera``): OpenCV ``solvePnP`` with SQPNP, then
+    ITERATIVE from that estimate.  The focal length comes from the photo's EXIF when
+    present, otherwise ``max(width, height)`` px; it is never estimated from the landmarks.
+``auto``
+    Fits perspective and weak perspective; with an EXIF focal length it keeps perspective
+    unless its RMS is worse than ``alignment.auto_margin`` x the weak-perspective RMS;
+    without one it keeps the lower RMS (perspective on a tie within that margin).  The
+    reason is recorded in ``AlignmentResult.reason``.
+
+Every result is checked: per-landmark residuals (px), RMS in px and in % of the photo's
+outer-eye-corner distance (rejected above ``alignment.max_rms_pct_eye``), the face must
+look towards the camera (a left/right-swapped landmark set is otherwise fitted as a view
+of the back of the head), and the scan's eye distance is compared with adult sizes to
+catch wrong scan units.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wrinkleproc.camera import Camera, intrinsics
+from wrinkleproc.errors import InputError, Problem
+from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of, pairs
+
+METHODS = ("procrustes", "weak_perspective", "perspective")
+
+_DEFAULTS = {
+    "method": "auto",
+    "max_rms_pct_eye": 6.0,
+    "auto_margin": 1.05,
+    "min_landmarks": 4,
+    "duplicate_px": 2.0,
+    "duplicate_mm": 1.0,
+    "min_spread_ratio": 0.05,
+    "eye_distance_mm": [85.0, 100.0],
+    "units_tolerance": 1.4,
+}
+
+
+def alignment_config(config: dict | None) -> dict:
+    """The ``alignment:`` section of ``config`` over the built-in defaults."""
+    cfg = dict(_DEFAULTS)
+    if config:
+        cfg.update(config.get("alignment", {}) or {})
+        lim = (config.get("limits", {}) or {}).get("eye_distance_mm")
+        if lim and "eye_distance_mm" not in (config.get("alignment", {}) or {}):
+            cfg["eye_distance_mm"] = lim
+    return cfg
+
+
+# --------------------------------------------------------------------------------------
+# result
+
+
+@dataclass
+class AlignmentResult:
+    """How the scan sits in the photo.
+
+    method       : "procrustes" | "weak_perspective" | "perspective"
+    reason       : why this method (auto's rule, or "requested")
+    camera       : Camera for perspective, None for the orthographic methods
+    rotation     : (3, 3) world -> camera rotation (camera x right, y down, z into the photo)
+    translation  : (3,) camera translation (orthographic methods: pixels; z unused)
+    scale        : px per mm (orthographic: exact; perspective: f / mean landmark depth)
+    intrinsics   : (3, 3) K for perspective, None otherwise
+    residuals_px : {landmark name: reprojection error in px}
+    rms_px, rms_pct_eye : RMS residual in px and in % of the photo's outer-eye distance
+    warnings     : operator-facing warnings (Problem, severity "warning")
+    """
+
+    method: str
+    reason: str
+    camera: Camera | None
+    rotation: np.ndarray
+    translation: np.ndarray
+    scale: float
+    intrinsics: np.ndarray | None
+    image_size: tuple[int, int]
+    names: list[str]
+    photo_points: np.ndarray
+    scan_points: np.ndarray
+    residuals_px: dict[str, float] = field(default_factory=dict)
+    rms_px: float = float("nan")
+    rms_pct_eye: float = float("nan")
+    eye_distance_px: float = float("nan")
+    focal_px: float | None = None
+    focal_source: str | None = None
+    candidates: dict[str, dict] = field(default_factory=dict)
+    warnings: list[Problem] = field(default_factory=list)
+
+    # -- the camera model, the same calls for every method --------------------------
+    @property
+    def orthographic(self) -> bool:
+        return self.camera is None
+
+    @property
+    def view_dir(self) -> np.ndarray:
+        """(3,) unit world direction the photo looks along (optical axis)."""
+        return np.asarray(self.rotation[2], float).copy()
+
+    @property
+    def up(self) -> np.ndarray:
+        """(3,) unit world direction that appears up in the photo."""
+        return -np.asarray(self.rotation[1], float)
+
+    def to_camera(self, points3d: np.ndarray) -> np.ndarray:
+        """(n, 3) world -> (n, 3) camera-frame coordinates (rotation only for orthographic)."""
+        pts = np.asarray(points3d, float).reshape(-1, 3)
+        if self.camera is not None:
+            return self.camera.to_camera(pts)
+        return pts @ self.rotation.T
+
+    def project(self, points3d: np.ndarray) -> np.ndarray:
+        """(n, 3) world points (mm) -> (n, 2) pixels."""
+        pts = np.asarray(points3d, float).reshape(-1, 3)
+        if self.camera is not None:
+            return self.camera.project(pts)
+        return self.scale * (pts @ self.rotation[:2].T) + self.translation[:2]
+
+    def rays(self, pixels: np.ndarray, near: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 2) pixels -> ray origins (n, 3) and unit directions (n, 3) in world mm.
+
+        Perspective: from the camera centre.  Orthographic: parallel to ``view_dir``,
+        starting ``near`` mm in front of the landmarks' mean depth (default three times
+        the landmarks' extent, so the whole face is in front of the origins).
+        """
+        px = np.asarray(pixels, float).reshape(-1, 2)
+        if self.camera is not None:
+            return self.camera.rays(px)
+        if near is None:
+            near = 3.0 * float(np.ptp(self.scan_points, axis=0).max() + 1.0)
+        z0 = float(np.mean(self.scan_points @ self.rotation[2])) - near
+        xy = (px - self.translation[:2]) / self.scale
+        cam = np.column_stack([xy, np.full(len(px), z0)])
+        origins = cam @ self.rotation  # R.T @ c per row
+        dirs = np.broadcast_to(self.view_dir, origins.shape).copy()
+        return origins, dirs
+
+    @property
+    def reprojected(self) -> np.ndarray:
+        """(n, 2) scan landmarks projected into the photo."""
+        return self.project(self.scan_points)
+
+    def worst(self, k: int = 3) -> list[tuple[str, float]]:
+        items = sorted(self.residuals_px.items(), key=lambda kv: -kv[1])
+        return items[:k]
+
+    def to_json(self) -> dict:
+        return {
+            "method": self.method,
+            "reason": self.reason,
+            "projection": "orthographic" if self.orthographic else "pinhole",
+            "image_size": [int(self.image_size[0]), int(self.image_size[1])],
+            "intrinsics": None if self.intrinsics is None else np.asarray(self.intrinsics).tolist(),
+            "focal_px": self.focal_px,
+            "focal_source": self.focal_source,
+            "rotation": np.asarray(self.rotation).tolist(),
+            "translation": np.asarray(self.translation).tolist(),
+            "scale_px_per_mm": float(self.scale),
+            "camera": None if self.camera is None else self.camera.to_json(),
+            "view_dir": self.view_dir.tolist(),
+            "up": self.up.tolist(),
+            "residuals_px": {k: float(v) for k, v in self.residuals_px.items()},
+            "rms_px": float(self.rms_px),
+            "rms_pct_eye": float(self.rms_pct_eye),
+            "eye_distance_px": float(self.eye_distance_px),
+            "landmarks": {
+                n: {"photo": p.tolist(), "scan": s.tolist(), "reprojected": r.tolist()}
+                for n, p, s, r in zip(self.names, self.photo_points, self.scan_points, self.reprojected)
+            },
+            "candidates": self.candidates,
+            "warnings": [w.to_json() for w in self.warnings],
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> "AlignmentResult":
+        names = list(d["landmarks"].keys())
+        cam = Camera.from_json(d["camera"]) if d.get("camera") else None
+        return cls(
+            method=d["method"], reason=d.get("reason", ""), camera=cam,
+            rotation=np.asarray(d["rotation"], float), translation=np.asarray(d["translation"], float),
+            scale=float(d["scale_px_per_mm"]),
+            intrinsics=None if d.get("intrinsics") is None else np.asarray(d["intrinsics"], float),
+            image_size=tuple(d["image_size"]), names=names,
+            photo_points=np.array([d["landmarks"][n]["photo"] for n in names], float).reshape(-1, 2),
+            scan_points=np.array([d["landmarks"][n]["scan"] for n in names], float).reshape(-1, 3),
+            residuals_px=dict(d.get("residuals_px", {})), rms_px=float(d.get("rms_px", "nan")),
+            rms_pct_eye=float(d.get("rms_pct_eye", "nan")), eye_distance_px=float(d.get("eye_distance_px", "nan")),
+            focal_px=d.get("focal_px"), focal_source=d.get("focal_source"), candidates=d.get("candidates", {}),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# the three solvers (pure functions on arrays)
+
+
+def umeyama(source: np.ndarray, target: np.ndarray, *, allow_reflection: bool = False):
+    """Similarity transform ``target ≈ s * R @ source + t`` by Procrustes analysis.
+
+    source, target : (n, d) corresponding points.  Centre both, normalise by their
+    Frobenius norms, SVD of the target-first cross matrix ``M = T0ᵀ S0 = U Σ Vᵀ``,
+    ``R = U D Vᵀ`` with ``D = diag(1, ..., 1, sign det(U Vᵀ))`` (Umeyama's fix; D = I when
+    ``allow_reflection``), ``s = tr(Σ D) |T0| / |S0|``, ``t = mean(T) - s R mean(S)``.
+    Returns (s float, R (d, d), t (d,)).  Column-vector convention: ``R @ x``; for row
+    vectors ``target ≈ s * source @ R.T + t``.
+    """
+    S = np.asarray(source, float)
+    T = np.asarray(target, float)
+    ms, mt = S.mean(axis=0), T.mean(axis=0)
+    S0, T0 = S - ms, T - mt
+    ns, nt = np.linalg.norm(S0), np.linalg.norm(T0)
+    if ns == 0 or nt == 0:
+        raise ValueError("degenerate point set (all points equal)")
+    M = (T0 / nt).T @ (S0 / ns)
+    U, sig, Vt = np.linalg.svd(M)
+    D = np.ones(len(sig))
+    if not allow_reflection and np.linalg.det(U @ Vt) < 0:
+        D[-1] = -1.0
+    R = (U * D) @ Vt
+    s = float((sig * D).sum() * nt / ns)
+    t = mt - s * R @ ms
+    return s, R, t
+
+
+def procrustes_fit(photo: np.ndarray, scan: np.ndarray):
+    """The paper's alignment: photo (n, 2) padded with z = 0, similarity Procrustes.
+
+    Returns (s, R (3, 3), t (3,)) with ``[u, v, 0] ≈ s R X + t``: an orthographic camera
+    along the camera z axis (``R[2]`` in world), x right and y down like the photo.
+    """
+    target = np.column_stack([np.asarray(photo, float), np.zeros(len(photo))])
+    return umeyama(scan, target)
+
+
+def _rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rv).as_matrix()
+
+
+def _matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def weak_perspective_fit(photo: np.ndarray, scan: np.ndarray, *, refine: bool = True):
+    """Scaled orthographic camera ``u ≈ s R[:2] X + t`` (photo (n, 2) px, scan (n, 3) mm).
+
+    1. affine camera ``u ≈ A X + b`` by linear least squares (A: (2, 3));
+    2. nearest scaled rotation: ``A = U Σ Vᵀ`` -> rows ``U Vᵀ``, s = mean(Σ), third row
+       their cross product;
+    3. Levenberg-Marquardt refinement of (rotation vector, log s, t).
+    Returns (s, R (3, 3), t (2,)).
+    """
+    from scipy.optimize import least_squares
+
+    P = np.asarray(photo, float)
+    X = np.asarray(scan, float)
+    mp, mx = P.mean(axis=0), X.mean(axis=0)
+    P0, X0 = P - mp, X - mx
+    At, *_ = np.linalg.lstsq(X0, P0, rcond=None)  # X0 @ At ≈ P0, At: (3, 2)
+    A = At.T
+    U, sig, Vt = np.linalg.svd(A, full_matrices=False)  # U (2,2), Vt (2,3)
+    R2 = U @ Vt
+    R = np.vstack([R2, np.cross(R2[0], R2[1])])
+    s = float(sig.mean())
+    t = mp - s * R2 @ mx
+    if not refine or len(P) < 4:
+        return s, R, t
+
+    def residuals(q):
+        Rq = _rotvec_to_matrix(q[:3])
+        return (np.exp(q[3]) * X @ Rq[:2].T + q[4:6] - P).ravel()
+
+    q0 = np.concatenate([_matrix_to_rotvec(R), [np.log(max(s, 1e-12))], t])
+    sol = least_squares(residuals, q0, method="lm", x_scale="jac")
+    R = _rotvec_to_matrix(sol.x[:3])
+    return float(np.exp(sol.x[3])), R, sol.x[4:6].copy()
+
+
+def perspective_fit(photo: np.ndarray, scan: np.ndarray, K: np.ndarray):
+    """Pinhole pose by OpenCV: SOLVEPNP_SQPNP, then SOLVEPNP_ITERATIVE from that guess.
+
+    photo (n, 2) px, scan (n, 3) mm, K (3, 3).  Returns (R (3, 3), t (3,)).
+    """
+    import cv2
+
+    obj = np.ascontiguousarray(scan, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(photo, dtype=np.float64).reshape(-1, 1, 2)
+    K = np.asarray(K, np.float64)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        raise ValueError("solvePnP (SQPNP) found no pose")
+    ok2, rvec2, tvec2 = cv2.solvePnP(obj, img, K, None, rvec.copy(), tvec.copy(), useExtrinsicGuess=True,
+                                     flags=cv2.SOLVEPNP_ITERATIVE)
+    if ok2 and np.all(np.isfinite(rvec2)) and np.all(np.isfinite(tvec2)):
+        rvec, tvec = rvec2, tvec2
+    R, _ = cv2.Rodrigues(rvec)
+    return R, tvec.reshape(3)
+
+
+# --------------------------------------------------------------------------------------
+# EXIF focal length
+
+
+def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = None) -> float | None:
+    """Focal length in px from the photo's EXIF, or None.
+
+    Uses FocalLength with FocalPlaneX/YResolution (exact sensor pixel pitch) when present,
+    otherwise FocalLengthIn35mmFilm scaled by the image diagonal (a 35 mm frame's diagonal
+    is 43.27 mm).  ``image_size`` (w, h) defaults to the image's own size.
+    """
+    tags = _read_exif(photo_path)
+    if not tags:
+        return None
+    if image_size is None:
+        from PIL import Image
+
+        with Image.open(photo_path) as im:
+            image_size = im.size
+    w, h = image_size
+
+    def num(key):
+        v = tags.get(key)
+        if v is None:
+            return None
+        try:
+            if isinstance(v, (list, tuple)):
+                v = v[0]
+            v = getattr(v, "values", v)
+            if isinstance(v, (list, tuple)):
+                v = v[0]
+            if hasattr(v, "num") and hasattr(v, "den"):
+                return float(v.num) / float(v.den) if float(v.den) else None
+            return float(v)
+        except (TypeError, ValueError, ZeroDivisionError):
+            return None
+
+    f_mm = num("FocalLength")
+    xres = num("FocalPlaneXResolution")
+    unit = num("FocalPlaneResolutionUnit")
+    px_w = num("ExifImageWidth")
+    if f_mm and xres and unit in (2, 3, 4, 5):
+        per_mm = {2: 1 / 25.4, 3: 0.1, 4: 1.0, 5: 1e-3}[int(unit)]
+        f = f_mm * xres * per_mm
+        if px_w and px_w > 0:
+            f *= max(w, h) / max(px_w, num("ExifImageHeight") or 0)  # photo resized since capture
+        if f > 0:
+            return float(f)
+    f35 = num("FocalLengthIn35mmFilm")
+    if f35 and f35 > 0:
+        return float(f35 * np.hypot(w, h) / 43.27)
+    return None
+
+
+def _read_exif(photo_path) -> dict:
+    """EXIF tags by plain name (exifread, PIL as fallback)."""
+    out: dict[str, Any] = {}
+    try:
+        import exifread
+
+        with open(photo_path, "rb") as fh:
+            tags = exifread.process_file(fh, details=False)
+        for k, v in tags.items():
+            out[k.split(" ", 1)[-1]] = v
+        if out:
+            return out
+    except Exception:  # noqa: BLE001 - a broken EXIF block only means "no focal length"
+        pass
+    try:
+        from PIL import ExifTags, Image
+
+        with Image.open(photo_path) as im:
+            exif = im.getexif()
+            sub = exif.get_ifd(ExifTags.IFD.Exif)
+        for k, v in list(exif.items()) + list(sub.items()):
+            out[ExifTags.TAGS.get(k, str(k))] = v
+    except Exception:  # noqa: BLE001
+        pass
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# checks
+
+
+def _check_inputs(names, photo, scan, image_size, cfg, customer) -> None:
+    problems = []
+    fix = "re-place the landmarks on the annotation page (each at its own feature) and save again"
+    n = len(names)
+    if n < int(cfg["min_landmarks"]):
+        raise InputError(Problem(customer, "landmarks.json",
+                                 f"only {n} landmark(s) are placed in both the photo and the scan; alignment "
+                                 f"needs at least {int(cfg['min_landmarks'])} (13 recommended).",
+                                 "place the 13 recommended landmarks in both the photo and the scan",
+                                 "too-few-landmarks"))
+    if not (np.all(np.isfinite(photo)) and np.all(np.isfinite(scan))):
+        raise InputError(Problem(customer, "landmarks.json", "some landmark coordinates are not finite numbers.",
+                                 fix, "landmark-not-finite"))
+    for what, pts, tol, unit in (("photo", photo, float(cfg["duplicate_px"]), "px"),
+                                 ("scan", scan, float(cfg["duplicate_mm"]), "mm")):
+        d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+        iu = np.argwhere(np.triu(d < tol, 1))
+        if len(iu):
+            dup = ", ".join(f"{names[i]} and {names[j]}" for i, j in iu[:5])
+            problems.append(Problem(customer, "landmarks.json",
+                                    f"{what} landmarks placed on the same spot (< {tol:g} {unit} apart): {dup}.",
+                                    fix, f"duplicate-landmarks-{what}"))
+    for what, pts in (("photo", photo), ("scan", scan)):
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if sv[0] == 0 or sv[1] / sv[0] < float(cfg["min_spread_ratio"]):
+            problems.append(Problem(customer, "landmarks.json",
+                                    f"the {what} landmarks lie (almost) on one line, so the head's pose cannot "
+                                    f"be recovered (spread ratio {0 if sv[0] == 0 else sv[1] / sv[0]:.3f}).",
+                                    fix, f"collinear-landmarks-{what}"))
+    w, h = image_size
+    outside = [nm for nm, (x, y) in zip(names, photo) if not (-0.5 <= x <= w - 0.5 and -0.5 <= y <= h - 0.5)]
+    if outside:
+        problems.append(Problem(customer, "landmarks.json",
+                                f"photo landmarks outside the {w}x{h} photo: {', '.join(outside)}.",
+                                fix, "landmark-outside-photo"))
+    if problems:
+        raise InputError(problems)
+
+
+def _facing_problem(names, scan, view_dir, customer) -> Problem | None:
+    """Problem when the fitted camera sees the face from behind (mirrored landmarks)."""
+    idx = {n: i for i, n in enumerate(names)}
+    forward = None
+    if "pronasale" in idx and len(names) >= 4:
+        others = np.array([scan[i] for n, i in idx.items() if n != "pronasale"])
+        forward = scan[idx["pronasale"]] - others.mean(axis=0)
+    anat = None
+    lefts = [n for n in names if n.endswith("_l") and n[:-2] + "_r" in idx]
+    if lefts:
+        L = np.mean([scan[idx[n]] - scan[idx[n[:-2] + "_r"]] for n in lefts], axis=0)
+        upper = [idx[n] for n in ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l") if n in idx]
+        lower = [idx[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "pogonion",
+                                  "subnasale") if n in idx]
+        if upper and lower:
+            U = scan[upper].mean(axis=0) - scan[lower].mean(axis=0)
+            anat = np.cross(L, U)  # out of the face for a right-handed scan with correct labels
+    fix = ("check that the subject's right (_r) and left (_l) landmarks are not swapped (the subject's right "
+           "eye is on the viewer's left of a photo) in both the photo and the scan")
+    if forward is not None and anat is not None and np.dot(forward, anat) < 0:
+        return Problem(customer, "landmarks.json",
+                       "the scan landmarks are mirrored: left and right are swapped relative to the nose.",
+                       fix, "mirrored-landmarks-scan")
+    ref = forward if forward is not None else anat
+    if ref is not None and np.dot(ref, view_dir) > 0:
+        return Problem(customer, "landmarks.json",
+                       "the photo and scan landmarks only fit with the camera behind the head: the landmark "
+                       "set is mirrored (left and right swapped) in the photo or the scan.",
+                       fix, "mirrored-landmarks")
+    return None
+
+
+def _units_warning(names, scan, cfg, customer) -> Problem | None:
+    d = eye_distance_of(names, scan)
+    if d is None or d <= 0:
+        return None
+    lo, hi = (float(v) for v in cfg["eye_distance_mm"])
+    tol = float(cfg["units_tolerance"])
+    if lo / tol <= d <= hi * tol:
+        return None
+    nominal = 0.5 * (lo + hi)
+    factors = {"cm": 10.0, "m": 1000.0, "inch": 25.4, "dm": 100.0}
+    guess = [u for u, f in factors.items() if lo / tol <= d * f <= hi * tol]
+    if d > hi * tol:
+        guess = [f"1/{int(f)} of the declared unit" for u, f in factors.items() if lo / tol <= d / f <= hi * tol][:1]
+    hint = f" The scan is probably in {guess[0]}." if guess else ""
+    return Problem(customer, "scan",
+                   f"the scan's outer eye corners are {d:.1f} mm apart in the declared units (adults: "
+                   f"{lo:g}-{hi:g} mm, ~{nominal:g}); the declared scan units look wrong.{hint}",
+                   "set the scan's units in the order (mm, cm, m, inch) and run again", "scan-units-suspect",
+                   "warning")
+
+
+# --------------------------------------------------------------------------------------
+# the public entry point
+
+
+def _residuals(res: AlignmentResult) -> None:
+    r = np.linalg.norm(res.project(res.scan_points) - res.photo_points, axis=1)
+    res.residuals_px = {n: float(v) for n, v in zip(res.names, r)}
+    res.rms_px = float(np.sqrt(np.mean(r ** 2)))
+    res.rms_pct_eye = float(100.0 * res.rms_px / res.eye_distance_px) if res.eye_distance_px > 0 else float("nan")
+
+
+def _fit(method, names, photo, scan, image_size, focal_px, focal_source, eye_px) -> AlignmentResult:
+    w, h = image_size
+    common = dict(image_size=(int(w), int(h)), names=list(names), photo_points=photo, scan_points=scan,
+                  eye_distance_px=eye_px)
+    if method == "procrustes":
+        s, R, t = procrustes_fit(photo, scan)
+        res = AlignmentResult("procrustes", "", None, R, np.asarray(t, float), s, None, **common)
+    elif method == "weak_perspective":
+        s, R, t = weak_perspective_fit(photo, scan)
+        res = AlignmentResult("weak_perspective", "", None, R, np.array([t[0], t[1], 0.0]), s, None, **common)
+    elif method == "perspective":
+        K = intrinsics(focal_px, w, h)
+        R, t = perspective_fit(photo, scan, K)
+        cam = Camera(K, R, t, int(w), int(h))
+        depth = cam.to_camera(scan)[:, 2]
+        scale = float(focal_px / np.mean(depth)) if np.all(depth > 0) else float("nan")
+        res = AlignmentResult("perspective", "", cam, R, t, scale, K, focal_px=float(focal_px),
+                              focal_source=focal_source, **common)
+        if not np.all(depth > 0):
+            res.rms_px = float("inf")
+            res.rms_pct_eye = float("inf")
+            return res
+    else:
+        raise ValueError(f"unknown alignment method {method!r}; choose auto, {', '.join(METHODS)}")
+    _residuals(res)
+    return res
+
+
+def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], image_size: tuple[int, int], *,
+          method: str | None = None, focal_px: float | None = None, focal_source: str | None = None,
+          customer: str = "", config: dict | None = None, check: bool = True) -> AlignmentResult:
+    """Align the scan to the photo from landmark pairs.
+
+    photo_points : (n, 2) px (origin top-left, y down); scan_points : (n, 3) mm;
+    names : n landmark names; image_size : (width, height) px.
+    method : "auto" (default from config ``alignment.method``), "procrustes",
+        "weak_perspective" or "perspective".
+    focal_px : focal length in px (from EXIF); None -> ``max(width, height)``.
+    check : raise InputError when the RMS exceeds ``alignment.max_rms_pct_eye`` % of the
+        photo's outer-eye distance (naming the worst landmarks) or the fit sees the face
+        from behind; False only reports (tests of the limitation).
+    """
+    cfg = alignment_config(config)
+    method = method or cfg["method"]
+    photo = np.asarray(photo_points, float).reshape(-1, 2)
+    scan = np.asarray(scan_points, float).reshape(-1, 3)
+    names = list(names)
+    if not (len(names) == len(photo) == len(scan)):
+        raise ValueError("names, photo_points and scan_points must have the same length")
+    w, h = (int(v) for v in image_size)
+    _check_inputs(names, photo, scan, (w, h), cfg, customer)
+
+    warnings: list[Problem] = []
+    eye_px = eye_distance_of(names, photo)
+    if eye_px is None or eye_px <= 0:
+        # fall back to the inner eye corners (adult ratio outer/inner ~ 2.9) or the spread
+        inner = eye_distance_of([n.replace("endo", "exo") for n in names], photo) if any(
+            n.startswith("endocanthion") for n in names) else None
+        eye_px = 2.9 * inner if inner else float(2.0 * np.sqrt(((photo - photo.mean(0)) ** 2).sum(1).mean()))
+        warnings.append(Problem(customer, "landmarks.json",
+                                f"outer eye corners ({', '.join(EYE_PAIR)}) are not both placed; the residual "
+                                f"limit uses an estimated eye distance of {eye_px:.0f} px.",
+                                "place both outer eye corners", "no-eye-distance", "warning"))
+    if focal_px is None:
+        focal, fsource = float(max(w, h)), "default max(width, height)"
+    else:
+        focal, fsource = float(focal_px), focal_source or "given"
+
+    if method == "auto":
+        cands = {m: _fit(m, names, photo, scan, (w, h), focal, fsource, eye_px)
+                 for m in ("perspective", "weak_perspective")}
+        p, wp = cands["perspective"], cands["weak_perspective"]
+        margin = float(cfg["auto_margin"])
+        if not np.isfinite(p.rms_px):
+            res, reason = wp, "perspective fit put landmarks behind the camera; weak perspective"
+        elif focal_px is not None and p.rms_px <= margin * wp.rms_px:
+            res, reason = p, (f"focal length known ({fsource}, {focal:.0f} px): perspective, RMS {p.rms_px:.2f} px "
+                              f"(weak perspective {wp.rms_px:.2f} px)")
+        elif p.rms_px <= margin * wp.rms_px:
+            res, reason = p, (f"perspective with assumed focal {focal:.0f} px fits as well or better (RMS "
+                              f"{p.rms_px:.2f} px vs weak perspective {wp.rms_px:.2f} px)")
+        else:
+            res, reason = wp, (f"weak perspective fits better (RMS {wp.rms_px:.2f} px vs perspective "
+                               f"{p.rms_px:.2f} px with {'assumed' if focal_px is None else 'given'} focal "
+                               f"{focal:.0f} px): the photo is probably taken from far away / with a long lens")
+        for m, c in cands.items():
+            res.candidates[m] = {"rms_px": c.rms_px, "rms_pct_eye": c.rms_pct_eye}
+        res.reason = "auto: " + reason
+    else:
+        res = _fit(method, names, photo, scan, (w, h), focal, fsource, eye_px)
+        res.reason = "requested"
+        res.candidates[method] = {"rms_px": res.rms_px, "rms_pct_eye": res.rms_pct_eye}
+    res.warnings.extend(warnings)
+    uw = _units_warning(names, scan, cfg, customer)
+    if uw:
+        res.warnings.append(uw)
+
+    if check:
+        problems = []
+        facing = _facing_problem(names, scan, res.view_dir, customer)
+        if facing:
+            problems.append(facing)
+        limit = float(cfg["max_rms_pct_eye"])
+        if not np.isfinite(res.rms_pct_eye) or res.rms_pct_eye > limit:
+            worst = ", ".join(f"{n} {v:.1f} px" for n, v in res.worst(3))
+            problems.append(Problem(
+                customer, "landmarks.json",
+                f"photo and scan landmarks do not agree: RMS {res.rms_px:.1f} px = {res.rms_pct_eye:.1f}% of the "
+                f"eye distance (limit {limit:g}%, {res.method}); worst: {worst}.",
+                "check those landmarks in the photo and on the scan (same feature, subject's right = _r) "
+                "and save again", "alignment-residual"))
+        if problems:
+            raise InputError(problems)
+    return res
+
+
+# --------------------------------------------------------------------------------------
+# files and CLI
+
+
+PHOTO_NAMES = ("photo.jpg", "photo.jpeg", "photo.png", "photo.tif", "photo.tiff", "photo.webp")
+SCAN_NAMES = ("scan.ply", "scan.obj", "scan.stl", "scan.off", "scan.glb", "scan.gltf")
+
+
+def _find(customer_dir: Path, candidates: tuple[str, ...], what: str, customer: str) -> Path:
+    lower = {p.name.lower(): p for p in customer_dir.iterdir() if p.is_file()}
+    for c in candidates:
+        if c in lower:
+            return lower[c]
+    raise InputError(Problem(customer, "", f"no {what} found (expected one of {', '.join(candidates)}).",
+                             f"add the {what} to the customer folder", f"missing-{what}"))
+
+
+def load_photo(path: Path):
+    """RGB uint8 (h, w, 3) photo with its EXIF orientation applied (as browsers show it)."""
+    from PIL import Image, ImageOps
+
+    with Image.open(path) as im:
+        im = ImageOps.exif_transpose(im)
+        return np.asarray(im.convert("RGB"))
+
+
+def load_scan(path: Path, mm_per_unit: float = 1.0):
+    """trimesh.Trimesh in mm, vertices merged by position (UV/normal seams are not holes)."""
+    import trimesh
+
+    mesh = trimesh.load(path, force="mesh", process=False)
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    if mm_per_unit != 1.0:
+        mesh.apply_scale(float(mm_per_unit))
+    return mesh
+
+
+def _read_json(path: Path, customer: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise InputError(Problem(customer, path.name, f"{path.name} is missing.",
+                                 f"add {path.name} (save it from the annotation page)", "missing-file")) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(Problem(customer, path.name, f"{path.name} is not valid JSON ({exc}).",
+                                 f"save {path.name} again from the annotation page", "bad-json")) from None
+
+
+def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_mesh=None,
+                   scan_mm_per_unit: float = 1.0, method: str | None = None) -> dict:
+    """Align one customer folder and project its strokes; write the outputs.
+
+    Reads photo.*, scan.* (unless ``scan_mesh``, already in mm, is given), landmarks.json,
+    strokes.json from ``customer_dir``; writes ``alignment.json``, ``strokes3d.json`` and
+    ``overlay.png`` into ``out_dir`` atomically.  Returns a summary dict.
+    Raises InputError for a rejected customer.
+    """
+    from wrinkleproc.config import load_config
+    from wrinkleproc.fileio import write_json
+    from wrinkleproc.overlay import draw_overlay, save_overlay
+    from wrinkleproc.projection import project_strokes
+
+    config = config if config is not None else load_config()
+    customer_dir, out_dir = Path(customer_dir), Path(out_dir)
+    customer = customer_dir.name
+    photo_path = _find(customer_dir, PHOTO_NAMES, "photo", customer)
+    image = load_photo(photo_path)
+    h, w = image.shape[:2]
+    if scan_mesh is None:
+        scan_mesh = load_scan(_find(customer_dir, SCAN_NAMES, "scan", customer), scan_mm_per_unit)
+    lm = _read_json(customer_dir / "landmarks.json", customer)
+    strokes = _read_json(customer_dir / "strokes.json", customer)
+    names, photo_pts, scan_pts = pairs(lm)
+    scan_pts = scan_pts * float(scan_mm_per_unit)
+    focal = exif_focal_px(photo_path, (w, h))
+    res = align(photo_pts, scan_pts, names, (w, h), method=method, focal_px=focal,
+                focal_source="exif" if focal else None, customer=customer, config=config)
+    write_json(out_dir / "alignment.json", res.to_json())
+    wrinkles = strokes.get("wrinkles", []) if isinstance(strokes, dict) else []
+    proj = None
+    try:
+        proj = project_strokes(scan_mesh, res, wrinkles, customer=customer, config=config)
+    finally:
+        # the overlay is written even when the strokes are rejected: it shows why
+        save_overlay(out_dir / "overlay.png", draw_overlay(image, res, scan_mesh, wrinkles, proj))
+    write_json(out_dir / "strokes3d.json", proj.strokes3d)
+    return {
+        "customer": customer,
+        "method": res.method,
+        "reason": res.reason,
+        "rms_px": res.rms_px,
+        "rms_pct_eye": res.rms_pct_eye,
+        "wrinkles": len(proj.strokes3d["wrinkles"]),
+        "fraction_lost": proj.fraction_lost,
+        "warnings": [p.line() for p in res.warnings + proj.warnings],
+        "outputs": {k: str(out_dir / k) for k in ("alignment.json", "strokes3d.json", "overlay.png")},
+    }
+
+
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("customer_dir", help="customer folder (photo.*, scan.*, landmarks.json, strokes.json)")
+    parser.add_argument("out_dir", help="where alignment.json, strokes3d.json and overlay.png are written")
+    parser.add_argument("--config", help="configuration file merged over config/config.yaml")
+    parser.add_argument("--method", choices=("auto",) + METHODS, help="alignment method (default: config)")
+    parser.add_argument("--scan-units", choices=sorted(UNITS_MM), default="mm", help="units of the scan file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wrinkleproc.config import load_config
+    from wrinkleproc.errors import WrinkleprocError
+
+    config = load_config(args.config)
+    try:
+        summary = align_customer(args.customer_dir, args.out_dir, config=config,
+                                 scan_mm_per_unit=UNITS_MM[args.scan_units], method=args.method)
+    except WrinkleprocError as exc:
+        for line in exc.reasons:
+            print(line, file=sys.stderr)
+        return 1
+    for line in summary["warnings"]:
+        print(line, file=sys.stderr)
+    print(f"{summary['customer']}: {summary['method']} RMS {summary['rms_px']:.2f} px "
+          f"({summary['rms_pct_eye']:.1f}% eye distance), {summary['wrinkles']} wrinkle(s) -> {args.out_dir}")
+    return 0

@@ -1,0 +1,104 @@
+"""Alignment overlay for the report, drawn with OpenCV.
+
+On the photo: the scan's outline reprojected with the fitted camera (cyan), the given
+photo landmarks (green circles), the scan landmarks reprojected (red crosses), the
+residual vectors from given to reprojected (yellow), and the strokes (magenta where they
+landed on the scan, grey where they were clipped), each labelled with its wrinkle id.
+A header line gives the method, the RMS and the number of wrinkles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wrinkleproc.render import first_hits, intersector
+
+GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
+    (230, 0, 200), (150, 150, 150)
+
+
+def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
+    """Outline of the scan in the photo: contours (k, 2) px of the ray-cast silhouette.
+
+    The silhouette is cast on a grid of at most ``max_side`` px on the long side and
+    scaled back to photo pixels.
+    """
+    import cv2
+
+    w, h = alignment.image_size
+    f = min(1.0, max_side / max(w, h))
+    gw, gh = max(2, int(round(w * f))), max(2, int(round(h * f)))
+    ys, xs = np.mgrid[0:gh, 0:gw]
+    px = np.column_stack([(xs.ravel() + 0.5) / f - 0.5, (ys.ravel() + 0.5) / f - 0.5])
+    near = None
+    if alignment.orthographic:
+        near = float(np.mean(alignment.scan_points @ alignment.view_dir) - mesh.bounds.mean(0) @ alignment.view_dir
+                     + np.linalg.norm(mesh.extents) + 1.0)
+    origins, dirs = alignment.rays(px, near=near) if near is not None else alignment.rays(px)
+    face, _, _ = first_hits(mesh, origins, dirs, intersector(mesh))
+    mask = (face >= 0).reshape(gh, gw).astype(np.uint8) * 255
+    contours, _ = cv2.findContours(mask, cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    return [(c.reshape(-1, 2).astype(float) + 0.5) / f - 0.5 for c in contours if len(c) >= 3]
+
+
+def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] | None = None, projection=None,
+                 *, max_side: int = 1600) -> np.ndarray:
+    """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``."""
+    import cv2
+
+    img = np.ascontiguousarray(image[..., :3]).astype(np.uint8)
+    h, w = img.shape[:2]
+    f = min(1.0, max_side / max(w, h))
+    if f < 1.0:
+        img = cv2.resize(img, (int(round(w * f)), int(round(h * f))), interpolation=cv2.INTER_AREA)
+    img = np.ascontiguousarray(img)
+    th = max(1, int(round(max(img.shape[:2]) / 400)))
+    sh = 4  # sub-pixel bits for cv2 drawing
+
+    def P(pts):
+        return np.round((np.asarray(pts, float).reshape(-1, 2) * f) * (1 << sh)).astype(np.int32)
+
+    if mesh is not None:
+        try:
+            for c in scan_outline(mesh, alignment):
+                cv2.polylines(img, [P(c)], True, CYAN, th, cv2.LINE_AA, sh)
+        except Exception:  # noqa: BLE001 - the outline is a visual aid, never a reason to fail
+            pass
+    given = alignment.photo_points
+    rep = alignment.reprojected
+    r = 3 * th + 2
+    for g, q in zip(given, rep):
+        cv2.line(img, tuple(P(g)[0]), tuple(P(q)[0]), YELLOW, th, cv2.LINE_AA, sh)
+    for g in given:
+        cv2.circle(img, tuple(P(g)[0]), r << sh, GREEN, th, cv2.LINE_AA, sh)
+    for q in rep:
+        x, y = P(q)[0]
+        d = r << sh
+        cv2.line(img, (x - d, y - d), (x + d, y + d), RED, th, cv2.LINE_AA, sh)
+        cv2.line(img, (x - d, y + d), (x + d, y - d), RED, th, cv2.LINE_AA, sh)
+    kept = getattr(projection, "kept2d", {}) if projection is not None else {}
+    for i, wr in enumerate(wrinkles or []):
+        pts = np.asarray(wr.get("points", []), float)
+        if pts.ndim != 2 or len(pts) < 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+            continue
+        wid = str(wr.get("id", f"wrinkle_{i + 1}"))
+        cv2.polylines(img, [P(pts)], False, GREY, th, cv2.LINE_AA, sh)
+        k = kept.get(wid)
+        if k is not None and len(k) >= 2:
+            cv2.polylines(img, [P(k)], False, MAGENTA, th + 1, cv2.LINE_AA, sh)
+        x, y = (pts[0] * f).astype(int)
+        cv2.putText(img, wid, (int(x) + 3, int(y) - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * th, MAGENTA, 1, cv2.LINE_AA)
+    text = (f"{alignment.method}  RMS {alignment.rms_px:.1f} px = {alignment.rms_pct_eye:.1f}% eye dist"
+            f"  landmarks {len(given)}  wrinkles {len(wrinkles or [])}")
+    scale = 0.4 * th
+    (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    cv2.rectangle(img, (0, 0), (min(img.shape[1] - 1, tw + 8), tht + base + 6), (0, 0, 0), -1)
+    cv2.putText(img, text, (4, tht + 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def save_overlay(path, image: np.ndarray) -> None:
+    """Write the overlay atomically as PNG."""
+    from wrinkleproc.render import save_png
+
+    save_png(path, image)
