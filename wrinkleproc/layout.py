@@ -1,0 +1,313 @@
+"""Print layout: face forward, base on z = 0, centred, scaled, with a base and optional hollowing.
+
+Print coordinates (millimetres): +z is the head's up, the face looks towards -y (the front
+of the build plate in slicers), x completes a right-handed frame; the part is centred on
+x = y = 0 and stands on z = 0. The 4×4 ``scan_to_print`` matrix maps scan coordinates to
+print coordinates (rotation, uniform scale, translation; the base cut and the hollowing
+change the geometry, not the coordinates), so later stages can carry strokes and
+wrinkle polylines into print space.
+
+Core: :func:`layout_for_print` on a closed solid (the output of repair or carving).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import manifold3d as m3
+import numpy as np
+import trimesh
+
+from wrinkleproc.repair import from_manifold, to_manifold
+
+#: defaults; the ``print`` section of config/config.yaml overrides them
+DEFAULTS: dict = {
+    "height_mm": 100.0,
+    "flat_cut_frac": 0.03,       # a base "flat" cuts this fraction of the height off a round bottom
+    "flat_min_area_frac": 0.02,  # a bottom already flat over this fraction of the footprint is kept
+    "plinth_height_mm": 6.0,
+    "plinth_margin_mm": 4.0,     # plinth radius = base footprint radius + margin
+    "plinth_overlap_mm": 0.5,    # the figurine sinks this far into the plinth (a solid union)
+    "hollow_pitch_mm": 0.5,      # voxel size of the inner surface
+}
+
+
+class LayoutError(ValueError):
+    """Layout parameters that make no print (zero height, negative scale, unknown base)."""
+
+
+@dataclass
+class LayoutResult:
+    """Where the part ended up. ``scan_to_print`` is a 4×4 nested list (row-major)."""
+
+    scale: float
+    scan_to_print: list
+    height_mm: float
+    extents_mm: list
+    base: str
+    volume_mm3: float
+    triangles: int
+    up: list
+    forward: list
+    hollow: dict | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    if not np.isfinite(n) or n == 0:
+        raise LayoutError("direction vector is zero or not finite")
+    return v / n
+
+
+def infer_up(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Up (3,) of a solid with a flat base: minus the normal of the largest planar region
+    (faces whose normals agree to < 1°). Falls back to the scan's +z when no planar region
+    covers 1% of the surface."""
+    tri = vertices[faces]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(cr, axis=1)
+    ok = area > 0
+    n = cr[ok] / area[ok, None]
+    key = np.round(n * 60).astype(np.int64)  # bins of ~1°
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    tot = np.bincount(inv.reshape(-1), weights=area[ok])
+    best = int(np.argmax(tot))
+    if tot[best] < 0.01 * area.sum():
+        return np.array([0.0, 0.0, 1.0])
+    sel = inv.reshape(-1) == best
+    normal = (n[sel] * area[ok][sel, None]).sum(axis=0)
+    return -_unit(normal)
+
+
+def frame(up: np.ndarray, forward: np.ndarray | None) -> np.ndarray:
+    """Rotation (3, 3) taking scan vectors to print axes: rows are print x, y, z in scan
+    coordinates (z = up, -y = forward)."""
+    z = _unit(up)
+    if forward is None:
+        cands = [np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])]
+        forward = next(c for c in cands if abs(np.dot(c, z)) < 0.9)
+    fwd = np.asarray(forward, dtype=np.float64)
+    fwd = fwd - np.dot(fwd, z) * z
+    y = -_unit(fwd)
+    x = np.cross(y, z)
+    return np.vstack([x, y, z])
+
+
+def layout_for_print(
+    mesh: trimesh.Trimesh,
+    *,
+    height_mm: float | None = None,
+    scale: float | None = None,
+    base: str = "flat",
+    hollow: bool = False,
+    profile: dict | None = None,
+    up: np.ndarray | None = None,
+    forward: np.ndarray | None = None,
+    settings: dict | None = None,
+) -> tuple[trimesh.Trimesh, LayoutResult]:
+    """Place a closed solid (scan coordinates, mm) for printing.
+
+    height_mm : total printed height (including a plinth); ignored when ``scale`` is given
+    scale     : scan-to-print scale factor (e.g. 0.25 for 1:4, from order.yaml)
+    base      : "none" (as is), "flat" (cut a flat bottom unless already flat) or "plinth"
+                (flat cut united with a cylinder, manifold3d)
+    hollow    : hollow the part, walls at the profile's hollow wall (or min wall), with the
+                profile's escape holes through the base
+    up, forward : (3,) unit vectors in scan coordinates (head up, direction the face looks)
+    Returns (solid in print coordinates, :class:`LayoutResult`).
+    """
+    s = {**DEFAULTS, **(settings or {})}
+    if base not in ("none", "flat", "plinth"):
+        raise LayoutError(f"unknown base '{base}': use none, flat or plinth")
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    notes: list[str] = []
+    up_vec = _unit(up) if up is not None else infer_up(v, f)
+    rot = frame(up_vec, forward)
+    vr = v @ rot.T
+    ext = np.ptp(vr, axis=0)
+    plinth_h = s["plinth_height_mm"] - s["plinth_overlap_mm"] if base == "plinth" else 0.0
+    if scale is not None:
+        k = float(scale)
+        if not np.isfinite(k) or k <= 0:
+            raise LayoutError(f"scale must be a positive number, got {scale}")
+    else:
+        target = float(height_mm if height_mm is not None else s["height_mm"])
+        if not np.isfinite(target) or target <= plinth_h:
+            raise LayoutError(f"height_mm must be larger than the plinth ({plinth_h} mm), got {height_mm}")
+        cut = 0.0 if base == "none" or _flat_bottom(vr, f, s) else s["flat_cut_frac"] * ext[2]
+        k = (target - plinth_h) / (ext[2] - cut)
+    vr = vr * k
+    centre = 0.5 * (vr.min(axis=0) + vr.max(axis=0))
+    t = np.array([-centre[0], -centre[1], -vr[:, 2].min()])
+    vp = vr + t
+    man = to_manifold(vp, f)
+    if base in ("flat", "plinth") and not _flat_bottom(vp, f, s):
+        zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
+        man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)
+        notes.append(f"cut a flat base {zcut:.2f} mm above the lowest point")
+    hollow_info = None
+    if hollow:
+        man, hollow_info = _hollow(man, profile or {}, s)
+        notes.append(hollow_info["note"])
+    if base == "plinth":
+        man = _add_plinth(man, s)
+        notes.append(f"plinth {s['plinth_height_mm']:.1f} mm high")
+    vo, fo = from_manifold(man)
+    shift = np.array([0.0, 0.0, -vo[:, 2].min()])
+    lo, hi = vo.min(axis=0), vo.max(axis=0)
+    shift[:2] = -0.5 * (lo[:2] + hi[:2])
+    vo = vo + shift
+    t = t + shift
+    mat = np.eye(4)
+    mat[:3, :3] = k * rot
+    mat[:3, 3] = t
+    res = LayoutResult(
+        scale=float(k),
+        scan_to_print=mat.tolist(),
+        height_mm=float(np.ptp(vo[:, 2])),
+        extents_mm=np.ptp(vo, axis=0).tolist(),
+        base=base,
+        volume_mm3=float(man.volume()),
+        triangles=int(len(fo)),
+        up=up_vec.tolist(),
+        forward=(-rot[1]).tolist(),
+        hollow=hollow_info,
+        notes=notes,
+    )
+    return trimesh.Trimesh(vo, fo, process=False), res
+
+
+def apply_transform(points: np.ndarray, scan_to_print) -> np.ndarray:
+    """Map (n, 3) scan points to print coordinates with a 4×4 matrix (nested list or array)."""
+    m = np.asarray(scan_to_print, dtype=np.float64)
+    return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
+    """True when faces facing straight down at the lowest z cover enough of the footprint."""
+    tri = v[f]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    nz = np.divide(cr[:, 2], 2 * area, out=np.zeros(len(f)), where=area > 0)
+    zmin = v[:, 2].min()
+    tol = 1e-4 * float(np.ptp(v[:, 2]) or 1.0)
+    low = (tri[:, :, 2].max(axis=1) <= zmin + tol) & (nz < -0.9998)
+    ext = np.ptp(v, axis=0)
+    return bool(area[low].sum() >= s["flat_min_area_frac"] * ext[0] * ext[1])
+
+
+def _add_plinth(man: m3.Manifold, s: dict) -> m3.Manifold:
+    """Union with a cylinder under the base footprint (the figurine sinks in by the overlap)."""
+    v, f = from_manifold(man)
+    zmin = v[:, 2].min()
+    foot = v[v[:, 2] <= zmin + 0.5]
+    centre = 0.5 * (foot[:, :2].min(axis=0) + foot[:, :2].max(axis=0))
+    radius = float(np.linalg.norm(foot[:, :2] - centre, axis=1).max()) + s["plinth_margin_mm"]
+    h = s["plinth_height_mm"]
+    ov = s["plinth_overlap_mm"]
+    cyl = m3.Manifold.cylinder(h, radius, radius, 128).translate((float(centre[0]), float(centre[1]), float(zmin + ov - h)))
+    return man + cyl
+
+
+def _column_occupancy(man: m3.Manifold, pitch: float) -> tuple[np.ndarray, np.ndarray]:
+    """Inside mask (nx, ny, nz) of a solid on a voxel grid and the grid origin (3,), by
+    casting one ray per (x, y) column along +z and filling between entry/exit pairs."""
+    v, f = from_manifold(man)
+    lo = v.min(axis=0) - 2 * pitch
+    hi = v.max(axis=0) + 2 * pitch
+    shape = np.ceil((hi - lo) / pitch).astype(int) + 1
+    xs = lo[0] + pitch * np.arange(shape[0])
+    ys = lo[1] + pitch * np.arange(shape[1])
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    # tiny irrational offset keeps rays off edges and vertices
+    origins = np.column_stack([gx.ravel() + 1.3e-4 * pitch, gy.ravel() + 0.7e-4 * pitch, np.full(gx.size, lo[2] - pitch)])
+    dirs = np.tile([0.0, 0.0, 1.0], (len(origins), 1))
+    tm = trimesh.Trimesh(v, f, process=False)
+    locs, ray_idx, _ = tm.ray.intersects_location(origins, dirs, multiple_hits=True)
+    occ = np.zeros(shape, dtype=bool)
+    if len(locs) == 0:
+        return occ, lo
+    order = np.lexsort((locs[:, 2], ray_idx))
+    ray_idx = ray_idx[order]
+    zs = locs[order, 2]
+    # pair consecutive hits within each ray: (1st, 2nd), (3rd, 4th), ...
+    first = np.r_[True, ray_idx[1:] != ray_idx[:-1]]
+    rank = np.arange(len(zs)) - np.maximum.accumulate(np.where(first, np.arange(len(zs)), 0))
+    enter = (rank % 2 == 0)
+    nxt_same = np.r_[ray_idx[1:] == ray_idx[:-1], False]
+    enter &= nxt_same
+    e_idx = np.flatnonzero(enter)
+    rays = ray_idx[e_idx]
+    z0 = np.ceil((zs[e_idx] - lo[2]) / pitch).astype(int)
+    z1 = np.floor((zs[e_idx + 1] - lo[2]) / pitch).astype(int)
+    # fill intervals with a difference array along z
+    ix, iy = np.unravel_index(rays, shape[:2])
+    diff = np.zeros((shape[0], shape[1], shape[2] + 1), dtype=np.int32)
+    good = z1 >= z0
+    np.add.at(diff, (ix[good], iy[good], np.clip(z0[good], 0, shape[2])), 1)
+    np.add.at(diff, (ix[good], iy[good], np.clip(z1[good] + 1, 0, shape[2])), -1)
+    occ = np.cumsum(diff, axis=2)[:, :, : shape[2]] > 0
+    return occ, lo
+
+
+def _hollow(man: m3.Manifold, profile: dict, s: dict) -> tuple[m3.Manifold, dict]:
+    """Hollow a solid: voxel distance transform → marching-cubes inner surface at the wall
+    thickness → manifold3d difference, then drill the profile's escape holes from the base.
+
+    Walls come out about pitch/3 thin at the voxel level, so the level is biased by pitch/3.
+    """
+    from scipy import ndimage
+    from skimage import measure
+
+    rules = profile.get("hollow") or {}
+    if rules and not rules.get("allowed", True):
+        return man, {"wall_mm": 0.0, "removed_mm3": 0.0, "escape_holes": 0,
+                     "note": f"not hollowed: {profile.get('label', 'this printer')} does not allow hollow parts"}
+    wall = float(rules.get("wall_mm") or profile.get("min_wall_mm") or 2.0)
+    pitch = float(s["hollow_pitch_mm"])
+    occ, lo = _column_occupancy(man, pitch)
+    dist = ndimage.distance_transform_edt(occ) * pitch
+    level = wall + pitch / 3.0
+    if dist.max() <= level + pitch:
+        return man, {"wall_mm": wall, "removed_mm3": 0.0, "escape_holes": 0, "note": "not hollowed: the part is thinner than two walls"}
+    verts, tris, _, _ = measure.marching_cubes(dist, level=level)
+    verts = verts * pitch + lo
+    inner = to_manifold(verts, tris[:, ::-1].astype(np.int64))
+    if inner.status() != m3.Error.NoError:
+        inner = to_manifold(verts, tris.astype(np.int64))
+    if inner.volume() < 0:
+        inner = to_manifold(verts, tris[:, ::-1].astype(np.int64))
+    if inner.status() != m3.Error.NoError or inner.is_empty():
+        return man, {"wall_mm": wall, "removed_mm3": 0.0, "escape_holes": 0, "note": "not hollowed: inner surface failed"}
+    inner = inner.decompose()
+    inner = max(inner, key=lambda p: p.volume())  # one cavity: the largest
+    before = man.volume()
+    out = man - inner
+    n_holes = int(rules.get("escape_holes", 0) or 0)
+    d_hole = float(rules.get("escape_hole_mm", 0) or 0)
+    holes_made = 0
+    if n_holes and d_hole > 0:
+        iv, _ = from_manifold(inner)
+        zb = iv[:, 2].min()
+        bottom = iv[iv[:, 2] <= zb + max(2.0, d_hole)]
+        c = bottom[:, :2].mean(axis=0)
+        span = np.ptp(bottom[:, 0]) if len(bottom) else 0.0
+        xs = [0.0] if n_holes == 1 else np.linspace(-0.25 * span, 0.25 * span, n_holes)
+        for dx in xs:
+            p = np.array([c[0] + dx, c[1]])
+            # snap to the nearest bottom point of the cavity so the hole reaches it
+            q = bottom[np.argmin(np.linalg.norm(bottom[:, :2] - p, axis=1)), :2]
+            top = zb + d_hole + 1.0
+            cyl = m3.Manifold.cylinder(top + 2.0, d_hole / 2, d_hole / 2, 48).translate((float(q[0]), float(q[1]), -2.0))
+            out = out - cyl
+            holes_made += 1
+    info = {"wall_mm": wall, "pitch_mm": pitch, "removed_mm3": float(before - out.volume()),
+            "escape_holes": holes_made, "escape_hole_mm": d_hole,
+            "note": f"hollowed with {wall:.1f} mm walls, {holes_made} escape hole(s) of {d_hole:.1f} mm"}
+    return out, info
