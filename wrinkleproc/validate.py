@@ -312,7 +312,10 @@ def check_scan(pl: ProblemList, path: Path, limits: dict):
     try:
         mesh = load_mesh(path)
     except MeshFileError as exc:
-        pl.error(name, exc.what[0].lower() + exc.what[1:] if exc.what else "cannot be read.", exc.fix, "scan-unreadable")
+        what = exc.what or "cannot be read."
+        code = ("scan-no-faces" if "no triangles" in what else
+                "scan-nonfinite" if "NaN" in what or "infinite" in what else "scan-unreadable")
+        pl.error(name, what[0].lower() + what[1:], exc.fix, code)
         return None
     except Exception as exc:  # any loader failure is bad input, not a crash
         pl.error(name, f"could not be read as a mesh ({type(exc).__name__}: {exc}).",
