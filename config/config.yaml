@@ -34,8 +34,21 @@ wrinkle_defaults:
 alignment:
   method: auto                # auto | procrustes | weak_perspective | perspective
   max_rms_pct_eye: 6.0        # reject when landmark RMS exceeds this % of the eye distance
+  auto_margin: 1.05           # no EXIF focal: perspective unless its RMS > this x weak-perspective RMS
+  auto_margin_known_focal: 1.5  # EXIF focal known: same rule with this margin
+  min_landmarks: 4            # fewer shared landmarks cannot fix a pose
+  duplicate_px: 2.0           # two photo landmarks closer than this are the same spot (rejected)
+  duplicate_mm: 1.0           # two scan landmarks closer than this are the same spot (rejected)
+  min_spread_ratio: 0.05      # 2nd/1st singular value of the centred landmarks below this = collinear
+  units_tolerance: 1.4        # warn on scan units when the scan eye distance is outside limits.eye_distance_mm widened by this factor
 
-projection: {}
+projection:
+  max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting
+  samples_per_width: 4.0      # the 3D polyline is resampled at <= width_mm / this
+  max_fraction_lost: 0.5      # a wrinkle losing more of its length off the scan is rejected
+  warn_fraction_lost: 0.02    # warn (clipped) above this fraction
+  max_jump_mm: 5.0            # neighbouring 1 px samples further apart on the scan = silhouette crossed
+  max_hits: 8                 # surfaces passed through when looking for the first front-facing one
 
 carving:
   k: 8                        # refine until every edge in the region is <= W(l')/k
@@ -44,4 +57,15 @@ carving:
 print:
   height_mm: 100.0            # figurine height when order.yaml gives neither height_mm nor scale
   base: flat                  # none | flat | plinth
-  hollow: false
+  hollow: false               # hollow when the printer profile allows it (walls = profile hollow.wall_mm)
+  flat_cut_frac: 0.03         # base "flat": cut this fraction of the height off a round bottom
+  plinth_height_mm: 6.0       # base "plinth": cylinder height (print mm)
+  plinth_margin_mm: 4.0       # plinth radius = base footprint radius + this
+  hollow_pitch_mm: 0.5        # voxel size for the hollowing inner surface (print mm)
+  thin_ignore_area_mm2: 1.0   # thin-wall readings over less than this area are sharp-edge artefacts
+  repair:
+    hole_max_mm: 25.0         # holes up to this size (equal-area diameter, scan mm) are closed; larger ones reject the scan
+    neck_min_mm: 40.0         # the widest boundary loop at least this wide is the neck (becomes the flat base)
+    debris_frac: 0.05         # loose parts smaller than this fraction of the main body are removed
+    base_margin_mm: 1.0       # the neck is cut flat this far above its highest rim point
+    self_intersection_rounds: 3

@@ -1,0 +1,356 @@
+"""Printability inspection of a mesh (print coordinates, mm) against a printer profile.
+
+Every check yields ``{name, status, value, limit, message}`` with status pass / warn / fail;
+the verdict is the worst status. Checks: watertight, manifold3d status, volume > 0,
+shell count, sealed voids, self-intersections, minimum wall thickness (one inward ray per
+face; thin readings over less than ``ignore_area_mm2`` are sharp-edge artefacts and are
+ignored), engraved detail per wrinkle (stats and outward/sideways rays on the mesh), build
+volume in any axis order, triangle count, file size, overhang area and stability
+(warnings only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import manifold3d as m3
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.sparse.csgraph import connected_components
+
+from wrinkleproc import meshlab
+from wrinkleproc.repair import edge_counts, from_manifold, to_manifold
+
+IGNORE_AREA_MM2 = 1.0
+_ORDER = {"pass": 0, "warn": 1, "fail": 2}
+
+
+@dataclass
+class InspectionReport:
+    """Result of :func:`inspect_mesh`. ``thickness`` (m,) is the wall thickness per face in
+    mm (NaN where the inward ray found no opposite wall), for a heat map."""
+
+    printer: str
+    checks: list[dict]
+    verdict: str
+    thickness: np.ndarray = field(repr=False)
+    wrinkles: list[dict] = field(default_factory=list)
+
+    def check(self, name: str) -> dict:
+        return next(c for c in self.checks if c["name"] == name)
+
+    def to_json(self) -> dict:
+        t = self.thickness[np.isfinite(self.thickness)]
+        return {
+            "printer": self.printer,
+            "verdict": self.verdict,
+            "checks": self.checks,
+            "wrinkles": self.wrinkles,
+            "thickness_summary": {
+                "faces": int(len(self.thickness)),
+                "measured": int(len(t)),
+                "min_mm": float(t.min()) if len(t) else None,
+                "p01_mm": float(np.percentile(t, 1)) if len(t) else None,
+                "median_mm": float(np.median(t)) if len(t) else None,
+            },
+        }
+
+
+def _check(name: str, status: str, value, limit, message: str) -> dict:
+    return {"name": name, "status": status, "value": value, "limit": limit, "message": message}
+
+
+def face_thickness(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Wall thickness (m,) per face: distance from the face centroid along the inward normal
+    to the first surface hit (NaN when nothing is hit, e.g. an open mesh)."""
+    normals = np.asarray(mesh.face_normals)
+    centres = np.asarray(mesh.triangles_center)
+    eps = 1e-4 * float(mesh.scale or 1.0)
+    origins = centres - normals * eps
+    locs, ray_idx, _ = mesh.ray.intersects_location(origins, -normals, multiple_hits=False)
+    out = np.full(len(mesh.faces), np.nan)
+    if len(ray_idx):
+        out[ray_idx] = np.linalg.norm(locs - centres[ray_idx], axis=1)
+    return out
+
+
+def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Connected regions of faces thinner than ``limit``: (label per face, -1 if not thin;
+    area per region (k,) mm²)."""
+    thin = np.isfinite(thickness) & (thickness < limit)
+    labels = np.full(len(thickness), -1, dtype=np.int64)
+    idx = np.flatnonzero(thin)
+    if len(idx) == 0:
+        return labels, np.zeros(0)
+    adj = mesh.face_adjacency
+    keep = thin[adj[:, 0]] & thin[adj[:, 1]]
+    a = adj[keep]
+    n = len(thickness)
+    g = sp.coo_matrix((np.ones(len(a)), (a[:, 0], a[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    _, sub = np.unique(lab[idx], return_inverse=True)
+    labels[idx] = sub
+    areas = np.bincount(sub, weights=mesh.area_faces[idx])
+    return labels, areas
+
+
+def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float) -> dict:
+    """Relief depth and half-depth width of an engraved groove along a polyline (print mm).
+
+    For each interior polyline point: the nearest surface point is the groove bottom, ``n``
+    its normal; rays cast down ``-n`` from above at offsets across the line (in the tangent
+    plane, ±1.5 W) give the profile; depth = highest profile sample − bottom; width = the
+    gap between the two walls at half that depth, measured by sideways rays.
+    Returns {depth_mm, width_mm, samples} (medians over the points)."""
+    p = np.asarray(points3d, dtype=np.float64)
+    if len(p) < 2:
+        return {"depth_mm": None, "width_mm": None, "samples": 0}
+    # resample to interior points
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.r_[0, np.cumsum(seg)]
+    L = s[-1]
+    if L <= 0:
+        return {"depth_mm": None, "width_mm": None, "samples": 0}
+    ts = np.linspace(0.3 * L, 0.7 * L, 9)  # the DAF plateau (A=20..B=80 by default)
+    q = np.column_stack([np.interp(ts, s, p[:, i]) for i in range(3)])
+    tang = np.column_stack([np.interp(ts + 1e-3 * L, s, p[:, i]) - np.interp(ts - 1e-3 * L, s, p[:, i]) for i in range(3)])
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    closest, _, tri = trimesh.proximity.closest_point(mesh, q)
+    # the normal of the unperturbed surface: average face normals in a W-ball (bottom normal is fine too)
+    n = mesh.face_normals[tri]
+    b = np.cross(tang, n)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    W = float(width_mm)
+    offs = np.linspace(-1.5 * W, 1.5 * W, 31)
+    up = 3.0 * W + 1.0
+    origins = (closest[:, None, :] + offs[None, :, None] * b[:, None, :] + up * n[:, None, :]).reshape(-1, 3)
+    dirs = np.repeat(-n, len(offs), axis=0)
+    locs, ridx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    h = np.full(len(origins), np.nan)
+    h[ridx] = up - np.linalg.norm(locs - origins[ridx], axis=1)
+    h = h.reshape(len(q), len(offs))  # height above the groove bottom's closest point, along n
+    centre = h[:, len(offs) // 2]
+    depth = np.nanmax(h, axis=1) - np.nanmin(h[:, len(offs) // 2 - 3: len(offs) // 2 + 4], axis=1)
+    # width at half depth: sideways rays from the mid-depth point along ±b
+    bottom = np.nanmin(h[:, len(offs) // 2 - 3: len(offs) // 2 + 4], axis=1)
+    mid = closest + ((bottom + 0.5 * depth)[:, None]) * n
+    widths = np.full(len(q), np.nan)
+    ok = np.isfinite(mid).all(axis=1)
+    if ok.any():
+        o2 = np.vstack([mid[ok], mid[ok]])
+        d2 = np.vstack([b[ok], -b[ok]])
+        l2, r2, _ = mesh.ray.intersects_location(o2, d2, multiple_hits=False)
+        dist = np.full(len(o2), np.nan)
+        dist[r2] = np.linalg.norm(l2 - o2[r2], axis=1)
+        k = ok.sum()
+        wsum = dist[:k] + dist[k:]
+        wsum[wsum > 3 * W] = np.nan
+        widths[ok] = wsum
+    good = np.isfinite(depth) & np.isfinite(centre)
+    return {
+        "depth_mm": float(np.median(depth[good])) if good.any() else None,
+        "width_mm": float(np.nanmedian(widths)) if np.isfinite(widths).any() else None,
+        "samples": int(good.sum()),
+    }
+
+
+def inspect_mesh(
+    mesh: trimesh.Trimesh,
+    profile: dict,
+    *,
+    printer: str = "printer",
+    wrinkles: list[dict] | None = None,
+    stl_path: str | Path | None = None,
+    ignore_area_mm2: float = IGNORE_AREA_MM2,
+    self_intersections: bool = True,
+) -> InspectionReport:
+    """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
+
+    wrinkles : items {id, depth_mm, width_mm (printed), optional points3d (k, 3) print coords}
+    stl_path : the STL that will be sent (for the file-size check; estimated otherwise)
+    Returns an :class:`InspectionReport`.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    checks: list[dict] = []
+
+    _, counts, _ = edge_counts(f)
+    bad_edges = int((counts != 2).sum())
+    checks.append(_check("watertight", "pass" if bad_edges == 0 else "fail", bad_edges, 0,
+                         "every edge joins exactly two triangles" if bad_edges == 0
+                         else f"{bad_edges} open or non-manifold edge(s): run repair"))
+    man = to_manifold(v, f)
+    status = man.status()
+    ok = status == m3.Error.NoError
+    checks.append(_check("manifold3d_status", "pass" if ok else "fail", status.name, "NoError",
+                         "manifold3d accepts the solid" if ok else "manifold3d rejects the mesh: run repair"))
+    vol = float(man.volume()) if ok else float(mesh.volume) if mesh.is_watertight else 0.0
+    checks.append(_check("volume", "pass" if vol > 0 else "fail", vol, "> 0",
+                         f"{vol:.0f} mm³" if vol > 0 else "no positive volume (inside-out or open): run repair"))
+    parts = man.decompose() if ok else []
+    vols = np.array([p.volume() for p in parts]) if parts else np.zeros(0)
+    n_shells = int((vols > 0).sum())
+    # a sealed void is a shell with negative volume (manifold3d decompose keeps its orientation)
+    n_voids = int((vols < 0).sum())
+    checks.append(_check("shells", "pass" if n_shells == 1 else "fail", n_shells, 1,
+                         "one part" if n_shells == 1 else f"{n_shells} separate parts: print would come out in pieces"))
+    voids_ok = bool((profile.get("hollow") or {}).get("sealed_voids_ok", False))
+    checks.append(_check("sealed_voids", "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
+                         "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
+    if self_intersections:
+        n_si = int(meshlab.self_intersecting_faces(v, f).sum())
+        checks.append(_check("self_intersections", "pass" if n_si == 0 else "fail", n_si, 0,
+                             "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
+
+    # wall thickness
+    thickness = face_thickness(mesh)
+    min_wall = float(profile["min_wall_mm"])
+    warn_wall = float(profile.get("warn_wall_mm") or min_wall)
+    labels, areas = thin_regions(mesh, thickness, warn_wall)
+    sig = np.flatnonzero(areas >= ignore_area_mm2)
+    in_sig = np.isin(labels, sig) & (labels >= 0)
+    counted = ~((labels >= 0) & ~in_sig) & np.isfinite(thickness)  # drop ignored specks
+    tmin = float(thickness[counted].min()) if counted.any() else None
+    thin_fail_area = float(mesh.area_faces[in_sig & (thickness < min_wall)].sum())
+    thin_warn_area = float(mesh.area_faces[in_sig].sum())
+    if tmin is None:
+        st, msg = "fail", "no wall could be measured (open mesh?)"
+    elif thin_fail_area > 0:
+        st, msg = "fail", f"{thin_fail_area:.1f} mm² of wall thinner than {min_wall} mm (thinnest {tmin:.2f} mm): scale up or thicken"
+    elif thin_warn_area > 0:
+        st, msg = "warn", f"{thin_warn_area:.1f} mm² of wall below {warn_wall} mm (thinnest {tmin:.2f} mm): fragile"
+    else:
+        st, msg = "pass", f"thinnest wall {tmin:.2f} mm (thin spots under {ignore_area_mm2} mm² ignored)"
+    checks.append(_check("min_wall_thickness", st, tmin, min_wall, msg))
+
+    # wrinkles
+    wrinkle_rows = []
+    dmin = float(profile.get("min_engraved_depth_mm") or 0)
+    wmin = float(profile.get("min_engraved_width_mm") or 0)
+    for w in wrinkles or []:
+        row = {"id": w.get("id"), "depth_mm": float(w["depth_mm"]), "width_mm": float(w["width_mm"])}
+        if w.get("points3d") is not None and len(w["points3d"]) >= 2:
+            meas = measure_groove(mesh, np.asarray(w["points3d"]), row["width_mm"])
+            row.update({"measured_depth_mm": meas["depth_mm"], "measured_width_mm": meas["width_mm"]})
+        shallow = row["depth_mm"] < dmin
+        narrow = row["width_mm"] < wmin
+        row["visible"] = not (shallow or narrow)
+        wrinkle_rows.append(row)
+        why = []
+        if shallow:
+            why.append(f"{row['depth_mm']:.2f} mm deep < {dmin} mm")
+        if narrow:
+            why.append(f"{row['width_mm']:.2f} mm wide < {wmin} mm")
+        meas_txt = ""
+        if row.get("measured_depth_mm") is not None:
+            meas_txt = f" (measured relief {row['measured_depth_mm']:.2f} mm)"
+        checks.append(_check(
+            f"wrinkle_detail:{row['id']}", "pass" if row["visible"] else "warn",
+            {"depth_mm": row["depth_mm"], "width_mm": row["width_mm"]}, {"depth_mm": dmin, "width_mm": wmin},
+            (f"wrinkle {row['id']} shows{meas_txt}" if row["visible"]
+             else f"wrinkle {row['id']} will not show: {', '.join(why)}{meas_txt}; print larger or deepen"),
+        ))
+
+    # build volume, triangles, file size
+    ext = np.sort(np.ptp(v, axis=0))
+    env = np.sort(np.asarray(profile["build_volume_mm"], dtype=np.float64))
+    fits = bool((ext <= env).all())
+    checks.append(_check("build_volume", "pass" if fits else "fail", np.ptp(v, axis=0).round(2).tolist(),
+                         list(map(float, profile["build_volume_mm"])),
+                         "fits the build volume" if fits else "larger than the printer's build volume in every orientation: print smaller"))
+    max_tri = int(profile.get("max_triangles", 1_000_000))
+    checks.append(_check("triangles", "pass" if len(f) <= max_tri else "fail", int(len(f)), max_tri,
+                         f"{len(f)} triangles" if len(f) <= max_tri else "too many triangles for upload: decimate"))
+    size_mb = (Path(stl_path).stat().st_size if stl_path else 84 + 50 * len(f)) / 1e6
+    max_mb = float(profile.get("max_file_mb", 64))
+    checks.append(_check("file_size", "pass" if size_mb <= max_mb else "fail", round(size_mb, 2), max_mb,
+                         f"{size_mb:.1f} MB binary STL" + ("" if stl_path else " (estimated)")))
+
+    # overhang
+    fn = np.asarray(mesh.face_normals)
+    area = np.asarray(mesh.area_faces)
+    lim = profile.get("max_overhang_deg")
+    base = (mesh.triangles[:, :, 2].max(axis=1) <= v[:, 2].min() + 0.05)
+    if lim is None:
+        checks.append(_check("overhang", "pass", 0.0, None, "process supports overhangs (powder or gel)"))
+    else:
+        # downward faces steeper than the limit from vertical: angle to -z below 90 - lim
+        cos_thr = np.cos(np.radians(90.0 - float(lim)))
+        over = (-fn[:, 2] > cos_thr) & ~base
+        oa = float(area[over].sum())
+        checks.append(_check("overhang", "warn" if oa > 0.01 * area.sum() else "pass", round(oa, 1), float(lim),
+                             f"{oa:.0f} mm² ({100 * oa / area.sum():.1f}%) overhang beyond {lim}° from vertical: needs supports"))
+
+    # stability: centre of mass over the base contact polygon
+    checks.append(_stability(mesh, base))
+
+    verdict = max((c["status"] for c in checks), key=_ORDER.get, default="pass")
+    return InspectionReport(printer, checks, verdict, thickness, wrinkle_rows)
+
+
+def _stability(mesh: trimesh.Trimesh, base_faces: np.ndarray) -> dict:
+    pts = mesh.triangles[base_faces].reshape(-1, 3)[:, :2]
+    try:
+        com = np.asarray(mesh.center_mass)[:2]
+    except Exception:
+        com = mesh.centroid[:2]
+    if len(pts) < 3:
+        return _check("stability", "warn", None, "centre of mass over the base", "no flat base contact found: the part may tip over")
+    try:
+        from scipy.spatial import ConvexHull, Delaunay
+
+        hull = ConvexHull(pts)
+        inside = Delaunay(pts[hull.vertices]).find_simplex(com) >= 0
+    except Exception:
+        inside = False
+    return _check("stability", "pass" if inside else "warn", com.round(2).tolist(), "inside the base",
+                  "centre of mass over the base" if inside else "centre of mass outside the base: the figurine may tip over; use a plinth")
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mesh", help="mesh in print coordinates (mm), e.g. the figurine STL")
+    parser.add_argument("--printer", default=None, help="printer profile name from config/printers.yaml")
+    parser.add_argument("--scale", type=float, default=None, help="scale the mesh by S before checking")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--thickness", metavar="NPY", help="save the per-face thickness array (.npy) for a heat map")
+    parser.add_argument("--config", help="configuration file (default config/config.yaml)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from wrinkleproc import meshio
+    from wrinkleproc.config import load_config, load_printers
+    from wrinkleproc.fileio import atomic_path, to_jsonable
+
+    cfg = load_config(args.config)
+    printers = load_printers()
+    name = args.printer or cfg.get("printer", "sandstone_color")
+    if name not in printers:
+        print(f"unknown printer '{name}'; known: {', '.join(printers)}", file=sys.stderr)
+        return 2
+    try:
+        mesh = meshio.load_mesh(args.mesh)
+    except meshio.MeshFileError as exc:
+        print(f"rejected: {exc}", file=sys.stderr)
+        return 2
+    if args.scale:
+        mesh = trimesh.Trimesh(mesh.vertices * float(args.scale), mesh.faces, process=False)
+    rep = inspect_mesh(mesh, printers[name], printer=name, stl_path=None if args.scale else args.mesh)
+    if args.thickness:
+        with atomic_path(args.thickness) as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, rep.thickness)
+    if args.json:
+        print(json.dumps(to_jsonable(rep.to_json()), indent=2))
+    else:
+        print(f"{Path(args.mesh).name} on {name}: {rep.verdict.upper()}")
+        for c in rep.checks:
+            print(f"  {c['status']:4s}  {c['name']:24s} {c['message']}")
+    return 1 if rep.verdict == "fail" else 0
