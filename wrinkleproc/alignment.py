@@ -18,9 +18,11 @@ y down) from ~13 landmark pairs, with one of three camera models:
     ITERATIVE from that estimate.  The focal length comes from the photo's EXIF when
     present, otherwise ``max(width, height)`` px; it is never estimated from the landmarks.
 ``auto``
-    Fits perspective and weak perspective; with an EXIF focal length it keeps perspective
-    unless its RMS is worse than ``alignment.auto_margin`` x the weak-perspective RMS;
-    without one it keeps the lower RMS (perspective on a tie within that margin).  The
+    Fits perspective and weak perspective.  With a known (EXIF) focal length it keeps
+    perspective unless its RMS exceeds ``alignment.auto_margin_known_focal`` (1.5) x the
+    weak-perspective RMS (the EXIF value is then wrong, e.g. a resized photo); without one
+    it keeps perspective at the assumed focal unless its RMS exceeds ``alignment.auto_margin``
+    (1.05) x the weak-perspective RMS (a long lens / far camera).  The
     reason is recorded in ``AlignmentResult.reason``.
 
 Every result is checked: per-landmark residuals (px), RMS in px and in % of the photo's
@@ -51,6 +53,7 @@ _DEFAULTS = {
     "method": "auto",
     "max_rms_pct_eye": 6.0,
     "auto_margin": 1.05,
+    "auto_margin_known_focal": 1.5,
     "min_landmarks": 4,
     "duplicate_px": 2.0,
     "duplicate_mm": 1.0,
@@ -586,7 +589,7 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
         margin = float(cfg["auto_margin"])
         if not np.isfinite(p.rms_px):
             res, reason = wp, "perspective fit put landmarks behind the camera; weak perspective"
-        elif focal_px is not None and p.rms_px <= margin * wp.rms_px:
+        elif focal_px is not None and p.rms_px <= float(cfg["auto_margin_known_focal"]) * wp.rms_px:
             res, reason = p, (f"focal length known ({fsource}, {focal:.0f} px): perspective, RMS {p.rms_px:.2f} px "
                               f"(weak perspective {wp.rms_px:.2f} px)")
         elif p.rms_px <= margin * wp.rms_px:

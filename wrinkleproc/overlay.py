@@ -66,7 +66,8 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
             pass
     given = alignment.photo_points
     rep = alignment.reprojected
-    r = 3 * th + 2
+    eye = alignment.eye_distance_px * f if np.isfinite(alignment.eye_distance_px) else 100.0
+    r = int(np.clip(0.035 * eye, 2, 6 * th))
     for g, q in zip(given, rep):
         cv2.line(img, tuple(P(g)[0]), tuple(P(q)[0]), YELLOW, th, cv2.LINE_AA, sh)
     for g in given:
