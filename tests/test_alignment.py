@@ -1,0 +1,423 @@
+"""Alignment of scan and photo: conventions, oracles, real heads with known cameras, bad input."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from wrinkleproc.alignment import (align, align_customer, exif_focal_px, perspective_fit, procrustes_fit, umeyama,
+                                   weak_perspective_fit)
+from wrinkleproc.camera import Camera, intrinsics, orbit_camera, rotation_angle_deg
+from wrinkleproc.errors import InputError
+from wrinkleproc.landmarks import MIRROR, MULTIPIE68, NAMES, pairs
+from wrinkleproc.projection import front_hits, project_points, resample_polyline
+
+FIXTURES = Path(__file__).parent / "fixtures" / "alignment"
+W = 640
+EYE_PX = 260.0  # outer eye corners this far apart in the test renders (a portrait framing)
+NOISE_PX = 1.5
+
+
+def random_rotation(rng) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.random(random_state=rng).as_matrix()
+
+
+# -------------------------------------------------------------------------------------- heads
+
+
+def _hrtf(shared_meshes):
+    m = trimesh.load(shared_meshes / "hrtf_head.ply", force="mesh", process=False)
+    m.merge_vertices(merge_tex=True, merge_norm=True)
+    doc = json.loads((FIXTURES / "hrtf_head_landmarks.json").read_text())
+    names = [n for n in NAMES if n in doc["scan"]]
+    return m, names, np.array([doc["scan"][n] for n in names]), (1, 0, 0), (0, 0, 1)
+
+
+def _ict(shared_meshes):
+    m = trimesh.load(shared_meshes / "ict_generic_neutral_mesh.obj", force="mesh", process=False)
+    m.merge_vertices(merge_tex=True, merge_norm=True)
+    m.apply_scale(10.0)  # cm -> mm
+    lm = json.loads((shared_meshes / "ict_landmarks_multipie68.json").read_text())
+    names = [n for n in NAMES if n in MULTIPIE68]
+    return m, names, np.array([lm["xyz"][MULTIPIE68[n]] for n in names]) * 10.0, (0, 0, 1), (0, 1, 0)
+
+
+@pytest.fixture(scope="module")
+def heads(shared_meshes):
+    return {"hrtf_head": _hrtf(shared_meshes), "ict_head": _ict(shared_meshes)}
+
+
+def true_camera(X, front, up, yaw, f_mul):
+    f = f_mul * W
+    return orbit_camera(X.mean(0), f * 95.0 / EYE_PX, yaw, front=front, up=up, focal_px=f, width=W, height=W)
+
+
+def strokes_on_render(cam, names, X):
+    """Forehead line, crow's foot, nasolabial fold, drawn in the render relative to the landmarks (px)."""
+    P = dict(zip(names, cam.project(X)))
+    ed = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    mid = 0.5 * (P["endocanthion_r"] + P["endocanthion_l"])
+    fore = np.array([[P["exocanthion_r"][0], mid[1] - 0.35 * ed], [mid[0], mid[1] - 0.4 * ed],
+                     [P["exocanthion_l"][0], mid[1] - 0.35 * ed]])
+    crow = np.array([P["exocanthion_l"] + [0.05 * ed, 0], P["exocanthion_l"] + [0.2 * ed, 0.1 * ed]])
+    naso = np.array([P["alare_r"] + [-0.05 * ed, 0], P["cheilion_r"] + [-0.08 * ed, 0]])
+    return {"forehead": fore, "crows_feet_l": crow, "nasolabial_r": naso}
+
+
+# -------------------------------------------------------------------------------------- conventions
+
+
+def test_umeyama_convention_pinned():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(13, 3)) * 40
+    R = random_rotation(rng)
+    Y = 2.5 * X @ R.T + [10, -4, 7]  # target = s R x + t (column vectors)
+    s, Rf, t = umeyama(X, Y)
+    assert np.isclose(s, 2.5) and np.allclose(Rf, R, atol=1e-10) and np.allclose(t, [10, -4, 7])
+    # a mirrored target: plain V·Uᵀ would return a reflection; the fix keeps det = +1
+    Ym = Y * [1, 1, -1]
+    s2, R2, _ = umeyama(X, Ym)
+    assert np.isclose(np.linalg.det(R2), 1.0)
+    _, R3, _ = umeyama(X, Ym, allow_reflection=True)
+    assert np.isclose(np.linalg.det(R3), -1.0)
+
+
+def test_umeyama_and_procrustes_agree_with_skimage():
+    from skimage.transform import SimilarityTransform
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(15, 3)) * 30
+    Y = 1.7 * X @ random_rotation(rng).T + rng.normal(size=3) * 50 + rng.normal(size=(15, 3)) * 2.0
+    tf = SimilarityTransform.from_estimate(X, Y)
+    s, R, t = umeyama(X, Y)
+    ours = np.eye(4)
+    ours[:3, :3] = s * R
+    ours[:3, 3] = t
+    assert np.allclose(ours, tf.params, atol=1e-9)
+    # the paper's Procrustes = similarity onto the photo padded with z = 0
+    photo = rng.uniform(100, 500, (15, 2))
+    tf2 = SimilarityTransform.from_estimate(X, np.column_stack([photo, np.zeros(15)]))
+    s, R, t = procrustes_fit(photo, X)
+    assert np.allclose(s * R, tf2.params[:3, :3], atol=1e-9) and np.allclose(t, tf2.params[:3, 3], atol=1e-7)
+
+
+def test_weak_perspective_exact_and_against_opencv_far_camera():
+    import cv2
+
+    rng = np.random.default_rng(5)
+    X = rng.normal(size=(13, 3)) * [40, 50, 20]
+    R = random_rotation(rng)
+    s, t = 2.4, np.array([320.0, 300.0])
+    photo = s * X @ R[:2].T + t
+    s_f, R_f, t_f = weak_perspective_fit(photo, X)
+    assert np.isclose(s_f, s) and rotation_angle_deg(R_f, R) < 1e-6 and np.allclose(t_f, t)
+    # oracle: OpenCV's PnP on a camera so far away it is (almost) orthographic
+    f, dist = 2.4e5, 1e5
+    cam = Camera(intrinsics(f, W, W), R, np.array([(t[0] - W / 2) / s, (t[1] - W / 2) / s, dist]), W, W)
+    px = cam.project(X)
+    ok, rvec, _ = cv2.solvePnP(X.reshape(-1, 1, 3), px.reshape(-1, 1, 2), cam.K, None, flags=cv2.SOLVEPNP_EPNP)
+    s_w, R_w, _ = weak_perspective_fit(px, X)
+    assert rotation_angle_deg(R_w, cv2.Rodrigues(rvec)[0]) < 0.05
+    assert abs(s_w - f / dist) < 1e-3 * s
+
+
+def test_perspective_noise_free_matches_truth_and_opencv_epnp():
+    import cv2
+
+    rng = np.random.default_rng(6)
+    X = rng.normal(size=(13, 3)) * [40, 50, 25]
+    cam = orbit_camera([0, 0, 0], 350, 25, 10, front=(0, 0, 1), up=(0, 1, 0), focal_px=W, width=W, height=W)
+    px = cam.project(X)
+    R, t = perspective_fit(px, X, cam.K)
+    assert rotation_angle_deg(R, cam.R) < 1e-4 and np.allclose(t, cam.t, atol=1e-3)
+    ok, rvec, tvec = cv2.solvePnP(X.reshape(-1, 1, 3), px.reshape(-1, 1, 2), cam.K, None, flags=cv2.SOLVEPNP_EPNP)
+    assert rotation_angle_deg(R, cv2.Rodrigues(rvec)[0]) < 1e-3
+
+
+# -------------------------------------------------------------------------------------- real heads
+
+
+CASES = [(head, yaw, f) for head in ("hrtf_head", "ict_head") for yaw in (0, 20, 35) for f in (1, 3)]
+
+
+@pytest.fixture(scope="module")
+def real_head_runs(heads):
+    """Every case: known perspective camera, landmarks projected with 1.5 px noise (three
+    draws), ``auto`` alignment, strokes drawn on the render carried onto the scan.  f = W is
+    the default focal (no EXIF); for f = 3W the focal is given as EXIF would give it.
+    Returns {case: {"methods", "rot_deg", "rms_px", "err_mm" (pooled stroke-point errors)}}."""
+    runs = {}
+    for head, yaw, f_mul in CASES:
+        mesh, names, X, front, up = heads[head]
+        cam = true_camera(X, front, up, yaw, f_mul)
+        dense = np.vstack([resample_polyline(s, 1.0) for s in strokes_on_render(cam, names, X).values()])
+        o, d = cam.rays(dense)
+        f_true, p_true = front_hits(mesh, o, d)
+        assert (f_true >= 0).mean() > 0.95
+        run = {"methods": [], "rot_deg": [], "rms_px": [], "err_mm": []}
+        for seed in range(3):  # three noise draws: the statistic, not one lucky draw
+            rng = np.random.default_rng(1000 * yaw + 10 * f_mul + seed)
+            photo = cam.project(X) + rng.normal(0, NOISE_PX, (len(X), 2))
+            res = align(photo, X, names, (W, W), focal_px=None if f_mul == 1 else f_mul * W, focal_source="exif")
+            run["methods"].append(res.method)
+            run["rot_deg"].append(rotation_angle_deg(res.rotation, cam.R))
+            run["rms_px"].append(res.rms_px)
+            f_est, p_est = project_points(mesh, res, dense)
+            ok = (f_true >= 0) & (f_est >= 0)
+            run["err_mm"].append(np.linalg.norm(p_est[ok] - p_true[ok], axis=1))
+        run["err_mm"] = np.concatenate(run["err_mm"])
+        runs[(head, yaw, f_mul)] = run
+    return runs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("head,yaw,f_mul", CASES)
+def test_auto_recovers_rotation_within_2_degrees(real_head_runs, head, yaw, f_mul):
+    run = real_head_runs[(head, yaw, f_mul)]
+    assert set(run["methods"]) == {"perspective"}
+    assert max(run["rot_deg"]) < 2.0, run["rot_deg"]
+    assert max(run["rms_px"]) < 3 * NOISE_PX
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("head", ["hrtf_head", "ict_head"])
+def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
+    """Median 0.5 mm / p95 1.5 mm over all strokes of all yaws and focals of a head.  One
+    case alone is noise-limited (per-case medians measured 0.2-0.7 mm at 1.5 px noise and
+    260 px eye distance), so each case gets a looser bound."""
+    cases = {k: v for k, v in real_head_runs.items() if k[0] == head}
+    e = np.concatenate([v["err_mm"] for v in cases.values()])
+    assert np.median(e) < 0.5, f"median {np.median(e):.2f} mm"
+    assert np.percentile(e, 95) < 1.5, f"p95 {np.percentile(e, 95):.2f} mm"
+    for k, v in cases.items():
+        assert np.median(v["err_mm"]) < 1.0 and np.percentile(v["err_mm"], 95) < 2.0, k
+
+
+def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
+    """f = 3W but no EXIF: perspective at the assumed f = W fits worse, auto says so."""
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, 20, 3)
+    photo = cam.project(X) + np.random.default_rng(7).normal(0, NOISE_PX, (len(X), 2))
+    res = align(photo, X, names, (W, W))
+    assert res.method == "weak_perspective" and "weak perspective fits better" in res.reason
+    assert rotation_angle_deg(res.rotation, cam.R) < 4.0  # measured ~2 deg: weaker than with EXIF
+    assert set(res.candidates) == {"perspective", "weak_perspective"}
+
+
+@pytest.mark.parametrize("yaw", [20, 35])
+def test_procrustes_does_not_recover_yaw(heads, yaw):
+    """The paper's Procrustes (photo padded with z = 0) flattens the face onto the image plane:
+    on a turned head the recovered yaw falls far short.  Documented, not hidden."""
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, yaw, 3)
+    photo = cam.project(X)  # noise-free: the error is the model's
+    frontal = true_camera(X, front, up, 0, 3)
+    pro = align(photo, X, names, (W, W), method="procrustes", check=False)
+    wp = align(photo, X, names, (W, W), method="weak_perspective", check=False)
+    yaw_pro = rotation_angle_deg(pro.rotation, frontal.R)
+    assert rotation_angle_deg(pro.rotation, cam.R) > 0.3 * yaw  # far from the truth
+    assert yaw_pro < 0.7 * yaw  # most of the turn is missing
+    assert rotation_angle_deg(wp.rotation, cam.R) < 2.0  # weak perspective recovers it
+    assert pro.rms_px > 3 * wp.rms_px
+
+
+def test_procrustes_is_fine_on_a_frontal_photo(heads):
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, 0, 3)
+    pro = align(cam.project(X), X, names, (W, W), method="procrustes", check=False)
+    assert rotation_angle_deg(pro.rotation, cam.R) < 3.0
+
+
+# -------------------------------------------------------------------------------------- astronaut
+
+
+def test_astronaut_portrait_aligns_to_a_dev_head_and_overlay_is_written(heads, tmp_path):
+    import skimage.data
+    from PIL import Image
+
+    from wrinkleproc.overlay import draw_overlay, save_overlay
+    from wrinkleproc.projection import project_strokes
+
+    mesh, names_all, X_all, *_ = heads["ict_head"]
+    photo_lm = json.loads((FIXTURES / "astronaut_landmarks.json").read_text())["photo"]
+    names, photo, scan = pairs({"photo": photo_lm, "scan": dict(zip(names_all, X_all.tolist()))})
+    assert len(names) >= 13
+    img = skimage.data.astronaut()
+    # a different person (smiling, the scan is neutral): the limit is relaxed to 10%
+    res = align(photo, scan, names, (img.shape[1], img.shape[0]), config={"alignment": {"max_rms_pct_eye": 10.0}})
+    assert res.rms_pct_eye < 10.0
+    assert np.dot(res.view_dir, [0, 0, 1]) < -0.8  # the camera looks at the face (ICT faces +z)
+    wr = [{"id": "forehead_1", "points": [[200, 75], [225, 72], [250, 75]]}]
+    pr = project_strokes(mesh, res, wr)
+    assert pr.fraction_lost["forehead_1"] == 0.0
+    out = tmp_path / "overlay.png"
+    save_overlay(out, draw_overlay(img, res, mesh, wr, pr))
+    ov = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert ov.shape == img.shape
+    # landmarks (green) drawn where they were placed, the scan outline (cyan) around the face
+    g = np.array(photo_lm["exocanthion_r"])
+    ring = ov[g[1] - 4:g[1] + 5, g[0] - 4:g[0] + 5]
+    assert np.any((ring[..., 1] > 150) & (ring[..., 0] < 120) & (ring[..., 2] < 120))
+    cyan = (ov[..., 0] < 60) & (ov[..., 1] > 180) & (ov[..., 2] > 220)
+    assert cyan.sum() > 300
+    assert np.abs(ov - img.astype(int)).sum() > 0
+
+
+# -------------------------------------------------------------------------------------- bad input
+
+
+def _frontal(heads):
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, 10, 1)
+    return names, cam.project(X), X
+
+
+def _codes(exc):
+    return {p.code for p in exc.value.problems}
+
+
+def test_collinear_landmarks_rejected(heads):
+    names, photo, X = _frontal(heads)
+    line = photo.copy()
+    line[:, 1] = 300 + 0.001 * line[:, 0]
+    with pytest.raises(InputError) as ei:
+        align(line, X, names, (W, W), customer="c1")
+    assert "collinear-landmarks-photo" in _codes(ei) and "one line" in str(ei.value)
+
+
+def test_duplicated_landmarks_rejected(heads):
+    names, photo, X = _frontal(heads)
+    dup = photo.copy()
+    i, j = names.index("cheilion_r"), names.index("cheilion_l")
+    dup[j] = dup[i] + 0.5
+    with pytest.raises(InputError) as ei:
+        align(dup, X, names, (W, W), customer="c1")
+    assert "duplicate-landmarks-photo" in _codes(ei)
+    assert "cheilion_r and cheilion_l" in str(ei.value)
+
+
+def test_mirrored_landmark_set_rejected(heads):
+    names, photo, X = _frontal(heads)
+    swapped = [MIRROR[n] for n in names]  # the annotator swapped left and right in the photo
+    idx = [names.index(n) for n in swapped]
+    for method in ("auto", "weak_perspective", "perspective", "procrustes"):
+        with pytest.raises(InputError) as ei:
+            align(photo[idx], X, names, (W, W), method=method, customer="c1")
+        assert _codes(ei) & {"mirrored-landmarks", "alignment-residual"}, method
+        assert "c1/landmarks.json" in str(ei.value)
+
+
+def test_mirrored_scan_landmarks_rejected(heads):
+    names, photo, X = _frontal(heads)
+    idx = [names.index(MIRROR[n]) for n in names]
+    with pytest.raises(InputError) as ei:
+        align(photo, X[idx], names, (W, W))
+    assert _codes(ei) & {"mirrored-landmarks-scan", "mirrored-landmarks", "alignment-residual"}
+
+
+def test_bad_landmark_named_in_rejection(heads):
+    names, photo, X = _frontal(heads)
+    bad = photo.copy()
+    bad[names.index("pogonion")] += [0, 110]  # placed on the neck
+    with pytest.raises(InputError) as ei:
+        align(bad, X, names, (W, W))
+    assert "alignment-residual" in _codes(ei)
+    msg = ei.value.problems[-1].message
+    assert "worst: pogonion" in msg
+
+
+def test_too_few_landmarks_rejected(heads):
+    names, photo, X = _frontal(heads)
+    with pytest.raises(InputError) as ei:
+        align(photo[:3], X[:3], names[:3], (W, W))
+    assert _codes(ei) == {"too-few-landmarks"}
+
+
+def test_scan_units_warning(heads):
+    names, photo, X = _frontal(heads)
+    res = align(photo, X / 10.0, names, (W, W))  # a scan in cm declared as mm
+    (w,) = [p for p in res.warnings if p.code == "scan-units-suspect"]
+    assert "cm" in w.message and w.severity == "warning"
+    assert not [p for p in align(photo, X, names, (W, W)).warnings if p.code == "scan-units-suspect"]
+
+
+# -------------------------------------------------------------------------------------- EXIF, files, CLI
+
+
+def _jpeg_with_focal35(path, size, f35):
+    from PIL import Image
+
+    im = Image.new("RGB", size, (128, 128, 128))
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = f35  # FocalLengthIn35mmFilm
+    im.save(path, format="JPEG", exif=exif)
+
+
+def test_exif_focal_from_35mm_equivalent(tmp_path):
+    p = tmp_path / "photo.jpg"
+    _jpeg_with_focal35(p, (600, 400), 50)
+    f = exif_focal_px(p)
+    assert f == pytest.approx(50 * np.hypot(600, 400) / 43.27, rel=1e-6)
+    q = tmp_path / "plain.png"
+    from PIL import Image
+
+    Image.new("RGB", (10, 10)).save(q)
+    assert exif_focal_px(q) is None
+
+
+def _customer(tmp_path, heads, *, strokes=None, yaw=20):
+    from PIL import Image
+
+    from wrinkleproc.render import render
+
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, yaw, 1)
+    d = tmp_path / "c007"
+    d.mkdir()
+    Image.fromarray(render(mesh, cam).image).save(d / "photo.png")
+    (d / "landmarks.json").write_text(json.dumps({
+        "photo": {n: p.tolist() for n, p in zip(names, cam.project(X))},
+        "scan": {n: (x / 10.0).tolist() for n, x in zip(names, X)},  # the scan file is in cm
+    }))
+    if strokes is None:
+        strokes = [{"id": k, "points": v.tolist()} for k, v in strokes_on_render(cam, names, X).items()]
+    (d / "strokes.json").write_text(json.dumps({"wrinkles": strokes}))
+    scan = mesh.copy()
+    scan.apply_scale(0.1)
+    scan.export(d / "scan.ply")
+    return d
+
+
+def test_align_customer_writes_outputs(tmp_path, heads):
+    from wrinkleproc.cli import main
+
+    d = _customer(tmp_path, heads)
+    out = tmp_path / "out"
+    assert main(["align", str(d), str(out), "--scan-units", "cm"]) == 0
+    al = json.loads((out / "alignment.json").read_text())
+    assert al["method"] == "perspective" and al["rms_px"] < 1.0 and len(al["residuals_px"]) == 15
+    s3 = json.loads((out / "strokes3d.json").read_text())
+    assert s3["units"] == "mm" and [w["id"] for w in s3["wrinkles"]] == ["forehead", "crows_feet_l", "nasolabial_r"]
+    for w in s3["wrinkles"]:
+        assert {"id", "points3d", "depth_mm", "width_mm", "alpha", "A", "B", "bulge", "profile"} <= set(w)
+        assert np.asarray(w["points3d"]).shape[1] == 3
+    assert (out / "overlay.png").stat().st_size > 1000
+    assert not list(out.glob(".tmp-*"))
+
+
+def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, capsys):
+    from wrinkleproc.cli import main
+
+    d = _customer(tmp_path, heads, strokes=[{"id": "on_the_wall", "points": [[5, 5], [80, 10]]}])
+    out = tmp_path / "out"
+    assert main(["align", str(d), str(out), "--scan-units", "cm"]) == 1
+    err = capsys.readouterr().err
+    assert "c007/strokes.json: wrinkle on_the_wall misses the scan entirely" in err and "Traceback" not in err
+    assert (out / "overlay.png").exists() and not (out / "strokes3d.json").exists()
