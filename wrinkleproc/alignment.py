@@ -384,8 +384,11 @@ def _read_exif(photo_path) -> dict:
     """EXIF tags by plain name (exifread, PIL as fallback)."""
     out: dict[str, Any] = {}
     try:
+        import logging
+
         import exifread
 
+        logging.getLogger("exifread").setLevel(logging.ERROR)  # "no EXIF" is not news
         with open(photo_path, "rb") as fh:
             tags = exifread.process_file(fh, details=False)
         for k, v in tags.items():

@@ -93,6 +93,9 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
             f"  landmarks {len(given)}  wrinkles {len(wrinkles or [])}")
     scale = 0.4 * th
     (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    if tw + 8 > img.shape[1]:  # shrink the header to the photo's width
+        scale *= (img.shape[1] - 8) / (tw + 8)
+        (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     cv2.rectangle(img, (0, 0), (min(img.shape[1] - 1, tw + 8), tht + base + 6), (0, 0, 0), -1)
     cv2.putText(img, text, (4, tht + 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
     return img
