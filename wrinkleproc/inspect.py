@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from wrinkleproc import meshlab
 from wrinkleproc.repair import edge_counts, from_manifold, to_manifold
@@ -100,62 +101,70 @@ def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float) -> 
 
 
 def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float) -> dict:
-    """Relief depth and half-depth width of an engraved groove along a polyline (print mm).
+    """Depth and width of an engraved groove along a polyline (print mm), measured on the mesh.
 
-    For each interior polyline point: the nearest surface point is the groove bottom, ``n``
-    its normal; rays cast down ``-n`` from above at offsets across the line (in the tangent
-    plane, ±1.5 W) give the profile; depth = highest profile sample − bottom; width = the
-    gap between the two walls at half that depth, measured by sideways rays.
-    Returns {depth_mm, width_mm, samples} (medians over the points)."""
+    At 9 points on the middle 40% of the polyline (the full-depth plateau of the DAF): the
+    skin normal ``n`` is the area-weighted mean face normal within 2 W (the groove's own
+    normals cancel), ``b`` the direction across the line. Rays cast from outside along
+    ``-n`` at 121 offsets across the line (±3 W) give the cross-section profile; a
+    quadratic fitted to the outer samples (|offset| ≥ 2.5 W, beyond the influence region)
+    is the surrounding skin. depth = deepest point below that skin, width = distance
+    between the profile's crossings of the skin level (the CSCF's zero crossings, W).
+    Returns {depth_mm, width_mm, relief_mm (bottom to bulge top), samples} (medians)."""
     p = np.asarray(points3d, dtype=np.float64)
+    empty = {"depth_mm": None, "width_mm": None, "relief_mm": None, "samples": 0}
     if len(p) < 2:
-        return {"depth_mm": None, "width_mm": None, "samples": 0}
-    # resample to interior points
+        return empty
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
     s = np.r_[0, np.cumsum(seg)]
     L = s[-1]
     if L <= 0:
-        return {"depth_mm": None, "width_mm": None, "samples": 0}
-    ts = np.linspace(0.3 * L, 0.7 * L, 9)  # the DAF plateau (A=20..B=80 by default)
+        return empty
+    ts = np.linspace(0.3 * L, 0.7 * L, 9)
     q = np.column_stack([np.interp(ts, s, p[:, i]) for i in range(3)])
     tang = np.column_stack([np.interp(ts + 1e-3 * L, s, p[:, i]) - np.interp(ts - 1e-3 * L, s, p[:, i]) for i in range(3)])
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
-    closest, _, tri = trimesh.proximity.closest_point(mesh, q)
-    # the normal of the unperturbed surface: average face normals in a W-ball (bottom normal is fine too)
-    n = mesh.face_normals[tri]
+    W = float(width_mm)
+    tree = cKDTree(mesh.triangles_center)
+    fn = np.asarray(mesh.face_normals) * np.asarray(mesh.area_faces)[:, None]
+    n = np.array([fn[idx].sum(axis=0) for idx in tree.query_ball_point(q, 2.0 * W)])  # 9 points, not faces
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
     b = np.cross(tang, n)
     b /= np.linalg.norm(b, axis=1, keepdims=True)
-    W = float(width_mm)
-    offs = np.linspace(-1.5 * W, 1.5 * W, 31)
-    up = 3.0 * W + 1.0
-    origins = (closest[:, None, :] + offs[None, :, None] * b[:, None, :] + up * n[:, None, :]).reshape(-1, 3)
+    offs = np.linspace(-3.0 * W, 3.0 * W, 121)
+    lift = 3.0 * W + 1.0
+    origins = (q[:, None, :] + offs[None, :, None] * b[:, None, :] + lift * n[:, None, :]).reshape(-1, 3)
     dirs = np.repeat(-n, len(offs), axis=0)
     locs, ridx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
     h = np.full(len(origins), np.nan)
-    h[ridx] = up - np.linalg.norm(locs - origins[ridx], axis=1)
-    h = h.reshape(len(q), len(offs))  # height above the groove bottom's closest point, along n
-    centre = h[:, len(offs) // 2]
-    depth = np.nanmax(h, axis=1) - np.nanmin(h[:, len(offs) // 2 - 3: len(offs) // 2 + 4], axis=1)
-    # width at half depth: sideways rays from the mid-depth point along ±b
-    bottom = np.nanmin(h[:, len(offs) // 2 - 3: len(offs) // 2 + 4], axis=1)
-    mid = closest + ((bottom + 0.5 * depth)[:, None]) * n
-    widths = np.full(len(q), np.nan)
-    ok = np.isfinite(mid).all(axis=1)
-    if ok.any():
-        o2 = np.vstack([mid[ok], mid[ok]])
-        d2 = np.vstack([b[ok], -b[ok]])
-        l2, r2, _ = mesh.ray.intersects_location(o2, d2, multiple_hits=False)
-        dist = np.full(len(o2), np.nan)
-        dist[r2] = np.linalg.norm(l2 - o2[r2], axis=1)
-        k = ok.sum()
-        wsum = dist[:k] + dist[k:]
-        wsum[wsum > 3 * W] = np.nan
-        widths[ok] = wsum
-    good = np.isfinite(depth) & np.isfinite(centre)
+    h[ridx] = lift - np.linalg.norm(locs - origins[ridx], axis=1)
+    h = h.reshape(len(q), len(offs))
+    outer = np.abs(offs) >= 2.5 * W
+    depths, widths, reliefs = [], [], []
+    for hi in h:  # 9 profiles
+        ok = outer & np.isfinite(hi)
+        if ok.sum() < 6 or not np.isfinite(hi[np.abs(offs) <= W]).all():
+            continue
+        c2, c1, c0 = np.polyfit(offs[ok], hi[ok], 2)
+        r = hi - (c0 + c1 * offs + c2 * offs**2)  # height above the surrounding skin
+        ic = int(np.nanargmin(np.where(np.abs(offs) <= 0.5 * W, r, np.nan)))
+        depths.append(-r[ic])
+        reliefs.append(np.nanmax(r) - r[ic])
+        # skin-level crossings left and right of the bottom (linear interpolation)
+        left = np.flatnonzero((r[:ic] >= 0))
+        right = np.flatnonzero((r[ic:] >= 0))
+        if len(left) and len(right):
+            i0, i1 = left[-1], ic + right[0]
+            x0 = offs[i0] + (offs[i0 + 1] - offs[i0]) * r[i0] / (r[i0] - r[i0 + 1])
+            x1 = offs[i1 - 1] + (offs[i1] - offs[i1 - 1]) * r[i1 - 1] / (r[i1 - 1] - r[i1])
+            widths.append(x1 - x0)
+    if not depths:
+        return empty
     return {
-        "depth_mm": float(np.median(depth[good])) if good.any() else None,
-        "width_mm": float(np.nanmedian(widths)) if np.isfinite(widths).any() else None,
-        "samples": int(good.sum()),
+        "depth_mm": float(np.median(depths)),
+        "width_mm": float(np.median(widths)) if widths else None,
+        "relief_mm": float(np.median(reliefs)),
+        "samples": len(depths),
     }
 
 
@@ -236,7 +245,8 @@ def inspect_mesh(
         row = {"id": w.get("id"), "depth_mm": float(w["depth_mm"]), "width_mm": float(w["width_mm"])}
         if w.get("points3d") is not None and len(w["points3d"]) >= 2:
             meas = measure_groove(mesh, np.asarray(w["points3d"]), row["width_mm"])
-            row.update({"measured_depth_mm": meas["depth_mm"], "measured_width_mm": meas["width_mm"]})
+            row.update({"measured_depth_mm": meas["depth_mm"], "measured_width_mm": meas["width_mm"],
+                        "measured_relief_mm": meas["relief_mm"]})
         shallow = row["depth_mm"] < dmin
         narrow = row["width_mm"] < wmin
         row["visible"] = not (shallow or narrow)
@@ -248,7 +258,8 @@ def inspect_mesh(
             why.append(f"{row['width_mm']:.2f} mm wide < {wmin} mm")
         meas_txt = ""
         if row.get("measured_depth_mm") is not None:
-            meas_txt = f" (measured relief {row['measured_depth_mm']:.2f} mm)"
+            mw = row.get("measured_width_mm")
+            meas_txt = f" (measured {row['measured_depth_mm']:.2f} mm deep" + (f", {mw:.2f} mm wide)" if mw else ")")
         checks.append(_check(
             f"wrinkle_detail:{row['id']}", "pass" if row["visible"] else "warn",
             {"depth_mm": row["depth_mm"], "width_mm": row["width_mm"]}, {"depth_mm": dmin, "width_mm": wmin},

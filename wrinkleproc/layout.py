@@ -147,6 +147,9 @@ def layout_for_print(
     t = np.array([-centre[0], -centre[1], -vr[:, 2].min()])
     vp = vr + t
     man = to_manifold(vp, f)
+    if man.status() != m3.Error.NoError or man.volume() <= 0:
+        raise LayoutError(f"layout needs a closed, outward-oriented solid (manifold3d {man.status().name}, "
+                          f"volume {man.volume():.3g}): run repair first")
     if base in ("flat", "plinth") and not _flat_bottom(vp, f, s):
         zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
         man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)

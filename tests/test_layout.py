@@ -1,0 +1,103 @@
+"""layout: face forward, base on z = 0, centred, scaled, base none/flat/plinth, hollowing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from wrinkleproc import inspect, layout, repair
+from wrinkleproc.config import load_printers
+
+
+def _head_with_nose(up=(0.0, 1.0, 0.0), forward=(1.0, 0.0, 0.0)) -> trimesh.Trimesh:
+    """An ellipsoid 'head' (taller along ``up``) with a nose bump towards ``forward``."""
+    s = trimesh.creation.icosphere(4, radius=1.0)
+    up, fw = np.asarray(up, float), np.asarray(forward, float)
+    side = np.cross(fw, up)  # right-handed: side x forward = up
+    basis = np.vstack([side, fw, up])  # local x, y=forward, z=up -> scan
+    local = s.vertices * [70.0, 80.0, 110.0]
+    nose = np.exp(-((local[:, 0] / 15) ** 2 + (local[:, 2] / 20) ** 2)) * (local[:, 1] > 0) * 25.0
+    local[:, 1] += nose
+    return trimesh.Trimesh(local @ basis, s.faces, process=False)
+
+
+def test_face_forward_up_z_scaled_and_centred():
+    head = _head_with_nose(up=(0, 1, 0), forward=(1, 0, 0))
+    out, res = layout.layout_for_print(head, height_mm=80.0, base="flat", up=(0, 1, 0), forward=(1, 0, 0))
+    lo, hi = out.bounds
+    assert lo[2] == pytest.approx(0.0, abs=1e-6)
+    assert hi[2] - lo[2] == pytest.approx(80.0, rel=1e-5)
+    assert np.allclose(0.5 * (lo[:2] + hi[:2]), 0.0, atol=1e-4)
+    # the nose (furthest point forward in the scan) ends at the most negative y
+    nose_scan = head.vertices[np.argmax(head.vertices[:, 0])]
+    nose_print = layout.apply_transform(nose_scan[None], res.scan_to_print)[0]
+    assert nose_print[1] == pytest.approx(lo[1], abs=1e-3)
+    assert np.allclose(res.forward, [1, 0, 0]) and np.allclose(res.up, [0, 1, 0])
+    # flat base: faces at z = 0 face straight down and cover a real footprint
+    base = out.triangles_center[:, 2] < 1e-6
+    assert np.allclose(out.face_normals[base], [0, 0, -1], atol=1e-6)
+    assert out.area_faces[base].sum() > 100.0
+    assert repair.prove(out.vertices, out.faces) == {**repair.prove(out.vertices, out.faces), "status": "NoError", "shells": 1}
+
+
+def test_scan_to_print_maps_every_vertex_with_base_none():
+    head = _head_with_nose()
+    out, res = layout.layout_for_print(head, scale=0.5, base="none", up=(0, 1, 0), forward=(1, 0, 0))
+    assert res.scale == 0.5
+    mapped = layout.apply_transform(head.vertices, res.scan_to_print)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(out.vertices).query(mapped)
+    assert d.max() < 1e-3  # float32 inside manifold3d
+    m = np.asarray(res.scan_to_print)
+    assert np.allclose(m[:3, :3] @ m[:3, :3].T, 0.25 * np.eye(3))  # rotation times uniform scale
+    assert np.linalg.det(m[:3, :3]) > 0  # no mirror image
+
+
+def test_up_inferred_from_flat_neck_base():
+    s = trimesh.creation.icosphere(4, radius=80.0)
+    open_head = trimesh.Trimesh(s.vertices, s.faces[s.triangles_center[:, 1] > -50], process=True)  # neck along -y
+    solid, rep = repair.repair_mesh(open_head)
+    out, res = layout.layout_for_print(solid, height_mm=50.0, base="flat")
+    assert np.allclose(res.up, [0, 1, 0], atol=1e-6)
+    assert "cut" not in " ".join(res.notes)  # repair's neck base is already flat: no second cut
+
+
+def test_plinth_is_one_solid_under_the_figurine():
+    head = _head_with_nose(up=(0, 0, 1), forward=(0, -1, 0))
+    out, res = layout.layout_for_print(head, height_mm=100.0, base="plinth", up=(0, 0, 1), forward=(0, -1, 0))
+    proof = repair.prove(out.vertices, out.faces)
+    assert proof["status"] == "NoError" and proof["shells"] == 1
+    assert out.bounds[1, 2] - out.bounds[0, 2] == pytest.approx(100.0, rel=1e-4)
+    low = out.vertices[out.vertices[:, 2] < 1e-6]
+    # the plinth is wider than the head's cut footprint and round
+    assert np.ptp(low[:, 0]) == pytest.approx(np.ptp(low[:, 1]), rel=0.02)
+
+
+def test_hollow_walls_and_escape_holes():
+    prof = load_printers()["sandstone_color"]
+    head = _head_with_nose(up=(0, 0, 1), forward=(0, -1, 0))
+    solid, _ = layout.layout_for_print(head, height_mm=80.0, base="flat", up=(0, 0, 1), forward=(0, -1, 0))
+    out, res = layout.layout_for_print(head, height_mm=80.0, base="flat", hollow=True, profile=prof,
+                                       up=(0, 0, 1), forward=(0, -1, 0))
+    assert res.hollow["escape_holes"] == prof["hollow"]["escape_holes"]
+    assert res.volume_mm3 < 0.6 * solid.volume
+    rep = inspect.inspect_mesh(out, prof, printer="sandstone_color", self_intersections=False)
+    assert rep.check("shells")["status"] == "pass"
+    assert rep.check("sealed_voids")["status"] == "pass"  # the cavity is open through the base
+    t = rep.thickness[np.isfinite(rep.thickness)]
+    # walls at the profile's hollow wall: the bulk of the skin measures >= the wall
+    assert np.percentile(t, 10) >= 0.9 * prof["hollow"]["wall_mm"]
+
+
+def test_hollow_refused_when_profile_forbids():
+    prof = load_printers()["polyjet_color"]
+    out, res = layout.layout_for_print(_head_with_nose(), height_mm=60.0, hollow=True, profile=prof, up=(0, 1, 0))
+    assert res.hollow["removed_mm3"] == 0.0 and "not hollowed" in res.hollow["note"]
+
+
+@pytest.mark.parametrize("kwargs", [{"scale": -1.0}, {"height_mm": 0.0}, {"base": "pedestal"}])
+def test_bad_parameters(kwargs):
+    with pytest.raises(layout.LayoutError):
+        layout.layout_for_print(_head_with_nose(), up=(0, 1, 0), **kwargs)
