@@ -1,0 +1,971 @@
+"""Wrinkle carving (method.md §3-§5): influence region, adaptive subdivision, displacement.
+
+Core (pure functions on arrays):
+
+* :func:`carve` ``(vertices (n,3) float64, faces (m,3) int64, wrinkles) -> CarveResult``
+* :func:`carve_mesh` ``(trimesh.Trimesh, wrinkles, **kw) -> (trimesh.Trimesh, CarveResult)``
+
+Edges: :func:`load_strokes3d` reads ``strokes3d.json``; ``wrinkleproc carve`` is the CLI.
+
+How it works (details and the reasons in docs/carving.md):
+
+1. **Local work mesh.**  Only original faces that the influence regions can touch
+   (plus two rings of neighbours) are copied into a work set of *cells*; the rest of the
+   mesh is never looked at again, so the work scales with the wrinkles' share of the
+   surface.  The work set's outer edges are frozen (never split); if the refinement ever
+   needs to split one, the work set grows and the refinement restarts.
+2. **Refinement (paper §2.2.4).**  A cell (triangle or quad) that the region touches and
+   whose diameter exceeds ``max(floor, W(l')/k)`` is split the paper's way: a triangle into
+   3 quads through its centroid and edge midpoints, a quad into 4 quads.  Between
+   passes the mesh may hold hanging midpoints; the closure keeps it 1-irregular (a cell
+   next to a split half-edge of its own edge is split too; a triangle with >= 2 or a quad
+   with >= 3 split edges is split for quality).  Repeated until no cell is marked.
+3. **Border closure (case table, emitted as triangles).**  A cell with no hanging
+   midpoint is emitted as itself (quad: two triangles over its shorter diagonal); with one,
+   as a fan from that midpoint (the paper's transition split ABC + E on BC -> ABE, AEC);
+   with two or more, as a fan around its centroid.  Every case is crack-free.
+4. **Displacement (§5).**  Every vertex inside a region moves by S along the smooth
+   normal of the original surface (area-weighted at original vertices, averaged for new
+   vertices).  Overlapping wrinkles combine as ``min_i min(S_i, 0) + max_i max(S_i, 0)``:
+   the deepest furrow and the highest bulge win, and a furrow cuts into another
+   wrinkle's bulge; both terms are continuous, so crossings have neither spikes (no
+   double depth) nor steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from wrinkleproc import shape
+from wrinkleproc.errors import InputError, Problem
+
+__all__ = [
+    "Wrinkle3D",
+    "WrinkleStats",
+    "CarveResult",
+    "load_strokes3d",
+    "carve",
+    "carve_mesh",
+    "vertex_normals",
+    "add_arguments",
+    "run",
+]
+
+DEFAULTS = {"depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 20.0, "B": 80.0, "bulge": "both", "profile": "paper"}
+_SHIFT = np.int64(32)
+
+
+# --------------------------------------------------------------------------------------
+# Input
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class Wrinkle3D:
+    """One wrinkle line on the scan.
+
+    points   : (n, 3) float64, scan units, drawing order (first point is l' = -L/2)
+    depth_mm, width_mm : d0 and w0 in mm on the face; ``mm_per_unit`` converts to scan units
+    """
+
+    id: str
+    points: np.ndarray
+    depth_mm: float = DEFAULTS["depth_mm"]
+    width_mm: float = DEFAULTS["width_mm"]
+    alpha: float = DEFAULTS["alpha"]
+    A: float = DEFAULTS["A"]
+    B: float = DEFAULTS["B"]
+    bulge: str = DEFAULTS["bulge"]
+    profile: str = DEFAULTS["profile"]
+    mm_per_unit: float = 1.0
+
+    @property
+    def depth(self) -> float:
+        """d0 in scan units."""
+        return self.depth_mm / self.mm_per_unit
+
+    @property
+    def width(self) -> float:
+        """w0 in scan units."""
+        return self.width_mm / self.mm_per_unit
+
+    @classmethod
+    def from_json(cls, d: dict, defaults: dict | None = None, *, mm_per_unit: float = 1.0,
+                  customer: str = "", file: str = "strokes3d.json") -> "Wrinkle3D":
+        """Build from one ``strokes3d.json`` wrinkle; missing parameters from ``defaults``
+        (config ``wrinkle_defaults``).  Raises InputError naming the wrinkle and the fix."""
+        dflt = dict(DEFAULTS)
+        dflt.update({k: v for k, v in (defaults or {}).items() if k in DEFAULTS})
+        wid = str(d.get("id", "?"))
+
+        def bad(msg: str, fix: str, code: str = "bad-wrinkle") -> InputError:
+            return InputError(Problem(customer, file, f"wrinkle {wid!r}: {msg}", fix, code))
+
+        try:
+            pts = np.asarray(d["points3d"], dtype=np.float64)
+        except KeyError:
+            raise bad("has no points3d.", "re-run the projection stage (wrinkleproc align).") from None
+        except (TypeError, ValueError):
+            raise bad("points3d is not a list of [x, y, z].", "re-run the projection stage.") from None
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+            raise bad("points3d is not a list of finite [x, y, z].", "re-run the projection stage.")
+        if len(pts) >= 2:
+            keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 0]
+            pts = pts[keep]
+        if len(pts) < 2:
+            raise bad("has fewer than two distinct points.", "redraw the stroke longer, or delete it.")
+        vals = {}
+        for key in ("depth_mm", "width_mm", "alpha", "A", "B"):
+            v = d.get(key, dflt[key])
+            try:
+                vals[key] = float(v)
+            except (TypeError, ValueError):
+                raise bad(f"{key} = {v!r} is not a number.", f"set {key} to a number.") from None
+            if not math.isfinite(vals[key]):
+                raise bad(f"{key} = {v!r} is not finite.", f"set {key} to a number.")
+        if vals["depth_mm"] < 0:
+            raise bad(f"depth_mm = {vals['depth_mm']} is negative.", "give the depth as a positive number of mm.")
+        if vals["width_mm"] <= 0:
+            raise bad(f"width_mm = {vals['width_mm']} must be > 0.", "give the width as a positive number of mm.")
+        if not 0 < vals["alpha"] < 1:
+            raise bad(f"alpha = {vals['alpha']} is outside (0, 1).", "use alpha between 0 and 1 (paper default 0.5).")
+        A, B = vals["A"], vals["B"]
+        if not (0 <= A <= 100 and 0 <= B <= 100):
+            raise bad(f"A = {A}, B = {B} must be percentages in [0, 100].", "use 0 <= A <= B <= 100.")
+        if A > B:
+            raise bad(f"A = {A} > B = {B}: the depth attenuation needs A <= B (method.md Erratum 2; "
+                      "the paper's crow's-feet A = 30, B = 0 is meant as A = 0, B = 30).",
+                      "swap A and B, or use A = 0, B = 30 for a crow's foot.", "a-greater-than-b")
+        bulge = d.get("bulge", dflt["bulge"])
+        if bulge not in shape.BULGES:
+            raise bad(f"bulge = {bulge!r} is not one of {', '.join(shape.BULGES)}.", "use both, left or right.")
+        profile = d.get("profile", dflt["profile"])
+        if profile not in shape.PROFILES:
+            raise bad(f"profile = {profile!r} is not one of {', '.join(shape.PROFILES)}.", "use paper or balanced.")
+        return cls(wid, pts, vals["depth_mm"], vals["width_mm"], vals["alpha"], A, B, bulge, profile,
+                   float(mm_per_unit))
+
+
+def load_strokes3d(path_or_dict, defaults: dict | None = None, *, customer: str = "") -> list[Wrinkle3D]:
+    """Read ``strokes3d.json`` (a path or the parsed dict) into wrinkles.
+
+    ``defaults`` are config ``wrinkle_defaults`` (loaded from the configuration when None).
+    Unknown keys (``view_dir``, ``normals3d``, ``source``, ...) are ignored.
+    """
+    file = "strokes3d.json"
+    if isinstance(path_or_dict, (str, os.PathLike)):
+        p = Path(path_or_dict)
+        file = p.name
+        customer = customer or p.parent.name
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(Problem(customer, file, "the 3D wrinkle file does not exist.",
+                                     "run the projection stage (wrinkleproc align) first.", "missing-file")) from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(Problem(customer, file, f"is not valid JSON ({exc}).",
+                                     "re-run the projection stage to rewrite it.", "bad-json")) from None
+    else:
+        data = path_or_dict
+    if defaults is None:
+        try:
+            from wrinkleproc.config import load_config
+
+            defaults = load_config().get("wrinkle_defaults", {})
+        except Exception:  # noqa: BLE001 - a missing config must not block reading strokes
+            defaults = {}
+    if not isinstance(data, dict) or not isinstance(data.get("wrinkles"), list):
+        raise InputError(Problem(customer, file, "has no 'wrinkles' list.",
+                                 "re-run the projection stage to rewrite it.", "bad-strokes3d"))
+    mpu = data.get("mm_per_unit", 1.0)
+    try:
+        mpu = float(mpu)
+    except (TypeError, ValueError):
+        mpu = float("nan")
+    if not (math.isfinite(mpu) and mpu > 0):
+        raise InputError(Problem(customer, file, f"mm_per_unit = {data.get('mm_per_unit')!r} is not a positive number.",
+                                 "remove it (scan in mm) or give the scan's mm per unit.", "bad-units"))
+    units = data.get("units", "mm")
+    if units != "mm":
+        raise InputError(Problem(customer, file, f"units = {units!r}; depths and widths must be given in mm.",
+                                 "write the wrinkle parameters in mm and set units to 'mm'.", "bad-units"))
+    out = []
+    seen = set()
+    for i, d in enumerate(data["wrinkles"]):
+        if not isinstance(d, dict):
+            raise InputError(Problem(customer, file, f"wrinkle #{i} is not an object.",
+                                     "re-run the projection stage.", "bad-wrinkle"))
+        d = dict(d)
+        d.setdefault("id", f"w{i}")
+        w = Wrinkle3D.from_json(d, defaults, mm_per_unit=mpu, customer=customer, file=file)
+        if w.id in seen:
+            w.id = f"{w.id}#{i}"
+        seen.add(w.id)
+        out.append(w)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Geometry helpers
+# --------------------------------------------------------------------------------------
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
+    """Area-weighted smooth vertex normals, (n, 3) unit (zero rows for unused vertices)."""
+    n = len(vertices) if n_vertices is None else n_vertices
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # |fn| = 2 * area
+    out = np.zeros((n, 3))
+    for j in range(3):
+        out[:, 0] += np.bincount(faces[:, j], fn[:, 0], minlength=n)
+        out[:, 1] += np.bincount(faces[:, j], fn[:, 1], minlength=n)
+        out[:, 2] += np.bincount(faces[:, j], fn[:, 2], minlength=n)
+    return _unit(out)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+
+def _key(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    lo = np.minimum(a, b).astype(np.int64)
+    hi = np.maximum(a, b).astype(np.int64)
+    return (lo << _SHIFT) | hi
+
+
+def _in_sorted(keys: np.ndarray, sorted_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(found mask, index into sorted_ref) for each key."""
+    if len(sorted_ref) == 0:
+        return np.zeros(keys.shape, bool), np.zeros(keys.shape, np.int64)
+    keys = np.asarray(keys)
+    idx = np.searchsorted(sorted_ref, keys)
+    idx = np.minimum(idx, len(sorted_ref) - 1)
+    return sorted_ref[idx] == keys, idx
+
+
+class _Line:
+    """A wrinkle's polyline with its attenuation, radius and closest-point queries (scan units)."""
+
+    def __init__(self, w: Wrinkle3D):
+        self.w = w
+        p = np.asarray(w.points, dtype=np.float64)
+        self.a = p[:-1]
+        self.d = p[1:] - p[:-1]
+        self.seglen = np.linalg.norm(self.d, axis=1)
+        self.dir = self.d / self.seglen[:, None]
+        self.cum = np.r_[0.0, np.cumsum(self.seglen)]
+        self.L = float(self.cum[-1])
+        self.d0, self.w0 = w.depth, w.width
+        self.r_max = float(shape.influence_radius(self.w0, self.w0, w.alpha))
+        self.r_min = self.w0 / 2.0
+        spacing = max(self.r_min / 2.0, self.L / 20000.0)
+        nseg = np.maximum(np.ceil(self.seglen / spacing).astype(np.int64), 1)
+        sid = np.repeat(np.arange(len(self.seglen)), nseg)
+        start = np.repeat(np.cumsum(nseg) - nseg, nseg)
+        frac = (np.arange(len(sid)) - start) / nseg[sid]
+        samples = self.a[sid] + frac[:, None] * self.d[sid]
+        self.samples = np.vstack([samples, p[-1:]])
+        self.sample_seg = np.r_[sid, len(self.seglen) - 1]
+        self.tree = cKDTree(self.samples)
+        self.lo = p.min(axis=0)
+        self.hi = p.max(axis=0)
+
+    def W(self, lp):
+        return shape.width_attenuation(lp, self.L, self.w0, self.w.A, self.w.B)
+
+    def D(self, lp):
+        return shape.depth_attenuation(lp, self.L, self.d0, self.w.A, self.w.B)
+
+    def r(self, lp):
+        return shape.influence_radius(self.W(lp), self.w0, self.w.alpha)
+
+    def near_box(self, P: np.ndarray, margin: float) -> np.ndarray:
+        """Mask of points inside the line's bounding box grown by ``margin``."""
+        return np.all((P >= self.lo - margin) & (P <= self.hi + margin), axis=1)
+
+    def project(self, P: np.ndarray, upper: float):
+        """Closest points on the line for points within ``upper`` (others: dist = inf).
+
+        P : (N, 3). Returns dist (N,), lp (N,), C (N, 3), seg (N,) int, t (N,) in [0, 1].
+        """
+        N = len(P)
+        dist = np.full(N, np.inf)
+        lp = np.zeros(N)
+        C = np.zeros((N, 3))
+        seg = np.zeros(N, np.int64)
+        tt = np.zeros(N)
+        if N == 0:
+            return dist, lp, C, seg, tt
+        k = min(2, len(self.samples))
+        dd, ii = self.tree.query(P, k=k, distance_upper_bound=upper + self.r_min)
+        dd = dd.reshape(N, k)
+        ii = ii.reshape(N, k)
+        near = np.flatnonzero(np.isfinite(dd[:, 0]))
+        if len(near) == 0:
+            return dist, lp, C, seg, tt
+        Pn = P[near]
+        ii = ii[near]
+        ii = np.where(ii >= len(self.samples), ii[:, :1], ii)
+        s0 = self.sample_seg[ii]  # (n, k)
+        nseg = len(self.seglen)
+        cand = np.concatenate([s0 - 1, s0, s0 + 1], axis=1).clip(0, nseg - 1)  # (n, 3k)
+        best_d2 = np.full(len(near), np.inf)
+        best_s = np.zeros(len(near), np.int64)
+        best_t = np.zeros(len(near))
+        inv = 1.0 / self.seglen**2
+        px, py, pz = Pn[:, 0], Pn[:, 1], Pn[:, 2]
+        for j in range(cand.shape[1]):
+            s_ = cand[:, j]
+            a = self.a[s_]
+            d = self.d[s_]
+            rx, ry, rz = px - a[:, 0], py - a[:, 1], pz - a[:, 2]
+            t = np.clip((rx * d[:, 0] + ry * d[:, 1] + rz * d[:, 2]) * inv[s_], 0.0, 1.0)
+            ex, ey, ez = rx - t * d[:, 0], ry - t * d[:, 1], rz - t * d[:, 2]
+            d2 = ex * ex + ey * ey + ez * ez
+            b = d2 < best_d2
+            best_d2[b] = d2[b]
+            best_s[b] = s_[b]
+            best_t[b] = t[b]
+        dist[near] = np.sqrt(best_d2)
+        C[near] = self.a[best_s] + best_t[:, None] * self.d[best_s]
+        seg[near] = best_s
+        tt[near] = best_t
+        lp[near] = self.cum[best_s] + best_t * self.seglen[best_s] - self.L / 2.0
+        dist[dist > upper] = np.inf
+        return dist, lp, C, seg, tt
+
+    def height(self, P: np.ndarray, N: np.ndarray):
+        """Displacement S_i at points P (M,3) with unit normals N (M,3).
+
+        Returns (S (M,), inside (M,) bool) -- S = 0 outside the influence region."""
+        S = np.zeros(len(P))
+        inside = np.zeros(len(P), bool)
+        box = np.flatnonzero(self.near_box(P, self.r_max))
+        if len(box) == 0:
+            return S, inside
+        dist = np.full(len(P), np.inf)
+        lp = np.zeros(len(P))
+        C = np.zeros((len(P), 3))
+        seg = np.zeros(len(P), np.int64)
+        t = np.zeros(len(P))
+        dist[box], lp[box], C[box], seg[box], t[box] = self.project(P[box], self.r_max)
+        inside = np.isfinite(dist)
+        inside[inside] = dist[inside] <= self.r(lp[inside])
+        if not inside.any():
+            return S, inside
+        ix = np.flatnonzero(inside)
+        v = P[ix] - C[ix]
+        n = N[ix]
+        b = np.cross(self.dir[seg[ix]], n)  # t x n ; negative component = viewer's left
+        proj = np.einsum("ij,ij->i", v, b)
+        side = -np.sign(proj)
+        cap = ((seg[ix] == 0) & (t[ix] <= 0.0)) | ((seg[ix] == len(self.seglen) - 1) & (t[ix] >= 1.0))
+        if cap.any():
+            vt = v[cap] - np.einsum("ij,ij->i", v[cap], n[cap])[:, None] * n[cap]
+            nv = np.linalg.norm(vt, axis=1)
+            bn = np.linalg.norm(b[cap], axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                frac = np.where((nv > 0) & (bn > 0), -proj[cap] / (nv * bn), 0.0)
+            side[cap] = np.clip(frac, -1.0, 1.0)
+        w = self.w
+        S[ix] = shape.cross_section(dist[ix], self.W(lp[ix]), self.D(lp[ix]), w.alpha, w.bulge, w.profile, side)
+        return S, inside
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class WrinkleStats:
+    """Per-wrinkle statistics (mm, mm², mm³)."""
+
+    id: str
+    length_mm: float
+    depth_mm: float
+    width_mm: float
+    alpha: float
+    A: float
+    B: float
+    bulge: str
+    profile: str
+    region_area_mm2: float = 0.0
+    vertices_moved: int = 0
+    triangles_added: int = 0
+    deepest_mm: float = 0.0          # deepest displacement achieved on the mesh inside the region
+    deepest_pct_of_d0: float = 0.0
+    net_volume_mm3: float = 0.0      # measured: sum over vertices of S_i * vertex area
+    net_volume_analytic_mm3: float = 0.0  # shape.net_volume (ends' caps excluded)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class CarveResult:
+    """Carved mesh and statistics.
+
+    vertices : (n', 3) float64 -- the input's vertices first (same order), new ones after
+    faces    : (m', 3) int64 -- untouched input faces first (input order), new ones after
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    wrinkles: list[WrinkleStats] = field(default_factory=list)
+    triangles_in: int = 0
+    triangles_out: int = 0
+    vertices_added: int = 0
+    refine_passes: int = 0
+    work_faces: int = 0             # input faces copied into the local work set
+    work_rings: int = 0
+    region_share: float = 0.0       # share of the input surface area inside any region
+    volume_change_mm3: float = 0.0  # measured net volume change of all wrinkles together
+    max_displacement_mm: float = 0.0
+    seconds: float = 0.0
+    k: float = 8.0
+    floor_mm: float = 0.02
+
+    @property
+    def triangles_added(self) -> int:
+        return self.triangles_out - self.triangles_in
+
+    def to_json(self) -> dict:
+        return {
+            "triangles_in": self.triangles_in,
+            "triangles_out": self.triangles_out,
+            "triangles_added": self.triangles_added,
+            "vertices_added": self.vertices_added,
+            "refine_passes": self.refine_passes,
+            "work_faces": self.work_faces,
+            "work_rings": self.work_rings,
+            "region_share": self.region_share,
+            "volume_change_mm3": self.volume_change_mm3,
+            "max_displacement_mm": self.max_displacement_mm,
+            "seconds": self.seconds,
+            "k": self.k,
+            "floor_mm": self.floor_mm,
+            "wrinkles": [w.to_json() for w in self.wrinkles],
+        }
+
+
+# --------------------------------------------------------------------------------------
+# Work set selection
+# --------------------------------------------------------------------------------------
+
+
+class _Incidence:
+    """Vertex -> face incidence (CSR) of the input mesh."""
+
+    def __init__(self, faces: np.ndarray, n: int):
+        flat = faces.ravel()
+        self.order = np.argsort(flat, kind="stable") // 3
+        self.count = np.bincount(flat, minlength=n)
+        self.ptr = np.r_[0, np.cumsum(self.count)]
+
+    def faces_of(self, verts: np.ndarray) -> np.ndarray:
+        verts = np.asarray(verts, dtype=np.int64)
+        lens = self.count[verts]
+        tot = int(lens.sum())
+        if tot == 0:
+            return np.zeros(0, np.int64)
+        starts = np.repeat(self.ptr[verts] - (np.cumsum(lens) - lens), lens)
+        return np.unique(self.order[starts + np.arange(tot)])
+
+
+def _select_work(V, F, lines, inc: _Incidence, rings: int, face_maxedge, big_thresh):
+    """Input faces the regions may touch (plus ``rings`` rings of neighbours)."""
+    sel = []
+    big = np.flatnonzero(face_maxedge > big_thresh)
+    for ln in lines:
+        margin = ln.r_max + big_thresh
+        box = np.flatnonzero(ln.near_box(V, margin))
+        if len(box):
+            dist = ln.project(V[box], margin)[0]
+            cv = box[np.isfinite(dist)]
+            if len(cv):
+                sel.append(inc.faces_of(cv))
+        if len(big):
+            cen = V[F[big]].mean(axis=1)
+            R = np.linalg.norm(V[F[big]] - cen[:, None], axis=2).max(axis=1)
+            dist = ln.project(cen, ln.r_max + R.max())[0]
+            hit = np.isfinite(dist) & (dist - R <= ln.r_max)
+            sel.append(big[hit])
+    if not sel:
+        return np.zeros(0, np.int64)
+    cur = np.unique(np.concatenate(sel))
+    for _ in range(rings):
+        grown = np.union1d(cur, inc.faces_of(np.unique(F[cur])))
+        if len(grown) == len(cur):
+            break
+        cur = grown
+    return cur
+
+
+def _cell_edges(cells: np.ndarray):
+    """Edge endpoint arrays (m, 4) of cells (m, 4); a triangle's 4th edge is (-1, -1)."""
+    tri = cells[:, 3] < 0
+    a = cells.copy()
+    b = np.roll(cells, -1, axis=1)
+    b[tri, 2] = cells[tri, 0]
+    a[tri, 3] = -1
+    b[tri, 3] = -1
+    return a, b
+
+
+class _Grow(Exception):
+    pass
+
+
+# --------------------------------------------------------------------------------------
+# Refinement
+# --------------------------------------------------------------------------------------
+
+
+class _Refiner:
+    """Adaptive refinement of the work cells (global vertex indices)."""
+
+    def __init__(self, V, N, cells, frozen_keys):
+        self.V = [V]
+        self.N = [N]
+        self.nv = len(V)
+        self.cells = cells  # (m, 4) int64, -1 in col 3 for triangles
+        self.root = np.arange(len(cells))  # work-set index of the input face a cell comes from
+        self.is_orig = np.ones(len(cells), bool)  # an unrefined input face
+        self.frozen = np.sort(frozen_keys)
+        self.mid_keys = np.zeros(0, np.int64)
+        self.mid_vert = np.zeros(0, np.int64)
+        self.passes = 0
+
+    def vertices(self):
+        if len(self.V) > 1:
+            self.V = [np.concatenate(self.V)]
+            self.N = [np.concatenate(self.N)]
+        return self.V[0], self.N[0]
+
+    def _add(self, P, Nrm):
+        ids = np.arange(self.nv, self.nv + len(P))
+        self.V.append(P)
+        self.N.append(Nrm)
+        self.nv += len(P)
+        return ids
+
+    def cell_geometry(self, idx):
+        V, _ = self.vertices()
+        c = self.cells[idx]
+        tri = c[:, 3] < 0
+        cc = np.where(c < 0, c[:, :1], c)
+        P = V[cc]  # (n, 4, 3); triangles repeat corner 0
+        cnt = np.where(tri, 3.0, 4.0)
+        cen = (P.sum(axis=1) - np.where(tri[:, None], P[:, 0], 0.0)) / cnt[:, None]
+        R = np.linalg.norm(P - cen[:, None], axis=2).max(axis=1)
+        diam = np.zeros(len(c))
+        for i in range(4):
+            for j in range(i + 1, 4):
+                diam = np.maximum(diam, np.linalg.norm(P[:, i] - P[:, j], axis=1))
+        return cen, R, diam
+
+    def mark(self, idx, lines, k, floor):
+        """Cells among ``idx`` that a region touches and that are coarser than target."""
+        cen, R, diam = self.cell_geometry(idx)
+        h = np.full(len(idx), np.inf)
+        for ln in lines:
+            near = np.flatnonzero(ln.near_box(cen, ln.r_max + R.max() if len(R) else 0.0))
+            if len(near) == 0:
+                continue
+            dist, lp, *_ = ln.project(cen[near], ln.r_max + R[near].max())
+            ok = np.isfinite(dist)
+            near, dist, lp = near[ok], dist[ok], lp[ok]
+            Rn = R[near]
+            r_eff = np.maximum.reduce([ln.r(lp - Rn), ln.r(lp), ln.r(lp + Rn)])
+            touched = dist - Rn <= r_eff
+            Wmin = np.minimum.reduce([ln.W(lp - Rn), ln.W(lp), ln.W(lp + Rn)])
+            target = np.maximum(floor, Wmin / k)
+            h[near[touched]] = np.minimum(h[near[touched]], target[touched])
+        return idx[diam > h]
+
+    def refine_pass(self, marked):
+        cells = self.cells
+        m = len(cells)
+        is_marked = np.zeros(m, bool)
+        is_marked[marked] = True
+        ea, eb = _cell_edges(cells)
+        valid = ea >= 0
+        K = np.where(valid, _key(ea, eb), -1)
+        # hanging midpoints on current cell edges (the map does not change in the closure)
+        has_mid, mi = _in_sorted(K, self.mid_keys)
+        has_mid &= valid
+        midv = np.where(has_mid, self.mid_vert[mi], -1) if len(self.mid_vert) else np.full(K.shape, -1, np.int64)
+        h1 = np.where(has_mid, _key(ea, np.maximum(midv, 0)), -1)
+        h2 = np.where(has_mid, _key(np.maximum(midv, 0), eb), -1)
+        nedges = valid.sum(axis=1)
+        while True:
+            E = np.unique(K[is_marked][valid[is_marked]])
+            in_E = _in_sorted(K, E)[0] & valid
+            nested = (_in_sorted(h1, E)[0] | _in_sorted(h2, E)[0]) & has_mid
+            nsplit = (in_E | has_mid).sum(axis=1)
+            force = ~is_marked & (nested.any(axis=1) | (nsplit >= nedges - 1) & (nsplit > 0))
+            if not force.any():
+                break
+            is_marked |= force
+        if len(self.frozen) and _in_sorted(E, self.frozen)[0].any():
+            raise _Grow()
+        marked = np.flatnonzero(is_marked)
+        # midpoints: existing (hanging) or new
+        Ek = E
+        found, fi = _in_sorted(Ek, self.mid_keys)
+        new = Ek[~found]
+        V, Nn = self.vertices()
+        a = new >> _SHIFT
+        b = new & ((np.int64(1) << _SHIFT) - 1)
+        ids = self._add(0.5 * (V[a] + V[b]), _unit(Nn[a] + Nn[b]))
+        mk = np.concatenate([self.mid_keys, new])
+        mv = np.concatenate([self.mid_vert, ids])
+        o = np.argsort(mk, kind="stable")
+        self.mid_keys, self.mid_vert = mk[o], mv[o]
+        # centroids
+        c = cells[marked]
+        tri = c[:, 3] < 0
+        cc = np.where(c < 0, c[:, :1], c)
+        V, Nn = self.vertices()
+        cnt = np.where(tri, 3.0, 4.0)[:, None]
+        pc = (V[cc].sum(axis=1) - np.where(tri[:, None], V[cc[:, 0]], 0.0)) / cnt
+        nc = _unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
+        O = self._add(pc, nc)
+        # children: corner i -> (c_i, m_i, O, m_{i-1})
+        Km = K[marked]
+        _, mi = _in_sorted(Km, self.mid_keys)
+        M = self.mid_vert[mi]  # (n, 4); garbage in col 3 for triangles
+        kids, kroot = [], []
+        mroot = self.root[marked]
+        t = np.flatnonzero(tri)
+        if len(t):
+            for i in range(3):
+                kids.append(np.column_stack([c[t, i], M[t, i], O[t], M[t, (i - 1) % 3]]))
+                kroot.append(mroot[t])
+        q = np.flatnonzero(~tri)
+        if len(q):
+            for i in range(4):
+                kids.append(np.column_stack([c[q, i], M[q, i], O[q], M[q, (i - 1) % 4]]))
+                kroot.append(mroot[q])
+        keep = np.flatnonzero(~is_marked)
+        self.cells = np.concatenate([cells[keep]] + kids)
+        self.root = np.concatenate([self.root[keep]] + kroot)
+        self.is_orig = np.r_[self.is_orig[keep], np.zeros(len(self.cells) - len(keep), bool)]
+        self.passes += 1
+        # indices (in the new cell array) of the children, to test in the next pass
+        return np.arange(len(keep), len(self.cells))
+
+    def emit(self):
+        """Close hanging midpoints with the case table; return (tris (t,3), cell_of_tri (t,))."""
+        cells = self.cells
+        m = len(cells)
+        ea, eb = _cell_edges(cells)
+        valid = ea >= 0
+        K = np.where(valid, _key(ea, eb), -1)
+        has_mid, mi = _in_sorted(K, self.mid_keys)
+        has_mid &= valid
+        midv = np.where(has_mid, self.mid_vert[mi], -1) if len(self.mid_vert) else np.full(K.shape, -1, np.int64)
+        poly = np.full((m, 8), -1, np.int64)
+        poly[:, 0::2] = cells
+        poly[:, 1::2] = midv
+        order = np.argsort(poly < 0, axis=1, kind="stable")
+        poly = np.take_along_axis(poly, order, axis=1)
+        nv = (poly >= 0).sum(axis=1)
+        ncorner = valid.sum(axis=1)
+        nh = nv - ncorner
+        out, owner = [], []
+        V, Nn = self.vertices()
+        # no hanging midpoint
+        r = np.flatnonzero((nh == 0) & (ncorner == 3))
+        out.append(poly[r, :3])
+        owner.append(r)
+        r = np.flatnonzero((nh == 0) & (ncorner == 4))
+        if len(r):
+            p = poly[r, :4]
+            d02 = np.linalg.norm(V[p[:, 0]] - V[p[:, 2]], axis=1)
+            d13 = np.linalg.norm(V[p[:, 1]] - V[p[:, 3]], axis=1)
+            s = d02 <= d13
+            t1 = np.where(s[:, None], p[:, [0, 1, 2]], p[:, [0, 1, 3]])
+            t2 = np.where(s[:, None], p[:, [0, 2, 3]], p[:, [1, 2, 3]])
+            out += [t1, t2]
+            owner += [r, r]
+        # one hanging midpoint: fan from it
+        for n in range(4, 6):
+            r = np.flatnonzero((nh == 1) & (nv == n))
+            if len(r) == 0:
+                continue
+            p = poly[r, :n]
+            ismid = p == np.max(np.where(has_mid[r], midv[r], -1), axis=1)[:, None]
+            start = np.argmax(ismid, axis=1)
+            rot = (start[:, None] + np.arange(n)) % n
+            p = np.take_along_axis(p, rot, axis=1)
+            for i in range(1, n - 1):
+                out.append(p[:, [0, i, i + 1]])
+                owner.append(r)
+        # two or more: centroid fan
+        for n in range(5, 9):
+            r = np.flatnonzero((nh >= 2) & (nv == n))
+            if len(r) == 0:
+                continue
+            p = poly[r, :n]
+            c = cells[r]
+            tri = c[:, 3] < 0
+            cc = np.where(c < 0, c[:, :1], c)
+            cnt = np.where(tri, 3.0, 4.0)[:, None]
+            pc = (V[cc].sum(axis=1) - np.where(tri[:, None], V[cc[:, 0]], 0.0)) / cnt
+            nc = _unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
+            O = self._add(pc, nc)
+            V, Nn = self.vertices()
+            for i in range(n):
+                out.append(np.column_stack([O, p[:, i], p[:, (i + 1) % n]]))
+                owner.append(r)
+        tris = np.concatenate(out).astype(np.int64)
+        own = np.concatenate(owner).astype(np.int64)
+        return tris, own
+
+
+# --------------------------------------------------------------------------------------
+# Carving
+# --------------------------------------------------------------------------------------
+
+
+def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k: float = 8.0,
+          floor_mm: float = 0.02) -> CarveResult:
+    """Carve ``wrinkles`` into the mesh.
+
+    vertices : (n, 3) float64 scan coordinates; faces : (m, 3) int64, consistently
+    oriented (outward normals for a closed solid).  ``k``: refine until every cell in a
+    region is at most ``W(l')/k`` across; ``floor_mm``: never below this (mm on the face).
+    Returns a :class:`CarveResult`; a closed manifold input gives a closed manifold output.
+    """
+    t0 = time.perf_counter()
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError("vertices must be (n, 3) and faces (m, 3)")
+    if len(F) and (F.min() < 0 or F.max() >= len(V)):
+        raise ValueError("faces index outside the vertex array")
+    if not k > 0:
+        raise ValueError("k must be > 0")
+    wrinkles = list(wrinkles)
+    mpu = wrinkles[0].mm_per_unit if wrinkles else 1.0
+    floor = float(floor_mm) / mpu
+    lines = [_Line(w) for w in wrinkles]
+    nV0, nF0 = len(V), len(F)
+    stats = [WrinkleStats(w.id, ln.L * mpu, w.depth_mm, w.width_mm, w.alpha, w.A, w.B, w.bulge, w.profile)
+             for w, ln in zip(wrinkles, lines)]
+    res = CarveResult(V.copy(), F.copy(), stats, nF0, nF0, k=float(k), floor_mm=float(floor_mm))
+    if not lines or nF0 == 0:
+        res.seconds = time.perf_counter() - t0
+        return res
+
+    inc = _Incidence(F, nV0)
+    tri = V[F]
+    e = np.stack([np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1), np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
+                  np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1)], axis=1)
+    face_maxedge = e.max(axis=1)
+    big_thresh = float(np.quantile(face_maxedge, 0.99)) if nF0 > 100 else float(face_maxedge.max())
+    del tri, e
+
+    rings = 2
+    while True:
+        work = _select_work(V, F, lines, inc, rings, face_maxedge, big_thresh)
+        if len(work) == 0:
+            res.seconds = time.perf_counter() - t0
+            return res
+        whole = len(work) == nF0
+        # normals over the work set and its outer ring (exact for every work vertex)
+        wv = np.unique(F[work])
+        ring = inc.faces_of(wv)
+        normals = vertex_normals(V, F[ring], nV0)
+        # frozen edges: work edges shared with a face outside the work set
+        frozen = np.zeros(0, np.int64)
+        if not whole:
+            outside = np.setdiff1d(ring, work, assume_unique=True)
+            if len(outside):
+                fo = F[outside]
+                ko = np.unique(_key(fo, np.roll(fo, -1, axis=1)).ravel())
+                fw = F[work]
+                kw = _key(fw, np.roll(fw, -1, axis=1)).ravel()
+                frozen = np.intersect1d(kw, ko)
+        cells = np.full((len(work), 4), -1, np.int64)
+        cells[:, :3] = F[work]
+        ref = _Refiner(V, normals, cells, frozen)
+        try:
+            test = np.arange(len(work))
+            for _ in range(64):
+                marked = ref.mark(test, lines, k, floor)
+                if len(marked) == 0:
+                    break
+                test = ref.refine_pass(marked)
+            break
+        except _Grow:
+            if whole:
+                raise
+            rings = rings + 3 if rings < 8 else 10**9
+            continue
+
+    tris, own = ref.emit()
+    Vall, Nall = ref.vertices()
+    # untouched input faces stay as they are (same order); everything else is new
+    one_tri = np.bincount(own, minlength=len(ref.cells)) == 1
+    unchanged = ref.is_orig[own] & one_tri[own]
+    changed_work = np.ones(len(work), bool)
+    changed_work[ref.root[own[unchanged]]] = False
+    keep_face = np.ones(nF0, bool)
+    keep_face[work[changed_work]] = False
+    new_tris = tris[~unchanged]
+    F_out = np.concatenate([F[keep_face], new_tris])
+
+    # displacement of every vertex of the work set
+    work_verts = np.unique(np.concatenate([F[work].ravel(), new_tris.ravel()]))
+    P = Vall[work_verts]
+    Nw = Nall[work_verts]
+    neg = np.zeros(len(P))
+    pos = np.zeros(len(P))
+    per = []
+    for ln in lines:
+        S, inside = ln.height(P, Nw)
+        per.append((S, inside))
+        neg = np.minimum(neg, np.minimum(S, 0.0))
+        pos = np.maximum(pos, np.maximum(S, 0.0))
+    disp = neg + pos
+    V_out = Vall.copy()
+    V_out[work_verts] = P + disp[:, None] * Nw
+
+    # vertex areas (on the refined, undisplaced surface) for volumes and region areas
+    loc = np.full(len(Vall), -1, np.int64)
+    loc[work_verts] = np.arange(len(work_verts))
+    vA = np.zeros(len(work_verts))
+    outf = np.concatenate([F[work][~changed_work], new_tris])
+    ot = Vall[outf]
+    oarea = 0.5 * np.linalg.norm(np.cross(ot[:, 1] - ot[:, 0], ot[:, 2] - ot[:, 0]), axis=1)
+    for j in range(3):
+        vA += np.bincount(loc[outf[:, j]], oarea / 3.0, minlength=len(work_verts))
+
+    # attribute each changed input face (and the triangles that replace it) to the nearest wrinkle
+    changed_idx = np.flatnonzero(changed_work)
+    rcen = V[F[work[changed_idx]]].mean(axis=1)
+    best = np.zeros(len(rcen), np.int64)
+    bd = np.full(len(rcen), np.inf)
+    any_inside = np.zeros(len(P), bool)
+    mpu3 = mpu ** 3
+    for i, (ln, (S, inside), st) in enumerate(zip(lines, per, stats)):
+        any_inside |= inside
+        st.region_area_mm2 = float(vA[inside].sum() * mpu * mpu)
+        st.vertices_moved = int(np.count_nonzero(inside & (S != 0)))
+        if inside.any():
+            st.deepest_mm = float(max(0.0, -disp[inside].min()) * mpu)
+        st.deepest_pct_of_d0 = 100.0 * st.deepest_mm / st.depth_mm if st.depth_mm > 0 else 0.0
+        st.net_volume_mm3 = float((S * vA).sum() * mpu3)
+        st.net_volume_analytic_mm3 = shape.net_volume(ln.L, ln.d0, ln.w0, ln.w.alpha, ln.w.A, ln.w.B,
+                                                      ln.w.profile, ln.w.bulge) * mpu3
+        if len(rcen):
+            d = ln.project(rcen, np.inf)[0] / ln.r_max
+            b = d < bd
+            best[b] = i
+            bd[b] = d[b]
+    owner_of_work = np.full(len(work), -1, np.int64)
+    owner_of_work[changed_idx] = best
+    new_owner = owner_of_work[ref.root[own[~unchanged]]]
+    cn = np.bincount(new_owner, minlength=len(lines))
+    co = np.bincount(best, minlength=len(lines))
+    for i, st in enumerate(stats):
+        st.triangles_added = int(cn[i] - co[i])
+
+    res.vertices = V_out
+    res.faces = F_out
+    res.triangles_out = len(F_out)
+    res.vertices_added = len(V_out) - nV0
+    res.refine_passes = ref.passes
+    res.work_faces = len(work)
+    res.work_rings = rings
+    total_area = float(_areas(V, F).sum())
+    res.region_share = float(vA[any_inside].sum() / total_area) if total_area > 0 else 0.0
+    res.volume_change_mm3 = float((disp * vA).sum() * mpu3)
+    res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def _areas(V, F):
+    t = V[F]
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+
+
+def carve_mesh(mesh, wrinkles, **kw):
+    """Carve a trimesh; returns (new trimesh.Trimesh built with process=False, CarveResult)."""
+    import trimesh
+
+    res = carve(np.asarray(mesh.vertices), np.asarray(mesh.faces), wrinkles, **kw)
+    return trimesh.Trimesh(res.vertices, res.faces, process=False), res
+
+
+# --------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scan", help="input mesh in scan units (mm unless strokes3d.json gives mm_per_unit)")
+    p.add_argument("strokes3d", help="strokes3d.json written by the projection stage")
+    p.add_argument("out_mesh", help="carved mesh to write (PLY)")
+    p.add_argument("--k", type=float, default=None, help="refine until edges are <= W(l')/k (config carving.k, 8)")
+    p.add_argument("--floor-mm", type=float, default=None, help="never refine below this edge length (0.02 mm)")
+    p.add_argument("--json", dest="json_out", default=None, help="write per-wrinkle statistics here")
+    p.add_argument("--config", default=None, help="configuration file (default config/config.yaml)")
+
+
+def run(args) -> int:
+    import trimesh
+
+    from wrinkleproc.config import load_config
+    from wrinkleproc.errors import WrinkleprocError
+    from wrinkleproc.fileio import atomic_path, write_json
+
+    scan = Path(args.scan)
+    customer = scan.parent.name
+    try:
+        cfg = load_config(args.config)
+        ccfg = cfg.get("carving", {}) or {}
+        k = args.k if args.k is not None else float(ccfg.get("k", 8))
+        floor = args.floor_mm if args.floor_mm is not None else float(ccfg.get("floor_mm", 0.02))
+        wrinkles = load_strokes3d(args.strokes3d, cfg.get("wrinkle_defaults", {}), customer=customer)
+        if not scan.exists():
+            raise InputError(Problem(customer, scan.name, "the scan file does not exist.",
+                                     "check the path (or run the repair stage first).", "missing-file"))
+        try:
+            mesh = trimesh.load(str(scan), force="mesh", process=False)
+        except Exception as exc:  # noqa: BLE001 - any reader failure is the file's fault
+            raise InputError(Problem(customer, scan.name, f"cannot be read as a mesh ({exc}).",
+                                     "export the scan again as PLY, OBJ or STL.", "bad-mesh")) from None
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+            raise InputError(Problem(customer, scan.name, "contains no triangles.",
+                                     "export the scan again as a triangle mesh.", "bad-mesh"))
+        out, res = carve_mesh(mesh, wrinkles, k=k, floor_mm=floor)
+        with atomic_path(args.out_mesh) as tmp:
+            out.export(str(tmp), file_type="ply")
+        if args.json_out:
+            write_json(args.json_out, res.to_json())
+    except WrinkleprocError as exc:
+        for line in exc.reasons:
+            print(line, file=sys.stderr)
+        return 2
+    print(f"carved {len(wrinkles)} wrinkle(s): {res.triangles_in} -> {res.triangles_out} triangles "
+          f"in {res.seconds:.2f} s; wrote {args.out_mesh}")
+    for w in res.wrinkles:
+        print(f"  {w.id}: L={w.length_mm:.1f} mm, deepest {w.deepest_mm:.3f} mm ({w.deepest_pct_of_d0:.0f}% of d0), "
+              f"net volume {w.net_volume_mm3:+.3f} mm3, +{w.triangles_added} triangles")
+    return 0
