@@ -69,3 +69,11 @@ print:
     debris_frac: 0.05         # loose parts smaller than this fraction of the main body are removed
     base_margin_mm: 1.0       # the neck is cut flat this far above its highest rim point
     self_intersection_rounds: 3
+
+annotate:
+  port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)
+  view_width: 600             # rendered scan views for placing scan landmarks (px)
+  view_height: 750
+  front: "+z"                 # scan axis the face looks along (the page lets the operator change it)
+  up: "+y"                    # scan axis that is up
+  turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left

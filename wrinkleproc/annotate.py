@@ -472,8 +472,9 @@ class Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
 
     def log_message(self, fmt, *args):  # quiet: one line per refused request only
-        if getattr(self, "_refused", False):
-            sys.stderr.write(f"annotate: refused {self.command} {self.path}: {fmt % args}\n")
+        if getattr(self, "_refused", False) or not getattr(self, "command", None):
+            what = f"{self.command or ''} {getattr(self, 'path', '')}"[:120]
+            sys.stderr.write(f"annotate: refused {what}: {(fmt % args)[:200]}\n")
 
     # -- plumbing ---------------------------------------------------------------------
     def _send(self, status: int, body: bytes, ctype: str, extra: dict | None = None) -> None:
@@ -499,9 +500,11 @@ class Handler(BaseHTTPRequestHandler):
     def _refuse(self, exc: Refused) -> None:
         self._refused = True
         self.log_message("%s", exc.message)
-        if exc.status in (HTTPStatus.REQUEST_ENTITY_TOO_LARGE, HTTPStatus.LENGTH_REQUIRED):
-            self.close_connection = True
-        self._json(exc.status, {"ok": False, "error": exc.message, "problems": [p.to_json() for p in exc.problems]})
+        # the body may be unread: never parse it as the next request on this connection
+        self.close_connection = True
+        self._send(exc.status, json.dumps({"ok": False, "error": exc.message,
+                                           "problems": [p.to_json() for p in exc.problems]}).encode("utf-8"),
+                   "application/json; charset=utf-8", {"Connection": "close"})
 
     def _check_host(self) -> None:
         """DNS-rebinding guard: only the address we serve on may be in Host (and Origin)."""

@@ -481,8 +481,9 @@ function drawPlots(st) {
     g.fillText(`cross-section S(l) at full depth: −${p.depth_mm} mm, width ${p.width_mm} mm, α ${p.alpha}`, 4, 12);
     g.fillText(`← right of the stroke      l (mm)      left →`, W / 2 - 110, H - 4);
     g.fillText(`±${r.toFixed(2)} mm`, W - 60, H - 4);
-    note.push(`net area ${area >= 0 ? "+" : ""}${area.toFixed(3)} mm² per mm of stroke` +
-      (Math.abs(area) < 1e-3 * p.depth_mm * p.width_mm ? " (volume-neutral)" : ""));
+    const neutral = Math.abs(area) < 1e-3 * p.depth_mm * p.width_mm;
+    note.push(neutral ? "volume-neutral cross-section" :
+      `net area ${area > 0 ? "+" : ""}${area.toFixed(3)} mm² per mm of stroke (${area > 0 ? "adds" : "removes"} material)`);
   }
   // depth along the stroke
   const cd = $("plot-d"), h = cd.getContext("2d"), W2 = cd.width, H2 = cd.height;
@@ -947,6 +948,12 @@ async function main() {
   const photo = new Image();
   await new Promise((res) => { photo.onload = res; photo.onerror = res; photo.src = "/api/photo"; });
   VIEWERS.photo.setImage(photo, S.info.photo.width, S.info.photo.height);
+  if (photo.naturalWidth && (photo.naturalWidth !== S.info.photo.width || photo.naturalHeight !== S.info.photo.height)) {
+    showMessages([{ severity: "warning", file: S.info.photo.name,
+      message: `the browser shows the photo as ${photo.naturalWidth}x${photo.naturalHeight} but the file is ` +
+        `${S.info.photo.width}x${S.info.photo.height} pixels: it carries an EXIF rotation.`,
+      fix: "export the photo again without the rotation flag (rotate the pixels), then annotate it." }], false);
+  }
   await Promise.all([loadView("front"), loadView("turned")]);
   document.body.dataset.loaded = "1";
 }
