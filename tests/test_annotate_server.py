@@ -123,8 +123,8 @@ def test_bad_bodies_are_refused(server, customer):
     assert raw_request(server, (head + "Transfer-Encoding: chunked\r\n\r\n").encode()) == 411
     # refused from the header alone: the body is never read
     assert raw_request(server, (head + f"Content-Length: {MAX_BODY + 1}\r\n\r\n").encode()) == 413
-    big = {"files": {"landmarks.json": {"photo": {}, "scan": {}, "pad": "x" * (MAX_BODY + 10)}}}
-    assert request(server, "POST", "/api/save", big)[0] == 413
+    big = json.dumps({"files": {"landmarks.json": {"photo": {}, "scan": {}, "pad": "x" * (MAX_BODY + 10)}}}).encode()
+    assert raw_request(server, (head + f"Content-Length: {len(big)}\r\n\r\n").encode() + big[:65536]) == 413
     assert request(server, "PUT", "/api/save", good)[0] == 405
     assert request(server, "DELETE", "/api/state")[0] == 405
     assert listing(customer) == before
@@ -277,3 +277,39 @@ def test_cli_rejects_a_folder_without_photo(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "wrinkleproc", "annotate", str(empty), "--port", "0"],
                           capture_output=True, text=True, cwd=REPO, timeout=60)
     assert proc.returncode == 2 and "nobody/photo.jpg" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_preview_without_landmarks_shows_the_problem(server, customer):
+    status, body, _ = request(server, "POST", "/api/preview", {})
+    assert status == 422 and not body["ok"]
+    assert body["problems"] and body["problems"][0]["file"] == "landmarks.json"
+    assert "Traceback" not in json.dumps(body)
+
+
+def test_scan_in_centimetres(tmp_path):
+    """chen-close's scan is in cm (order.yaml): picks and saves stay in the scan's own units."""
+    src = REPO / "samples" / "queue" / "chen-close"
+    dest = tmp_path / "chen-close"
+    shutil.copytree(src, dest)
+    (dest / "READY").unlink()
+    srv = serve(dest, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        lm = json.loads((src / "landmarks.json").read_text())
+        st = json.loads((src / "strokes.json").read_text())
+        status, state, _ = request(srv, "GET", "/api/state")
+        assert state["scan"] == {"name": "scan.obj", "units": "cm", "mm_per_unit": 10.0}
+        from wrinkleproc.camera import Camera
+
+        view = {"yaw": 0, "pitch": 0, "front": "+z", "up": "+y"}
+        cam = Camera.from_json(request(srv, "POST", "/api/scan/view", {"view": view})[1]["camera"])
+        px = cam.project(np.array([lm["scan"]["pronasale"]]))[0]
+        hit = request(srv, "POST", "/api/scan/pick", {"view": view, "x": px[0], "y": px[1]})[1]
+        assert np.linalg.norm(np.subtract(hit["point"], lm["scan"]["pronasale"])) < 0.02  # cm
+        assert request(srv, "POST", "/api/save", {"files": {"landmarks.json": lm, "strokes.json": st}})[0] == 200
+        status, body, _ = request(srv, "POST", "/api/ready", {})
+        assert status == 200 and body["ok"]
+        assert check_folder(dest).valid
+    finally:
+        srv.shutdown()
+        srv.server_close()
