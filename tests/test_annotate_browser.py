@@ -269,3 +269,26 @@ def test_page_shape_functions_match_python(browser, server):
                            [lp.tolist(), A, B])
         assert np.abs(np.asarray(js) - shape.depth_attenuation(lp, 1.0, 0.4, A, B)).max() < 1e-12, (A, B)
     assert not errors
+
+
+def test_unsaved_work_is_offered_back(browser, server, customer):
+    truth = json.loads((SAMPLE / "landmarks.json").read_text())["photo"]
+    context = browser.new_context(viewport={"width": 1500, "height": 1000}, bypass_csp=True)
+    try:
+        first = context.new_page()
+        first.goto(server.url)
+        first.wait_for_selector("body[data-loaded='1']", timeout=60000)
+        for name in ("exocanthion_r", "exocanthion_l"):
+            _click_image(first, "photo", *truth[name])
+        first.wait_for_timeout(600)  # the draft is stored 300 ms after the last change
+        second = context.new_page()  # same browser profile, e.g. after the first tab was closed
+        second.goto(server.url)
+        second.wait_for_selector("body[data-loaded='1']", timeout=60000)
+        assert "Unsaved work" in second.locator("#messages").inner_text()
+        second.click("#messages button:text('restore it')")
+        got = second.evaluate("window.wp.S.lm.photo")
+        assert set(got) == {"exocanthion_r", "exocanthion_l"}
+        assert second.locator("#next-photo").inner_text() == "endocanthion_r"
+        assert not (customer / "landmarks.json").exists()  # a draft is not a save
+    finally:
+        context.close()

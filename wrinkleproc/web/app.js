@@ -149,7 +149,36 @@ function setStatus() {
   else if (S.info && S.info.ready) { el.textContent = "saved · READY"; el.className = "status ready"; }
   else { el.textContent = "saved · not ready"; el.className = "status saved"; }
 }
-function touch() { S.dirty = true; setStatus(); }
+// Unsaved work survives a closed tab or a crash: a draft per folder in the browser's storage.
+const draftKey = () => `wrinkleproc-draft:${S.info.folder}`;
+let draftTimer = null;
+function touch() {
+  S.dirty = true; setStatus();
+  clearTimeout(draftTimer);
+  draftTimer = setTimeout(() => {
+    try { localStorage.setItem(draftKey(), JSON.stringify({ at: new Date().toISOString(), lm: S.lm, strokes: S.strokes })); }
+    catch (e) { /* storage full or disabled: the draft is a convenience only */ }
+  }, 300);
+}
+function dropDraft() { clearTimeout(draftTimer); try { localStorage.removeItem(draftKey()); } catch (e) { /* ignore */ } }
+function offerDraft() {
+  let d = null;
+  try { d = JSON.parse(localStorage.getItem(draftKey()) || "null"); } catch (e) { d = null; }
+  if (!d || !d.lm) return;
+  const box = $("messages"), div = document.createElement("div");
+  div.className = "msg warning";
+  div.textContent = `Unsaved work from ${d.at} was found for this folder. `;
+  const yes = document.createElement("button"), no = document.createElement("button");
+  yes.textContent = "restore it"; no.textContent = "discard it";
+  yes.addEventListener("click", () => {
+    S.lm = { photo: d.lm.photo || {}, scan: d.lm.scan || {} }; S.strokes = d.strokes || [];
+    S.targetPhoto = nextMissing("photo"); S.targetScan = nextMissing("scan"); S.selStroke = -1;
+    div.remove(); touch(); refreshLandmarks(); refreshStrokes();
+  });
+  no.addEventListener("click", () => { dropDraft(); div.remove(); });
+  div.append(yes, no);
+  box.prepend(div);
+}
 
 // ----------------------------------------------------------------------------- zoomable view
 
@@ -763,6 +792,7 @@ async function save() {
     return false;
   }
   S.dirty = false;
+  dropDraft();
   if (files["landmarks.json"]) S.info.landmarks = files["landmarks.json"];
   if (files["strokes.json"]) S.info.strokes = files["strokes.json"];
   const msgs = [{ message: `Saved ${r.data.written.join(" and ")}` + (r.data.backups.length ? ` (previous versions kept in ${r.data.backups.join(", ")})` : "") + "." }];
@@ -945,6 +975,7 @@ async function main() {
   if (!S.info.preview_available) $("btn-preview").title = "the alignment stage is not installed";
   setMode("landmarks"); setStatus(); refreshLandmarks(); refreshStrokes();
   showMessages(S.info.problems || []);
+  offerDraft();
   const photo = new Image();
   await new Promise((res) => { photo.onload = res; photo.onerror = res; photo.src = "/api/photo"; });
   VIEWERS.photo.setImage(photo, S.info.photo.width, S.info.photo.height);
