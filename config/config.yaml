@@ -77,3 +77,22 @@ annotate:
   front: "+z"                 # scan axis the face looks along (the page lets the operator change it)
   up: "+y"                    # scan axis that is up
   turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left
+
+suggest:                      # wrinkleproc suggest: wrinkle lines from the photo (docs/suggest.md)
+  eye_distance_mm: 92.0       # outer eye corners, for the px -> mm scale when landmarks.json has no scan eye corners
+  widths_mm: [0.6, 0.9, 1.3, 1.9, 2.8, 4.0]  # wrinkle widths on the face the filter scales are matched to
+  sigma_per_width: 0.3        # Hessian scale (px) per wrinkle width (px)
+  method: hessian             # hessian (hybrid Sato magnitude x Frangi blob suppression) | sato | frangi
+  high: 0.012                 # hysteresis thresholds (relative contrast), raised to the region's noise floor:
+  low: 0.006
+  noise_k_high: 6.0           #   median + k x robust sigma of the region's response
+  noise_k_low: 3.0
+  gap_mm: 3.0                 # link line pieces whose ends are this close and aligned
+  max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
+  width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)
+  depth_gain: 1.75            # depth_mm = this x contrast x width_mm (calibrated on raking-light renders)
+  accept_confidence: 0.5      # --write merges suggestions at least this confident
+  regions:
+    forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both}
+    periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both}
+    nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}
