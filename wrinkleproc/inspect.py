@@ -24,8 +24,7 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from wrinkleproc import meshlab
-from wrinkleproc.repair import edge_counts, from_manifold, to_manifold
+from wrinkleproc.repair import edge_counts, from_manifold, self_intersecting_faces, to_manifold
 
 IGNORE_AREA_MM2 = 1.0
 _ORDER = {"pass": 0, "warn": 1, "fail": 2}
@@ -212,7 +211,7 @@ def inspect_mesh(
     checks.append(_check("sealed_voids", "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(meshlab.self_intersecting_faces(v, f).sum())
+        n_si = int(self_intersecting_faces(v, f).sum())
         checks.append(_check("self_intersections", "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 

@@ -73,8 +73,9 @@ def infer_up(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     area = np.linalg.norm(cr, axis=1)
     ok = area > 0
     n = cr[ok] / area[ok, None]
-    key = np.round(n * 60).astype(np.int64)  # bins of ~1°
-    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    b = np.round(n * 60).astype(np.int64) + 64  # bins of ~1°, each in [4, 124]
+    key = (b[:, 0] << 16) | (b[:, 1] << 8) | b[:, 2]
+    uniq, inv = np.unique(key, return_inverse=True)
     tot = np.bincount(inv.reshape(-1), weights=area[ok])
     best = int(np.argmax(tot))
     if tot[best] < 0.01 * area.sum():

@@ -77,9 +77,11 @@ def weld(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    uniq, inverse = np.unique(vertices, axis=0, return_inverse=True)
+    # exact positions: the float bits of each row (fast 1-D unique, no tolerance; +0.0 folds -0.0)
+    bits = np.ascontiguousarray(vertices + 0.0).view(np.dtype((np.void, 24))).reshape(-1)
+    _, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
     faces = inverse.reshape(-1)[faces]
-    return trimesh.Trimesh(uniq, faces, process=False)
+    return trimesh.Trimesh(vertices[first], faces, process=False)
 
 
 def save_stl(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:

@@ -82,15 +82,37 @@ def signed_volumes(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray |
     return np.bincount(labels, weights=vol)
 
 
+def _edge_keys(edges: np.ndarray) -> np.ndarray:
+    """One int64 key per (a, b) edge row (a, b < 2**31): fast 1-D uniques instead of axis=0."""
+    e = edges.astype(np.int64)
+    return (e[:, 0] << 32) | e[:, 1]
+
+
 def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Undirected unique edges (e, 2), how many faces use each (e,), inverse (3m,)."""
-    d = edges_of(faces)
-    und = np.sort(d, axis=1)
-    uniq, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    und = np.sort(edges_of(faces), axis=1)
+    keys, inv, counts = np.unique(_edge_keys(und), return_inverse=True, return_counts=True)
+    uniq = np.column_stack([keys >> 32, keys & 0xFFFFFFFF])
     return uniq, counts, inv.reshape(-1)
 
 
-def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
+def directed_edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each directed edge (3m,), how many faces traverse it the same way; and inverse."""
+    _, inv, counts = np.unique(_edge_keys(edges_of(faces)), return_inverse=True, return_counts=True)
+    return counts, inv.reshape(-1)
+
+
+def duplicate_face_count(faces: np.ndarray) -> int:
+    """Number of faces repeating another face's vertex set."""
+    if len(faces) < 2:
+        return 0
+    srt = np.sort(faces, axis=1)
+    order = np.lexsort((srt[:, 2], srt[:, 1], srt[:, 0]))
+    srt = srt[order]
+    return int((srt[1:] == srt[:-1]).all(axis=1).sum())
+
+
+def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.ndarray]:
     """Ordered boundary loops: list of vertex index arrays, each walked in the direction of
     its faces' edges (so a cap face (b, a, centre) on edge a→b matches the orientation).
 
@@ -100,7 +122,7 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     if len(faces) == 0:
         return []
     d = edges_of(faces)
-    _, counts, inv = edge_counts(faces)
+    _, counts, inv = _counts if _counts is not None else edge_counts(faces)
     bd = d[counts[inv] == 1]
     if len(bd) == 0:
         return []
@@ -153,6 +175,64 @@ def fan_cap(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> tuple[
     return new_v, np.vstack([faces, cap])
 
 
+def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mask (m,) of faces that cross a non-adjacent face, verified in float64.
+
+    pymeshlab finds the candidates (it computes in float32 and flags near-coplanar
+    neighbours of finely subdivided regions: 2,284 false hits on a 1M-triangle subdivision
+    of a clean head); each candidate is then re-tested exactly against the non-adjacent faces
+    near it with edge–triangle tests (Möller–Trumbore). Touching or coplanar contacts do
+    not count."""
+    cand = np.flatnonzero(meshlab.self_intersecting_faces(vertices, faces))
+    out = np.zeros(len(faces), dtype=bool)
+    if len(cand) == 0:
+        return out
+    tri = vertices[faces]
+    centre = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(centre)
+    lists = tree.query_ball_point(centre[cand], rad[cand] + float(rad.max()))
+    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    a = np.repeat(cand, lens)
+    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if len(a) else a
+    keep = a != b
+    a, b = a[keep], b[keep]
+    near = np.linalg.norm(centre[a] - centre[b], axis=1) <= rad[a] + rad[b]
+    shared = (faces[a][:, :, None] == faces[b][:, None, :]).any(axis=(1, 2))
+    keep = near & ~shared
+    a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return out
+    hit = _edges_cross(tri[a], tri[b]) | _edges_cross(tri[b], tri[a])
+    out[a[hit]] = True
+    out[b[hit]] = True
+    return out
+
+
+def _edges_cross(t1: np.ndarray, t2: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """(p,) bool: does an edge of triangle t1[i] (p, 3, 3) pierce the interior of t2[i]?"""
+    hit = np.zeros(len(t1), dtype=bool)
+    a, b, c = t2[:, 0], t2[:, 1], t2[:, 2]
+    e1, e2 = b - a, c - a
+    for k in range(3):  # the three edges
+        p0, p1 = t1[:, k], t1[:, (k + 1) % 3]
+        d = p1 - p0
+        h = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, h)
+        scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+        ok = np.abs(det) > 1e-12 * scale
+        inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
+        sv = p0 - a
+        u = inv * np.einsum("ij,ij->i", sv, h)
+        q = np.cross(sv, e1)
+        w = inv * np.einsum("ij,ij->i", d, q)
+        t = inv * np.einsum("ij,ij->i", e2, q)
+        hit |= ok & (u > tol) & (w > tol) & (u + w < 1 - tol) & (t > tol) & (t < 1 - tol)
+    return hit
+
+
 def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: bool = True) -> dict:
     """What is wrong with a mesh, as plain numbers for the report.
 
@@ -168,25 +248,24 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
                    degenerate_faces=0, winding_consistent=True, watertight=False, signed_volume=None,
                    self_intersecting_faces=0)
         return out
-    _, counts, _ = edge_counts(faces)
-    d = edges_of(faces)
-    _, dcounts = np.unique(d, axis=0, return_counts=True)
+    ec = edge_counts(faces)
+    counts = ec[1]
+    dcounts, _ = directed_edge_counts(faces)
     area2 = np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
                                     vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
     scale = float(np.ptp(vertices, axis=0).max()) or 1.0
-    _, fcount = np.unique(np.sort(faces, axis=1), axis=0, return_counts=True)
     watertight = bool((counts == 2).all())
     out.update(
         boundary_edges=int((counts == 1).sum()),
-        boundary_loops=len(boundary_loops(faces)),
+        boundary_loops=len(boundary_loops(faces, ec)),
         non_manifold_edges=int((counts > 2).sum()),
         shells=int(face_components(faces, len(vertices)).max() + 1),
-        duplicate_faces=int((fcount - 1).sum()),
+        duplicate_faces=duplicate_face_count(faces),
         degenerate_faces=int((area2 <= 1e-12 * scale * scale).sum()),
         winding_consistent=bool((dcounts == 1).all()),
         watertight=watertight,
         signed_volume=float(signed_volumes(vertices, faces)[0]) if watertight else None,
-        self_intersecting_faces=int(meshlab.self_intersecting_faces(vertices, faces).sum()) if self_intersections else None,
+        self_intersecting_faces=int(self_intersecting_faces(vertices, faces).sum()) if self_intersections else None,
     )
     return out
 
@@ -209,9 +288,10 @@ def from_manifold(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def prove(vertices: np.ndarray, faces: np.ndarray) -> dict:
-    """manifold3d's verdict on a mesh: status name, volume, number of shells."""
-    man = to_manifold(vertices, faces)
+def prove(vertices: np.ndarray, faces: np.ndarray | None = None) -> dict:
+    """manifold3d's verdict on a mesh (arrays, or a ``Manifold`` as the only argument):
+    status name, volume, number of shells."""
+    man = vertices if isinstance(vertices, m3.Manifold) else to_manifold(vertices, faces)
     status = man.status()
     shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
     return {"status": status.name, "volume": float(man.volume()), "shells": shells}
@@ -279,6 +359,14 @@ def repair_mesh(
         raise _reject(customer, file, "the scan has vertices with invalid (NaN/infinite) coordinates.",
                       "re-export the scan from the scanner software.", "bad-coordinates")
     rep = RepairReport(customer, file, before=diagnose(v, f, self_intersections=s["check_self_intersections"]))
+    b = rep.before
+    if (b["watertight"] and b["winding_consistent"] and b["shells"] == 1 and not b["duplicate_faces"]
+            and not b["degenerate_faces"] and (b["signed_volume"] or 0) > 0 and not b["self_intersecting_faces"]):
+        man = to_manifold(v, f)
+        if man.status() == m3.Error.NoError and len(man.decompose()) == 1:
+            rep.actions.append("already a closed, outward-oriented solid: nothing to repair")
+            v, f = from_manifold(man)
+            return _finish(man, v, f, rep, s, t0, b["self_intersecting_faces"], after=dict(b))
 
     # 2. clean
     v, f = meshlab.clean(v, f)
@@ -369,10 +457,13 @@ def repair_mesh(
         rep.neck = neck
     v, f = from_manifold(man)
 
-    # 7. self-intersections
+    # 7. self-intersections (within a shell; unions between shells removed the others)
+    last_si = None
     if s["check_self_intersections"]:
+        n_cur = len(man.decompose())
         for _ in range(int(s["self_intersection_rounds"])):
-            bad = meshlab.self_intersecting_faces(v, f)
+            bad = self_intersecting_faces(v, f)
+            last_si = int(bad.sum())
             if not bad.any():
                 break
             v2, f2 = meshlab.remove_faces_and_close(v, f, bad, max_edges=max(1000, int(bad.sum()) * 6))
@@ -382,15 +473,16 @@ def repair_mesh(
             if man2.status() != m3.Error.NoError or man2.is_empty():
                 break
             man2 = _union_shells(man2)
-            if len(man2.decompose()) > len(to_manifold(v, f).decompose()):
+            n2 = len(man2.decompose())
+            if n2 > n_cur:
                 break  # cutting split the body (two lobes fused into one shell): keep the solid
             rep.self_intersections_removed += int(bad.sum())
-            v, f = from_manifold(man2)
+            man, n_cur, last_si = man2, n2, None
+            v, f = from_manifold(man)
         if rep.self_intersections_removed:
             rep.actions.append(f"cut out and refilled {rep.self_intersections_removed} self-intersecting triangle(s)")
 
     # 8. keep one body, prove
-    man = to_manifold(v, f)
     parts = man.decompose() if man.status() == m3.Error.NoError else []
     if len(parts) > 1:
         vols = np.array([p.volume() for p in parts])
@@ -406,13 +498,25 @@ def repair_mesh(
         rep.actions.append(f"dropped {len(parts) - 1} tiny separate piece(s)")
         man = parts[main]
         v, f = from_manifold(man)
-    proof = prove(v, f)
+        last_si = None
+    return _finish(man, v, f, rep, s, t0, last_si)
+
+
+def _finish(man: m3.Manifold, v: np.ndarray, f: np.ndarray, rep: RepairReport, s: dict, t0: float,
+            known_si: int | None, after: dict | None = None) -> tuple[trimesh.Trimesh, RepairReport]:
+    """Prove the result with manifold3d, fill in the report, or reject."""
+    proof = prove(man)
     rep.proof = proof
     if proof["status"] != "NoError" or proof["volume"] <= 0 or proof["shells"] != 1:
-        raise _reject(customer, file, f"repair could not produce one closed solid (manifold3d {proof['status']}, "
+        raise _reject(rep.customer, rep.file, f"repair could not produce one closed solid (manifold3d {proof['status']}, "
                       f"{proof['shells']} shell(s), volume {proof['volume']:.3g}).",
                       "rescan, or export the scanner's closed ('watertight') model.", "repair-failed")
-    rep.after = diagnose(v, f, self_intersections=s["check_self_intersections"])
+    if after is not None:  # unchanged input (fast path): its diagnosis stands
+        rep.after = {**after, "vertices": int(len(v)), "faces": int(len(f)), "signed_volume": proof["volume"]}
+    else:
+        rep.after = diagnose(v, f, self_intersections=s["check_self_intersections"] and known_si is None)
+    if known_si is not None:
+        rep.after["self_intersecting_faces"] = known_si
     if rep.after.get("self_intersecting_faces"):
         rep.warnings.append(f"{rep.after['self_intersecting_faces']} triangle(s) still intersect each other; "
                             "slicers usually cope, check the preview")
@@ -424,9 +528,8 @@ def _bad_faces(f: np.ndarray) -> np.ndarray:
     """Mask (m,) of faces touching an edge that is open, non-manifold, or traversed the same
     way by both of its faces (orientation conflict)."""
     _, counts, inv = edge_counts(f)
-    d = edges_of(f)
-    _, dinv, dcounts = np.unique(d, axis=0, return_inverse=True, return_counts=True)
-    bad_edge = (counts[inv] != 2) | (dcounts[dinv.reshape(-1)] > 1)
+    dcounts, dinv = directed_edge_counts(f)
+    bad_edge = (counts[inv] != 2) | (dcounts[dinv] > 1)
     return bad_edge.reshape(-1, 3).any(axis=1)
 
 
