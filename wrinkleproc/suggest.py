@@ -80,6 +80,9 @@ DEFAULTS: dict = {
     "depth_gain": 1.75,             # calibrated by benchmarks/bench_suggest.py
     "duplicate_widths": 2.0,
     "center_pairs": True,           # centre a dark line on the dark/bright pair of a lit furrow wall        # a weaker line this many widths from a stronger parallel one is a duplicate
+    "skin_mask": True,              # keep only pixels coloured like the cheeks (drops hair, brows, background)
+    "skin_chroma_tol": 14.0,        # CIE a*b* distance to the cheeks' median colour
+    "skin_dark_tol": 22.0,          # L* darker than the cheeks by more than this is not skin
     "accept_confidence": 0.5,       # --write merges suggestions at least this confident
     "regions": {
         "forehead": {"tol_deg": 25.0, "min_length_mm": 12.0, "alpha": 0.5, "bulge": "both"},
@@ -275,6 +278,39 @@ def prior_weight(region: Region, xs: np.ndarray, ys: np.ndarray, theta: np.ndarr
         ang = np.full(np.shape(theta), math.atan2(region.direction[1], region.direction[0]))
     d = np.abs(((theta - ang) + np.pi / 2) % np.pi - np.pi / 2)
     return np.exp(-0.5 * (d / math.radians(tol_deg)) ** 2)
+
+
+def skin_mask(photo_rgb: np.ndarray, landmarks_local: dict, e: float, *, chroma_tol: float = 14.0,
+              dark_tol: float = 22.0) -> tuple[np.ndarray, dict]:
+    """(h, w) bool: pixels whose colour is like the cheeks' (CIE Lab).
+
+    The skin reference is the median Lab colour of discs (radius 0.06 e) halfway between
+    each outer eye corner and nose wing (landmarks in the same pixel frame as the image).
+    A pixel is skin when its a*b* distance to the reference is below ``chroma_tol`` and
+    it is not darker than the reference L* by more than ``dark_tol`` (hair, brows,
+    background).  Returns (mask, {"L", "a", "b"} reference); an all-True mask when no
+    cheek can be sampled.
+    """
+    from scipy.ndimage import binary_closing, binary_opening
+    from skimage.color import rgb2lab
+
+    h, w = photo_rgb.shape[:2]
+    lab = rgb2lab(photo_rgb[..., :3])
+    ys, xs = np.mgrid[0:h, 0:w]
+    sel = np.zeros((h, w), bool)
+    for side in ("r", "l"):
+        ex, al = _pt(landmarks_local, f"exocanthion_{side}"), _pt(landmarks_local, f"alare_{side}")
+        if ex is None or al is None:
+            continue
+        c = 0.5 * (ex + al)
+        sel |= (xs - c[0]) ** 2 + (ys - c[1]) ** 2 <= (0.06 * e) ** 2
+    if sel.sum() < 5:
+        return np.ones((h, w), bool), {}
+    ref = np.median(lab[sel], axis=0)
+    chroma = np.hypot(lab[..., 1] - ref[1], lab[..., 2] - ref[2])
+    mask = (chroma < chroma_tol) & (lab[..., 0] > ref[0] - dark_tol)
+    mask = binary_closing(binary_opening(mask, iterations=1), iterations=2)
+    return mask, {"L": float(ref[0]), "a": float(ref[1]), "b": float(ref[2])}
 
 
 # --------------------------------------------------------------------------- lines
@@ -633,6 +669,17 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo: dict, *, config: dic
         r_local = Region(r.name, r.side, r.polygon - off, r.kind, r.direction, r.center - off, r.walk, r.lateral)
         r.__dict__["_local"] = r_local
     lab = region_masks([r.__dict__["_local"] for r in regions], R.shape)
+    skin_ref = {}
+    if cfg["skin_mask"]:
+        local_lm = {n: (np.asarray(v, float)[:2] - off).tolist() for n, v in landmarks_photo.items()
+                    if _pt(landmarks_photo, n) is not None}
+        skin, skin_ref = skin_mask(img[y0:y1, x0:x1], local_lm, e, chroma_tol=float(cfg["skin_chroma_tol"]),
+                                   dark_tol=float(cfg["skin_dark_tol"]))
+        lab = np.where(skin, lab, -1).astype(np.int16)
+    if px_per_mm < 2.0:
+        notes.append(f"the face is small in the photo ({px_per_mm:.2f} px per mm): wrinkles narrower than "
+                     f"{0.7 / float(cfg['sigma_per_width']) * mm_per_px:.1f} mm are not resolved and "
+                     "widths are upper bounds.")
     ys, xs = np.mgrid[0:R.shape[0], 0:R.shape[1]].astype(float)
     wrinkles: list[dict] = []
     stats = {}
@@ -753,6 +800,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo: dict, *, config: dic
                 "source": "suggest",
             })
     wrinkles.sort(key=lambda d: (-d["confidence"]))
+    stats["skin_reference_lab"] = skin_ref
     return SuggestResult(wrinkles, regions, mm_per_px, eye_mm, notes, time.perf_counter() - t0, stats)
 
 

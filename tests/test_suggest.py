@@ -1,0 +1,280 @@
+"""Tests of wrinkleproc.suggest: detection on renders of carved heads, A/B fitting, regions,
+and the customer-folder contract (nothing written to strokes.json without --write)."""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wrinkleproc import suggest
+from wrinkleproc.errors import InputError, ProblemList
+from wrinkleproc.validate import CUSTOMER_ID, check_strokes
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "samples" / "queue" / "alice-frontal"
+ASTRONAUT = ROOT / "tests" / "fixtures" / "suggest" / "astronaut_landmarks.json"
+
+# Floors set from benchmarks/bench_suggest.py (forehead, carved synthetic head, raking light:
+# precision 1.00, recall 0.96 there); the margin absorbs the cheaper render used here.
+FOREHEAD_RECALL_FLOOR = 0.85
+FOREHEAD_PRECISION_FLOOR = 0.85
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_suggest", ROOT / "benchmarks" / "bench_suggest.py")
+    mod = importlib.util.module_from_spec(spec)
+    import sys
+
+    sys.modules.setdefault("bench_suggest", mod)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _schema_ok(doc: dict, size=None) -> ProblemList:
+    pl = ProblemList("t")
+    check_strokes(pl, doc, size, {"depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 20, "B": 80,
+                                  "bulge": "both", "profile": "paper"}, {})
+    return pl
+
+
+# --------------------------------------------------------------------------- A and B
+
+
+@pytest.mark.parametrize("A,B", [(20, 80), (0, 30), (30, 70), (0, 100), (50, 50), (70, 100)])
+def test_fit_ab_recovers_daf_parameters(A, B):
+    rng = np.random.default_rng(A * 7 + B)
+    t = np.linspace(0, 1, 120)
+    prof = 0.05 * suggest.daf_profile(t, A, B) + rng.normal(0, 0.002, t.shape)
+    a, b, rms = suggest.fit_ab(prof)
+    assert abs(a - A) <= 5 and abs(b - B) <= 5
+    assert 0 <= a <= b <= 100
+
+
+def test_daf_profile_matches_method_limits():
+    t = np.linspace(0, 1, 201)
+    d = suggest.daf_profile(t, 20, 80)
+    assert d[0] == pytest.approx(0, abs=1e-12) and d[-1] == pytest.approx(0, abs=1e-12)
+    assert np.all(d[(t >= 0.2) & (t <= 0.8)] == 1)
+    assert suggest.daf_profile(t, 0, 0)[0] == 1 and suggest.daf_profile(t, 0, 0)[-1] == pytest.approx(0, abs=1e-12)
+    assert np.all(suggest.daf_profile(t, 0, 100) == 1)
+
+
+# --------------------------------------------------------------------------- regions and priors
+
+
+LM = {"exocanthion_r": [300, 500], "exocanthion_l": [600, 500], "alare_r": [390, 640], "alare_l": [510, 640],
+      "cheilion_r": [370, 720], "cheilion_l": [530, 720], "glabella": [450, 450]}
+
+
+def test_regions_follow_landmarks():
+    regs = {r.key: r for r in suggest.face_regions(LM)}
+    assert set(regs) == {"forehead", "periorbital-r", "periorbital-l", "nasolabial-r", "nasolabial-l"}
+    assert regs["forehead"].polygon[:, 1].max() < 450  # above the glabella and the eyes
+    assert regs["periorbital-r"].polygon[:, 0].max() < 300 + 0.1 * 300  # lateral of the right eye corner
+    assert regs["periorbital-l"].polygon[:, 0].min() > 600 - 0.1 * 300
+    nl = regs["nasolabial-r"].polygon
+    assert nl[:, 0].mean() < 390 and 600 < nl[:, 1].mean() < 740
+    no_nose = {k: v for k, v in LM.items() if k != "alare_l"}
+    assert "nasolabial-l" not in {r.key for r in suggest.face_regions(no_nose)}
+
+
+def _line_image(lines, size=(900, 1000), width_px=4.0, contrast=0.12):
+    """Grey skin-coloured image with dark Gaussian lines along the given polylines."""
+    import cv2
+
+    h, w = size[1], size[0]
+    mask = np.zeros((h, w), np.float32)
+    for pts in lines:
+        cv2.polylines(mask, [np.round(np.asarray(pts) * 4).astype(np.int32)], False, 1.0, 4, cv2.LINE_AA, shift=2)
+    mask = cv2.GaussianBlur(mask, (0, 0), width_px / 2.5)
+    mask /= max(mask.max(), 1e-9)
+    base = np.array([210, 175, 150], np.float32)
+    img = base[None, None, :] * (1 - contrast * mask[..., None])
+    rng = np.random.default_rng(0)
+    img += rng.normal(0, 1.5, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_orientation_prior_keeps_horizontal_and_drops_vertical_forehead_lines():
+    horiz = [[350, 330], [550, 330]]
+    vert = [[450, 270], [450, 400]]
+    img = _line_image([horiz, vert])
+    res = suggest.suggest_strokes(img, LM, config={})
+    fh = [w for w in res.wrinkles if w["region"] == "forehead"]
+    assert fh, "the horizontal forehead line was not found"
+    for w in fh:
+        p = np.asarray(w["points"])
+        dx, dy = np.ptp(p[:, 0]), np.ptp(p[:, 1])
+        assert dx > 4 * dy, f"{w['id']} is not horizontal: {p[[0, -1]]}"
+    best = max(fh, key=lambda w: len(w["points"]))
+    p = np.asarray(best["points"])
+    assert np.abs(p[:, 1] - 330).max() < 3.0
+    assert p[0, 0] < p[-1, 0]  # forehead strokes run from the photo's left to right
+    assert _schema_ok(res.strokes_json(), (900, 1000)).errors == []
+
+
+def test_crows_feet_start_at_the_eye_corner():
+    cf = [[290, 498], [270, 490], [250, 482]]  # right eye corner at (300, 500), radial outward and up
+    img = _line_image([cf], width_px=3.0)
+    res = suggest.suggest_strokes(img, LM, config={})
+    po = [w for w in res.wrinkles if w["region"] == "periorbital"]
+    assert po
+    p = np.asarray(po[0]["points"])
+    corner = np.array(LM["exocanthion_r"], float)
+    assert np.linalg.norm(p[0] - corner) < np.linalg.norm(p[-1] - corner)
+
+
+def test_missing_eye_corner_is_an_error():
+    with pytest.raises(ValueError):
+        suggest.suggest_strokes(np.zeros((100, 100, 3), np.uint8), {"exocanthion_r": [10, 10]})
+
+
+# --------------------------------------------------------------------------- renders of carved heads
+
+
+@pytest.fixture(scope="module")
+def forehead_render():
+    bench = _bench()
+    return bench, bench.synthetic_case(name="test", only=("forehead",), k=2.0, width=700, height=900,
+                                       eye_px=300.0)
+
+
+@pytest.mark.slow
+def test_forehead_lines_found_on_carved_render(forehead_render):
+    bench, case = forehead_render
+    res = suggest.suggest_strokes(case.image, case.landmarks, eye_distance_mm=case.eye_distance_mm)
+    sc = bench.score(case, res.wrinkles)["forehead"]
+    assert sc["n_true"] == 3
+    assert sc["recall"] >= FOREHEAD_RECALL_FLOOR, sc
+    assert sc["precision"] >= FOREHEAD_PRECISION_FLOOR, sc
+    # parameters of the matched lines are in the right range (true widths 1.0-1.4 mm)
+    fh = [w for w in res.wrinkles if w["region"] == "forehead"]
+    assert all(0.5 <= w["width_mm"] <= 2.5 for w in fh[:3])
+    assert all(0.0 <= w["confidence"] <= 1.0 for w in res.wrinkles)
+    assert all(w["source"] == "suggest" and CUSTOMER_ID.match(w["id"]) for w in res.wrinkles)
+
+
+# --------------------------------------------------------------------------- customer folder
+
+
+def _args(folder, **kw):
+    a = argparse.Namespace(dir=str(folder), write=False, out=None, png=None, min_confidence=None, json=False,
+                           config=None)
+    for k, v in kw.items():
+        setattr(a, k, v)
+    return a
+
+
+@pytest.fixture
+def customer(tmp_path):
+    dst = tmp_path / "alice-frontal"
+    shutil.copytree(SAMPLE, dst)
+    return dst
+
+
+def test_suggest_writes_only_the_suggestions_file(customer, capsys):
+    before = {p.name: _sha(p) for p in customer.iterdir()}
+    assert suggest.run(_args(customer)) == 0
+    after = {p.name: _sha(p) for p in customer.iterdir() if p.is_file()}
+    assert set(after) - set(before) == {suggest.SUGGESTED}
+    assert {k: v for k, v in after.items() if k in before} == before  # strokes.json, READY untouched
+    assert not (customer / ".backup").exists()
+    doc = json.loads((customer / suggest.SUGGESTED).read_text())
+    assert _schema_ok(doc).errors == []
+    regions = {w["region"] for w in doc["wrinkles"]}
+    assert "forehead" in regions
+    assert all(w["source"] == "suggest" and 0 <= w["confidence"] <= 1 for w in doc["wrinkles"])
+    assert "strokes.json unchanged" in capsys.readouterr().out
+
+
+def test_write_merges_with_backup_and_validates(customer, tmp_path):
+    strokes = json.loads((customer / "strokes.json").read_text())
+    keep = [w for w in strokes["wrinkles"] if not w["id"].startswith("forehead")]
+    (customer / "strokes.json").write_text(json.dumps({"wrinkles": keep}))
+    old = (customer / "strokes.json").read_bytes()
+    png = tmp_path / "overlay.png"
+    assert suggest.run(_args(customer, write=True, png=str(png))) == 0
+    backups = sorted((customer / ".backup").iterdir())
+    sb = [b for b in backups if b.name.startswith("strokes.json.")]
+    assert len(sb) == 1 and sb[0].read_bytes() == old
+    assert any(b.name.startswith("READY.") for b in backups)
+    assert not (customer / "READY").exists()  # withdrawn: the operator reviews and marks ready again
+    merged = json.loads((customer / "strokes.json").read_text())
+    assert _schema_ok(merged, (900, 1200)).errors == []
+    ids = [w["id"] for w in merged["wrinkles"]]
+    assert ids[:len(keep)] == [w["id"] for w in keep]  # existing strokes kept, first, unchanged
+    added = [w for w in merged["wrinkles"] if w.get("source") == "suggest"]
+    assert any(w["region"] == "forehead" for w in added)
+    assert all(w["confidence"] >= suggest.suggest_config(None)["accept_confidence"] for w in added)
+    # the strokes retracing existing ones (nasolabial, crow's feet drawn by the operator) were not duplicated
+    from wrinkleproc.validate import check_folder
+
+    assert check_folder(customer).valid
+    from PIL import Image
+
+    assert Image.open(png).size[0] >= 900
+
+
+def test_write_refuses_broken_strokes_json_and_writes_nothing(customer):
+    (customer / "strokes.json").write_text("{not json")
+    old = (customer / "strokes.json").read_bytes()
+    assert suggest.run(_args(customer, write=True)) == 2
+    assert (customer / "strokes.json").read_bytes() == old
+    assert (customer / "READY").exists()
+    assert not (customer / ".backup").exists()
+
+
+def test_merge_skips_retraced_and_low_confidence():
+    existing = {"wrinkles": [{"id": "a", "points": [[0, 0], [100, 0]]}]}
+    sug = {"wrinkles": [
+        {"id": "s-forehead-1", "points": [[1, 1], [99, 1]], "confidence": 0.9, "source": "suggest"},
+        {"id": "a", "points": [[0, 50], [100, 50]], "confidence": 0.9, "source": "suggest"},
+        {"id": "s-forehead-3", "points": [[0, 90], [100, 90]], "confidence": 0.2, "source": "suggest"},
+    ]}
+    doc, added, skipped = suggest.merge_suggestions(existing, sug, 0.5)
+    assert added == ["a.2"] and len(skipped) == 2
+    assert [w["id"] for w in doc["wrinkles"]] == ["a", "a.2"]
+
+
+def test_missing_landmarks_is_an_operator_error(customer, capsys):
+    (customer / "landmarks.json").unlink()
+    assert suggest.run(_args(customer)) == 2
+    err = capsys.readouterr().err
+    assert "landmarks.json" in err and "Fix:" in err
+    assert not (customer / suggest.SUGGESTED).exists()
+
+
+# --------------------------------------------------------------------------- a real portrait
+
+
+def test_astronaut_portrait(tmp_path):
+    from skimage.data import astronaut
+
+    img = astronaut()
+    lm = json.loads(ASTRONAUT.read_text())["photo"]
+    res = suggest.suggest_strokes(img, lm)
+    assert _schema_ok(res.strokes_json(), (512, 512)).errors == [] if res.wrinkles else True
+    # her smile folds are plain to see: one nasolabial suggestion per side
+    sides = {w["id"].split("-")[2] for w in res.wrinkles if w["region"] == "nasolabial"}
+    assert sides == {"r", "l"}
+    # the fringe is excluded by the skin mask: no forehead line inside the hair
+    from skimage.color import rgb2lab
+
+    L = rgb2lab(img)[..., 0]
+    for w in res.wrinkles:
+        p = np.round(np.asarray(w["points"])).astype(int)
+        assert np.median(L[p[:, 1], p[:, 0]]) > 55, w["id"]
+    assert any("small in the photo" in n for n in res.notes)
+    out = suggest.suggestions_png(img, res.strokes_json(), tmp_path / "a.png", regions=res.regions)
+    assert out.stat().st_size > 10_000
