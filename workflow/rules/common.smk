@@ -1,0 +1,37 @@
+# Customer discovery and input functions.
+import os
+from pathlib import Path
+
+QUEUE = str(config["queue"]).rstrip("/")
+RESULTS = str(config["results"]).rstrip("/")
+
+# Trap 3 (workflow.md): the regex is inline so nested folders never match.
+CUSTOMERS = sorted(
+    c
+    for c in glob_wildcards(QUEUE + "/{customer,[^/]+}/READY").customer
+    if not c.startswith(".")
+)
+
+
+wildcard_constraints:
+    customer=r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}",
+    batch=r"[0-9T:-]+",
+
+
+def customer_files(wildcards):
+    """Every regular file of the customer folder: a changed file reruns the customer."""
+    folder = Path(QUEUE) / wildcards.customer
+    return sorted(
+        str(p)
+        for p in folder.iterdir()
+        if p.is_file() and not p.is_symlink() and not p.name.startswith(".")
+    )
+
+
+def existing_summaries(wildcards):
+    """Phase 2 reads only what phase 1 produced (trap 1): never a missing input."""
+    return [
+        f"{RESULTS}/{c}/summary.json"
+        for c in CUSTOMERS
+        if os.path.exists(f"{RESULTS}/{c}/summary.json")
+    ]

@@ -1,0 +1,101 @@
+"""``wrinkleproc nightly``: the shop's nightly run.
+
+1. one run at a time: an exclusive ``flock`` on ``<results>/.nightly.lock``; a second run
+   started meanwhile exits at once (exit 75) saying who holds the lock;
+2. recovery: ``snakemake --unlock`` (safe: we hold the only lock), then
+3. phase 1: build every READY customer with ``--keep-going --rerun-incomplete``;
+4. phase 2: the batch summary over what exists, then Snakemake's own report — both even
+   when some customers failed (workflow.md, trap 1).
+
+Exit 0 when no customer needs an operator, 1 when any is rejected, unprintable or in
+error (or a phase failed), 75 when another run holds the lock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from wrinkleproc.config import REPO_ROOT
+
+EXIT_BUSY = 75
+
+
+def _snakemake(args: list[str], cwd: Path, log) -> int:
+    cmd = [sys.executable, "-m", "snakemake", *args]
+    print("+ " + " ".join(cmd), file=log, flush=True)
+    return subprocess.run(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT).returncode
+
+
+def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path = REPO_ROOT,
+            extra: list[str] | None = None, quiet: bool = False) -> int:
+    from wrinkleproc.config import load_config
+
+    cfg = load_config(configfile)
+    results = Path(workdir, cfg["results"])
+    results.mkdir(parents=True, exist_ok=True)
+    lock_path = results / ".nightly.lock"
+    lock = open(lock_path, "a+")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        holder = lock.read().strip() or "another process"
+        print(f"another nightly run is active ({holder}); this one exits without doing anything.", file=sys.stderr)
+        return EXIT_BUSY
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"pid {os.getpid()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+    lock.flush()
+    batch = time.strftime("%Y%m%dT%H%M%S")
+    batch_dir = results / "batches" / batch
+    batch_dir.mkdir(parents=True, exist_ok=True)
+    common = ["--snakefile", str(REPO_ROOT / "Snakefile")]
+    if configfile:
+        common += ["--configfile", str(Path(configfile).resolve())]
+    t0 = time.time()
+    with open(batch_dir / "nightly.log", "a") as log:
+        out = sys.stdout if not quiet else log
+        _snakemake([*common, "--unlock"], workdir, log)
+        rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete", *(extra or [])],
+                         workdir, log)
+        target = str(Path(cfg["results"]) / "batches" / batch / "summary.html")
+        rc2 = _snakemake([*common, "--cores", "1", "--rerun-incomplete", target], workdir, log)
+        rc3 = _snakemake([*common, "--report", str(Path(cfg["results"]) / "batches" / batch / "snakemake-report.html"),
+                          target], workdir, log)
+    summary_json = batch_dir / "summary.json"
+    if not summary_json.exists():
+        print(f"the batch summary was not written; see {batch_dir / 'nightly.log'}", file=sys.stderr)
+        return 1
+    data = json.loads(summary_json.read_text())
+    c = data["counts"]
+    print(f"batch {batch}: " + ", ".join(f"{v} {k}" for k, v in c.items()) + f" in {time.time() - t0:.0f} s",
+          file=out)
+    print(f"summary: {batch_dir / 'summary.html'}", file=out)
+    if data["needs_operator"]:
+        print("needs an operator: " + ", ".join(data["needs_operator"]), file=out)
+    if rc3 != 0:
+        print(f"warning: snakemake --report failed (exit {rc3}); see {batch_dir / 'nightly.log'}", file=sys.stderr)
+    failed = bool(data["needs_operator"]) or rc2 != 0
+    if rc1 != 0 and not any(r["status"] == "error" for r in data["customers"]):
+        failed = True
+    return 1 if failed else 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cores", default="all", help="cores for phase 1 (default: all)")
+    parser.add_argument("--config", help="configuration file merged over config/config.yaml")
+    parser.add_argument("--workdir", default=str(REPO_ROOT), help="folder the queue and results paths are relative to")
+    parser.add_argument("snakemake_args", nargs=argparse.REMAINDER,
+                        help="extra Snakemake arguments after --, e.g. -- --executor slurm --jobs 50")
+
+
+def run(args: argparse.Namespace) -> int:
+    extra = [a for a in args.snakemake_args if a != "--"]
+    return nightly(cores=args.cores, configfile=args.config, workdir=Path(args.workdir), extra=extra)

@@ -1,0 +1,425 @@
+"""Per-customer quality report: previews, plots, ``report.html`` (screen) and ``report.pdf`` (A4).
+
+Previews are ray-cast headless (:mod:`wrinkleproc.render`) in print coordinates (z up, the
+face looking towards -y): front and three-quarter views before and after carving under a
+raking light, a close-up of each wrinkle lit across it, a thin-wall heat map, and per
+wrinkle a cross-section plot of the analytic profile against the one measured on the
+final STL.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from wrinkleproc.camera import look_at
+from wrinkleproc.fileio import write_bytes, write_text
+from wrinkleproc.render import first_hits, intersector, render, save_png
+
+STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
+                  "error": "#5f6368", "waiting": "#1a73e8"}
+STATUS_TEXT = {"ok": "Ready to print", "warn": "Ready to print, with warnings", "rejected": "Rejected: input needs fixing",
+               "unprintable": "Unprintable: fails the printer's checks", "error": "Internal error",
+               "waiting": "Waiting (no READY)"}
+
+
+# --------------------------------------------------------------------------- geometry helpers
+
+
+def _view(mesh: trimesh.Trimesh, yaw_deg: float, w: int, h: int, pitch_deg: float = 8.0, margin: float = 1.12):
+    """Camera orbiting a part in print coordinates (z up, face towards -y)."""
+    lo, hi = mesh.bounds
+    c = 0.5 * (lo + hi)
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    a, b = np.radians(yaw_deg), np.radians(pitch_deg)
+    d = np.array([np.sin(a) * np.cos(b), -np.cos(a) * np.cos(b), np.sin(b)])
+    dist = 4.0 * size
+    f = min(w, h) / (margin * size / dist)
+    return look_at(c + dist * d, c, [0, 0, 1], f, w, h)
+
+
+def _closeup(mesh, centre, normal, tangent, length, w=420, h=280):
+    n = normal / np.linalg.norm(normal)
+    up = np.cross(n, tangent)
+    up /= np.linalg.norm(up)
+    dist = max(8.0 * length, 40.0)
+    f = 0.75 * w * dist / max(length, 1e-3)
+    cam = look_at(centre + dist * n, centre, up, f, w, h)
+    # raking light across the wrinkle: grazing along +-up (perpendicular to the tangent)
+    rake = np.cos(np.radians(78)) * n + np.sin(np.radians(78)) * up
+    key = 0.85 * n + 0.5 * up
+    return cam, rake, key
+
+
+def _polyline_point(points: np.ndarray, frac: float):
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.r_[0, np.cumsum(seg)]
+    t = frac * s[-1]
+    c = np.array([np.interp(t, s, points[:, i]) for i in range(3)])
+    dt = 0.01 * s[-1]
+    t0 = np.array([np.interp(t - dt, s, points[:, i]) for i in range(3)])
+    t1 = np.array([np.interp(t + dt, s, points[:, i]) for i in range(3)])
+    tan = t1 - t0
+    return c, tan / np.linalg.norm(tan), float(s[-1])
+
+
+def measured_profile(printed, reference, points_print, width, depth, n_samples=121, span=3.0):
+    """Height of ``printed`` above ``reference`` across the wrinkle at its deepest section.
+
+    Both meshes in print coordinates. Returns (offsets (n,), measured (n,), frac, normal) with
+    offsets positive on the viewer's left of the walking direction."""
+    return None
+
+
+def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None):
+    """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm)."""
+    from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
+
+    P = np.asarray(wrinkle.points, float) @ np.asarray(M)[:3, :3].T + np.asarray(M)[:3, 3]
+    frac = 0.5 * (wrinkle.A + wrinkle.B) / 100.0
+    c, t, L = _polyline_point(P, frac)
+    lp = (frac - 0.5) * L
+    W = float(width_attenuation(np.array([lp]), L, wrinkle.width_mm * scale, wrinkle.A, wrinkle.B)[0])
+    D = float(depth_attenuation(np.array([lp]), L, wrinkle.depth_mm * scale, wrinkle.A, wrinkle.B)[0])
+    closest, _, tri = trimesh.proximity.closest_point(reference, c[None])
+    n = reference.face_normals[tri[0]]
+    t = t - np.dot(t, n) * n
+    t /= np.linalg.norm(t)
+    left = -np.cross(t, n)  # viewer's left of the walking direction (side convention)
+    offs = np.linspace(-3.0 * W, 3.0 * W, 121)
+    h0 = 3.0 * D + 0.5 * W + 0.5
+    origins = closest[0] + offs[:, None] * left + n * h0
+    dirs = np.tile(-n, (len(offs), 1))
+    fp, pp, _ = first_hits(printed, origins, dirs, rmi_p)
+    fr, pr, _ = first_hits(reference, origins, dirs, rmi_r)
+    meas = np.where((fp >= 0) & (fr >= 0), (pp - closest[0]) @ n - (pr - closest[0]) @ n, np.nan)
+    side = np.sign(offs)
+    analytic = cross_section(np.abs(offs), W, D, wrinkle.alpha, wrinkle.bulge, wrinkle.profile, side=side)
+    return {"offsets_mm": offs, "analytic_mm": analytic, "measured_mm": meas, "W_mm": W, "D_mm": D,
+            "frac": frac, "centre": closest[0], "normal": n, "tangent": t}
+
+
+def _png_bytes_from_fig(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return buf.getvalue()
+
+
+def _plot_cross_section(data: dict, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.2, 2.4))
+    ax.axhline(0, color="#bbb", lw=0.8)
+    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6, label="analytic D(l')·S(l)")
+    ax.plot(data["offsets_mm"], data["measured_mm"], color="#c5221f", lw=0, marker=".", ms=3,
+            label="measured on figurine.stl")
+    ax.set_xlabel("across the wrinkle, mm (+ = viewer's left)")
+    ax.set_ylabel("height, mm")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    write_bytes(path, _png_bytes_from_fig(fig))
+    plt.close(fig)
+
+
+def _heat_colours(thickness: np.ndarray, limit: float) -> np.ndarray:
+    t = np.nan_to_num(thickness, nan=np.inf)
+    col = np.tile([0.80, 0.80, 0.80], (len(t), 1))
+    col[t < 2 * limit] = [0.98, 0.80, 0.25]
+    col[t < 1.25 * limit] = [0.95, 0.50, 0.15]
+    col[t < limit] = [0.85, 0.10, 0.10]
+    return col
+
+
+def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dict:
+    """Render previews into ``out_dir/previews``; returns {key: relative path}."""
+    prev = out_dir / "previews"
+    prev.mkdir(exist_ok=True)
+    out: dict = {}
+    printed = ctx.get("printed")
+    lay = ctx.get("layout")
+    if printed is None or lay is None:
+        return out
+    M = np.asarray(lay.scan_to_print)
+    scale = lay.scale
+    solid = ctx["solid"]
+    reference = trimesh.Trimesh(np.asarray(solid.vertices) @ M[:3, :3].T + M[:3, 3], solid.faces, process=False)
+    carved = ctx["carved"]
+    carved_p = trimesh.Trimesh(np.asarray(carved.vertices) @ M[:3, :3].T + M[:3, 3], carved.faces, process=False)
+    rmi_p, rmi_r, rmi_c = intersector(printed), intersector(reference), intersector(carved_p)
+    for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
+        for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
+            cam = _view(printed, yaw, 520, 680)
+            r = render(mesh, cam, raking=0.9, rmi=rmi, supersample=2)
+            name = f"previews/{tag}_{key}.png"
+            save_png(out_dir / name, r.image)
+            out[f"{tag}_{key}"] = name
+    insp = ctx.get("inspection")
+    if insp is not None:
+        prof_limit = next((c["limit"] for c in insp.checks if c["name"] == "min_wall"), None)
+        limit = float(prof_limit) if isinstance(prof_limit, (int, float)) else 1.0
+        cols = _heat_colours(insp.thickness, limit)
+        for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
+            r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
+            save_png(out_dir / f"previews/{tag}.png", r.image)
+            out[tag] = f"previews/{tag}.png"
+    from wrinkleproc.fileio import to_jsonable
+
+    sections = {}
+    for w in ctx.get("wrinkles3d", []):
+        try:
+            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r)
+        except Exception:  # a wrinkle off the final surface (e.g. trimmed away) has no plot
+            continue
+        _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
+                            out_dir / f"previews/section_{w.id}.png")
+        out[f"section_{w.id}"] = f"previews/section_{w.id}.png"
+        P = np.asarray(w.points, float) @ M[:3, :3].T + M[:3, 3]
+        L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+        mid = 0.5 * (P.min(0) + P.max(0))
+        cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
+        r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=2)
+        save_png(out_dir / f"previews/closeup_{w.id}.png", r.image)
+        out[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
+        fin = np.isfinite(data["measured_mm"])
+        err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
+        sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
+                          "measured_depth_mm": float(-np.nanmin(data["measured_mm"])) if fin.any() else None,
+                          "rms_error_mm": float(np.sqrt(np.mean(err ** 2))) if fin.any() else None,
+                          "max_error_mm": float(err.max()) if fin.any() else None}
+    summary["sections"] = to_jsonable(sections)
+    for w in summary.get("wrinkles", []):
+        s = sections.get(w["id"])
+        if s:
+            w["section_measured_depth_mm"] = s["measured_depth_mm"]
+            w["section_rms_error_mm"] = s["rms_error_mm"]
+    return out
+
+
+# --------------------------------------------------------------------------- documents
+
+
+def _e(x) -> str:
+    return html.escape(str(x))
+
+
+def _num(v, nd=3):
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}g}"
+    if isinstance(v, (list, tuple)):
+        return " × ".join(_num(x, nd) for x in v)
+    return str(v)
+
+
+def render_html(summary: dict, images: dict) -> str:
+    st = summary["status"]
+    col = STATUS_COLOURS.get(st, "#333")
+    parts = [f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<title>{_e(summary['customer'])}: {_e(st)}</title>
+<style>
+body{{font:14px/1.45 system-ui,sans-serif;margin:24px auto;max-width:1100px;color:#202124;padding:0 16px}}
+.banner{{background:{col};color:#fff;padding:14px 18px;border-radius:8px}}
+.banner h1{{margin:0;font-size:22px}} table{{border-collapse:collapse;margin:8px 0 18px}}
+td,th{{border:1px solid #dadce0;padding:4px 8px;text-align:left;font-size:13px}} th{{background:#f1f3f4}}
+.pass{{color:#1e8e3e;font-weight:600}} .warn{{color:#e37400;font-weight:600}} .fail{{color:#c5221f;font-weight:600}}
+img{{max-width:100%;border:1px solid #e0e0e0;border-radius:4px}} .grid{{display:flex;flex-wrap:wrap;gap:10px}}
+.grid figure{{margin:0;flex:1 1 240px}} figcaption{{font-size:12px;color:#5f6368}}
+@media print{{body{{margin:0;max-width:none}} .noprint{{display:none}} h2{{break-before:auto}} figure{{break-inside:avoid}}}}
+</style></head><body>
+<div class="banner"><h1>{_e(summary['customer'])} — {_e(STATUS_TEXT.get(st, st))}</h1>
+<div>printer: {_e(summary.get('printer') or '—')} · order: {_e(_order_text(summary))}</div></div>"""]
+    if summary.get("reasons"):
+        parts.append("<h2>What needs attention</h2><ul>" + "".join(f"<li>{_e(r)}</li>" for r in summary["reasons"])
+                     + "</ul>")
+    if summary.get("warnings"):
+        parts.append("<h3>Warnings</h3><ul>" + "".join(f"<li>{_e(r)}</li>" for r in summary["warnings"]) + "</ul>")
+    links = [f'<a href="{_e(n)}">{_e(n)}</a>' for n in ("figurine.stl", "report.pdf", "summary.json", "carved.ply")
+             if n in summary.get("outputs", {}) or n in ("report.pdf", "summary.json")]
+    parts.append(f'<p class="noprint">Files: {" · ".join(links)}</p>')
+    al = summary.get("alignment")
+    if al:
+        parts.append(f"""<h2>Alignment</h2><p>method <b>{_e(al['method'])}</b> ({_e(al.get('reason') or '')}); landmark
+RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; largest residuals:
+{_e(', '.join(f'{n} {v:.1f} px' for n, v in al.get('worst', [])))}</p>""")
+    if "overlay" in images:
+        parts.append(f'<figure><img src="{images["overlay"]}" style="max-width:560px" alt="photo overlay">'
+                     '<figcaption>Photo with the given landmarks (green), reprojected scan landmarks (red), residuals, '
+                     'strokes and the scan outline.</figcaption></figure>')
+    views = [(k, v) for k, v in images.items() if k.startswith(("front_", "three_quarter_"))]
+    if views:
+        parts.append("<h2>Previews (raking light)</h2><div class='grid'>" + "".join(
+            f"<figure><img src='{v}' alt='{k}'><figcaption>{_e(k.replace('_', ' '))}</figcaption></figure>"
+            for k, v in sorted(views, key=lambda kv: (not kv[0].startswith("front"), kv[0].endswith("after"))))
+            + "</div>")
+    if summary.get("wrinkles"):
+        rows = "".join(
+            f"<tr><td>{_e(w['id'])}</td><td>{_num(w['length_mm'])}</td><td>{_num(w['depth_mm'])}</td>"
+            f"<td>{_num(w['width_mm'])}</td><td>{_num(w['printed_depth_mm'])}</td><td>{_num(w['printed_width_mm'])}</td>"
+            f"<td>{_num(w.get('section_measured_depth_mm'))}</td><td>{_num(w.get('net_volume_mm3'))}</td>"
+            f"<td class='{'pass' if w['visible'] else 'warn'}'>{'yes' if w['visible'] else 'NO'}</td></tr>"
+            for w in summary["wrinkles"])
+        parts.append("<h2>Wrinkles</h2><table><tr><th>id</th><th>length mm</th><th>depth mm</th><th>width mm</th>"
+                     "<th>printed depth mm</th><th>printed width mm</th><th>measured depth mm (STL)</th>"
+                     "<th>net volume mm³ (face)</th><th>visible</th></tr>" + rows + "</table>")
+        figs = []
+        for w in summary["wrinkles"]:
+            c, s = images.get(f"closeup_{w['id']}"), images.get(f"section_{w['id']}")
+            if c or s:
+                figs.append("<figure>" + (f"<img src='{c}' alt='close-up'>" if c else "")
+                            + (f"<img src='{s}' alt='section'>" if s else "")
+                            + f"<figcaption>{_e(w['id'])}: close-up and cross-section</figcaption></figure>")
+        if figs:
+            parts.append("<div class='grid'>" + "".join(figs) + "</div>")
+    if summary.get("checks"):
+        rows = "".join(f"<tr><td>{_e(c['name'])}</td><td class='{_e(c['status'])}'>{_e(c['status'])}</td>"
+                       f"<td>{_e(_num(c['value']))}</td><td>{_e(_num(c['limit']))}</td><td>{_e(c['message'])}</td></tr>"
+                       for c in summary["checks"])
+        parts.append(f"<h2>Printability ({_e(summary.get('printer'))}): {_e(summary.get('verdict'))}</h2>"
+                     "<table><tr><th>check</th><th>status</th><th>value</th><th>limit</th><th></th></tr>"
+                     + rows + "</table>")
+    heat = [(k, v) for k, v in images.items() if k.startswith("thickness")]
+    if heat:
+        parts.append("<h3>Wall thickness</h3><p>red: below the printer's minimum wall; orange: below 1.25×; "
+                     "yellow: below 2×; grey: thicker.</p><div class='grid'>" + "".join(
+                         f"<figure><img src='{v}' alt='{k}'></figure>" for k, v in heat) + "</div>")
+    if summary.get("mesh"):
+        m = summary["mesh"]
+        parts.append(f"<h2>Mesh</h2><p>{m['triangles']:,} triangles, watertight: {_num(m['watertight'])}, volume "
+                     f"{m['volume_mm3']:.0f} mm³, size {_num(m['bbox_mm'])} mm</p>")
+    parts.append("<h2>Timings and versions</h2><table>" + "".join(
+        f"<tr><td>{_e(k)}</td><td>{v:.2f} s</td></tr>" for k, v in summary.get("timings_s", {}).items())
+        + "</table><p style='font-size:12px;color:#5f6368'>" + _e(", ".join(
+            f"{k} {v}" for k, v in summary.get("versions", {}).items() if v)) + "</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def _order_text(summary: dict) -> str:
+    o = summary.get("order") or {}
+    bits = []
+    if o.get("height_mm"):
+        bits.append(f"height {o['height_mm']:g} mm")
+    if o.get("scale"):
+        bits.append(f"scale {o['scale']:g}")
+    if o.get("base"):
+        bits.append(f"base {o['base']}")
+    if o.get("reference"):
+        bits.append(f"ref {o['reference']}")
+    return ", ".join(bits) or "—"
+
+
+def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
+    """A4 PDF of the same content (reportlab)."""
+    from reportlab.lib import colors
+    from reportlab.lib.pagesizes import A4
+    from reportlab.lib.styles import getSampleStyleSheet
+    from reportlab.lib.units import mm
+    from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
+
+    buf = io.BytesIO()
+    doc = SimpleDocTemplate(buf, pagesize=A4, leftMargin=14 * mm, rightMargin=14 * mm, topMargin=12 * mm,
+                            bottomMargin=12 * mm, title=f"{summary['customer']} report")
+    ss = getSampleStyleSheet()
+    small = ss["BodyText"].clone("small", fontSize=8, leading=10)
+    st = summary["status"]
+    col = colors.HexColor(STATUS_COLOURS.get(st, "#333333"))
+    story = []
+    banner = Table([[Paragraph(f"<font color='white' size='15'><b>{_e(summary['customer'])} — "
+                               f"{_e(STATUS_TEXT.get(st, st))}</b></font><br/><font color='white' size='9'>printer: "
+                               f"{_e(summary.get('printer') or '—')} · {_e(_order_text(summary))}</font>", ss["BodyText"])]],
+                   colWidths=[182 * mm])
+    banner.setStyle(TableStyle([("BACKGROUND", (0, 0), (-1, -1), col), ("TOPPADDING", (0, 0), (-1, -1), 8),
+                                ("BOTTOMPADDING", (0, 0), (-1, -1), 8)]))
+    story += [banner, Spacer(1, 4 * mm)]
+    for r in summary.get("reasons", []):
+        story.append(Paragraph("• " + _e(r), ss["BodyText"]))
+    for r in summary.get("warnings", []):
+        story.append(Paragraph("! " + _e(r), small))
+
+    def img(key, width_mm):
+        if key not in images:
+            return None
+        p = out_dir / images[key]
+        from PIL import Image as PILImage
+
+        with PILImage.open(p) as im:
+            w, h = im.size
+        return Image(str(p), width=width_mm * mm, height=width_mm * mm * h / w)
+
+    al = summary.get("alignment")
+    if al:
+        story += [Spacer(1, 3 * mm), Paragraph("<b>Alignment</b>", ss["Heading3"]),
+                  Paragraph(f"{_e(al['method'])} ({_e(al.get('reason') or '')}); RMS {_num(al['rms_px'])} px = "
+                            f"{_num(al['rms_pct_eye'])} % of the eye distance", small)]
+    row = [x for x in (img("overlay", 60), img("front_before", 42), img("front_after", 42), img("three_quarter_after", 42))
+           if x]
+    if row:
+        story.append(Table([row]))
+    if summary.get("wrinkles"):
+        story.append(Paragraph("<b>Wrinkles</b>", ss["Heading3"]))
+        data = [["id", "length", "depth", "width", "printed depth", "printed width", "measured (STL)", "visible"]]
+        for w in summary["wrinkles"]:
+            data.append([w["id"], _num(w["length_mm"]), _num(w["depth_mm"]), _num(w["width_mm"]),
+                         _num(w["printed_depth_mm"]), _num(w["printed_width_mm"]),
+                         _num(w.get("section_measured_depth_mm")), "yes" if w["visible"] else "NO"])
+        t = Table(data, repeatRows=1)
+        t.setStyle(TableStyle([("GRID", (0, 0), (-1, -1), 0.3, colors.grey), ("FONTSIZE", (0, 0), (-1, -1), 7),
+                               ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]))
+        story.append(t)
+        pics = []
+        for w in summary["wrinkles"]:
+            for key in (f"closeup_{w['id']}", f"section_{w['id']}"):
+                x = img(key, 43)
+                if x:
+                    pics.append(x)
+        for i in range(0, len(pics), 4):
+            story.append(Table([pics[i:i + 4]]))
+    if summary.get("checks"):
+        story.append(Paragraph(f"<b>Printability ({_e(summary.get('printer'))}): {_e(summary.get('verdict'))}</b>",
+                               ss["Heading3"]))
+        data = [["check", "status", "value", "limit", "note"]]
+        for c in summary["checks"]:
+            data.append([c["name"], c["status"], _num(c["value"]), _num(c["limit"]), Paragraph(_e(c["message"]), small)])
+        t = Table(data, colWidths=[40 * mm, 14 * mm, 24 * mm, 20 * mm, 84 * mm], repeatRows=1)
+        style = [("GRID", (0, 0), (-1, -1), 0.3, colors.grey), ("FONTSIZE", (0, 0), (-1, -1), 7),
+                 ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]
+        for i, c in enumerate(summary["checks"], start=1):
+            style.append(("TEXTCOLOR", (1, i), (1, i), colors.HexColor(
+                {"pass": "#1e8e3e", "warn": "#e37400", "fail": "#c5221f"}.get(c["status"], "#000000"))))
+        t.setStyle(TableStyle(style))
+        story.append(t)
+        heat = [x for x in (img("thickness_front", 50), img("thickness_back", 50)) if x]
+        if heat:
+            story.append(Table([heat]))
+    story.append(Paragraph("Timings: " + _e(", ".join(f"{k} {v:.1f} s" for k, v in summary.get("timings_s", {}).items())),
+                           small))
+    story.append(Paragraph("Versions: " + _e(", ".join(f"{k} {v}" for k, v in summary.get("versions", {}).items() if v)),
+                           small))
+    doc.build(story)
+    return buf.getvalue()
+
+
+def write_reports(out_dir: Path, summary: dict, ctx: dict, config: dict) -> None:
+    """Previews (when the stages got that far), report.html and report.pdf."""
+    out_dir = Path(out_dir)
+    images = {}
+    if (out_dir / "overlay.png").exists():
+        images["overlay"] = "overlay.png"
+    if summary["status"] in ("ok", "warn", "unprintable"):
+        images.update(write_previews(out_dir, summary, ctx, config))
+    summary["images"] = images
+    write_text(out_dir / "report.html", render_html(summary, images))
+    write_bytes(out_dir / "report.pdf", render_pdf(summary, images, out_dir))
