@@ -53,6 +53,8 @@ projection:
 carving:
   k: 8                        # refine until every edge in the region is <= W(l')/k
   floor_mm: 0.02              # never refine edges below this length (on the face)
+  target: width               # width: edges <= W(l')/k (method.md §4); error: <= sqrt(W(l') w0)/k,
+                              # the same sampling error in mm along the wrinkle, far fewer triangles at the ends
 
 print:
   height_mm: 100.0            # figurine height when order.yaml gives neither height_mm nor scale
@@ -91,6 +93,10 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
   width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)
   depth_gain: 1.75            # depth_mm = this x contrast x width_mm (calibrated on raking-light renders)
+  skin_mask: true             # keep only pixels coloured like the cheeks (CIE Lab) ...
+  skin_mask_regions: [forehead]  # ... in these regions (hair meets skin there; eye sockets are too shaded)
+  skin_chroma_tol: 14.0       # a*b* distance to the cheeks' median colour
+  skin_dark_tol: 22.0         # L* darker than the cheeks by more than this is not skin
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both}

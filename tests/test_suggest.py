@@ -272,7 +272,7 @@ def test_astronaut_portrait(tmp_path):
     from skimage.color import rgb2lab
 
     L = rgb2lab(img)[..., 0]
-    for w in res.wrinkles:
+    for w in [w for w in res.wrinkles if w["region"] == "forehead"]:
         p = np.round(np.asarray(w["points"])).astype(int)
         assert np.median(L[p[:, 1], p[:, 0]]) > 55, w["id"]
     assert any("small in the photo" in n for n in res.notes)

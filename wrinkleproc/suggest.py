@@ -81,6 +81,7 @@ DEFAULTS: dict = {
     "duplicate_widths": 2.0,
     "center_pairs": True,           # centre a dark line on the dark/bright pair of a lit furrow wall        # a weaker line this many widths from a stronger parallel one is a duplicate
     "skin_mask": True,              # keep only pixels coloured like the cheeks (drops hair, brows, background)
+    "skin_mask_regions": ["forehead"],  # where hair meets skin; eye sockets and folds are too shaded to test
     "skin_chroma_tol": 14.0,        # CIE a*b* distance to the cheeks' median colour
     "skin_dark_tol": 22.0,          # L* darker than the cheeks by more than this is not skin
     "accept_confidence": 0.5,       # --write merges suggestions at least this confident
@@ -288,7 +289,9 @@ def skin_mask(photo_rgb: np.ndarray, landmarks_local: dict, e: float, *, chroma_
     each outer eye corner and nose wing (landmarks in the same pixel frame as the image).
     A pixel is skin when its a*b* distance to the reference is below ``chroma_tol`` and
     it is not darker than the reference L* by more than ``dark_tol`` (hair, brows,
-    background).  Returns (mask, {"L", "a", "b"} reference); an all-True mask when no
+    background), both on colours smoothed over 0.01 e (~1 mm).  Applied where hair meets
+    skin (``suggest.skin_mask_regions``, the forehead): eye sockets and folds are too
+    shaded for a lightness test.  Returns (mask, {"L", "a", "b"} reference); an all-True mask when no
     cheek can be sampled.
     """
     from scipy.ndimage import binary_closing, binary_opening
@@ -307,8 +310,12 @@ def skin_mask(photo_rgb: np.ndarray, landmarks_local: dict, e: float, *, chroma_
     if sel.sum() < 5:
         return np.ones((h, w), bool), {}
     ref = np.median(lab[sel], axis=0)
-    chroma = np.hypot(lab[..., 1] - ref[1], lab[..., 2] - ref[2])
-    mask = (chroma < chroma_tol) & (lab[..., 0] > ref[0] - dark_tol)
+    # colours and lightness over ~1 mm (lighter noise; hair regions are much larger)
+    from scipy.ndimage import gaussian_filter
+
+    sm = [gaussian_filter(lab[..., i], 0.01 * e, mode="nearest") for i in range(3)]
+    chroma = np.hypot(sm[1] - ref[1], sm[2] - ref[2])
+    mask = (chroma < chroma_tol) & (sm[0] > ref[0] - dark_tol)
     mask = binary_closing(binary_opening(mask, iterations=1), iterations=2)
     return mask, {"L": float(ref[0]), "a": float(ref[1]), "b": float(ref[2])}
 
@@ -675,7 +682,8 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo: dict, *, config: dic
                     if _pt(landmarks_photo, n) is not None}
         skin, skin_ref = skin_mask(img[y0:y1, x0:x1], local_lm, e, chroma_tol=float(cfg["skin_chroma_tol"]),
                                    dark_tol=float(cfg["skin_dark_tol"]))
-        lab = np.where(skin, lab, -1).astype(np.int16)
+        masked = [i for i, r in enumerate(regions) if r.name in set(cfg["skin_mask_regions"])]
+        lab = np.where(np.isin(lab, masked) & ~skin, -1, lab).astype(np.int16)
     if px_per_mm < 2.0:
         notes.append(f"the face is small in the photo ({px_per_mm:.2f} px per mm): wrinkles narrower than "
                      f"{0.7 / float(cfg['sigma_per_width']) * mm_per_px:.1f} mm are not resolved and "
