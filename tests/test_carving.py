@@ -68,12 +68,14 @@ def heights_on_mesh(V, F, x, y):
     P = np.column_stack([np.ravel(x), np.ravel(y)])
     T = V[F][:, :, :2]
     cen = T.mean(axis=1)
-    ext = np.linalg.norm(T - cen[:, None], axis=2).max()
+    ext = np.linalg.norm(T - cen[:, None], axis=2).max(axis=1)
+    small = np.quantile(ext, 0.95)
+    big = np.flatnonzero(ext > small)
     tree = cKDTree(cen)
-    cand = tree.query_ball_point(P, ext * 1.01)
+    cand = tree.query_ball_point(P, small * 1.01)
     z = np.full(len(P), np.nan)
     for i, c in enumerate(cand):
-        c = np.asarray(c)
+        c = np.r_[np.asarray(c, dtype=np.int64), big]
         a, b, d = T[c, 0], T[c, 1], T[c, 2]
         v0, v1, v2 = b - a, d - a, P[i] - a
         den = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
@@ -336,3 +338,89 @@ def test_cli_carve_writes_ply_and_stats(tmp_path):
     bad = tmp_path / "cust" / "bad.json"
     bad.write_text("{")
     assert run(p.parse_args([str(scan), str(bad), str(out)])) == 2
+
+
+# ---------------------------------------------------------------------------------------
+# 5. a real head: forehead lines and a crow's foot
+# ---------------------------------------------------------------------------------------
+
+
+def _on_surface(mesh, pts, step=1.0):
+    """Densify a 3D path and snap it onto the surface."""
+    pts = np.asarray(pts, float)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.r_[0, np.cumsum(seg)]
+    t = np.linspace(0, s[-1], int(s[-1] / step) + 2)
+    dense = np.column_stack([np.interp(t, s, pts[:, j]) for j in range(3)])
+    for _ in range(3):
+        dense = trimesh.proximity.closest_point(mesh, dense)[0]
+    return dense
+
+
+def _front(mesh, y, z):
+    """Point of the face (looking along -x) at (y, z)."""
+    o = np.array([[300.0, y, z]])
+    loc, _, _ = mesh.ray.intersects_location(o, np.array([[-1.0, 0, 0]]), multiple_hits=False)
+    return loc[0]
+
+
+@pytest.fixture(scope="module")
+def carved_head(request):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "hrtf_head.ply"
+    if not path.exists():
+        pytest.skip(f"needs the team's development data at {path.parent}")
+    head = trimesh.load(path, process=False)
+    lines = {
+        "forehead_upper": (_on_surface(head, [_front(head, y, 66) for y in (-25, 0, 25)]), 0.4, 1.2, 20, 80),
+        "forehead_lower": (_on_surface(head, [_front(head, y, 56) for y in (-30, -10, 10, 30)]), 0.5, 1.5, 20, 80),
+        "crows_foot_r": (_on_surface(head, [_front(head, -41, 22), _front(head, -50, 17)]), 0.3, 1.0, 0, 30),
+    }
+    ws = [Wrinkle3D(k, p, depth_mm=d, width_mm=w, A=a, B=b) for k, (p, d, w, a, b) in lines.items()]
+    out, res = carve_mesh(head, ws)
+    return head, out, res, ws
+
+
+def _self_intersections(V, F):
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, float), face_matrix=np.asarray(F, np.int32)))
+    ms.compute_selection_by_self_intersections_per_face()
+    return ms.current_mesh().selected_face_number()
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_real_head_stays_manifold_without_self_intersections(carved_head):
+    import manifold3d as m3d
+
+    head, out, res, ws = carved_head
+    st0, g0 = manifold_check(head.vertices, head.faces)
+    st1, g1 = manifold_check(out.vertices, out.faces)
+    assert st0 == m3d.Error.NoError and st1 == m3d.Error.NoError and g0 == g1
+    assert np.all(edge_counts(out.faces) == 2)
+    assert _self_intersections(out.vertices, out.faces) <= _self_intersections(head.vertices, head.faces)
+    assert res.triangles_out > len(head.faces)
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_real_head_groove_depth_at_deepest_section(carved_head):
+    head, out, res, ws = carved_head
+    for w in ws:
+        p = w.points
+        s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+        L = s[-1]
+        # deepest section: the middle of the full-depth plateau [eta, xi]
+        mid = L * (w.A + w.B) / 200.0
+        C = np.array([np.interp(mid, s, p[:, j]) for j in range(3)])
+        C, _, tid = trimesh.proximity.closest_point(head, C[None])
+        n = head.face_normals[tid[0]]
+        o = C[0] + 3.0 * n
+        loc, _, _ = out.ray.intersects_location(o[None], -n[None], multiple_hits=False)
+        depth = 3.0 - np.linalg.norm(loc[0] - o)
+        assert depth == pytest.approx(w.depth_mm, rel=0.10), w.id
+    st = {s.id: s for s in res.wrinkles}
+    assert all(st[w.id].deepest_pct_of_d0 >= 90 for w in ws)

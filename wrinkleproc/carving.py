@@ -436,6 +436,7 @@ class CarveResult:
     seconds: float = 0.0
     k: float = 8.0
     floor_mm: float = 0.02
+    target: str = "width"
 
     @property
     def triangles_added(self) -> int:
@@ -456,6 +457,7 @@ class CarveResult:
             "seconds": self.seconds,
             "k": self.k,
             "floor_mm": self.floor_mm,
+            "target": self.target,
             "wrinkles": [w.to_json() for w in self.wrinkles],
         }
 
@@ -576,7 +578,7 @@ class _Refiner:
                 diam = np.maximum(diam, np.linalg.norm(P[:, i] - P[:, j], axis=1))
         return cen, R, diam
 
-    def mark(self, idx, lines, k, floor):
+    def mark(self, idx, lines, k, floor, target="width"):
         """Cells among ``idx`` that a region touches and that are coarser than target."""
         cen, R, diam = self.cell_geometry(idx)
         h = np.full(len(idx), np.inf)
@@ -591,8 +593,10 @@ class _Refiner:
             r_eff = np.maximum.reduce([ln.r(lp - Rn), ln.r(lp), ln.r(lp + Rn)])
             touched = dist - Rn <= r_eff
             Wmin = np.minimum.reduce([ln.W(lp - Rn), ln.W(lp), ln.W(lp + Rn)])
-            target = np.maximum(floor, Wmin / k)
-            h[near[touched]] = np.minimum(h[near[touched]], target[touched])
+            if target == "error":  # same absolute sampling error as at full width (see docs)
+                Wmin = np.sqrt(Wmin * ln.w0)
+            hh = np.maximum(floor, Wmin / k)
+            h[near[touched]] = np.minimum(h[near[touched]], hh[touched])
         return idx[diam > h]
 
     def refine_pass(self, marked):
@@ -742,12 +746,14 @@ class _Refiner:
 
 
 def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k: float = 8.0,
-          floor_mm: float = 0.02) -> CarveResult:
+          floor_mm: float = 0.02, target: str = "width") -> CarveResult:
     """Carve ``wrinkles`` into the mesh.
 
     vertices : (n, 3) float64 scan coordinates; faces : (m, 3) int64, consistently
     oriented (outward normals for a closed solid).  ``k``: refine until every cell in a
     region is at most ``W(l')/k`` across; ``floor_mm``: never below this (mm on the face).
+    ``target="error"`` refines to ``sqrt(W(l') w0)/k`` instead, which keeps the sampling error
+    (as a share of d0) the same along the wrinkle and saves most triangles at narrow ends.
     Returns a :class:`CarveResult`; a closed manifold input gives a closed manifold output.
     """
     t0 = time.perf_counter()
@@ -759,6 +765,8 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
         raise ValueError("faces index outside the vertex array")
     if not k > 0:
         raise ValueError("k must be > 0")
+    if target not in ("width", "error"):
+        raise ValueError("target must be 'width' or 'error'")
     wrinkles = list(wrinkles)
     mpu = wrinkles[0].mm_per_unit if wrinkles else 1.0
     floor = float(floor_mm) / mpu
@@ -766,7 +774,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     nV0, nF0 = len(V), len(F)
     stats = [WrinkleStats(w.id, ln.L * mpu, w.depth_mm, w.width_mm, w.alpha, w.A, w.B, w.bulge, w.profile)
              for w, ln in zip(wrinkles, lines)]
-    res = CarveResult(V.copy(), F.copy(), stats, nF0, nF0, k=float(k), floor_mm=float(floor_mm))
+    res = CarveResult(V.copy(), F.copy(), stats, nF0, nF0, k=float(k), floor_mm=float(floor_mm), target=target)
     if not lines or nF0 == 0:
         res.seconds = time.perf_counter() - t0
         return res
@@ -806,7 +814,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
         try:
             test = np.arange(len(work))
             for _ in range(64):
-                marked = ref.mark(test, lines, k, floor)
+                marked = ref.mark(test, lines, k, floor, target)
                 if len(marked) == 0:
                     break
                 test = ref.refine_pass(marked)
@@ -924,6 +932,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_mesh", help="carved mesh to write (PLY)")
     p.add_argument("--k", type=float, default=None, help="refine until edges are <= W(l')/k (config carving.k, 8)")
     p.add_argument("--floor-mm", type=float, default=None, help="never refine below this edge length (0.02 mm)")
+    p.add_argument("--target", choices=["width", "error"], default=None,
+                   help="refinement target: W(l')/k (width, the method's rule) or sqrt(W w0)/k (error)")
     p.add_argument("--json", dest="json_out", default=None, help="write per-wrinkle statistics here")
     p.add_argument("--config", default=None, help="configuration file (default config/config.yaml)")
 
@@ -942,6 +952,7 @@ def run(args) -> int:
         ccfg = cfg.get("carving", {}) or {}
         k = args.k if args.k is not None else float(ccfg.get("k", 8))
         floor = args.floor_mm if args.floor_mm is not None else float(ccfg.get("floor_mm", 0.02))
+        target = args.target or str(ccfg.get("target", "width"))
         wrinkles = load_strokes3d(args.strokes3d, cfg.get("wrinkle_defaults", {}), customer=customer)
         if not scan.exists():
             raise InputError(Problem(customer, scan.name, "the scan file does not exist.",
@@ -954,7 +965,7 @@ def run(args) -> int:
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise InputError(Problem(customer, scan.name, "contains no triangles.",
                                      "export the scan again as a triangle mesh.", "bad-mesh"))
-        out, res = carve_mesh(mesh, wrinkles, k=k, floor_mm=floor)
+        out, res = carve_mesh(mesh, wrinkles, k=k, floor_mm=floor, target=target)
         with atomic_path(args.out_mesh) as tmp:
             out.export(str(tmp), file_type="ply")
         if args.json_out:

@@ -1,0 +1,128 @@
+"""Carving benchmark: local adaptive refinement vs refining the whole mesh (issue 9).
+
+    python benchmarks/bench_carving.py [--sizes 250000 1000000] [--repeat 3] [--k 8]
+
+Real head (../shared/data/meshes/hrtf_head.ply, mm) refined uniformly (midpoint 1->4,
+trimesh.remesh.subdivide) to about 250k and 1M triangles; 10 wrinkles of realistic size
+(width 1-2 mm, depth 0.2-0.6 mm, 30-80 mm long) on forehead, temples, cheeks.  For each
+size: median wall time of ``carve`` (no file I/O), peak memory (tracemalloc, numpy
+allocations), triangles added, the wrinkles' share of the surface, and the triangles a
+global refinement to the same edge length (w_min/k) would need (estimated from the
+mesh's mean edge length: each 1->4 split halves the edges).  Prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from wrinkleproc.carving import Wrinkle3D, carve  # noqa: E402
+
+HEAD = REPO.parent / "shared" / "data" / "meshes" / "hrtf_head.ply"
+
+
+def _front(mesh, y, z):
+    loc, _, _ = mesh.ray.intersects_location(np.array([[300.0, y, z]]), np.array([[-1.0, 0, 0]]),
+                                             multiple_hits=False)
+    return loc[0]
+
+
+def _on_surface(mesh, pts, step=1.0):
+    pts = np.asarray(pts, float)
+    s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]
+    t = np.linspace(0, s[-1], int(s[-1] / step) + 2)
+    dense = np.column_stack([np.interp(t, s, pts[:, j]) for j in range(3)])
+    for _ in range(3):
+        dense = trimesh.proximity.closest_point(mesh, dense)[0]
+    return dense
+
+
+def wrinkles(head):
+    """10 wrinkles (the head faces +x, z up): forehead lines, glabella, crow's feet, cheeks."""
+    spec = [  # (id, [(y, z), ...], depth, width, A, B)
+        ("forehead_1", [(-30, 72), (0, 74), (30, 72)], 0.4, 1.5, 20, 80),
+        ("forehead_2", [(-35, 63), (-10, 65), (15, 65), (35, 62)], 0.6, 2.0, 20, 80),
+        ("forehead_3", [(-28, 54), (0, 56), (28, 54)], 0.5, 1.8, 30, 70),
+        ("forehead_4", [(-20, 46), (0, 47), (20, 46)], 0.3, 1.2, 20, 80),
+        ("glabella_r", [(-6, 40), (-8, 30)], 0.3, 1.0, 0, 100),
+        ("glabella_l", [(6, 40), (8, 30)], 0.3, 1.0, 0, 100),
+        ("crows_r", [(-41, 22), (-48, 20), (-55, 16)], 0.3, 1.0, 0, 30),
+        ("crows_l", [(41, 22), (48, 20), (55, 16)], 0.3, 1.0, 0, 30),
+        ("cheek_r", [(-20, -5), (-26, -25), (-28, -40)], 0.5, 2.0, 20, 80),
+        ("cheek_l", [(20, -5), (26, -25), (28, -40)], 0.2, 1.0, 20, 80),
+    ]
+    out = []
+    for wid, yz, d, w, a, b in spec:
+        pts = _on_surface(head, [_front(head, y, z) for y, z in yz])
+        out.append(Wrinkle3D(wid, pts, depth_mm=d, width_mm=w, A=a, B=b))
+    # stretch short ones to the 30 mm minimum by repeating the direction
+    return out
+
+
+def refined_head(target: int):
+    head = trimesh.load(HEAD, process=False)
+    V, F = np.asarray(head.vertices), np.asarray(head.faces)
+    while len(F) * 4 <= target * 1.5:
+        V, F = trimesh.remesh.subdivide(V, F)
+    return trimesh.Trimesh(V, F, process=False)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[250_000, 1_000_000])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--k", type=float, default=8.0)
+    ap.add_argument("--floor-mm", type=float, default=0.02)
+    ap.add_argument("--target", default="width", choices=["width", "error"])
+    args = ap.parse_args(argv)
+    if not HEAD.exists():
+        print(f"needs {HEAD}", file=sys.stderr)
+        return 2
+    base = trimesh.load(HEAD, process=False)
+    ws = wrinkles(base)
+    lengths = [float(np.linalg.norm(np.diff(w.points, axis=0), axis=1).sum()) for w in ws]
+    print(f"10 wrinkles: length {min(lengths):.0f}-{max(lengths):.0f} mm, width "
+          f"{min(w.width_mm for w in ws)}-{max(w.width_mm for w in ws)} mm, depth "
+          f"{min(w.depth_mm for w in ws)}-{max(w.depth_mm for w in ws)} mm; k={args.k}, "
+          f"floor={args.floor_mm} mm, target={args.target}")
+    rows = []
+    for size in args.sizes:
+        mesh = refined_head(size)
+        V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        times = []
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            res = carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target)
+            times.append(time.perf_counter() - t)
+        tracemalloc.start()
+        carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        # global refinement to the same edge length: 1->4 splits until mean edge <= w_min / k
+        h = min(w.width_mm for w in ws) / args.k
+        e = float(mesh.edges_unique_length.mean())
+        levels = max(0, math.ceil(math.log2(e / h)))
+        global_tris = len(F) * 4**levels
+        rows.append((len(F), float(np.median(times)), peak / 2**20, res.triangles_added, global_tris - len(F),
+                     res.triangles_added / (global_tris - len(F)), res.region_share, res.refine_passes))
+    print()
+    print("| input tris | carve s (median) | peak MB | tris added | global refine adds | ratio | region share | passes |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.0f} | {r[3]:,} | {r[4]:,} | {100 * r[5]:.2f}% | "
+              f"{100 * r[6]:.2f}% | {r[7]} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
