@@ -3,7 +3,8 @@
 Usage: python benchmarks/bench_print.py [--sizes 250000 1000000] [--repeat 3] [--mesh PATH]
 
 The head (../shared/data/meshes/hrtf_head.ply, 65,736 triangles) is subdivided 1:4 until
-it reaches each size. Prints, per size and stage, the median wall time and the peak
+it reaches each size. Also times repair of the same head cut open at the neck (the full repair path: holes,
+neck cap, flat base by trim_by_plane). Prints, per size and stage, the median wall time and the peak
 resident memory above the stage's starting RSS (sampled every 5 ms; includes native
 memory of manifold3d, pymeshlab and embree). Targets: total ≤ 5 s at 250k, ≤ 15 s at 1M.
 """
@@ -98,16 +99,27 @@ def main() -> int:
                 ins = inspect.inspect_mesh(out, prof, printer=args.printer)
                 times["inspect"].append(time.perf_counter() - t)
             mems["inspect"].append(pk.peak_mb)
-        total = sum(statistics.median(times[k]) for k in times)
+        # the same head cut open at the neck (lowest 8% of its height): the full repair path
+        z = head.triangles_center[:, 2]
+        open_head = trimesh.Trimesh(head.vertices, head.faces[z > z.min() + 0.08 * np.ptp(z)], process=False)
+        times["repair_open"], mems["repair_open"] = [], []
+        for _ in range(args.repeat):
+            with PeakRSS() as pk:
+                t = time.perf_counter()
+                repair.repair_mesh(open_head, up=(0, 0, 1))
+                times["repair_open"].append(time.perf_counter() - t)
+            mems["repair_open"].append(pk.peak_mb)
+        total = sum(statistics.median(times[k]) for k in ("repair", "layout", "inspect"))
         for k in times:
             rows.append((len(head.faces), k, statistics.median(times[k]), max(mems[k])))
-        rows.append((len(head.faces), "total", total, float("nan")))
+        rows.append((len(head.faces), "total", total, float("nan")))  # repair (closed) + layout + inspect
         target = 5.0 if n <= 500_000 else 15.0
         print(f"# {len(head.faces)} triangles: total {total:.2f} s (target {target:.0f} s) "
               f"{'OK' if total <= target else 'OVER'}; verdict {ins.verdict}", file=sys.stderr)
-    print(f"{'triangles':>10} {'stage':>8} {'median s':>9} {'peak MB':>8}")
+    print(f"{'triangles':>10} {'stage':>12} {'median s':>9} {'peak MB':>8}")
     for n, k, t, m in rows:
-        print(f"{n:>10} {k:>8} {t:>9.2f} {m:>8.0f}")
+        print(f"{n:>10} {k:>12} {t:>9.2f} {m:>8.0f}")
+    print("total = repair + layout + inspect of the closed head; repair_open = repair of the head cut open at the neck")
     return 0
 
 

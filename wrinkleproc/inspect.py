@@ -303,20 +303,28 @@ def inspect_mesh(
     return InspectionReport(printer, checks, verdict, thickness, wrinkle_rows)
 
 
+def centre_of_mass(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Centre of mass (3,) of a closed solid of uniform density (signed tetrahedra)."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c))
+    tot = vol.sum()
+    if tot == 0:
+        return vertices.mean(axis=0)
+    return ((a + b + c) * vol[:, None]).sum(axis=0) / (4.0 * tot)
+
+
 def _stability(mesh: trimesh.Trimesh, base_faces: np.ndarray) -> dict:
-    pts = mesh.triangles[base_faces].reshape(-1, 3)[:, :2]
-    try:
-        com = np.asarray(mesh.center_mass)[:2]
-    except Exception:
-        com = mesh.centroid[:2]
+    """Is the centre of mass over the convex hull of the base contact points?"""
+    from scipy.spatial import ConvexHull
+
+    pts = np.unique(np.asarray(mesh.vertices)[np.asarray(mesh.faces)[base_faces]].reshape(-1, 3)[:, :2], axis=0)
+    com = centre_of_mass(np.asarray(mesh.vertices), np.asarray(mesh.faces))[:2]
     if len(pts) < 3:
         return _check("stability", "warn", None, "centre of mass over the base", "no flat base contact found: the part may tip over")
     try:
-        from scipy.spatial import ConvexHull, Delaunay
-
         hull = ConvexHull(pts)
-        inside = Delaunay(pts[hull.vertices]).find_simplex(com) >= 0
-    except Exception:
+        inside = bool((hull.equations[:, :2] @ com + hull.equations[:, 2] <= 1e-9).all())
+    except Exception:  # collinear contact points
         inside = False
     return _check("stability", "pass" if inside else "warn", com.round(2).tolist(), "inside the base",
                   "centre of mass over the base" if inside else "centre of mass outside the base: the figurine may tip over; use a plinth")

@@ -29,11 +29,14 @@ def _arrays(ms: pymeshlab.MeshSet) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(m.vertex_matrix(), dtype=np.float64), np.asarray(m.face_matrix(), dtype=np.int64)
 
 
-def clean(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def clean(vertices: np.ndarray, faces: np.ndarray, *, non_manifold_edges: bool = True,
+          reorient: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Remove duplicate vertices and faces, null faces, repair non-manifold edges (by
     removing faces) then vertices (by splitting), drop unreferenced vertices and orient
     faces coherently per component.
 
+    ``non_manifold_edges`` / ``reorient`` = False skip those filters when the caller's
+    diagnosis shows there is nothing to do (they dominate the cost on clean scans).
     Orientation is only made *consistent*; whether a component is inside-out is decided by
     the caller from its signed volume (``re_orient`` once left a whole mesh inside-out).
     Returns (vertices (n', 3), faces (m', 3)).
@@ -46,10 +49,11 @@ def clean(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
     ms.meshing_remove_null_faces()
     ms.meshing_remove_unreferenced_vertices()
     # Non-manifold edges: method 0 removes the smallest faces until the edge is manifold.
-    ms.meshing_repair_non_manifold_edges(method=0)
+    if non_manifold_edges:
+        ms.meshing_repair_non_manifold_edges(method=0)
     ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
     ms.meshing_remove_unreferenced_vertices()
-    if ms.current_mesh().face_number() > 0:
+    if reorient and ms.current_mesh().face_number() > 0:
         ms.meshing_re_orient_faces_coherently()
     return _arrays(ms)
 

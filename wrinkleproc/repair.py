@@ -175,6 +175,9 @@ def fan_cap(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> tuple[
     return new_v, np.vstack([faces, cap])
 
 
+_SI_PAIR_BUDGET = 2_000_000
+
+
 def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Mask (m,) of faces that cross a non-adjacent face, verified in float64.
 
@@ -182,7 +185,8 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     neighbours of finely subdivided regions: 2,284 false hits on a 1M-triangle subdivision
     of a clean head); each candidate is then re-tested exactly against the non-adjacent faces
     near it with edge–triangle tests (Möller–Trumbore). Touching or coplanar contacts do
-    not count."""
+    not count. When the candidate neighbourhoods exceed ``_SI_PAIR_BUDGET`` pairs, the
+    pymeshlab candidates are returned unverified."""
     cand = np.flatnonzero(meshlab.self_intersecting_faces(vertices, faces))
     out = np.zeros(len(faces), dtype=bool)
     if len(cand) == 0:
@@ -193,7 +197,13 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     from scipy.spatial import cKDTree
 
     tree = cKDTree(centre)
-    lists = tree.query_ball_point(centre[cand], rad[cand] + float(rad.max()))
+    radius = rad[cand] + float(rad.max())
+    n_pairs = int(tree.query_ball_point(centre[cand], radius, return_length=True).sum())
+    if n_pairs > _SI_PAIR_BUDGET:
+        # a few huge triangles (CAD, soups) make every ball large: trust pymeshlab there
+        out[cand] = True
+        return out
+    lists = tree.query_ball_point(centre[cand], radius)
     lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
     a = np.repeat(cand, lens)
     b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if len(a) else a
@@ -369,7 +379,7 @@ def repair_mesh(
             return _finish(man, v, f, rep, s, t0, b["self_intersecting_faces"], after=dict(b))
 
     # 2. clean
-    v, f = meshlab.clean(v, f)
+    v, f = meshlab.clean(v, f, non_manifold_edges=b["non_manifold_edges"] > 0, reorient=not b["winding_consistent"])
     rep.actions.append("cleaned (duplicates, null faces, non-manifold edges/vertices, coherent winding)")
     if len(f) == 0:
         raise _reject(customer, file, "nothing is left of the scan after removing broken triangles.",
@@ -412,10 +422,12 @@ def repair_mesh(
         max_edges = max(geoms[i]["edges"] for i in others) + 1
         v, f = meshlab.close_holes(v, f, max_edges)
     # fallback for holes pymeshlab refused: fan caps
+    fan_fallback = False
     for lp in boundary_loops(f):
         g = loop_geometry(v, lp)
         if g["size"] <= max(s["hole_max_mm"], neck["size"] if neck else 0) * 1.01 and _is_ordered(f, lp):
             v, f = fan_cap(v, f, lp)
+            fan_fallback = True
     rep.holes_closed = len(others)
     if others:
         rep.actions.append(f"closed {len(others)} small hole(s)")
@@ -433,7 +445,9 @@ def repair_mesh(
                           "not-closable")
 
     # 5. orientation: coherent winding (patches and caps included), then sign by signed volume
-    v, f = meshlab.reorient(v, f)
+    dcounts, _ = directed_edge_counts(f)
+    if (dcounts > 1).any():  # caps and patches disagree with their neighbours
+        v, f = meshlab.reorient(v, f)
     v, f, flipped, n_flat = _orient_outward(v, f)
     rep.shells_flipped = flipped
     if flipped:
@@ -459,7 +473,11 @@ def repair_mesh(
 
     # 7. self-intersections (within a shell; unions between shells removed the others)
     last_si = None
-    if s["check_self_intersections"]:
+    if s["check_self_intersections"] and b["self_intersecting_faces"] == 0 and not fan_fallback and not healed:
+        # nothing crossed before; pymeshlab's hole patches refuse self-intersection, the neck
+        # fan is cut away with the trim, and manifold3d's booleans create no crossings
+        last_si = 0
+    elif s["check_self_intersections"]:
         n_cur = len(man.decompose())
         for _ in range(int(s["self_intersection_rounds"])):
             bad = self_intersecting_faces(v, f)
