@@ -144,3 +144,16 @@ def test_cli_inspect_json(tmp_path):
                           cwd=Path(__file__).resolve().parents[1])
     assert run2.returncode == 0, run2.stdout  # 1.5 mm fin at 3x passes the 0.6 mm minimum
     assert "sla_resin: PASS" in run2.stdout or "sla_resin: WARN" in run2.stdout
+
+
+def test_tipping_part_and_overhang_warn_on_fdm():
+    # a mushroom on a thin stem off-centre: centre of mass outside the small base, big overhang
+    stem = m3.Manifold.cube((4, 4, 20))
+    cap = m3.Manifold.cube((40, 40, 6)).translate((-2, -2, 20))
+    rep = inspect.inspect_mesh(_solid(stem + cap), PRINTERS["fdm_pla"], self_intersections=False)
+    assert rep.check("stability")["status"] == "warn"
+    assert rep.check("overhang")["status"] == "warn"
+    assert rep.check("overhang")["value"] >= 40 * 40 - 16 - 1e-6
+    box = inspect.inspect_mesh(_solid(m3.Manifold.cube((20, 20, 20))), PRINTERS["fdm_pla"], self_intersections=False)
+    assert box.check("stability")["status"] == "pass" and box.check("overhang")["status"] == "pass"
+    assert box.verdict == "pass"

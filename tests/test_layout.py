@@ -101,3 +101,15 @@ def test_hollow_refused_when_profile_forbids():
 def test_bad_parameters(kwargs):
     with pytest.raises(layout.LayoutError):
         layout.layout_for_print(_head_with_nose(), up=(0, 1, 0), **kwargs)
+
+
+def test_layout_settings_from_config():
+    from wrinkleproc.config import load_config
+
+    cfg = load_config(overrides={"print": {"plinth_height_mm": 10.0}})
+    s = layout.layout_settings(cfg)
+    assert s["plinth_height_mm"] == 10.0 and s["height_mm"] == cfg["print"]["height_mm"]
+    out, res = layout.layout_for_print(_head_with_nose(up=(0, 0, 1), forward=(0, -1, 0)), base="plinth",
+                                       up=(0, 0, 1), forward=(0, -1, 0), settings=s)
+    assert res.height_mm == pytest.approx(cfg["print"]["height_mm"], rel=1e-4)
+    assert "plinth 10.0 mm" in " ".join(res.notes)

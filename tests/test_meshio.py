@@ -55,3 +55,10 @@ def test_save_ply_roundtrip(tmp_path):
     back = meshio.load_mesh(meshio.save_ply(mesh, tmp_path / "b.ply"))
     assert np.allclose(sorted(back.extents), [3, 4, 5])
     assert back.is_watertight
+
+
+def test_save_3mf_roundtrip(tmp_path):
+    mesh = trimesh.creation.box((10, 20, 30))
+    out = meshio.save_3mf(mesh, tmp_path / "c.3mf")
+    back = meshio.load_mesh(out)
+    assert back.is_watertight and np.allclose(sorted(back.extents), [10, 20, 30])

@@ -360,7 +360,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.scale:
         mesh = trimesh.Trimesh(mesh.vertices * float(args.scale), mesh.faces, process=False)
-    rep = inspect_mesh(mesh, printers[name], printer=name, stl_path=None if args.scale else args.mesh)
+    ignore = float((cfg.get("print") or {}).get("thin_ignore_area_mm2", IGNORE_AREA_MM2))
+    rep = inspect_mesh(mesh, printers[name], printer=name, stl_path=None if args.scale else args.mesh,
+                       ignore_area_mm2=ignore)
     if args.thickness:
         with atomic_path(args.thickness) as tmp:
             with open(tmp, "wb") as fh:

@@ -32,6 +32,12 @@ DEFAULTS: dict = {
 }
 
 
+def layout_settings(cfg: dict) -> dict:
+    """The ``print`` section of a loaded configuration merged over DEFAULTS."""
+    sec = cfg.get("print") or {}
+    return {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+
+
 class LayoutError(ValueError):
     """Layout parameters that make no print (zero height, negative scale, unknown base)."""
 
