@@ -36,6 +36,8 @@ def test_load_errors_are_value_errors(tmp_path, name, content):
         meshio.load_mesh(path)
     assert isinstance(exc.value, ValueError)
     assert exc.value.fix and exc.value.what
+    p = exc.value.problem("c3")
+    assert p.customer == "c3" and p.file == name and p.code == "unreadable-scan"
 
 
 def test_save_stl_binary_atomic_roundtrip(tmp_path):

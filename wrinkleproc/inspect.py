@@ -246,15 +246,18 @@ def inspect_mesh(
             meas = measure_groove(mesh, np.asarray(w["points3d"]), row["width_mm"])
             row.update({"measured_depth_mm": meas["depth_mm"], "measured_width_mm": meas["width_mm"],
                         "measured_relief_mm": meas["relief_mm"]})
-        shallow = row["depth_mm"] < dmin
-        narrow = row["width_mm"] < wmin
+        # the stats decide; the measurement can only overrule them when it clearly disagrees
+        # (below 80 % of the minimum: carving or meshing lost the furrow)
+        md, mw = row.get("measured_depth_mm"), row.get("measured_width_mm")
+        shallow = row["depth_mm"] < dmin or (md is not None and md < 0.8 * dmin)
+        narrow = row["width_mm"] < wmin or (mw is not None and mw < 0.8 * wmin)
         row["visible"] = not (shallow or narrow)
         wrinkle_rows.append(row)
         why = []
         if shallow:
-            why.append(f"{row['depth_mm']:.2f} mm deep < {dmin} mm")
+            why.append(f"{min(row['depth_mm'], md if md is not None else np.inf):.2f} mm deep < {dmin} mm")
         if narrow:
-            why.append(f"{row['width_mm']:.2f} mm wide < {wmin} mm")
+            why.append(f"{min(row['width_mm'], mw if mw is not None else np.inf):.2f} mm wide < {wmin} mm")
         meas_txt = ""
         if row.get("measured_depth_mm") is not None:
             mw = row.get("measured_width_mm")

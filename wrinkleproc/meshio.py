@@ -31,6 +31,12 @@ class MeshFileError(ValueError):
         self.fix = fix
         super().__init__(f"{self.path.name}: {what} Fix: {fix}")
 
+    def problem(self, customer: str = "", code: str = "unreadable-scan"):
+        """The same message as an operator-facing :class:`wrinkleproc.errors.Problem`."""
+        from wrinkleproc.errors import Problem
+
+        return Problem(customer, self.path.name, self.what, self.fix, code)
+
 
 def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     """Read a mesh file as one triangle mesh with vertices merged by position.
