@@ -46,8 +46,35 @@ CUSTOMERS = [
 ]
 
 
+def camera_exif(cam, focal_mm: float = 50.0):
+    """EXIF of a camera with focal length ``focal_mm`` whose sensor pitch gives ``cam``'s focal in px
+    (FocalLength x FocalPlaneXResolution), as real cameras write it."""
+    from fractions import Fraction
+
+    from PIL import Image
+    from PIL.TiffImagePlugin import IFDRational
+
+    def rational(x: float) -> IFDRational:
+        fr = Fraction(x).limit_denominator(10000)
+        return IFDRational(fr.numerator, fr.denominator)
+
+    exif = Image.Exif()
+    exif[0x010F] = "wrinkleproc"          # Make
+    exif[0x0110] = "synthetic camera"     # Model
+    ifd = exif.get_ifd(0x8769)
+    res_per_cm = cam.focal_px / focal_mm * 10.0
+    ifd[0x920A] = rational(focal_mm)      # FocalLength (mm)
+    ifd[0xA20E] = rational(res_per_cm)    # FocalPlaneXResolution
+    ifd[0xA20F] = rational(res_per_cm)    # FocalPlaneYResolution
+    ifd[0xA210] = 3                       # FocalPlaneResolutionUnit: cm
+    ifd[0xA002] = cam.width               # ExifImageWidth
+    ifd[0xA003] = cam.height              # ExifImageHeight
+    return exif
+
+
 def photo_from(mesh, cam, strokes2d, widths_px, rng) -> bytes:
-    """Render, darken skin along the wrinkle strokes (as a real photo shows them), add noise, JPEG."""
+    """Render, darken skin along the wrinkle strokes (as a real photo shows them), add noise, JPEG
+    with the camera's focal length in EXIF."""
     import cv2
     from PIL import Image
 
@@ -58,14 +85,14 @@ def photo_from(mesh, cam, strokes2d, widths_px, rng) -> bytes:
     img = img * (mask * skin + (1 - mask))
     lines = np.zeros(img.shape[:2], np.float32)
     for pts, w in zip(strokes2d, widths_px):
-        cv2.polylines(lines, [np.round(pts * 4).astype(np.int32)], False, 1.0, max(1, int(round(w * 4 * 0.5))),
+        cv2.polylines(lines, [np.round(pts * 4).astype(np.int32)], False, 1.0, max(1, int(round(w * 0.6))),
                       lineType=cv2.LINE_AA, shift=2)
     lines = cv2.GaussianBlur(lines, (0, 0), 1.8)
     img *= 1.0 - 0.22 * lines[..., None] * mask
     img += rng.normal(0, 0.012, img.shape).astype(np.float32)
     out = (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
     buf = io.BytesIO()
-    Image.fromarray(out).save(buf, format="JPEG", quality=92)
+    Image.fromarray(out).save(buf, format="JPEG", quality=92, exif=camera_exif(cam))
     return buf.getvalue()
 
 

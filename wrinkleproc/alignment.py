@@ -352,10 +352,8 @@ def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = N
         if v is None:
             return None
         try:
-            if isinstance(v, (list, tuple)):
-                v = v[0]
             v = getattr(v, "values", v)
-            if isinstance(v, (list, tuple)):
+            while isinstance(v, (list, tuple)):  # exifread nests values in lists (and tuples)
                 v = v[0]
             if hasattr(v, "num") and hasattr(v, "den"):
                 return float(v.num) / float(v.den) if float(v.den) else None
@@ -370,8 +368,9 @@ def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = N
     if f_mm and xres and unit in (2, 3, 4, 5):
         per_mm = {2: 1 / 25.4, 3: 0.1, 4: 1.0, 5: 1e-3}[int(unit)]
         f = f_mm * xres * per_mm
+        px_h = num("ExifImageHeight") or num("ExifImageLength")  # exifread's name / PIL's name
         if px_w and px_w > 0:
-            f *= max(w, h) / max(px_w, num("ExifImageHeight") or 0)  # photo resized since capture
+            f *= max(w, h) / max(px_w, px_h or 0)  # photo resized since capture
         if f > 0:
             return float(f)
     f35 = num("FocalLengthIn35mmFilm")

@@ -66,22 +66,28 @@ class Timer:
             self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t0, 3)
 
 
-def head_frame(landmarks_mm: dict) -> tuple[np.ndarray, np.ndarray] | None:
-    """(up, forward) unit vectors of the head in scan coordinates from its 3D landmarks.
+def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(up, forward) unit vectors of the head in scan coordinates.
 
-    left = exocanthion_l - exocanthion_r; up = from the mouth (or chin) to the eyes,
-    orthogonal to left; forward = left x up (x: left, y: up, z: forward is right-handed).
+    left = exocanthion_l - exocanthion_r (the most reliable pair); up = the photo's up
+    direction (``camera_up``, from the alignment: portraits are taken upright) made
+    orthogonal to left, or without it the direction from the mouth to the eyes (tilted
+    back by the face's profile, ~10-15 degrees); forward = left x up (x left, y up,
+    z forward is right-handed).
     """
     s = {k: np.asarray(v, float) for k, v in landmarks_mm.items()}
     if "exocanthion_r" not in s or "exocanthion_l" not in s:
         return None
-    low = [s[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "subnasale",
-                          "pogonion") if n in s]
-    if not low:
-        return None
     left = s["exocanthion_l"] - s["exocanthion_r"]
     left /= np.linalg.norm(left)
-    up = 0.5 * (s["exocanthion_l"] + s["exocanthion_r"]) - np.mean(low, axis=0)
+    if camera_up is not None:
+        up = np.asarray(camera_up, float).copy()
+    else:
+        low = [s[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "subnasale",
+                              "pogonion") if n in s]
+        if not low:
+            return None
+        up = 0.5 * (s["exocanthion_l"] + s["exocanthion_r"]) - np.mean(low, axis=0)
     up -= np.dot(up, left) * left
     if np.linalg.norm(up) < 1e-9:
         return None
@@ -204,7 +210,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
                             "worst": sorted(al["residuals_px"].items(), key=lambda kv: -kv[1])[:3]}
     summary["warnings"] += info.get("warnings", [])
     lm_mm = {k: np.asarray(v, float) * cust.mm_per_unit for k, v in cust.landmarks["scan"].items()}
-    frame = head_frame(lm_mm)
+    frame = head_frame(lm_mm, camera_up=al["up"])
     up, forward = frame if frame else (np.asarray(al["up"]), -np.asarray(al["view_dir"]))
     ctx["up"], ctx["forward"] = up, forward
 

@@ -1,9 +1,10 @@
 # Phase 2 of the nightly run: the batch summary over whatever phase 1 produced.
+# No inputs on purpose: it reads results/ as it is (trap 1), and it must never make
+# Snakemake rebuild a customer in phase 2 (a declared summary.json input would, e.g. after
+# a config change). Each batch has its own timestamped output, so it always runs.
 
 
 rule batch_summary:
-    input:
-        existing_summaries,
     output:
         html=report(
             f"{RESULTS}/batches/{{batch}}/summary.html",

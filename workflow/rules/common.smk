@@ -26,12 +26,3 @@ def customer_files(wildcards):
         for p in folder.iterdir()
         if p.is_file() and not p.is_symlink() and not p.name.startswith(".")
     )
-
-
-def existing_summaries(wildcards):
-    """Phase 2 reads only what phase 1 produced (trap 1): never a missing input."""
-    return [
-        f"{RESULTS}/{c}/summary.json"
-        for c in CUSTOMERS
-        if os.path.exists(f"{RESULTS}/{c}/summary.json")
-    ]
