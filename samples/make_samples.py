@@ -38,7 +38,7 @@ CUSTOMERS = [
                                             "reference": "SO-1001"}, seed=1),
     dict(id="bruno-turned", head=HeadParams(scale=1.03, nose=1.15, width=1.04, n_theta=240),
          cam=(25.0, 2.0, 700.0, 2150.0, 900, 1200), scan="scan.ply", units="mm",
-         order={"printer": "sandstone_color", "height_mm": 120, "base": "plinth", "reference": "SO-1002"}, seed=2),
+         order={"printer": "mjf_pa12", "height_mm": 180, "base": "plinth", "reference": "SO-1002"}, seed=2),
     dict(id="chen-close", head=HeadParams(scale=0.95, nose=0.9, width=0.97, n_theta=232, n_face_rows=180),
          cam=(-12.0, 7.0, 450.0, 1400.0, 960, 1200), scan="scan.obj", units="cm",
          order={"printer": "sla_resin", "scale": 0.3, "base": "flat", "scan_units": "cm",

@@ -1,4 +1,4 @@
-printer: sandstone_color
-height_mm: 120
+printer: mjf_pa12
+height_mm: 180
 base: plinth
 reference: SO-1002
