@@ -31,15 +31,17 @@ STATUS_TEXT = {"ok": "Ready to print", "warn": "Ready to print, with warnings", 
 # --------------------------------------------------------------------------- geometry helpers
 
 
-def _view(mesh: trimesh.Trimesh, yaw_deg: float, w: int, h: int, pitch_deg: float = 8.0, margin: float = 1.12):
-    """Camera orbiting a part in print coordinates (z up, face towards -y)."""
+def _view(mesh: trimesh.Trimesh, yaw_deg: float, w: int, h: int, pitch_deg: float = 8.0, margin: float = 1.06):
+    """Camera orbiting a part in print coordinates (z up, face towards -y), framing it tightly."""
     lo, hi = mesh.bounds
     c = 0.5 * (lo + hi)
-    size = float(np.ptp(mesh.vertices, axis=0).max())
+    ext = hi - lo
+    size = float(ext.max())
     a, b = np.radians(yaw_deg), np.radians(pitch_deg)
     d = np.array([np.sin(a) * np.cos(b), -np.cos(a) * np.cos(b), np.sin(b)])
     dist = 4.0 * size
-    f = min(w, h) / (margin * size / dist)
+    across = float(np.hypot(ext[0], ext[1]))  # any yaw
+    f = min(w / (margin * across / dist), h / (margin * (ext[2] + 0.15 * across) / dist))
     return look_at(c + dist * d, c, [0, 0, 1], f, w, h)
 
 
@@ -187,7 +189,7 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
         L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
         mid = 0.5 * (P.min(0) + P.max(0))
         cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-        r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=2)
+        r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
         save_png(out_dir / f"previews/closeup_{w.id}.png", r.image)
         out[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])

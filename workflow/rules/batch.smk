@@ -15,7 +15,7 @@ rule batch_summary:
         json=f"{RESULTS}/batches/{{batch}}/summary.json",
     params:
         queue=QUEUE,
-        results=RESULTS,
+        results=lambda wildcards, output: str(Path(output.html).parents[2]),
     log:
         f"{RESULTS}/logs/batch-{{batch}}.log",
     benchmark:

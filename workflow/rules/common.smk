@@ -8,7 +8,7 @@ RESULTS = str(config["results"]).rstrip("/")
 # Trap 3 (workflow.md): the regex is inline so nested folders never match.
 CUSTOMERS = sorted(
     c
-    for c in glob_wildcards(QUEUE + "/{customer,[^/]+}/READY").customer
+    for c in glob_wildcards(f"{QUEUE}/{{customer,[^/]+}}/READY").customer
     if not c.startswith(".")
 )
 

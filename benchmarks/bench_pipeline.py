@@ -1,0 +1,161 @@
+#!/usr/bin/env python3
+"""End-to-end benchmark of `wrinkleproc process` and of the nightly batch (issue 5).
+
+    python benchmarks/bench_pipeline.py                 # samples + a real head at ~1M triangles
+    python benchmarks/bench_pipeline.py --skip-real     # samples only
+    python benchmarks/bench_pipeline.py --batch         # also the batch's customers/hour at --cores 2
+
+Each customer runs in its own process (as a Snakemake job does); wall time, peak RSS and the
+share of each stage are printed as a table.  The real head is ../shared/data/meshes/hrtf_head.ply
+(midpoint-subdivided to ~1M triangles) with a photo rendered from a known camera, the
+hand-placed landmarks of tests/fixtures/alignment and forehead, crow's-feet and nasolabial
+strokes placed relative to them.  Targets: <= 30 s per sample customer, <= 60 s at 1M.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "data"
+
+
+def real_head_customer(root: Path, target_tris: int) -> Path:
+    import trimesh
+    from PIL import Image
+
+    from wrinkleproc.camera import orbit_camera
+    from wrinkleproc.fileio import sha256_file
+    from wrinkleproc.render import render
+
+    fx = json.loads((REPO / "tests" / "fixtures" / "alignment" / "hrtf_head_landmarks.json").read_text())
+    mesh = trimesh.load(SHARED / "meshes" / "hrtf_head.ply", process=False)
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    while len(f) * 4 <= target_tris * 1.3:
+        v, f = trimesh.remesh.subdivide(v, f)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    c = mesh.bounds.mean(axis=0)
+    cam = orbit_camera(c, 600.0, 15.0, 0.0, front=[1, 0, 0], up=[0, 0, 1], focal_px=2400.0, width=960, height=1200)
+    img = render(mesh, cam, raking=0.4, background=(214, 219, 226)).image
+    folder = root / f"hrtf-{len(f) // 1000}k"
+    folder.mkdir(parents=True)
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="JPEG", quality=92)
+    (folder / "photo.jpg").write_bytes(buf.getvalue())
+    mesh.export(folder / "scan.ply", encoding="binary")
+    scan = {k: v for k, v in fx["scan"].items()}
+    names = list(scan)
+    px = cam.project(np.array([scan[n] for n in names]))
+    rng = np.random.default_rng(0)
+    photo = {n: (p + rng.normal(0, 1.0, 2)).round(2).tolist() for n, p in zip(names, px)}
+    (folder / "landmarks.json").write_text(json.dumps({"photo": photo, "scan": scan}))
+    P = {n: np.asarray(p) for n, p in photo.items()}
+    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    ex_r, ex_l, gl = P["exocanthion_r"], P["exocanthion_l"], P["glabella"]
+
+    def line(a, b, n=8):
+        return [list(map(float, a + (b - a) * t)) for t in np.linspace(0, 1, n)]
+
+    up = np.array([0.0, -1.0])
+    strokes = []
+    for i, (h, half, d, w) in enumerate(((0.25, 0.35, 0.5, 1.4), (0.42, 0.32, 0.4, 1.2), (0.58, 0.28, 0.35, 1.1))):
+        mid = gl + up * h * eye
+        strokes.append({"id": f"forehead-{i + 1}", "points": line(mid - [half * eye, 0], mid + [half * eye, 0]),
+                        "depth_mm": d, "width_mm": w, "A": 20, "B": 80})
+    for side, ex in (("r", ex_r), ("l", ex_l)):
+        out = np.sign(ex[0] - gl[0])
+        for j, dy in enumerate((-0.08, 0.08)):
+            a = ex + [out * 0.05 * eye, 0]
+            strokes.append({"id": f"crowsfeet-{side}-{j + 1}", "points": line(a, a + [out * 0.22 * eye, dy * eye], 5),
+                            "depth_mm": 0.3, "width_mm": 0.8, "A": 0, "B": 30})
+    for side in ("r", "l"):
+        al, ch = P[f"alare_{side}"], P[f"cheilion_{side}"]
+        out = np.sign(al[0] - gl[0])
+        a, b = al + [out * 0.06 * eye, 0.02 * eye], ch + [out * 0.08 * eye, 0.02 * eye]
+        strokes.append({"id": f"nasolabial-{side}", "points": line(a, b, 6), "depth_mm": 0.7, "width_mm": 2.2,
+                        "alpha": 0.4, "A": 10, "B": 70, "bulge": "right" if side == "r" else "left"})
+    (folder / "strokes.json").write_text(json.dumps({"wrinkles": strokes}))
+    (folder / "order.yaml").write_text("printer: mjf_pa12\nheight_mm: 150\nbase: flat\n")
+    (folder / "READY").write_text(json.dumps({"files": {p.name: sha256_file(p) for p in sorted(folder.iterdir())}}))
+    return folder
+
+
+def run_one(folder: Path, out: Path) -> dict:
+    t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    r = subprocess.run([sys.executable, "-m", "wrinkleproc", "process", str(folder), "--out", str(out)],
+                       capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # max over children so far (KiB)
+    s = json.loads((out / "summary.json").read_text())
+    return {"customer": folder.name, "status": s["status"], "exit": r.returncode, "wall_s": wall,
+            "peak_mb": peak / 1024 if peak > before else float("nan"), "timings": s["timings_s"],
+            "triangles_out": (s.get("mesh") or {}).get("triangles"),
+            "triangles_in": (s.get("carving") or {}).get("triangles_in")}
+
+
+def table(rows: list[dict]) -> None:
+    stages = ["validate", "align", "repair", "carve", "layout", "inspect", "report"]
+    print(f"{'customer':<16}{'status':<12}{'tris in':>10}{'tris out':>10}{'wall s':>8}{'peak MB':>9}  "
+          + "  ".join(f"{s:>8}" for s in stages))
+    for r in rows:
+        tot = sum(r["timings"].values()) or 1.0
+        shares = "  ".join(f"{100 * r['timings'].get(s, 0) / tot:7.0f}%" for s in stages)
+        print(f"{r['customer']:<16}{r['status']:<12}{r['triangles_in'] or 0:>10,}{r['triangles_out'] or 0:>10,}"
+              f"{r['wall_s']:>8.1f}{r['peak_mb']:>9.0f}  {shares}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--skip-real", action="store_true")
+    ap.add_argument("--real-triangles", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=1, help="runs per customer (median reported)")
+    ap.add_argument("--batch", action="store_true", help="also time a nightly run of the sample queue at --cores 2")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-pipeline-"))
+    folders = sorted((REPO / "samples" / "queue").iterdir())
+    if not args.skip_real:
+        if SHARED.is_dir():
+            folders.append(real_head_customer(tmp / "real", args.real_triangles))
+        else:
+            print(f"(skipping the real head: {SHARED} not present)")
+    rows = []
+    for folder in folders:
+        runs = [run_one(folder, tmp / "out" / f"{folder.name}-{i}") for i in range(args.repeat)]
+        med = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+        rows.append(med)
+        print(f"  {folder.name}: {med['status']} in {med['wall_s']:.1f} s", flush=True)
+    print()
+    table(rows)
+    print("\n(peak MB is the running maximum RSS over the child processes; stage shares are of the summed stage "
+          "timings)")
+    if args.batch:
+        root = tmp / "batch"
+        queue = root / "queue"
+        shutil.copytree(REPO / "samples" / "queue", queue)
+        cfg = root / "config.yaml"
+        cfg.write_text(f"queue: {queue}\nresults: {root / 'results'}\n")
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
+                        "--workdir", str(root)], capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+        n = len(list(queue.iterdir()))
+        print(f"\nnightly batch, {n} customers at --cores 2: {dt:.0f} s -> {3600 * n / dt:.0f} customers/hour")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
