@@ -81,6 +81,7 @@ annotate:
   turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left
 
 suggest:                      # wrinkleproc suggest: wrinkle lines from the photo (docs/suggest.md)
+  in_report: true             # the nightly report shows suggestions over the photo (never written to the folder)
   eye_distance_mm: 92.0       # outer eye corners, for the px -> mm scale when landmarks.json has no scan eye corners
   widths_mm: [0.6, 0.9, 1.3, 1.9, 2.8, 4.0]  # wrinkle widths on the face the filter scales are matched to
   sigma_per_width: 0.3        # Hessian scale (px) per wrinkle width (px)

@@ -270,6 +270,8 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
             "detail_status": iw.get("status"), "deepest_carved_mm": st.deepest_mm,
             "net_volume_mm3": st.net_volume_mm3, "triangles_added": st.triangles_added,
         })
+    with timer("suggest"):
+        _suggestions(cust, out_dir, config, summary)
     summary["mesh"] = {"triangles": int(len(printed.faces)), "watertight": insp.check("watertight")["status"] == "pass",
                        "volume_mm3": float(lay.volume_mm3), "bbox_mm": [float(x) for x in lay.extents_mm],
                        "stl_bytes": stl.stat().st_size}
@@ -288,6 +290,30 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     if invisible:
         summary["reasons"].append(f"{len(invisible)} wrinkle(s) will not show at this print size on {name}: "
                                   f"{', '.join(invisible)}; print larger or choose a finer printer.")
+
+
+def _suggestions(cust, out_dir: Path, config: dict, summary: dict) -> None:
+    """Suggested strokes for the report (issue 8): detected on the photo, drawn into
+    previews/suggestions.png, listed in summary["suggestions"]; never written to the
+    customer folder (that is `wrinkleproc suggest --write`, on the operator's request)."""
+    if not (config.get("suggest") or {}).get("in_report", True):
+        return
+    try:
+        from wrinkleproc.alignment import load_photo
+        from wrinkleproc.landmarks import eye_distance
+        from wrinkleproc.suggest import suggest_strokes, suggestions_png
+
+        eye_mm = eye_distance(cust.landmarks["scan"])
+        res = suggest_strokes(load_photo(cust.photo), cust.landmarks["photo"], config=config,
+                              eye_distance_mm=eye_mm * cust.mm_per_unit if eye_mm else None)
+        (out_dir / "previews").mkdir(exist_ok=True)
+        suggestions_png(cust.photo, res.strokes_json(), out_dir / "previews" / "suggestions.png",
+                        regions=res.regions, existing={"wrinkles": cust.wrinkles})
+        summary["suggestions"] = [{"id": w["id"], "region": w.get("region"), "confidence": w.get("confidence"),
+                                   "depth_mm": w.get("depth_mm"), "width_mm": w.get("width_mm"), "A": w.get("A"),
+                                   "B": w.get("B")} for w in res.wrinkles]
+    except Exception as exc:  # suggestions are advice: never fail a customer for them
+        summary["warnings"].append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
 
 
 def carving_floor_mm(solid, up, order: dict, profile: dict, floor_cfg: float) -> float:

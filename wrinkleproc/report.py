@@ -285,6 +285,16 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
                             + f"<figcaption>{_e(w['id'])}: close-up and cross-section</figcaption></figure>")
         if figs:
             parts.append("<div class='grid'>" + "".join(figs) + "</div>")
+    if summary.get("suggestions") is not None and "suggestions" in images:
+        rows = "".join(f"<tr><td>{_e(w['id'])}</td><td>{_e(w.get('region') or '')}</td><td>{_num(w.get('confidence'), 2)}"
+                       f"</td><td>{_num(w.get('depth_mm'), 2)}</td><td>{_num(w.get('width_mm'), 2)}</td>"
+                       f"<td>{_num(w.get('A'), 2)}</td><td>{_num(w.get('B'), 2)}</td></tr>" for w in summary["suggestions"])
+        parts.append("<h2>Suggested strokes (from the photo)</h2><p>Lines a ridge filter found on the photo, for the "
+                     "operator to accept or reject in the annotation page (<code>wrinkleproc suggest DIR</code>); "
+                     "they are not carved. Coloured by confidence; the drawn strokes in white.</p>"
+                     f"<figure><img src='{images['suggestions']}' style='max-width:560px' alt='suggestions'></figure>"
+                     "<table><tr><th>id</th><th>region</th><th>confidence</th><th>depth mm</th><th>width mm</th>"
+                     "<th>A</th><th>B</th></tr>" + rows + "</table>")
     if summary.get("checks"):
         rows = "".join(f"<tr><td>{_e(c['name'])}</td><td class='{_e(c['status'])}'>{_e(c['status'])}</td>"
                        f"<td>{_e(_num(c['value']))}</td><td>{_e(_num(c['limit']))}</td><td>{_e(c['message'])}</td></tr>"
@@ -406,6 +416,12 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         heat = [x for x in (img("thickness_front", 50), img("thickness_back", 50)) if x]
         if heat:
             story.append(Table([heat]))
+    if summary.get("suggestions") is not None and "suggestions" in images:
+        story.append(Paragraph(f"<b>Suggested strokes</b> ({len(summary['suggestions'])}, not carved; review in the "
+                               "annotation page)", ss["Heading3"]))
+        x = img("suggestions", 80)
+        if x:
+            story.append(x)
     story.append(Paragraph("Timings: " + _e(", ".join(f"{k} {v:.1f} s" for k, v in summary.get("timings_s", {}).items())),
                            small))
     story.append(Paragraph("Versions: " + _e(", ".join(f"{k} {v}" for k, v in summary.get("versions", {}).items() if v)),
@@ -420,6 +436,8 @@ def write_reports(out_dir: Path, summary: dict, ctx: dict, config: dict) -> None
     images = {}
     if (out_dir / "overlay.png").exists():
         images["overlay"] = "overlay.png"
+    if (out_dir / "previews" / "suggestions.png").exists():
+        images["suggestions"] = "previews/suggestions.png"
     if summary["status"] in ("ok", "warn", "unprintable"):
         images.update(write_previews(out_dir, summary, ctx, config))
     summary["images"] = images
