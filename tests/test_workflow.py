@@ -137,3 +137,19 @@ def test_snakemake_lint():
     r = subprocess.run([sys.executable, "-m", "snakemake", "--lint"], cwd=REPO, capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_cluster_generic_profile_runs_jobs_through_the_scheduler(tmp_path):
+    """The committed cluster-generic profile, with its fake scheduler, runs a customer's jobs."""
+    queue, results = tmp_path / "queue", tmp_path / "results"
+    queue.mkdir()
+    shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")  # quick: rejected early
+    env = {**os.environ, "FAKE_SCHEDULER_DIR": str(tmp_path / "sched")}
+    r = subprocess.run([sys.executable, "-m", "snakemake", "--profile", "profiles/cluster-generic",
+                        "--config", f"queue={queue}", f"results={results}"], cwd=REPO, env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    s = json.loads((results / "dora-invalid" / "summary.json").read_text())
+    assert s["status"] == "rejected"
+    jobs = list((tmp_path / "sched").glob("*.status"))
+    assert len(jobs) == 2 and all(p.read_text().strip() == "success" for p in jobs)  # validate + build
