@@ -157,3 +157,31 @@ def test_tipping_part_and_overhang_warn_on_fdm():
     box = inspect.inspect_mesh(_solid(m3.Manifold.cube((20, 20, 20))), PRINTERS["fdm_pla"], self_intersections=False)
     assert box.check("stability")["status"] == "pass" and box.check("overhang")["status"] == "pass"
     assert box.verdict == "pass"
+
+
+def test_real_carving_repair_layout_inspect_chain():
+    """repair → carve (wrinkleproc.carving) → layout at two heights → inspect: closed solid,
+    groove measured near d0·scale, detail verdict follows the numbers."""
+    carving = pytest.importorskip("wrinkleproc.carving")
+    from wrinkleproc import repair
+
+    s = trimesh.creation.icosphere(4, radius=80.0)
+    head = trimesh.Trimesh(s.vertices, s.faces[s.triangles_center[:, 2] > -50], process=True)  # open neck
+    solid, _ = repair.repair_mesh(head, up=(0, 0, 1))
+    th = np.radians(np.linspace(-20, 30, 30))
+    pts = np.column_stack([80 * np.cos(th), np.zeros_like(th), 80 * np.sin(th)])
+    D, W = 1.0, 4.0
+    carved, _ = carving.carve_mesh(solid, [carving.Wrinkle3D("f1", pts, depth_mm=D, width_mm=W)])
+    assert repair.prove(carved.vertices, carved.faces)["status"] == "NoError"
+    prof = PRINTERS["sandstone_color"]
+    status = {}
+    for h in (40.0, 160.0):
+        out, res = layout.layout_for_print(carved, height_mm=h, base="flat", up=(0, 0, 1), forward=(1, 0, 0))
+        w = [{"id": "f1", "depth_mm": D * res.scale, "width_mm": W * res.scale,
+              "points3d": layout.apply_transform(pts, res.scan_to_print)}]
+        rep = inspect.inspect_mesh(out, prof, wrinkles=w, self_intersections=False)
+        assert rep.check("manifold3d_status")["status"] == "pass"
+        assert rep.wrinkles[0]["measured_depth_mm"] == pytest.approx(D * res.scale, rel=0.15)
+        status[h] = rep.check("wrinkle_detail:f1")["status"]
+        assert (status[h] == "pass") == (D * res.scale >= prof["min_engraved_depth_mm"])
+    assert status == {40.0: "warn", 160.0: "pass"}

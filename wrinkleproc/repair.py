@@ -196,17 +196,27 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(centre)
-    radius = rad[cand] + float(rad.max())
-    n_pairs = int(tree.query_ball_point(centre[cand], radius, return_length=True).sum())
-    if n_pairs > _SI_PAIR_BUDGET:
-        # a few huge triangles (CAD, soups) make every ball large: trust pymeshlab there
-        out[cand] = True
-        return out
-    lists = tree.query_ball_point(centre[cand], radius)
-    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    a = np.repeat(cand, lens)
-    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists]) if len(a) else a
+    # neighbours by size class: refined regions (tiny faces) next to coarse faces would make
+    # every ball as large as the coarsest face; small and big faces get their own trees
+    r0 = 2.0 * float(np.percentile(rad, 95))
+    big = rad > r0
+    a_parts, b_parts, n_pairs = [], [], 0
+    for members in (np.flatnonzero(~big), np.flatnonzero(big)):
+        if len(members) == 0:
+            continue
+        tree = cKDTree(centre[members])
+        radius = rad[cand] + float(rad[members].max())
+        n_pairs += int(tree.query_ball_point(centre[cand], radius, return_length=True).sum())
+        if n_pairs > _SI_PAIR_BUDGET:
+            out[cand] = True  # unverifiable within budget: trust pymeshlab
+            return out
+        lists = tree.query_ball_point(centre[cand], radius)
+        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        a_parts.append(np.repeat(cand, lens))
+        b_parts.append(members[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if lens.sum() else
+                       np.zeros(0, dtype=np.int64))
+    a = np.concatenate(a_parts)
+    b = np.concatenate(b_parts)
     keep = a != b
     a, b = a[keep], b[keep]
     near = np.linalg.norm(centre[a] - centre[b], axis=1) <= rad[a] + rad[b]
