@@ -317,6 +317,10 @@ def check_scan(pl: ProblemList, path: Path, limits: dict):
                 "scan-nonfinite" if "NaN" in what or "infinite" in what else "scan-unreadable")
         pl.error(name, what[0].lower() + what[1:], exc.fix, code)
         return None
+    except IndexError:  # the loader's welding indexes the faces: a face names a vertex that does not exist
+        pl.error(name, "has faces that refer to vertices that do not exist.",
+                 "re-export the scan; the file is damaged.", "scan-bad-index")
+        return None
     except Exception as exc:  # any loader failure is bad input, not a crash
         pl.error(name, f"could not be read as a mesh ({type(exc).__name__}: {exc}).",
                  "re-export the scan from the scanner software as PLY or OBJ.", "scan-unreadable")
@@ -451,11 +455,11 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
             ok = False
         ids.add(wid)
         p = {**defaults, **wr}
-        pts = np.asarray(p["points"], dtype=float)
-        if not _finite(pts):
+        if not _finite(p["points"]):  # before np.asarray: an int beyond float range would raise
             pl.error(STROKES, f"{tag} has a non-finite point.", fix, "nonfinite")
             ok = False
             continue
+        pts = np.asarray(p["points"], dtype=float)
         if photo_size:
             w, h = photo_size
             out_of = (pts[:, 0] < 0) | (pts[:, 0] > w) | (pts[:, 1] < 0) | (pts[:, 1] > h)
@@ -500,14 +504,32 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
     return out if (all_ok and ok) else None
 
 
+def _order_loader():
+    """A safe YAML loader without anchors and aliases: order.yaml is a flat list of keys, and an
+    alias "bomb" (a few lines expanding to billions of items) would hang the schema messages."""
+    import yaml
+
+    class OrderLoader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent) or getattr(self.peek_event(), "anchor", None):
+                event = self.peek_event()
+                raise yaml.composer.ComposerError(None, None, "anchors and aliases (& and *) are not allowed",
+                                                  event.start_mark)
+            return super().compose_node(parent, index)
+
+    return OrderLoader
+
+
 def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[dict, bool] | None:
     import yaml
+
+    _OrderLoader = _order_loader()
 
     path = folder / ORDER
     fix = "correct order.yaml (keys: printer, height_mm or scale, base, hollow, scan_units, reference, notes)."
     try:
         text = path.read_bytes().decode("utf-8-sig")
-        data = yaml.safe_load(text) if text.strip() else {}
+        data = yaml.load(text, Loader=_OrderLoader) if text.strip() else {}
     except UnicodeDecodeError:
         pl.error(ORDER, "is not UTF-8 text.", "save order.yaml as UTF-8.", "bad-encoding")
         return None
@@ -592,7 +614,13 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
     root = folder.resolve()
     for name, p in list(entries.items()):
         if p.is_symlink():
-            target = p.resolve()
+            try:
+                target = p.resolve()
+            except (RuntimeError, OSError):  # a link loop (Python 3.11 raises RuntimeError)
+                pl.error(name, "is a symbolic link that loops back on itself.",
+                         "replace the link with the real file.", "symlink-loop")
+                del entries[name]
+                continue
             if root not in target.parents:
                 pl.error(name, f"is a symbolic link pointing outside the customer folder ({target}).",
                          "copy the real file into the folder instead of linking to it.", "symlink-outside")
