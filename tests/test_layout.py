@@ -113,3 +113,13 @@ def test_layout_settings_from_config():
                                        up=(0, 0, 1), forward=(0, -1, 0), settings=s)
     assert res.height_mm == pytest.approx(cfg["print"]["height_mm"], rel=1e-4)
     assert "plinth 10.0 mm" in " ".join(res.notes)
+
+
+def test_hollow_with_plinth_keeps_escape_holes_open():
+    prof = load_printers()["sandstone_color"]
+    head = _head_with_nose(up=(0, 0, 1), forward=(0, -1, 0))
+    out, res = layout.layout_for_print(head, height_mm=80.0, base="plinth", hollow=True, profile=prof,
+                                       up=(0, 0, 1), forward=(0, -1, 0))
+    rep = inspect.inspect_mesh(out, prof, self_intersections=False)
+    assert res.hollow["removed_mm3"] > 0
+    assert rep.check("sealed_voids")["status"] == "pass" and rep.check("shells")["status"] == "pass"

@@ -119,7 +119,7 @@ def test_large_holes_besides_neck_reject_in_shop_language():
         repair.repair_mesh(head, customer="c7", file="scan.ply")
     p = exc.value.problems[0]
     assert p.code == "large-holes"
-    assert "1 hole(s) larger than" in p.message and "rescan" in p.fix
+    assert "1 hole(s) larger than" in p.message and "besides the neck" in p.message and "rescan" in p.fix
 
 
 def test_small_holes_are_closed():

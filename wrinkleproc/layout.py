@@ -161,13 +161,13 @@ def layout_for_print(
         zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
         man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)
         notes.append(f"cut a flat base {zcut:.2f} mm above the lowest point")
-    hollow_info = None
-    if hollow:
-        man, hollow_info = _hollow(man, profile or {}, s)
-        notes.append(hollow_info["note"])
     if base == "plinth":
         man = _add_plinth(man, s)
         notes.append(f"plinth {s['plinth_height_mm']:.1f} mm high")
+    hollow_info = None
+    if hollow:  # after the plinth, so the escape holes go through it
+        man, hollow_info = _hollow(man, profile or {}, s)
+        notes.append(hollow_info["note"])
     vo, fo = from_manifold(man)
     shift = np.array([0.0, 0.0, -vo[:, 2].min()])
     lo, hi = vo.min(axis=0), vo.max(axis=0)
@@ -309,12 +309,13 @@ def _hollow(man: m3.Manifold, profile: dict, s: dict) -> tuple[m3.Manifold, dict
         c = bottom[:, :2].mean(axis=0)
         span = np.ptp(bottom[:, 0]) if len(bottom) else 0.0
         xs = [0.0] if n_holes == 1 else np.linspace(-0.25 * span, 0.25 * span, n_holes)
+        z_floor = float(man.bounding_box()[2]) - 1.0  # start below the solid's lowest point
         for dx in xs:
             p = np.array([c[0] + dx, c[1]])
             # snap to the nearest bottom point of the cavity so the hole reaches it
             q = bottom[np.argmin(np.linalg.norm(bottom[:, :2] - p, axis=1)), :2]
             top = zb + d_hole + 1.0
-            cyl = m3.Manifold.cylinder(top + 2.0, d_hole / 2, d_hole / 2, 48).translate((float(q[0]), float(q[1]), -2.0))
+            cyl = m3.Manifold.cylinder(top - z_floor, d_hole / 2, d_hole / 2, 48).translate((float(q[0]), float(q[1]), z_floor))
             out = out - cyl
             holes_made += 1
     info = {"wall_mm": wall, "pitch_mm": pitch, "removed_mm3": float(before - out.volume()),

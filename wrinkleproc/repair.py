@@ -412,7 +412,8 @@ def repair_mesh(
         sizes = ", ".join(f"{geoms[i]['size']:.0f}" for i in sorted(large, key=lambda i: -geoms[i]["size"])[:5])
         raise _reject(
             customer, file,
-            f"scan has {len(large)} hole(s) larger than {s['hole_max_mm']:.0f} mm (across: {sizes} mm) besides the neck.",
+            f"scan has {len(large)} hole(s) larger than {s['hole_max_mm']:.0f} mm (across: {sizes} mm)"
+            + (" besides the neck." if neck_i is not None else "."),
             "rescan the person, covering the areas with holes (top of the head, under the chin, behind the ears).",
             "large-holes",
         )
@@ -447,10 +448,12 @@ def repair_mesh(
     rest = boundary_loops(f)
     if rest:
         # an open part that cannot be closed: drop it if it is small, reject otherwise
+        area_before = _area(v, f)
         v, f = meshlab.clean(v, f)
         v, f, _ = _drop_open_components(v, f)
-        if len(f) == 0:
-            raise _reject(customer, file, "the scan is a loose set of surfaces that do not enclose a volume.",
+        if len(f) == 0 or _area(v, f) < 0.5 * area_before:  # never hand back a fragment as the head
+            raise _reject(customer, file, "the scan's surface has openings that cannot be closed "
+                          "(or it is a loose set of surfaces that do not enclose a volume).",
                           "rescan the person as one closed surface (or export the scanner's 'watertight' model).",
                           "not-closable")
 
@@ -550,6 +553,14 @@ def _finish(man: m3.Manifold, v: np.ndarray, f: np.ndarray, rep: RepairReport, s
                             "slicers usually cope, check the preview")
     rep.seconds = time.perf_counter() - t0
     return trimesh.Trimesh(v, f, process=False), rep
+
+
+def _area(v: np.ndarray, f: np.ndarray) -> float:
+    """Total surface area of faces (m, 3)."""
+    if len(f) == 0:
+        return 0.0
+    t = v[f]
+    return float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
 
 
 def _bad_faces(f: np.ndarray) -> np.ndarray:
