@@ -678,7 +678,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("input", help="scan mesh (STL, PLY, OBJ, OFF, GLB), in millimetres")
     parser.add_argument("output", help="repaired solid (.stl binary or .ply)")
     parser.add_argument("--json", metavar="REPORT", help="write the repair report as JSON")
-    parser.add_argument("--customer", default="", help="customer id for messages")
+    parser.add_argument("--customer", default="", help="customer id for messages (default: the input's folder name)")
     parser.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), help="head up direction in scan coordinates")
     parser.add_argument("--config", help="configuration file (default config/config.yaml)")
 
@@ -696,6 +696,8 @@ def run(args: argparse.Namespace) -> int:
     from wrinkleproc.fileio import write_json
 
     name = Path(args.input).name
+    # customer folders are named by customer id: default to the input's folder name
+    args.customer = args.customer or Path(args.input).resolve().parent.name
     try:
         mesh = meshio.load_mesh(args.input)
         solid, rep = repair_mesh(mesh, customer=args.customer, file=name, up=args.up,
