@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from wrinkleproc.fileio import write_json, write_text
+from wrinkleproc.validate import CUSTOMER_ID
 
 ORDER = ("error", "rejected", "unprintable", "warn", "ok", "waiting")
 
@@ -39,7 +40,11 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
                "wrinkles": None, "wrinkles_visible": None, "triangles": None, "failed_checks": [],
                "report": None, "stl": None, "thumbnail": None, "log": None, "summary": None}
         summary = out / "summary.json"
-        if not (folder / "READY").exists():
+        if not CUSTOMER_ID.match(c):  # the workflow skips it (its name cannot be a result folder)
+            row["status"] = "rejected"
+            row["reasons"] = [f"the folder name '{c}' is not a valid customer id: rename the folder using letters, "
+                              "digits, '.', '_' or '-' (at most 64, starting with a letter or digit)"]
+        elif not (folder / "READY").exists():
             row["status"] = "waiting"
             row["reasons"] = ["no READY file: the folder is not complete yet"]
         elif summary.exists():
@@ -68,11 +73,15 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
                         row["thumbnail"] = str(out / name)
                         break
         else:
-            row["status"] = "error"
             logs = [p for p in (results / "logs" / c / "build.log", results / "logs" / c / "validate.log") if p.exists()]
-            row["log"] = str(logs[0]) if logs else None
-            row["reasons"] = ["the build failed or did not finish: see the log" if logs else
-                              "not built yet (the run stopped before this customer)"]
+            if logs:
+                row["status"] = "error"
+                row["log"] = str(logs[0])
+                row["reasons"] = ["the build failed or did not finish: see the log"]
+            else:  # e.g. moved into the queue while the run was building: nothing for an operator to do
+                row["status"] = "waiting"
+                row["reasons"] = ["not built yet (it arrived during the run, or the run stopped before it): "
+                                  "the next nightly run builds it"]
         if row["status"] == "error" and row["log"] is None:
             log = results / "logs" / c / "build.log"
             row["log"] = str(log) if log.exists() else None

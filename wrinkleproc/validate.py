@@ -179,7 +179,7 @@ def _pick_one(pl: ProblemList, folder: Path, entries: dict[str, Path], names: tu
                  f"keep one of {', '.join(present)} and move the others out of the folder.", f"duplicate-{kind}")
         return None
     if not present:
-        near = [n for n in entries if n.lower() in names or n.lower().startswith(kind + ".")]
+        near = [n for n in entries if (k := "".join(n.lower().split())) in names or k.startswith(kind + ".")]
         if near:
             pl.error(near[0], f"is not a recognised {what} name.",
                      f"rename it to one of {', '.join(names)} (lower case).", f"misnamed-{kind}")

@@ -1,15 +1,18 @@
 # Customer discovery and input functions.
 import os
+import re
 from pathlib import Path
 
 QUEUE = str(config["queue"]).rstrip("/")
 RESULTS = str(config["results"]).rstrip("/")
 
 # Trap 3 (workflow.md): the regex is inline so nested folders never match.
+# A folder whose name is not a customer id (spaces, accents, ...) is left out here, or its
+# target would match no rule and stop the whole batch; the batch summary lists it as rejected.
 CUSTOMERS = sorted(
     c
     for c in glob_wildcards(f"{QUEUE}/{{customer,[^/]+}}/READY").customer
-    if not c.startswith(".")
+    if re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", c)
 )
 
 
