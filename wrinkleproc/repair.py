@@ -183,51 +183,44 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
 
     pymeshlab finds the candidates (it computes in float32 and flags near-coplanar
     neighbours of finely subdivided regions: 2,284 false hits on a 1M-triangle subdivision
-    of a clean head); each candidate is then re-tested exactly against the non-adjacent faces
-    near it with edge–triangle tests (Möller–Trumbore). Touching or coplanar contacts do
+    of a clean head); pymeshlab flags both faces of a crossing pair, so each candidate is
+    re-tested exactly against the non-adjacent candidates near it with edge–triangle tests
+    (Möller–Trumbore). Touching or coplanar contacts do
     not count. When the candidate neighbourhoods exceed ``_SI_PAIR_BUDGET`` pairs, the
     pymeshlab candidates are returned unverified."""
     cand = np.flatnonzero(meshlab.self_intersecting_faces(vertices, faces))
     out = np.zeros(len(faces), dtype=bool)
     if len(cand) == 0:
         return out
-    tri = vertices[faces]
+    # pymeshlab flags both faces of every crossing pair, so the partners of a true crossing
+    # are candidates too: only candidate-candidate pairs need testing
+    tri = vertices[faces[cand]]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     from scipy.spatial import cKDTree
 
-    # neighbours by size class: refined regions (tiny faces) next to coarse faces would make
-    # every ball as large as the coarsest face; small and big faces get their own trees
-    r0 = 2.0 * float(np.percentile(rad, 95))
-    big = rad > r0
-    a_parts, b_parts, n_pairs = [], [], 0
-    for members in (np.flatnonzero(~big), np.flatnonzero(big)):
-        if len(members) == 0:
-            continue
-        tree = cKDTree(centre[members])
-        radius = rad[cand] + float(rad[members].max())
-        n_pairs += int(tree.query_ball_point(centre[cand], radius, return_length=True).sum())
-        if n_pairs > _SI_PAIR_BUDGET:
-            out[cand] = True  # unverifiable within budget: trust pymeshlab
-            return out
-        lists = tree.query_ball_point(centre[cand], radius)
-        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-        a_parts.append(np.repeat(cand, lens))
-        b_parts.append(members[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if lens.sum() else
-                       np.zeros(0, dtype=np.int64))
-    a = np.concatenate(a_parts)
-    b = np.concatenate(b_parts)
-    keep = a != b
+    tree = cKDTree(centre)
+    radius = rad + float(rad.max())
+    n_pairs = int(tree.query_ball_point(centre, radius, return_length=True).sum())
+    if n_pairs > _SI_PAIR_BUDGET:
+        out[cand] = True  # unverifiable within budget: trust pymeshlab
+        return out
+    lists = tree.query_ball_point(centre, radius)
+    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    a = np.repeat(np.arange(len(cand)), lens)
+    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+    keep = a < b  # each unordered pair once, no self pairs
     a, b = a[keep], b[keep]
+    fc = faces[cand]
     near = np.linalg.norm(centre[a] - centre[b], axis=1) <= rad[a] + rad[b]
-    shared = (faces[a][:, :, None] == faces[b][:, None, :]).any(axis=(1, 2))
+    shared = (fc[a][:, :, None] == fc[b][:, None, :]).any(axis=(1, 2))
     keep = near & ~shared
     a, b = a[keep], b[keep]
     if len(a) == 0:
         return out
     hit = _edges_cross(tri[a], tri[b]) | _edges_cross(tri[b], tri[a])
-    out[a[hit]] = True
-    out[b[hit]] = True
+    out[cand[a[hit]]] = True
+    out[cand[b[hit]]] = True
     return out
 
 
