@@ -636,8 +636,7 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
 # files and CLI
 
 
-PHOTO_NAMES = ("photo.jpg", "photo.jpeg", "photo.png", "photo.tif", "photo.tiff", "photo.webp")
-SCAN_NAMES = ("scan.ply", "scan.obj", "scan.stl", "scan.off", "scan.glb", "scan.gltf")
+from wrinkleproc.validate import PHOTO_NAMES, SCAN_NAMES  # noqa: E402 - the folder contract has one home
 
 
 def _find(customer_dir: Path, candidates: tuple[str, ...], what: str, customer: str) -> Path:
