@@ -33,7 +33,7 @@ class Problem:
     severity: str = "error"
 
     def line(self) -> str:
-        where = f"{self.customer}/{self.file}" if self.file else f"{self.customer}"
+        where = "/".join(x for x in (self.customer, self.file) if x) or "input"
         tag = "" if self.severity == "error" else f"[{self.severity}] "
         return f"{tag}{where}: {self.message} Fix: {self.fix}"
 

@@ -65,17 +65,25 @@ def _check(name: str, status: str, value, limit, message: str) -> dict:
     return {"name": name, "status": status, "value": value, "limit": limit, "message": message}
 
 
-def face_thickness(mesh: trimesh.Trimesh) -> np.ndarray:
+def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3) -> np.ndarray:
     """Wall thickness (m,) per face: distance from the face centroid along the inward normal
-    to the first surface hit (NaN when nothing is hit, e.g. an open mesh)."""
+    to the first surface hit (NaN when nothing is hit, e.g. an open mesh).
+
+    A reading counts only when the exit face looks back along the ray (its outward normal
+    within ~72 degrees of the ray, ``min_facing`` = cos): a wall has two roughly parallel
+    sides, while a ray leaving through a face nearly parallel to it is a corner (e.g. where
+    a wall meets the flat base at a slight undercut), not a thin wall.
+    """
     normals = np.asarray(mesh.face_normals)
     centres = np.asarray(mesh.triangles_center)
     eps = 1e-4 * float(mesh.scale or 1.0)
     origins = centres - normals * eps
-    locs, ray_idx, _ = mesh.ray.intersects_location(origins, -normals, multiple_hits=False)
+    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, -normals, multiple_hits=False)
     out = np.full(len(mesh.faces), np.nan)
     if len(ray_idx):
-        out[ray_idx] = np.linalg.norm(locs - centres[ray_idx], axis=1)
+        facing = np.einsum("ij,ij->i", normals[tri_idx], -normals[ray_idx])
+        ok = facing >= min_facing
+        out[ray_idx[ok]] = np.linalg.norm(locs[ok] - centres[ray_idx[ok]], axis=1)
     return out
 
 
