@@ -103,6 +103,9 @@ def _clean(out_dir: Path) -> None:
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
+    for p in out_dir.glob(".tmp-*"):  # half-written files a killed run left (never read: not final names)
+        if p.is_file():
+            p.unlink()
 
 
 def _to_print(points: np.ndarray, M) -> np.ndarray:

@@ -1,0 +1,247 @@
+#!/usr/bin/env python3
+"""Soak benchmark: a queue of N customers (default 50; 10% broken in different ways) processed twice
+with ``wrinkleproc nightly --cores 2``.
+
+    python benchmarks/bench_soak.py                      # 50 customers, sample-resolution scans (long)
+    python benchmarks/bench_soak.py --scan low --fast    # low-resolution scans, coarse carving (minutes)
+
+The customers are the three sample heads (samples/make_samples.py) with varied orders (printer,
+height or scale, base), varied stroke subsets and wrinkle depths/widths.  The broken ones rotate
+through: truncated photo, zero-byte scan, A > B, NaN landmark literal, a checksum mismatch, a
+symlink leading out of the folder, a folder name with a space.
+
+Prints a table: wall time, throughput, peak memory (whole process tree, sampled; and the largest
+single job), statuses; and checks the second run does no work (phase 1 "Nothing to be done", no
+summary.json rewritten) and that the queue is byte-identical after both runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "samples"))
+
+SAMPLES = ("alice-frontal", "bruno-turned", "chen-close")
+PRINTERS = ("sandstone_color", "mjf_pa12", "sla_resin")
+BROKEN = ("truncated-photo", "zero-byte-scan", "a-greater-than-b", "nan-landmark", "checksum-mismatch",
+          "symlink-outside", "bad name")
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    out = {}
+    for root, dirs, files in os.walk(folder):
+        for n in dirs + files:
+            p = Path(root) / n
+            rel = str(p.relative_to(folder))
+            out[rel] = "link:" + os.readlink(p) if p.is_symlink() else (
+                hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir")
+    return out
+
+
+def low_res_scans(tmp: Path) -> dict[str, Path]:
+    """The sample heads at low resolution (same shape, same units and format as the sample)."""
+    import make_samples
+    from wrinkleproc.synthetic import head_mesh
+
+    out = {}
+    for spec in make_samples.CUSTOMERS:
+        p = dataclasses.replace(spec["head"], n_theta=96, n_face_rows=80, n_dome_rows=24)
+        path = tmp / spec["id"] / spec["scan"]
+        path.parent.mkdir(parents=True)
+        make_samples.write_scan(head_mesh(p), path, spec["units"])
+        out[spec["id"]] = path
+    return out
+
+
+def manifest(folder: Path) -> None:
+    from wrinkleproc.fileio import sha256_file
+
+    files = {p.name: sha256_file(p) for p in sorted(folder.iterdir()) if p.is_file() and p.name != "READY"}
+    (folder / "READY").write_text(json.dumps({"files": files}))
+
+
+def make_queue(queue: Path, n: int, broken_frac: float, scans: dict[str, Path] | None, seed: int = 7) -> dict:
+    rng = np.random.default_rng(seed)
+    n_broken = int(round(n * broken_frac))
+    broken_at = set(np.linspace(0, n - 1, n_broken).round().astype(int)) if n_broken else set()
+    kinds = {}
+    for i in range(n):
+        src = REPO / "samples" / "queue" / SAMPLES[i % 3]
+        kind = BROKEN[len(kinds) % len(BROKEN)] if i in broken_at else None
+        cid = f"soak-{i:03d}" if kind != "bad name" else f"soak {i:03d}"
+        f = queue / cid
+        shutil.copytree(src, f)
+        if scans:
+            for p in f.glob("scan.*"):
+                p.unlink()
+            shutil.copyfile(scans[src.name], f / scans[src.name].name)
+        order = {"printer": PRINTERS[int(rng.integers(3))], "base": ["flat", "plinth", "none"][int(rng.integers(3))],
+                 "reference": f"SO-{5000 + i}"}
+        if src.name == "chen-close":
+            order["scan_units"] = "cm"
+        if rng.random() < 0.5:
+            order["height_mm"] = float(rng.choice([80, 100, 140, 180]))
+        else:
+            order["scale"] = float(rng.choice([0.3, 0.4, 0.5]))
+        (f / "order.yaml").write_text("".join(f"{k}: {v}\n" for k, v in order.items()))
+        strokes = json.loads((f / "strokes.json").read_text())
+        keep = [w for w in strokes["wrinkles"] if rng.random() < 0.6] or strokes["wrinkles"][:1]
+        for w in keep:
+            w["depth_mm"] = round(float(rng.uniform(0.2, 0.9)), 2)
+            w["width_mm"] = round(float(rng.uniform(0.8, 2.5)), 2)
+        strokes["wrinkles"] = keep
+        (f / "strokes.json").write_text(json.dumps(strokes, indent=1))
+        manifest(f)
+        if kind == "truncated-photo":
+            (f / "photo.jpg").write_bytes((f / "photo.jpg").read_bytes()[:4000])
+            manifest(f)
+        elif kind == "zero-byte-scan":
+            next(f.glob("scan.*")).write_bytes(b"")
+            manifest(f)
+        elif kind == "a-greater-than-b":
+            strokes["wrinkles"][0].update(A=30, B=0)
+            (f / "strokes.json").write_text(json.dumps(strokes))
+            manifest(f)
+        elif kind == "nan-landmark":
+            (f / "landmarks.json").write_text((f / "landmarks.json").read_text().replace("[", "[NaN, ", 1))
+            manifest(f)
+        elif kind == "checksum-mismatch":
+            (f / "strokes.json").write_text((f / "strokes.json").read_text() + "\n")
+        elif kind == "symlink-outside":
+            (f / "photo.jpg").unlink()
+            os.symlink(src / "photo.jpg", f / "photo.jpg")
+            manifest(f)
+        if kind:
+            kinds[cid] = kind
+    return kinds
+
+
+class TreeMemory(threading.Thread):
+    """Peak resident memory of a process and all its descendants, sampled every ``dt`` s."""
+
+    def __init__(self, pid: int, dt: float = 0.5):
+        super().__init__(daemon=True)
+        self.pid, self.dt, self.peak_total, self.peak_single, self.stop = pid, dt, 0, 0, False
+
+    def run(self):
+        import psutil
+
+        try:
+            root = psutil.Process(self.pid)
+        except psutil.NoSuchProcess:
+            return
+        while not self.stop:
+            total = 0
+            try:
+                procs = [root, *root.children(recursive=True)]
+            except psutil.NoSuchProcess:
+                break
+            for p in procs:
+                try:
+                    rss = p.memory_info().rss
+                except (psutil.NoSuchProcess, psutil.AccessDenied):
+                    continue
+                total += rss
+                self.peak_single = max(self.peak_single, rss)
+            self.peak_total = max(self.peak_total, total)
+            time.sleep(self.dt)
+
+
+def nightly(root: Path, cfg: Path, cores: int) -> dict:
+    t0 = time.time()
+    p = subprocess.Popen([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", str(cores), "--config", str(cfg),
+                          "--workdir", str(root)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    mon = TreeMemory(p.pid)
+    mon.start()
+    out, _ = p.communicate()
+    mon.stop = True
+    mon.join()
+    wall = time.time() - t0
+    batch = sorted((root / "results" / "batches").iterdir())[-1]
+    return {"rc": p.returncode, "out": out, "wall_s": wall, "peak_tree_mb": mon.peak_total / 1e6,
+            "peak_job_mb": mon.peak_single / 1e6, "log": (batch / "nightly.log").read_text(),
+            "summary": json.loads((batch / "summary.json").read_text())}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=50)
+    ap.add_argument("--broken-frac", type=float, default=0.1)
+    ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--scan", choices=("sample", "low"), default="sample",
+                    help="sample: the sample scans (110-130k triangles); low: the same heads at ~20k triangles")
+    ap.add_argument("--fast", action="store_true", help="coarse carving (k 2, floor 0.5 mm): less work per customer")
+    ap.add_argument("--root", help="work folder (default: a new temporary folder, removed unless --keep)")
+    ap.add_argument("--keep", action="store_true")
+    a = ap.parse_args()
+
+    root = Path(a.root) if a.root else Path(tempfile.mkdtemp(prefix="wrinkleproc-soak-"))
+    root.mkdir(parents=True, exist_ok=True)
+    queue = root / "queue"
+    scans = low_res_scans(root / "lowres") if a.scan == "low" else None
+    kinds = make_queue(queue, a.n, a.broken_frac, scans)
+    before = snapshot(queue)
+    cfg = root / "config.yaml"
+    cfg.write_text(f"queue: {queue}\nresults: {root / 'results'}\n" +
+                   ("carving:\n  k: 2\n  floor_mm: 0.5\n" if a.fast else ""))
+    print(f"queue: {a.n} customers ({len(kinds)} broken: {', '.join(sorted(set(kinds.values())))}), "
+          f"scans: {a.scan}, carving: {'coarse' if a.fast else 'config'}, cores {a.cores}, in {root}", flush=True)
+
+    runs = []
+    for label in ("first", "second"):
+        r = nightly(root, cfg, a.cores)
+        r["label"] = label
+        runs.append(r)
+        print(f"{label} run: exit {r['rc']}, {r['wall_s']:.0f} s", flush=True)
+    first, second = runs
+    stamps_ok = True
+    # the second run: phase 1 had nothing to do, and no customer's summary.json is newer than the first run's end
+    parts = re.split(r"^\+ ", second["log"], flags=re.M)  # [before, unlock, phase 1, phase 2, report]
+    phase1 = parts[2] if len(parts) > 2 else second["log"]
+    nothing = "Nothing to be done" in phase1
+    jobs2 = [int(x) for x in re.findall(r"^(?:build|validate)\s+(\d+)$", phase1, flags=re.M)]
+    t_first_end = time.time() - second["wall_s"]
+    for s in (root / "results").glob("*/summary.json"):
+        if s.stat().st_mtime > t_first_end:
+            stamps_ok = False
+    counts = first["summary"]["counts"]
+    expected_rejected = len(kinds)
+    print()
+    print("| run | wall (s) | customers/min | peak memory, process tree (MB) | largest job (MB) | exit |")
+    print("|---|---|---|---|---|---|")
+    for r in runs:
+        built = a.n if r is first else 0
+        thr = f"{60 * built / r['wall_s']:.2f}" if built else "—"
+        print(f"| {r['label']} | {r['wall_s']:.0f} | {thr} | {r['peak_tree_mb']:.0f} | {r['peak_job_mb']:.0f} "
+              f"| {r['rc']} |")
+    print()
+    print("statuses (first run): " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+    print(f"broken folders rejected: {counts['rejected']} of {expected_rejected} "
+          f"(+ {counts['error']} error, {counts['unprintable']} unprintable)")
+    print(f"second run does no work: phase 1 'Nothing to be done' = {nothing}, jobs {jobs2 or 0}, "
+          f"no summary.json rewritten = {stamps_ok}")
+    same = snapshot(queue) == before
+    print(f"queue byte-identical after both runs: {same}")
+    if not a.keep and not a.root:
+        shutil.rmtree(root, ignore_errors=True)
+    return 0 if (nothing and stamps_ok and same and counts["rejected"] >= expected_rejected) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
