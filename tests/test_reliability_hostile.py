@@ -253,8 +253,6 @@ def test_ten_million_triangles_rejected_from_the_header(corpus, cid, monkeypatch
     assert peak < 100e6, f"peak {peak / 1e6:.0f} MB"  # the photo decode is ~3 MB; 10M faces would be >= 240 MB
 
 
-@pytest.mark.xfail(strict=True, reason="weakness left: meshio.load_mesh indexes faces with numpy, so -1 wraps to the "
-                   "last vertex and the damaged scan is accepted (fix belongs in meshio: check 0 <= faces < n)")
 def test_negative_face_index_is_rejected(corpus, tmp_path, scan_bytes):
     """A face index of -1 is as damaged as one past the end."""
     f = small_folder(tmp_path / "neg-index", scan_bytes)

@@ -73,6 +73,9 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     faces = np.asarray(loaded.faces, dtype=np.int64)
     if not np.isfinite(vertices).all():
         raise MeshFileError(path, "the mesh has vertices with NaN or infinite coordinates.", "re-export the scan from the scanner software.")
+    if faces.min() < 0 or faces.max() >= len(vertices):  # numpy would wrap -1 to the last vertex
+        raise MeshFileError(path, "the mesh has faces that refer to vertices that do not exist (bad indices).",
+                            "re-export the scan; the file is damaged.")
     return weld(vertices, faces)
 
 

@@ -314,7 +314,8 @@ def check_scan(pl: ProblemList, path: Path, limits: dict):
     except MeshFileError as exc:
         what = exc.what or "cannot be read."
         code = ("scan-no-faces" if "no triangles" in what else
-                "scan-nonfinite" if "NaN" in what or "infinite" in what else "scan-unreadable")
+                "scan-nonfinite" if "NaN" in what or "infinite" in what else
+                "scan-bad-index" if "bad indices" in what else "scan-unreadable")
         pl.error(name, what[0].lower() + what[1:], exc.fix, code)
         return None
     except IndexError:  # the loader's welding indexes the faces: a face names a vertex that does not exist
