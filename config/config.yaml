@@ -53,8 +53,9 @@ projection:
 carving:
   k: 8                        # refine until every edge in the region is <= W(l')/k
   floor_mm: 0.02              # never refine edges below this length (on the face)
-  target: width               # width: edges <= W(l')/k (method.md §4); error: <= sqrt(W(l') w0)/k,
-                              # the same sampling error in mm along the wrinkle, far fewer triangles at the ends
+  target: graded              # graded: edges <= sqrt(W(l') w0)/k where |u| = 2l/W <= 2, growing outside
+                              # (same sampling error as at |u| = 2; docs/carving.md); width: <= W(l')/k
+                              # everywhere in the region (method.md §4 literally); error: sqrt(W w0)/k everywhere
 
 print:
   height_mm: 100.0            # figurine height when order.yaml gives neither height_mm nor scale

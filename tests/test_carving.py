@@ -157,18 +157,9 @@ def test_side_convention_left_is_plus_y_for_viewer_at_plus_z(fine_plane):
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("alpha,A,B,bulge", [(0.5, 20, 80, "both"), (0.3, 0, 30, "left"), (0.8, 0, 100, "right")])
-def test_coarse_plane_after_refinement(alpha, A, B, bulge):
-    V, F = grid(6, 3, 30.0, 15.0)  # 5 mm squares: edges ~ 4x the wrinkle width
-    L, d0, w0 = 16.0, 0.4, 1.2
-    w = straight(L, depth_mm=d0, width_mm=w0, alpha=alpha, A=A, B=B, bulge=bulge)
-    res = carve(V, F, [w], k=8)
-    x, y = sample_across(L, w0, alpha)
-    err = heights_on_mesh(res.vertices, res.faces, x, y) - expected_height(x, y, L, d0, w0, alpha, A, B, bulge)
-    assert math.sqrt(np.mean(err**2)) <= 0.03 * d0
-    assert np.abs(err).max() <= 0.06 * d0
-    assert res.triangles_out > 50 * len(F)
-    # every edge inside the region is at most max(floor, W(l')/k) (cells measured by diameter)
+def _edges_vs_target(res, L, w0, alpha, A, B, k=8, floor=0.02):
+    """(edge lengths, midpoint distance to the line, W(l') at the midpoint, inside mask) of
+    the refined mesh, from an independent evaluation of W and r."""
     m = trimesh.Trimesh(res.vertices, res.faces, process=False)
     e = m.edges_unique
     P = res.vertices[e].mean(axis=1)
@@ -183,10 +174,47 @@ def test_coarse_plane_after_refinement(alpha, A, B, bulge):
     r = Wl / 2 * math.sqrt(-math.log(1e-3) / alpha) + w0 / 2
     dist = np.hypot(P[:, 0] - lp, P[:, 1])
     inside = dist < r - 0.2  # well inside (a cell straddling the border is tested by its centroid)
-    target = np.maximum(0.02, Wl / 8)
-    ratio = m.edges_unique_length[inside] / target[inside]
-    assert np.quantile(ratio, 0.99) <= 1.0
+    return m.edges_unique_length, dist, Wl, inside
+
+
+@pytest.mark.parametrize("alpha,A,B,bulge", [(0.5, 20, 80, "both"), (0.3, 0, 30, "left"), (0.8, 0, 100, "right")])
+def test_coarse_plane_after_refinement(alpha, A, B, bulge):
+    V, F = grid(6, 3, 30.0, 15.0)  # 5 mm squares: edges ~ 4x the wrinkle width
+    L, d0, w0 = 16.0, 0.4, 1.2
+    w = straight(L, depth_mm=d0, width_mm=w0, alpha=alpha, A=A, B=B, bulge=bulge)
+    res = carve(V, F, [w], k=8)
+    assert res.target == "graded"
+    x, y = sample_across(L, w0, alpha)
+    err = heights_on_mesh(res.vertices, res.faces, x, y) - expected_height(x, y, L, d0, w0, alpha, A, B, bulge)
+    assert math.sqrt(np.mean(err**2)) <= 0.03 * d0
+    assert np.abs(err).max() <= 0.06 * d0
+    assert res.triangles_out > 50 * len(F)
+    # graded target: in the core of the profile (|u| = 2l/W <= 2) every cell side and quad
+    # diagonal is at most max(floor, sqrt(W w0)/k) (= W/k at full width); the fans that close
+    # a cell with one hanging midpoint have edges up to sqrt(5)/2 = 1.12 x the side
+    length, dist, Wl, inside = _edges_vs_target(res, L, w0, alpha, A, B)
+    core = inside & (dist <= Wl) & (Wl > 0)
+    ratio = length[core] / np.maximum(0.02, np.sqrt(Wl[core] * w0) / 8)
+    assert core.sum() > 1000
+    assert np.quantile(ratio, 0.99) <= 1.12
     assert ratio.max() <= 1.5  # W varies across one cell near the narrow ends
+
+
+def test_coarse_plane_width_target_is_the_methods_rule():
+    """target="width": every edge inside the region <= max(floor, W(l')/k) (method.md §4)."""
+    V, F = grid(6, 3, 30.0, 15.0)
+    L, d0, w0, alpha, A, B = 16.0, 0.4, 1.2, 0.5, 20, 80
+    w = straight(L, depth_mm=d0, width_mm=w0, alpha=alpha, A=A, B=B)
+    res = carve(V, F, [w], k=8, floor_mm=0.05, target="width")
+    x, y = sample_across(L, w0, alpha)
+    err = heights_on_mesh(res.vertices, res.faces, x, y) - expected_height(x, y, L, d0, w0, alpha, A, B, "both")
+    assert math.sqrt(np.mean(err**2)) <= 0.03 * d0
+    length, dist, Wl, inside = _edges_vs_target(res, L, w0, alpha, A, B)
+    ratio = length[inside] / np.maximum(0.05, Wl[inside] / 8)
+    assert np.quantile(ratio, 0.99) <= 1.12  # transition fans: up to 1.12 x the side
+    assert ratio.max() <= 1.5
+    # the graded default needs far fewer triangles for the same accuracy
+    assert carve(V, F, [w], k=8, floor_mm=0.05).triangles_added < 0.5 * res.triangles_added
 
 
 # ---------------------------------------------------------------------------------------
@@ -383,12 +411,13 @@ def carved_head(request):
 
 
 def _self_intersections(V, F):
-    import pymeshlab
+    """Faces crossing a non-adjacent face: pymeshlab's self-intersection selection
+    (compute_selection_by_self_intersections_per_face), its candidates re-tested in float64
+    by wrinkleproc.repair (pymeshlab computes in float32 and flags near-coplanar neighbours in
+    finely subdivided patches: printing.md, repair.py)."""
+    from wrinkleproc.repair import self_intersecting_faces
 
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(V, float), face_matrix=np.asarray(F, np.int32)))
-    ms.compute_selection_by_self_intersections_per_face()
-    return ms.current_mesh().selected_face_number()
+    return int(self_intersecting_faces(np.asarray(V, float), np.asarray(F, np.int64)).sum())
 
 
 @pytest.mark.slow
@@ -420,7 +449,7 @@ def test_real_head_groove_depth_at_deepest_section(carved_head):
         n = head.face_normals[tid[0]]
         o = C[0] + 3.0 * n
         loc, _, _ = out.ray.intersects_location(o[None], -n[None], multiple_hits=False)
-        depth = 3.0 - np.linalg.norm(loc[0] - o)
+        depth = np.linalg.norm(loc[0] - o) - 3.0  # the groove floor lies below the original surface
         assert depth == pytest.approx(w.depth_mm, rel=0.10), w.id
     st = {s.id: s for s in res.wrinkles}
     assert all(st[w.id].deepest_pct_of_d0 >= 90 for w in ws)

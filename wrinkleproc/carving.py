@@ -63,6 +63,10 @@ __all__ = [
 
 DEFAULTS = {"depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 20.0, "B": 80.0, "bulge": "both", "profile": "paper"}
 _SHIFT = np.int64(32)
+_MASK = (np.int64(1) << _SHIFT) - 1
+TARGETS = ("graded", "width", "error")
+DEFAULT_TARGET = "graded"
+U_CORE = 2.0  # graded target: h = sqrt(W w0)/k for |u| = 2l/W <= U_CORE, growing outside
 
 
 # --------------------------------------------------------------------------------------
@@ -254,6 +258,27 @@ def _in_sorted(keys: np.ndarray, sorted_ref: np.ndarray) -> tuple[np.ndarray, np
     return sorted_ref[idx] == keys, idx
 
 
+def _grading(alpha: float, profile: str, bulge: str, u_core: float = U_CORE):
+    """Growth factor G(u) >= 1 of the graded target (tabulated: u (n,), G (n,)).
+
+    The linear-interpolation error of S over a segment of length h is about
+    h^2/8 |S''| = h^2/8 * 4D/W^2 * |f''(u)| (f(u) = (u^2 - 1) exp(-alpha u^2), lobes scaled
+    by the balanced factor).  With g(u) = max_{v >= u} |f''(v)| (an envelope, so a
+    segment whose nearest point is at u is covered over its whole length),
+    G(u) = 1 for u <= u_core and sqrt(g(u_core) / g(u)) beyond: the same error as at
+    u_core, where the profile is already flat."""
+    u = np.linspace(0.0, 24.0, 4801)
+    ex = np.exp(-alpha * u * u)
+    fpp = np.abs(2.0 * ex * ((1 + alpha) - (5 * alpha + 2 * alpha**2) * u * u + 2 * alpha**2 * u**4))
+    scale = shape.balance_factor(alpha, bulge) if profile == "balanced" else 1.0
+    fpp = np.where(u > 1.0, fpp * max(1.0, scale), fpp)
+    g = np.maximum.accumulate(fpp[::-1])[::-1]
+    g = np.maximum(g, 1e-300)
+    gc = float(np.interp(u_core, u, g))
+    G = np.where(u <= u_core, 1.0, np.sqrt(gc / g))
+    return u, np.maximum(G, 1.0)
+
+
 class _Line:
     """A wrinkle's polyline with its attenuation, radius and closest-point queries (scan units)."""
 
@@ -280,6 +305,7 @@ class _Line:
         self.tree = cKDTree(self.samples)
         self.lo = p.min(axis=0)
         self.hi = p.max(axis=0)
+        self.grade_u, self.grade_G = _grading(w.alpha, w.profile, w.bulge)
 
     def W(self, lp):
         return shape.width_attenuation(lp, self.L, self.w0, self.w.A, self.w.B)
@@ -289,6 +315,45 @@ class _Line:
 
     def r(self, lp):
         return shape.influence_radius(self.W(lp), self.w0, self.w.alpha)
+
+    def target(self, lp, l, k: float, floor: float, mode: str = DEFAULT_TARGET):
+        """Local target edge length h at arc position ``lp`` and distance ``l`` (arrays);
+        inf outside the influence region.  See docs/carving.md "Refinement target"."""
+        W = self.W(lp)
+        inside = l <= shape.influence_radius(W, self.w0, self.w.alpha)
+        if mode == "width":
+            h = np.maximum(floor, W / k)
+        elif mode == "error":
+            h = np.maximum(floor, np.sqrt(W * self.w0) / k)
+        else:  # graded
+            ok = W > 0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = np.where(ok, 2.0 * l / np.where(ok, W, 1.0), np.inf)
+            G = np.interp(np.minimum(u, self.grade_u[-1]), self.grade_u, self.grade_G)
+            G[u >= self.grade_u[-1]] = np.inf
+            with np.errstate(invalid="ignore"):
+                h = np.where(ok, np.maximum(floor, np.sqrt(W * self.w0) / k * G), np.inf)
+        return np.where(inside, h, np.inf)
+
+    def segment_target(self, M: np.ndarray, e: np.ndarray, k: float, floor: float, mode: str = DEFAULT_TARGET):
+        """Target h for segments with midpoints M (n, 3) and lengths e (n,): the minimum of
+        :meth:`target` at the segment's nearest possible distance ``max(0, l(M) - e/2)`` and
+        at l'(M) - e/2, l'(M), l'(M) + e/2 (conservative over the segment); inf if the
+        segment cannot reach the region."""
+        h = np.full(len(M), np.inf)
+        if len(M) == 0:
+            return h
+        near = np.flatnonzero(self.near_box(M, self.r_max + e.max() / 2))
+        if len(near) == 0:
+            return h
+        en = e[near]
+        dist, lp, *_ = self.project(M[near], self.r_max + en.max() / 2)
+        ok = np.isfinite(dist)
+        near, dist, lp, en = near[ok], dist[ok], lp[ok], en[ok]
+        l_eff = np.maximum(0.0, dist - en / 2)
+        hh = np.minimum.reduce([self.target(lp + s * en / 2, l_eff, k, floor, mode) for s in (-1.0, 0.0, 1.0)])
+        h[near] = hh
+        return h
 
     def near_box(self, P: np.ndarray, margin: float) -> np.ndarray:
         """Mask of points inside the line's bounding box grown by ``margin``."""
@@ -436,7 +501,7 @@ class CarveResult:
     seconds: float = 0.0
     k: float = 8.0
     floor_mm: float = 0.02
-    target: str = "width"
+    target: str = DEFAULT_TARGET
 
     @property
     def triangles_added(self) -> int:
@@ -536,13 +601,21 @@ class _Grow(Exception):
 
 
 class _Refiner:
-    """Adaptive refinement of the work cells (global vertex indices)."""
+    """Adaptive refinement of the work cells (global vertex indices).
+
+    State per cell (m rows): ``cells`` (m, 4) corners (-1 in column 3 for a triangle),
+    ``K`` (m, 4) cached edge keys (-1 for a triangle's 4th edge), ``MID`` (m, 4) the
+    hanging midpoint vertex on each edge (-1 if none), ``root``, ``is_orig``.
+    """
 
     def __init__(self, V, N, cells, frozen_keys):
         self.V = [V]
         self.N = [N]
         self.nv = len(V)
         self.cells = cells  # (m, 4) int64, -1 in col 3 for triangles
+        ea, eb = _cell_edges(cells)
+        self.K = np.where(ea >= 0, _key(ea, eb), -1)
+        self.MID = np.full(cells.shape, -1, np.int64)
         self.root = np.arange(len(cells))  # work-set index of the input face a cell comes from
         self.is_orig = np.ones(len(cells), bool)  # an unrefined input face
         self.frozen = np.sort(frozen_keys)
@@ -563,110 +636,142 @@ class _Refiner:
         self.nv += len(P)
         return ids
 
-    def cell_geometry(self, idx):
-        V, _ = self.vertices()
-        c = self.cells[idx]
-        tri = c[:, 3] < 0
-        cc = np.where(c < 0, c[:, :1], c)
-        P = V[cc]  # (n, 4, 3); triangles repeat corner 0
-        cnt = np.where(tri, 3.0, 4.0)
-        cen = (P.sum(axis=1) - np.where(tri[:, None], P[:, 0], 0.0)) / cnt[:, None]
-        R = np.linalg.norm(P - cen[:, None], axis=2).max(axis=1)
-        diam = np.zeros(len(c))
-        for i in range(4):
-            for j in range(i + 1, 4):
-                diam = np.maximum(diam, np.linalg.norm(P[:, i] - P[:, j], axis=1))
-        return cen, R, diam
+    def mark(self, idx, lines, k, floor, target=DEFAULT_TARGET):
+        """Cells among ``idx`` with an emitted edge longer than the local target h(P).
 
-    def mark(self, idx, lines, k, floor, target="width"):
-        """Cells among ``idx`` that a region touches and that are coarser than target."""
-        cen, R, diam = self.cell_geometry(idx)
-        h = np.full(len(idx), np.inf)
+        The emitted edges of a cell are its sides and, for a quad, the shorter diagonal
+        (``emit`` splits a quad over it).  Each distinct side is evaluated once
+        (:meth:`_Line.segment_target`: h at the segment's nearest possible point to the
+        line, at both ends and the middle of its l' extent)."""
+        if len(idx) == 0:
+            return idx
+        V, _ = self.vertices()
+        Ki = self.K[idx]
+        valid = Ki >= 0
+        uk, inv = np.unique(Ki[valid], return_inverse=True)
+        a = uk >> _SHIFT
+        b = uk & _MASK
+        M = 0.5 * (V[a] + V[b])
+        e = np.linalg.norm(V[a] - V[b], axis=1)
+        h = np.full(len(uk), np.inf)
         for ln in lines:
-            near = np.flatnonzero(ln.near_box(cen, ln.r_max + R.max() if len(R) else 0.0))
-            if len(near) == 0:
-                continue
-            dist, lp, *_ = ln.project(cen[near], ln.r_max + R[near].max())
-            ok = np.isfinite(dist)
-            near, dist, lp = near[ok], dist[ok], lp[ok]
-            Rn = R[near]
-            r_eff = np.maximum.reduce([ln.r(lp - Rn), ln.r(lp), ln.r(lp + Rn)])
-            touched = dist - Rn <= r_eff
-            Wmin = np.minimum.reduce([ln.W(lp - Rn), ln.W(lp), ln.W(lp + Rn)])
-            if target == "error":  # same absolute sampling error as at full width (see docs)
-                Wmin = np.sqrt(Wmin * ln.w0)
-            hh = np.maximum(floor, Wmin / k)
-            h[near[touched]] = np.minimum(h[near[touched]], hh[touched])
-        return idx[diam > h]
+            np.minimum(h, ln.segment_target(M, e, k, floor, target), out=h)
+        over = np.zeros(Ki.shape, bool)
+        over[valid] = (e > h)[inv]
+        split = over.any(axis=1)
+        # quads whose sides meet the target: the emitted (shorter) diagonal must too
+        q = np.flatnonzero(~split & (self.cells[idx, 3] >= 0))
+        if len(q):
+            c = self.cells[idx[q]]
+            d02 = np.linalg.norm(V[c[:, 0]] - V[c[:, 2]], axis=1)
+            d13 = np.linalg.norm(V[c[:, 1]] - V[c[:, 3]], axis=1)
+            s = d02 <= d13
+            dl = np.where(s, d02, d13)
+            Md = np.where(s[:, None], V[c[:, 0]] + V[c[:, 2]], V[c[:, 1]] + V[c[:, 3]]) * 0.5
+            hd = np.full(len(q), np.inf)
+            for ln in lines:
+                np.minimum(hd, ln.segment_target(Md, dl, k, floor, target), out=hd)
+            split[q[dl > hd]] = True
+        return idx[split]
 
     def refine_pass(self, marked):
-        cells = self.cells
+        """Split the marked cells plus the closure (1-irregular, quality rule); returns the
+        indices of the children (the only cells whose target test can change)."""
+        cells, K, MID = self.cells, self.K, self.MID
         m = len(cells)
         is_marked = np.zeros(m, bool)
         is_marked[marked] = True
-        ea, eb = _cell_edges(cells)
-        valid = ea >= 0
-        K = np.where(valid, _key(ea, eb), -1)
-        # hanging midpoints on current cell edges (the map does not change in the closure)
-        has_mid, mi = _in_sorted(K, self.mid_keys)
-        has_mid &= valid
-        midv = np.where(has_mid, self.mid_vert[mi], -1) if len(self.mid_vert) else np.full(K.shape, -1, np.int64)
-        h1 = np.where(has_mid, _key(ea, np.maximum(midv, 0)), -1)
-        h2 = np.where(has_mid, _key(np.maximum(midv, 0), eb), -1)
-        nedges = valid.sum(axis=1)
+        cc_all = np.where(cells < 0, cells[:, :1], cells)
+        nedges = np.where(cells[:, 3] < 0, 3, 4)
+        E = np.unique(K[marked][K[marked] >= 0])
+        E_new = E
+        # closure: only cells with a corner on a newly split edge can change status
         while True:
-            E = np.unique(K[is_marked][valid[is_marked]])
-            in_E = _in_sorted(K, E)[0] & valid
-            nested = (_in_sorted(h1, E)[0] | _in_sorted(h2, E)[0]) & has_mid
-            nsplit = (in_E | has_mid).sum(axis=1)
-            force = ~is_marked & (nested.any(axis=1) | (nsplit >= nedges - 1) & (nsplit > 0))
-            if not force.any():
+            vm = np.zeros(self.nv, bool)
+            vm[E_new >> _SHIFT] = True
+            vm[E_new & _MASK] = True
+            cand = np.flatnonzero(~is_marked & vm[cc_all].any(axis=1))
+            if len(cand) == 0:
                 break
-            is_marked |= force
+            Kc, Mc = K[cand], MID[cand]
+            validc = Kc >= 0
+            in_E = _in_sorted(Kc, E)[0] & validc
+            hm = Mc >= 0
+            ea, eb = _cell_edges(cells[cand])
+            mm = np.maximum(Mc, 0)
+            nested = (_in_sorted(_key(ea, mm), E)[0] | _in_sorted(_key(mm, eb), E)[0]) & hm
+            nsplit = (in_E | hm).sum(axis=1)
+            force = nested.any(axis=1) | ((nsplit >= nedges[cand] - 1) & (nsplit > 0))
+            f = cand[force]
+            if len(f) == 0:
+                break
+            is_marked[f] = True
+            Kf = K[f]
+            Kf = np.unique(Kf[Kf >= 0])
+            E_new = Kf[~_in_sorted(Kf, E)[0]]
+            if len(E_new) == 0:
+                break
+            E = np.union1d(E, E_new)
         if len(self.frozen) and _in_sorted(E, self.frozen)[0].any():
             raise _Grow()
         marked = np.flatnonzero(is_marked)
         # midpoints: existing (hanging) or new
-        Ek = E
-        found, fi = _in_sorted(Ek, self.mid_keys)
-        new = Ek[~found]
+        found, _ = _in_sorted(E, self.mid_keys)
+        new = E[~found]
         V, Nn = self.vertices()
         a = new >> _SHIFT
-        b = new & ((np.int64(1) << _SHIFT) - 1)
+        b = new & _MASK
         ids = self._add(0.5 * (V[a] + V[b]), _unit(Nn[a] + Nn[b]))
         mk = np.concatenate([self.mid_keys, new])
         mv = np.concatenate([self.mid_vert, ids])
         o = np.argsort(mk, kind="stable")
         self.mid_keys, self.mid_vert = mk[o], mv[o]
+        # unsplit neighbours of the new midpoints get them as hanging midpoints
+        if len(new):
+            vm = np.zeros(self.nv, bool)
+            vm[a] = True
+            vm[b] = True
+            nb = np.flatnonzero(~is_marked & vm[cc_all].any(axis=1))
+            if len(nb):
+                Kn = K[nb]
+                hit, hi = _in_sorted(Kn, new)
+                hit &= Kn >= 0
+                r, cidx = np.nonzero(hit)
+                MID[nb[r], cidx] = ids[hi[r, cidx]]
         # centroids
         c = cells[marked]
         tri = c[:, 3] < 0
-        cc = np.where(c < 0, c[:, :1], c)
+        cc = cc_all[marked]
         V, Nn = self.vertices()
         cnt = np.where(tri, 3.0, 4.0)[:, None]
         pc = (V[cc].sum(axis=1) - np.where(tri[:, None], V[cc[:, 0]], 0.0)) / cnt
         nc = _unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
         O = self._add(pc, nc)
         # children: corner i -> (c_i, m_i, O, m_{i-1})
-        Km = K[marked]
-        _, mi = _in_sorted(Km, self.mid_keys)
-        M = self.mid_vert[mi]  # (n, 4); garbage in col 3 for triangles
+        _, mi = _in_sorted(K[marked], self.mid_keys)
+        Mv = self.mid_vert[mi]  # (n, 4); garbage in col 3 for triangles
         kids, kroot = [], []
         mroot = self.root[marked]
         t = np.flatnonzero(tri)
         if len(t):
             for i in range(3):
-                kids.append(np.column_stack([c[t, i], M[t, i], O[t], M[t, (i - 1) % 3]]))
+                kids.append(np.column_stack([c[t, i], Mv[t, i], O[t], Mv[t, (i - 1) % 3]]))
                 kroot.append(mroot[t])
         q = np.flatnonzero(~tri)
         if len(q):
             for i in range(4):
-                kids.append(np.column_stack([c[q, i], M[q, i], O[q], M[q, (i - 1) % 4]]))
+                kids.append(np.column_stack([c[q, i], Mv[q, i], O[q], Mv[q, (i - 1) % 4]]))
                 kroot.append(mroot[q])
+        kids = np.concatenate(kids)
+        kK = _key(kids, np.roll(kids, -1, axis=1))
+        hit, hi = _in_sorted(kK, self.mid_keys)
+        kM = np.where(hit, self.mid_vert[hi], -1)
         keep = np.flatnonzero(~is_marked)
-        self.cells = np.concatenate([cells[keep]] + kids)
+        self.cells = np.concatenate([cells[keep], kids])
+        self.K = np.concatenate([K[keep], kK])
+        self.MID = np.concatenate([MID[keep], kM])
         self.root = np.concatenate([self.root[keep]] + kroot)
-        self.is_orig = np.r_[self.is_orig[keep], np.zeros(len(self.cells) - len(keep), bool)]
+        self.is_orig = np.r_[self.is_orig[keep], np.zeros(len(kids), bool)]
         self.passes += 1
         # indices (in the new cell array) of the children, to test in the next pass
         return np.arange(len(keep), len(self.cells))
@@ -675,12 +780,9 @@ class _Refiner:
         """Close hanging midpoints with the case table; return (tris (t,3), cell_of_tri (t,))."""
         cells = self.cells
         m = len(cells)
-        ea, eb = _cell_edges(cells)
-        valid = ea >= 0
-        K = np.where(valid, _key(ea, eb), -1)
-        has_mid, mi = _in_sorted(K, self.mid_keys)
-        has_mid &= valid
-        midv = np.where(has_mid, self.mid_vert[mi], -1) if len(self.mid_vert) else np.full(K.shape, -1, np.int64)
+        valid = self.K >= 0
+        midv = np.where(valid, self.MID, -1)
+        has_mid = midv >= 0
         poly = np.full((m, 8), -1, np.int64)
         poly[:, 0::2] = cells
         poly[:, 1::2] = midv
@@ -715,6 +817,16 @@ class _Refiner:
             start = np.argmax(ismid, axis=1)
             rot = (start[:, None] + np.arange(n)) % n
             p = np.take_along_axis(p, rot, axis=1)
+            if n == 5:
+                # quad + midpoint (pentagon m, c1, c2, c3, c0): fan from the midpoint, or from
+                # one of the two corners opposite it, whichever has the shorter longest
+                # diagonal (fans from m's neighbours would hold a flat triangle)
+                def dl(i, j):
+                    return np.linalg.norm(V[p[:, i]] - V[p[:, j]], axis=1)
+                opts = np.stack([np.maximum(dl(0, 2), dl(0, 3)), np.maximum(dl(2, 4), dl(2, 0)),
+                                 np.maximum(dl(3, 0), dl(3, 1))], axis=1)
+                s = np.array([0, 2, 3])[np.argmin(opts, axis=1)]
+                p = np.take_along_axis(p, (s[:, None] + np.arange(5)) % 5, axis=1)
             for i in range(1, n - 1):
                 out.append(p[:, [0, i, i + 1]])
                 owner.append(r)
@@ -746,14 +858,16 @@ class _Refiner:
 
 
 def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k: float = 8.0,
-          floor_mm: float = 0.02, target: str = "width") -> CarveResult:
+          floor_mm: float = 0.02, target: str = DEFAULT_TARGET) -> CarveResult:
     """Carve ``wrinkles`` into the mesh.
 
     vertices : (n, 3) float64 scan coordinates; faces : (m, 3) int64, consistently
-    oriented (outward normals for a closed solid).  ``k``: refine until every cell in a
-    region is at most ``W(l')/k`` across; ``floor_mm``: never below this (mm on the face).
-    ``target="error"`` refines to ``sqrt(W(l') w0)/k`` instead, which keeps the sampling error
-    (as a share of d0) the same along the wrinkle and saves most triangles at narrow ends.
+    oriented (outward normals for a closed solid).  Refines until every emitted edge in a
+    region is at most the local target h(P), never below ``floor_mm`` (mm on the face):
+    ``target="graded"`` (default) h = sqrt(W(l') w0)/k for |u| = 2l/W <= 2, growing where
+    the profile is flat (same sampling error as at |u| = 2); ``"width"`` h = W(l')/k
+    everywhere in the region (method.md §4 literally); ``"error"`` h = sqrt(W(l') w0)/k
+    everywhere.  See docs/carving.md.
     Returns a :class:`CarveResult`; a closed manifold input gives a closed manifold output.
     """
     t0 = time.perf_counter()
@@ -765,8 +879,8 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
         raise ValueError("faces index outside the vertex array")
     if not k > 0:
         raise ValueError("k must be > 0")
-    if target not in ("width", "error"):
-        raise ValueError("target must be 'width' or 'error'")
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}")
     wrinkles = list(wrinkles)
     mpu = wrinkles[0].mm_per_unit if wrinkles else 1.0
     floor = float(floor_mm) / mpu
@@ -932,8 +1046,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_mesh", help="carved mesh to write (PLY)")
     p.add_argument("--k", type=float, default=None, help="refine until edges are <= W(l')/k (config carving.k, 8)")
     p.add_argument("--floor-mm", type=float, default=None, help="never refine below this edge length (0.02 mm)")
-    p.add_argument("--target", choices=["width", "error"], default=None,
-                   help="refinement target: W(l')/k (width, the method's rule) or sqrt(W w0)/k (error)")
+    p.add_argument("--target", choices=list(TARGETS), default=None,
+                   help="refinement target (config carving.target, graded): graded = sqrt(W w0)/k near the "
+                        "line growing where |S| is flat; width = W(l')/k everywhere in the region (the "
+                        "method's literal rule); error = sqrt(W w0)/k everywhere")
     p.add_argument("--json", dest="json_out", default=None, help="write per-wrinkle statistics here")
     p.add_argument("--config", default=None, help="configuration file (default config/config.yaml)")
 
@@ -952,7 +1068,7 @@ def run(args) -> int:
         ccfg = cfg.get("carving", {}) or {}
         k = args.k if args.k is not None else float(ccfg.get("k", 8))
         floor = args.floor_mm if args.floor_mm is not None else float(ccfg.get("floor_mm", 0.02))
-        target = args.target or str(ccfg.get("target", "width"))
+        target = args.target or str(ccfg.get("target", DEFAULT_TARGET))
         wrinkles = load_strokes3d(args.strokes3d, cfg.get("wrinkle_defaults", {}), customer=customer)
         if not scan.exists():
             raise InputError(Problem(customer, scan.name, "the scan file does not exist.",
