@@ -1,20 +1,26 @@
 """Carving benchmark: local adaptive refinement vs refining the whole mesh (issue 9).
 
     python benchmarks/bench_carving.py [--sizes 250000 1000000] [--repeat 3] [--k 8]
+                                       [--floor-mm 0.02] [--target graded|width|error]
 
-Real head (../shared/data/meshes/hrtf_head.ply, mm) refined uniformly (midpoint 1->4,
-trimesh.remesh.subdivide) to about 250k and 1M triangles; 10 wrinkles of realistic size
-(width 1-2 mm, depth 0.2-0.6 mm, 30-80 mm long) on forehead, temples, cheeks.  For each
-size: median wall time of ``carve`` (no file I/O), peak memory (tracemalloc, numpy
-allocations), triangles added, the wrinkles' share of the surface, and the triangles a
-global refinement to the same edge length (w_min/k) would need (estimated from the
-mesh's mean edge length: each 1->4 split halves the edges).  Prints a table.
+Real head (../shared/data/meshes/hrtf_head.ply, mm, 65,736 triangles) refined uniformly
+(midpoint 1->4, trimesh.remesh.subdivide) to 263k and 1.05M triangles; 10 wrinkles of
+realistic size (width 1-2 mm, depth 0.2-0.6 mm, 15-70 mm long) on forehead, glabella,
+crow's feet, cheeks.  For each size: median wall time of ``carve`` (arrays in memory, no
+file I/O), peak memory of one run (tracemalloc: Python/numpy allocations; and the process's
+peak RSS), triangles added, and the triangles a global refinement to the same edge length
+(the finest core target, min w0 / k) would add: counted exactly for trimesh's
+``subdivide_to_size`` rule (each face split 1->4 until its longest edge is <= the target,
+so a face with longest edge e becomes 4^ceil(log2(e / h)) faces) without building it (at
+0.125 mm that mesh has 10^7-10^8 triangles, beyond this machine's share).  Also prints the
+wrinkles' share of the surface beside the ratio.  Takes 1-3 minutes.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import resource
 import sys
 import time
 import tracemalloc
@@ -83,7 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--k", type=float, default=8.0)
     ap.add_argument("--floor-mm", type=float, default=0.02)
-    ap.add_argument("--target", default="width", choices=["width", "error"])
+    ap.add_argument("--target", default="graded", choices=["graded", "width", "error"])
     args = ap.parse_args(argv)
     if not HEAD.exists():
         print(f"needs {HEAD}", file=sys.stderr)
@@ -108,19 +114,23 @@ def main(argv=None) -> int:
         carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        # global refinement to the same edge length: 1->4 splits until mean edge <= w_min / k
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB (Linux)
+        # global refinement to the same edge length (trimesh subdivide_to_size rule, counted)
         h = min(w.width_mm for w in ws) / args.k
-        e = float(mesh.edges_unique_length.mean())
-        levels = max(0, math.ceil(math.log2(e / h)))
-        global_tris = len(F) * 4**levels
-        rows.append((len(F), float(np.median(times)), peak / 2**20, res.triangles_added, global_tris - len(F),
-                     res.triangles_added / (global_tris - len(F)), res.region_share, res.refine_passes))
+        tri = V[F]
+        emax = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+        levels = np.maximum(0, np.ceil(np.log2(emax / h))).astype(np.int64)
+        global_add = int((4 ** levels).sum()) - len(F)
+        rows.append((len(F), float(np.median(times)), min(times), max(times), peak / 2**20, rss,
+                     res.triangles_added, global_add, res.triangles_added / global_add, res.region_share,
+                     res.refine_passes, res.work_faces))
     print()
-    print("| input tris | carve s (median) | peak MB | tris added | global refine adds | ratio | region share | passes |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| input tris | carve s (median) | min-max s | peak MB (tracemalloc) | peak RSS MB | tris added "
+          "| global refine adds | ratio | region share | passes | work faces |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.0f} | {r[3]:,} | {r[4]:,} | {100 * r[5]:.2f}% | "
-              f"{100 * r[6]:.2f}% | {r[7]} |")
+        print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.2f}-{r[3]:.2f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:,} | {r[7]:,} "
+              f"| {100 * r[8]:.2f}% | {100 * r[9]:.2f}% | {r[10]} | {r[11]:,} |")
     return 0
 
 

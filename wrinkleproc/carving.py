@@ -265,8 +265,11 @@ def _grading(alpha: float, profile: str, bulge: str, u_core: float = U_CORE):
     h^2/8 |S''| = h^2/8 * 4D/W^2 * |f''(u)| (f(u) = (u^2 - 1) exp(-alpha u^2), lobes scaled
     by the balanced factor).  With g(u) = max_{v >= u} |f''(v)| (an envelope, so a
     segment whose nearest point is at u is covered over its whole length),
-    G(u) = 1 for u <= u_core and sqrt(g(u_core) / g(u)) beyond: the same error as at
-    u_core, where the profile is already flat."""
+    G(u) = 1 for u <= u_core (the profile's core, edges sqrt(W w0)/k = W/k at full width)
+    and max(1, sqrt(g(0) / g(u))) beyond: edges there may grow as long as their error
+    stays below the largest error of the core (g(0) = max |f''|, 2 (1 + alpha) at the
+    centre for the paper profile).  G is 1 up to u_core, then about 2 (alpha = 0.5: 2.1 at
+    u = 2, 3.0 at 3, 7.4 at 4) and unbounded where S vanishes."""
     u = np.linspace(0.0, 24.0, 4801)
     ex = np.exp(-alpha * u * u)
     fpp = np.abs(2.0 * ex * ((1 + alpha) - (5 * alpha + 2 * alpha**2) * u * u + 2 * alpha**2 * u**4))
@@ -274,7 +277,7 @@ def _grading(alpha: float, profile: str, bulge: str, u_core: float = U_CORE):
     fpp = np.where(u > 1.0, fpp * max(1.0, scale), fpp)
     g = np.maximum.accumulate(fpp[::-1])[::-1]
     g = np.maximum(g, 1e-300)
-    gc = float(np.interp(u_core, u, g))
+    gc = float(g[0])
     G = np.where(u <= u_core, 1.0, np.sqrt(gc / g))
     return u, np.maximum(G, 1.0)
 
@@ -359,10 +362,12 @@ class _Line:
         """Mask of points inside the line's bounding box grown by ``margin``."""
         return np.all((P >= self.lo - margin) & (P <= self.hi + margin), axis=1)
 
-    def project(self, P: np.ndarray, upper: float):
+    def project(self, P: np.ndarray, upper: float, nn: int = 2):
         """Closest points on the line for points within ``upper`` (others: dist = inf).
 
         P : (N, 3). Returns dist (N,), lp (N,), C (N, 3), seg (N,) int, t (N,) in [0, 1].
+        ``nn``: nearest line samples whose segments (and their neighbours) are searched;
+        1 is enough for the refinement targets, the displacement uses 2.
         """
         N = len(P)
         dist = np.full(N, np.inf)
@@ -372,7 +377,7 @@ class _Line:
         tt = np.zeros(N)
         if N == 0:
             return dist, lp, C, seg, tt
-        k = min(2, len(self.samples))
+        k = min(nn, len(self.samples))
         dd, ii = self.tree.query(P, k=k, distance_upper_bound=upper + self.r_min)
         dd = dd.reshape(N, k)
         ii = ii.reshape(N, k)
@@ -555,9 +560,16 @@ def _select_work(V, F, lines, inc: _Incidence, rings: int, face_maxedge, big_thr
     """Input faces the regions may touch (plus ``rings`` rings of neighbours)."""
     sel = []
     big = np.flatnonzero(face_maxedge > big_thresh)
+    # one pass over all vertices with the union of the lines' boxes, then per line on the subset
+    gm = max(ln.r_max for ln in lines) + big_thresh
+    lo = np.min([ln.lo for ln in lines], axis=0) - gm
+    hi = np.max([ln.hi for ln in lines], axis=0) + gm
+    cand = np.flatnonzero((V[:, 0] >= lo[0]) & (V[:, 0] <= hi[0]) & (V[:, 1] >= lo[1]) & (V[:, 1] <= hi[1])
+                          & (V[:, 2] >= lo[2]) & (V[:, 2] <= hi[2]))
+    Vc = V[cand]
     for ln in lines:
         margin = ln.r_max + big_thresh
-        box = np.flatnonzero(ln.near_box(V, margin))
+        box = cand[ln.near_box(Vc, margin)]
         if len(box):
             dist = ln.project(V[box], margin)[0]
             cv = box[np.isfinite(dist)]
@@ -888,18 +900,26 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     nV0, nF0 = len(V), len(F)
     stats = [WrinkleStats(w.id, ln.L * mpu, w.depth_mm, w.width_mm, w.alpha, w.A, w.B, w.bulge, w.profile)
              for w, ln in zip(wrinkles, lines)]
-    res = CarveResult(V.copy(), F.copy(), stats, nF0, nF0, k=float(k), floor_mm=float(floor_mm), target=target)
+    res = CarveResult(V, F, stats, nF0, nF0, k=float(k), floor_mm=float(floor_mm), target=target)
     if not lines or nF0 == 0:
+        res.vertices, res.faces = V.copy(), F.copy()
         res.seconds = time.perf_counter() - t0
         return res
 
     inc = _Incidence(F, nV0)
-    tri = V[F]
-    e = np.stack([np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1), np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
-                  np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1)], axis=1)
-    face_maxedge = e.max(axis=1)
-    big_thresh = float(np.quantile(face_maxedge, 0.99)) if nF0 > 100 else float(face_maxedge.max())
-    del tri, e
+    # one pass over the whole mesh: longest edge (work-set selection) and total area
+    e1 = V[F[:, 1]] - V[F[:, 0]]
+    e2 = V[F[:, 2]] - V[F[:, 0]]
+    e3 = e2 - e1
+    face_maxedge = np.sqrt(np.maximum(np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2)),
+                                      np.einsum("ij,ij->i", e3, e3)))
+    cx = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    cy = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    cz = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    total_area = 0.5 * float(np.sqrt(cx * cx + cy * cy + cz * cz).sum())
+    del e1, e2, e3, cx, cy, cz
+    big_thresh = float(np.partition(face_maxedge, int(0.99 * (nF0 - 1)))[int(0.99 * (nF0 - 1))]) \
+        if nF0 > 100 else float(face_maxedge.max())
 
     rings = 2
     while True:
@@ -1014,7 +1034,6 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     res.refine_passes = ref.passes
     res.work_faces = len(work)
     res.work_rings = rings
-    total_area = float(_areas(V, F).sum())
     res.region_share = float(vA[any_inside].sum() / total_area) if total_area > 0 else 0.0
     res.volume_change_mm3 = float((disp * vA).sum() * mpu3)
     res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
