@@ -14,12 +14,16 @@ How it works (details and the reasons in docs/carving.md):
    mesh is never looked at again, so the work scales with the wrinkles' share of the
    surface.  The work set's outer edges are frozen (never split); if the refinement ever
    needs to split one, the work set grows and the refinement restarts.
-2. **Refinement (paper §2.2.4).**  A cell (triangle or quad) that the region touches and
-   whose diameter exceeds ``max(floor, W(l')/k)`` is split the paper's way: a triangle into
-   3 quads through its centroid and edge midpoints, a quad into 4 quads.  Between
-   passes the mesh may hold hanging midpoints; the closure keeps it 1-irregular (a cell
-   next to a split half-edge of its own edge is split too; a triangle with >= 2 or a quad
-   with >= 3 split edges is split for quality).  Repeated until no cell is marked.
+2. **Refinement (paper §2.2.4).**  A cell (triangle or quad) with an emitted edge (its
+   sides, a quad's shorter diagonal) longer than the local target h(P) at that edge is
+   split the paper's way: a triangle into 3 quads through its centroid and edge
+   midpoints, a quad into 4 quads.  h is ``carving.target`` (default ``graded``:
+   sqrt(W(l') w0)/k for |u| = 2l/W <= 2, growing outside while the sampling error stays
+   below the core's; ``width``: W(l')/k; ``error``: sqrt(W w0)/k), never below the floor.
+   Between passes the mesh may hold hanging midpoints; the closure keeps it 1-irregular
+   (a cell next to a split half-edge of its own edge is split too; a triangle with >= 2
+   or a quad with >= 3 split edges is split for quality) and only visits cells sharing a
+   vertex with a newly split edge.  Repeated until no cell is marked.
 3. **Border closure (case table, emitted as triangles).**  A cell with no hanging
    midpoint is emitted as itself (quad: two triangles over its shorter diagonal); with one,
    as a fan from that midpoint (the paper's transition split ABC + E on BC -> ABE, AEC);
@@ -621,8 +625,12 @@ class _Refiner:
     """
 
     def __init__(self, V, N, cells, frozen_keys):
-        self.V = [V]
-        self.N = [N]
+        # vertex store with spare capacity: appending never copies the input's vertices
+        cap = len(V) + max(1024, 8 * len(cells))
+        self._V = np.empty((cap, 3))
+        self._N = np.empty((cap, 3))
+        self._V[:len(V)] = V
+        self._N[:len(V)] = N
         self.nv = len(V)
         self.cells = cells  # (m, 4) int64, -1 in col 3 for triangles
         ea, eb = _cell_edges(cells)
@@ -636,16 +644,21 @@ class _Refiner:
         self.passes = 0
 
     def vertices(self):
-        if len(self.V) > 1:
-            self.V = [np.concatenate(self.V)]
-            self.N = [np.concatenate(self.N)]
-        return self.V[0], self.N[0]
+        """Views (nv, 3) of the positions and normals so far."""
+        return self._V[:self.nv], self._N[:self.nv]
 
     def _add(self, P, Nrm):
-        ids = np.arange(self.nv, self.nv + len(P))
-        self.V.append(P)
-        self.N.append(Nrm)
-        self.nv += len(P)
+        n = len(P)
+        if self.nv + n > len(self._V):
+            cap = max(2 * len(self._V), self.nv + n)
+            for name in ("_V", "_N"):
+                buf = np.empty((cap, 3))
+                buf[:self.nv] = getattr(self, name)[:self.nv]
+                setattr(self, name, buf)
+        ids = np.arange(self.nv, self.nv + n)
+        self._V[self.nv:self.nv + n] = P
+        self._N[self.nv:self.nv + n] = Nrm
+        self.nv += n
         return ids
 
     def mark(self, idx, lines, k, floor, target=DEFAULT_TARGET):
