@@ -125,5 +125,5 @@ def save_png(path, image: np.ndarray) -> None:
     from wrinkleproc.fileio import write_bytes
 
     buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG", optimize=True)
+    Image.fromarray(image).save(buf, format="PNG", compress_level=6)
     write_bytes(path, buf.getvalue())

@@ -160,7 +160,7 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
     rmi_p, rmi_r, rmi_c = intersector(printed), intersector(reference), intersector(carved_p)
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            cam = _view(printed, yaw, 520, 680)
+            cam = _view(printed, yaw, 480, 620)
             r = render(mesh, cam, raking=0.9, rmi=rmi, supersample=2)
             name = f"previews/{tag}_{key}.png"
             save_png(out_dir / name, r.image)
