@@ -52,7 +52,7 @@ projection:
 
 carving:
   k: 8                        # refine until every edge in the region is <= W(l')/k
-  floor_mm: 0.02              # never refine edges below this length (on the face)
+  floor_mm: 0.02              # finest edge scale (on the face): where it binds, edges end in [floor/√2, √2 floor]
   target: graded              # graded: edges <= sqrt(W(l') w0)/k where |u| = 2l/W <= 2, growing outside
                               # (same sampling error as at |u| = 2; docs/carving.md); width: <= W(l')/k
                               # everywhere in the region (method.md §4 literally); error: sqrt(W w0)/k everywhere

@@ -194,14 +194,15 @@ def test_coarse_plane_after_refinement(alpha, A, B, bulge):
     # a cell with one hanging midpoint have edges up to sqrt(5)/2 = 1.12 x the side
     length, dist, Wl, inside = _edges_vs_target(res, L, w0, alpha, A, B)
     core = inside & (dist <= Wl) & (Wl > 0)
-    ratio = length[core] / np.maximum(0.02, np.sqrt(Wl[core] * w0) / 8)
+    # where the floor binds, refinement stops at the halving level nearest it (<= sqrt2 floor)
+    ratio = length[core] / np.maximum(math.sqrt(2) * 0.02, np.sqrt(Wl[core] * w0) / 8)
     assert core.sum() > 1000
     assert np.quantile(ratio, 0.99) <= 1.12
     assert ratio.max() <= 1.5  # W varies across one cell near the narrow ends
 
 
 def test_coarse_plane_width_target_is_the_methods_rule():
-    """target="width": every edge inside the region <= max(floor, W(l')/k) (method.md §4)."""
+    """target="width": every edge inside the region <= max(sqrt2 floor, W(l')/k) (method.md §4)."""
     V, F = grid(6, 3, 30.0, 15.0)
     L, d0, w0, alpha, A, B = 16.0, 0.4, 1.2, 0.5, 20, 80
     w = straight(L, depth_mm=d0, width_mm=w0, alpha=alpha, A=A, B=B)
@@ -210,7 +211,7 @@ def test_coarse_plane_width_target_is_the_methods_rule():
     err = heights_on_mesh(res.vertices, res.faces, x, y) - expected_height(x, y, L, d0, w0, alpha, A, B, "both")
     assert math.sqrt(np.mean(err**2)) <= 0.03 * d0
     length, dist, Wl, inside = _edges_vs_target(res, L, w0, alpha, A, B)
-    ratio = length[inside] / np.maximum(0.05, Wl[inside] / 8)
+    ratio = length[inside] / np.maximum(math.sqrt(2) * 0.05, Wl[inside] / 8)
     assert np.quantile(ratio, 0.99) <= 1.12  # transition fans: up to 1.12 x the side
     assert ratio.max() <= 1.5
     # the graded default needs far fewer triangles for the same accuracy

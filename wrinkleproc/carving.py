@@ -70,6 +70,7 @@ _SHIFT = np.int64(32)
 _MASK = (np.int64(1) << _SHIFT) - 1
 TARGETS = ("graded", "width", "error")
 DEFAULT_TARGET = "graded"
+FLOOR_LEVEL = math.sqrt(2.0)  # where the floor binds, edges end in [floor/sqrt2, floor*sqrt2]
 U_CORE = 2.0  # graded target: h = sqrt(W w0)/k for |u| = 2l/W <= U_CORE, growing outside
 
 
@@ -328,6 +329,7 @@ class _Line:
         inf outside the influence region.  See docs/carving.md "Refinement target"."""
         W = self.W(lp)
         inside = l <= shape.influence_radius(W, self.w0, self.w.alpha)
+        floor = FLOOR_LEVEL * floor  # stop at the halving level nearest the floor (docs)
         if mode == "width":
             h = np.maximum(floor, W / k)
         elif mode == "error":
