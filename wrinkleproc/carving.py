@@ -548,7 +548,7 @@ class _Incidence:
 
     def __init__(self, faces: np.ndarray, n: int):
         flat = faces.ravel()
-        self.order = np.argsort(flat, kind="stable") // 3
+        self.order = np.argsort(flat) // 3  # order within a vertex is irrelevant (faces_of uniques)
         self.count = np.bincount(flat, minlength=n)
         self.ptr = np.r_[0, np.cumsum(self.count)]
 
@@ -751,7 +751,7 @@ class _Refiner:
         ids = self._add(0.5 * (V[a] + V[b]), _unit(Nn[a] + Nn[b]))
         mk = np.concatenate([self.mid_keys, new])
         mv = np.concatenate([self.mid_vert, ids])
-        o = np.argsort(mk, kind="stable")
+        o = np.argsort(mk)  # keys are distinct
         self.mid_keys, self.mid_vert = mk[o], mv[o]
         # unsplit neighbours of the new midpoints get them as hanging midpoints
         if len(new):
