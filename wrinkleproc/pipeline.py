@@ -226,7 +226,8 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         wrinkles = load_strokes3d(out_dir / "strokes3d.json", config.get("wrinkle_defaults"), customer=cid)
         ccfg = config.get("carving", {})
         floor = carving_floor_mm(solid, up, order, profile, float(ccfg.get("floor_mm", 0.02)))
-        carved, cres = carve_mesh(solid, wrinkles, k=float(ccfg.get("k", 8)), floor_mm=floor)
+        kw = {"target": ccfg["target"]} if ccfg.get("target") else {}
+        carved, cres = carve_mesh(solid, wrinkles, k=float(ccfg.get("k", 8)), floor_mm=floor, **kw)
         meshio.save_ply(carved, out_dir / "carved.ply")
     ctx["carved"], ctx["carve"], ctx["wrinkles3d"] = carved, cres, wrinkles
     summary["carving"] = {k: v for k, v in cres.to_json().items() if k != "wrinkles"}
