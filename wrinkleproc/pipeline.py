@@ -287,7 +287,9 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
                               for c in failed]
     else:
         summary["status"] = "warn" if (warned or summary["warnings"]) else "ok"
-        summary["reasons"] = [f"{c['name']}: {c['message']}" for c in warned]
+        # per-wrinkle detail warnings are summed up in one line below (the table has each)
+        summary["reasons"] = [f"{c['name']}: {c['message']}" for c in warned
+                              if not c["name"].startswith("wrinkle_detail:")]
     invisible = [w["id"] for w in summary["wrinkles"] if not w["visible"]]
     if invisible and summary["status"] == "ok":
         summary["status"] = "warn"

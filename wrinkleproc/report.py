@@ -223,6 +223,8 @@ def _num(v, nd=3):
         return f"{v:.{nd}g}"
     if isinstance(v, (list, tuple)):
         return " × ".join(_num(x, nd) for x in v)
+    if isinstance(v, dict):
+        return ", ".join(f"{k.replace('_mm', '')} {_num(x, nd)}" for k, x in v.items())
     return str(v)
 
 
