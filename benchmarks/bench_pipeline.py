@@ -18,7 +18,6 @@ import argparse
 import io
 import json
 import os
-import resource
 import shutil
 import statistics
 import subprocess
@@ -48,12 +47,15 @@ def real_head_customer(root: Path, target_tris: int) -> Path:
         v, f = trimesh.remesh.subdivide(v, f)
     mesh = trimesh.Trimesh(v, f, process=False)
     c = mesh.bounds.mean(axis=0)
-    cam = orbit_camera(c, 600.0, 15.0, 0.0, front=[1, 0, 0], up=[0, 0, 1], focal_px=2400.0, width=960, height=1200)
+    cam = orbit_camera(c, 600.0, 8.0, 0.0, front=[1, 0, 0], up=[0, 0, 1], focal_px=2400.0, width=960, height=1200)
     img = render(mesh, cam, raking=0.4, background=(214, 219, 226)).image
     folder = root / f"hrtf-{len(f) // 1000}k"
     folder.mkdir(parents=True)
     buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format="JPEG", quality=92)
+    sys.path.insert(0, str(REPO / "samples"))
+    from make_samples import camera_exif
+
+    Image.fromarray(img).save(buf, format="JPEG", quality=92, exif=camera_exif(cam))
     (folder / "photo.jpg").write_bytes(buf.getvalue())
     mesh.export(folder / "scan.ply", encoding="binary")
     scan = {k: v for k, v in fx["scan"].items()}
@@ -79,7 +81,7 @@ def real_head_customer(root: Path, target_tris: int) -> Path:
         out = np.sign(ex[0] - gl[0])
         for j, dy in enumerate((-0.08, 0.08)):
             a = ex + [out * 0.05 * eye, 0]
-            strokes.append({"id": f"crowsfeet-{side}-{j + 1}", "points": line(a, a + [out * 0.22 * eye, dy * eye], 5),
+            strokes.append({"id": f"crowsfeet-{side}-{j + 1}", "points": line(a, a + [out * 0.12 * eye, dy * eye], 5),
                             "depth_mm": 0.3, "width_mm": 0.8, "A": 0, "B": 30})
     for side in ("r", "l"):
         al, ch = P[f"alare_{side}"], P[f"cheilion_{side}"]
@@ -95,20 +97,19 @@ def real_head_customer(root: Path, target_tris: int) -> Path:
 
 def run_one(folder: Path, out: Path) -> dict:
     t0 = time.perf_counter()
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    r = subprocess.run([sys.executable, "-m", "wrinkleproc", "process", str(folder), "--out", str(out)],
-                       capture_output=True, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "wrinkleproc", "process", str(folder), "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak RSS (KiB on Linux)
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # max over children so far (KiB)
     s = json.loads((out / "summary.json").read_text())
-    return {"customer": folder.name, "status": s["status"], "exit": r.returncode, "wall_s": wall,
-            "peak_mb": peak / 1024 if peak > before else float("nan"), "timings": s["timings_s"],
+    return {"customer": folder.name, "status": s["status"], "exit": os.waitstatus_to_exitcode(status), "wall_s": wall,
+            "peak_mb": usage.ru_maxrss / 1024, "timings": s["timings_s"],
             "triangles_out": (s.get("mesh") or {}).get("triangles"),
             "triangles_in": (s.get("carving") or {}).get("triangles_in")}
 
 
 def table(rows: list[dict]) -> None:
-    stages = ["validate", "align", "repair", "carve", "layout", "inspect", "report"]
+    stages = ["validate", "align", "repair", "carve", "layout", "inspect", "suggest", "report"]
     print(f"{'customer':<16}{'status':<12}{'tris in':>10}{'tris out':>10}{'wall s':>8}{'peak MB':>9}  "
           + "  ".join(f"{s:>8}" for s in stages))
     for r in rows:
@@ -140,8 +141,7 @@ def main() -> None:
         print(f"  {folder.name}: {med['status']} in {med['wall_s']:.1f} s", flush=True)
     print()
     table(rows)
-    print("\n(peak MB is the running maximum RSS over the child processes; stage shares are of the summed stage "
-          "timings)")
+    print("\n(peak MB: the customer process's maximum RSS; stage shares are of the summed stage timings)")
     if args.batch:
         root = tmp / "batch"
         queue = root / "queue"
