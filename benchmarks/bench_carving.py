@@ -19,7 +19,6 @@ wrinkles' share of the surface beside the ratio.  Takes 1-3 minutes.
 from __future__ import annotations
 
 import argparse
-import math
 import resource
 import sys
 import time

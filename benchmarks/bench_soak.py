@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import os
 import re
@@ -37,21 +36,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "samples"))
 
+from wrinkleproc.fileio import folder_fingerprint as snapshot  # noqa: E402
+
 SAMPLES = ("alice-frontal", "bruno-turned", "chen-close")
 PRINTERS = ("sandstone_color", "mjf_pa12", "sla_resin")
 BROKEN = ("truncated-photo", "zero-byte-scan", "a-greater-than-b", "nan-landmark", "checksum-mismatch",
           "symlink-outside", "bad name")
 
 
-def snapshot(folder: Path) -> dict[str, str]:
-    out = {}
-    for root, dirs, files in os.walk(folder):
-        for n in dirs + files:
-            p = Path(root) / n
-            rel = str(p.relative_to(folder))
-            out[rel] = "link:" + os.readlink(p) if p.is_symlink() else (
-                hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir")
-    return out
 
 
 def low_res_scans(tmp: Path) -> dict[str, Path]:

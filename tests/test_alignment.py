@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc.alignment import (align, align_customer, exif_focal_px, perspective_fit, procrustes_fit, umeyama,
+from wrinkleproc.alignment import (align, exif_focal_px, perspective_fit, procrustes_fit, umeyama,
                                    weak_perspective_fit)
 from wrinkleproc.camera import Camera, intrinsics, orbit_camera, rotation_angle_deg
 from wrinkleproc.errors import InputError

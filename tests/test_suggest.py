@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from wrinkleproc import suggest
-from wrinkleproc.errors import InputError, ProblemList
+from wrinkleproc.errors import ProblemList
 from wrinkleproc.validate import CUSTOMER_ID, check_strokes
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -10,10 +9,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from wrinkleproc.config import load_config
+from wrinkleproc.fileio import folder_fingerprint as snapshot
 from wrinkleproc.fileio import sha256_file
 from wrinkleproc.synthetic import HeadParams, head_mesh
 from wrinkleproc.validate import check_folder
@@ -46,15 +45,6 @@ def folder(tmp_path, small_scan) -> Path:
     return f
 
 
-def snapshot(folder: Path) -> dict[str, str]:
-    out = {}
-    for root, dirs, files in os.walk(folder):
-        for n in dirs + files:
-            p = Path(root) / n
-            rel = str(p.relative_to(folder))
-            out[rel] = "link:" + os.readlink(p) if p.is_symlink() else (
-                hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir")
-    return out
 
 
 def edit_json(path: Path, fn) -> None:

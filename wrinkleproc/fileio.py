@@ -90,3 +90,16 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
                 break
             h.update(block)
     return h.hexdigest()
+
+
+def folder_fingerprint(folder: str | os.PathLike) -> dict[str, str]:
+    """{relative path: sha256 | "link:<target>" | "dir"} of everything below ``folder``:
+    two equal fingerprints mean the folder is byte-identical (customer files never change)."""
+    folder = Path(folder)
+    out = {}
+    for root, dirs, files in os.walk(folder):
+        for n in dirs + files:
+            p = Path(root) / n
+            rel = str(p.relative_to(folder))
+            out[rel] = "link:" + os.readlink(p) if p.is_symlink() else (sha256_file(p) if p.is_file() else "dir")
+    return out

@@ -2,7 +2,7 @@
 
 A plain ``trimesh.load`` splits vertices at UV and normal seams, so a closed textured head
 reads as many open bodies; :func:`load_mesh` loads without processing and merges vertices
-by position only.  Writers go through :func:`wrinkleproc.fileio.atomic_path` so a killed
+by position only.  Writers go through :func:`wrinkleproc.fileio.write_bytes` so a killed
 run never leaves a truncated STL under the final name.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from wrinkleproc.fileio import atomic_path
+from wrinkleproc.fileio import write_bytes
 
 SUPPORTED_SUFFIXES = (".stl", ".ply", ".obj", ".off", ".glb", ".gltf", ".3mf")
 
@@ -96,9 +96,7 @@ def weld(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
 def save_stl(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
     """Write ``mesh`` as binary STL (millimetres), atomically. Returns the path."""
     path = Path(path)
-    data = trimesh.exchange.stl.export_stl(mesh)
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    write_bytes(path, trimesh.exchange.stl.export_stl(mesh))
     return path
 
 
@@ -108,16 +106,12 @@ save_stl_binary = save_stl
 def save_ply(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
     """Write ``mesh`` as binary PLY, atomically (keeps vertex colours if present)."""
     path = Path(path)
-    data = trimesh.exchange.ply.export_ply(mesh, encoding="binary")
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    write_bytes(path, trimesh.exchange.ply.export_ply(mesh, encoding="binary"))
     return path
 
 
 def save_3mf(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
     """Write ``mesh`` as 3MF (needs lxml); raises ImportError when it is not installed."""
     path = Path(path)
-    data = trimesh.exchange.threemf.export_3MF(mesh)
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+    write_bytes(path, trimesh.exchange.threemf.export_3MF(mesh))
     return path

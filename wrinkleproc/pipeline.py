@@ -108,11 +108,6 @@ def _clean(out_dir: Path) -> None:
             p.unlink()
 
 
-def _to_print(points: np.ndarray, M) -> np.ndarray:
-    M = np.asarray(M, float)
-    return np.asarray(points, float) @ M[:3, :3].T + M[:3, 3]
-
-
 def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: dict | None = None,
                      printer: str | None = None, render_previews: bool = True) -> dict:
     """Run every stage for one customer folder; write the outputs into ``out_dir``.
@@ -175,7 +170,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     from wrinkleproc.carving import carve_mesh, load_strokes3d
     from wrinkleproc.errors import InputError, Problem
     from wrinkleproc.inspect import inspect_mesh
-    from wrinkleproc.layout import LayoutError, layout_for_print
+    from wrinkleproc.layout import LayoutError, apply_transform, layout_for_print
     from wrinkleproc.repair import repair_mesh, repair_settings
     from wrinkleproc.validate import load_customer
 
@@ -252,7 +247,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         items = []
         for w, st in zip(wrinkles, cres.wrinkles):
             items.append({"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
-                          "points3d": _to_print(w.points, M)})
+                          "points3d": apply_transform(w.points, M)})
         insp = inspect_mesh(printed, profile, printer=name, wrinkles=items, stl_path=stl)
         from wrinkleproc.fileio import atomic_path, write_json
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import html
 import io
-import json
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import trimesh
 
 from wrinkleproc.camera import look_at
 from wrinkleproc.fileio import write_bytes, write_text
+from wrinkleproc.layout import apply_transform
 from wrinkleproc.render import first_hits, intersector, render, save_png
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -70,19 +70,11 @@ def _polyline_point(points: np.ndarray, frac: float):
     return c, tan / np.linalg.norm(tan), float(s[-1])
 
 
-def measured_profile(printed, reference, points_print, width, depth, n_samples=121, span=3.0):
-    """Height of ``printed`` above ``reference`` across the wrinkle at its deepest section.
-
-    Both meshes in print coordinates. Returns (offsets (n,), measured (n,), frac, normal) with
-    offsets positive on the viewer's left of the walking direction."""
-    return None
-
-
 def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None):
     """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm)."""
     from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
-    P = np.asarray(wrinkle.points, float) @ np.asarray(M)[:3, :3].T + np.asarray(M)[:3, 3]
+    P = apply_transform(wrinkle.points, M)
     frac = 0.5 * (wrinkle.A + wrinkle.B) / 100.0
     c, t, L = _polyline_point(P, frac)
     lp = (frac - 0.5) * L
@@ -154,10 +146,8 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
     M = np.asarray(lay.scan_to_print)
     scale = lay.scale
     solid = ctx["solid"]
-    reference = trimesh.Trimesh(np.asarray(solid.vertices) @ M[:3, :3].T + M[:3, 3], solid.faces, process=False)
-    carved = ctx["carved"]
-    carved_p = trimesh.Trimesh(np.asarray(carved.vertices) @ M[:3, :3].T + M[:3, 3], carved.faces, process=False)
-    rmi_p, rmi_r, rmi_c = intersector(printed), intersector(reference), intersector(carved_p)
+    reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
+    rmi_p, rmi_r = intersector(printed), intersector(reference)
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
             cam = _view(printed, yaw, 480, 620)
@@ -185,7 +175,7 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
         _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
                             out_dir / f"previews/section_{w.id}.png")
         out[f"section_{w.id}"] = f"previews/section_{w.id}.png"
-        P = np.asarray(w.points, float) @ M[:3, :3].T + M[:3, 3]
+        P = apply_transform(w.points, M)
         L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
         mid = 0.5 * (P.min(0) + P.max(0))
         cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])

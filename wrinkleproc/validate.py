@@ -10,7 +10,6 @@ or raises :class:`~wrinkleproc.errors.InputError`.
 from __future__ import annotations
 
 import json
-import math
 import re
 import struct
 import sys
