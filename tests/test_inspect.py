@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import inspect, layout, meshio
 from wrinkleproc.config import load_config, load_printers
-from wrinkleproc.repair import from_manifold
+from wrinkleproc.meshops import from_manifold
 
 PRINTERS = load_printers()
 REQUIRED = ("min_wall_mm", "min_engraved_width_mm", "min_engraved_depth_mm", "build_volume_mm", "max_triangles",

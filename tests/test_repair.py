@@ -15,7 +15,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from conftest import SHARED_DATA, need_tool
-from wrinkleproc import layout, meshio, repair
+from wrinkleproc import layout, meshio, meshops, repair
 from wrinkleproc.errors import MeshRejected
 
 DEFECTIVE = sorted((SHARED_DATA / "defective").glob("*")) if SHARED_DATA.is_dir() else []
@@ -88,7 +88,7 @@ def _open_head(radius: float = 80.0, cut: float = -50.0) -> trimesh.Trimesh:
 @pytest.mark.parametrize("up", [None, (0.0, 0.0, 1.0)])
 def test_neck_becomes_flat_base(up):
     head = _open_head()
-    rim_top = max(head.vertices[lp][:, 2].max() for lp in repair.boundary_loops(head.faces))
+    rim_top = max(head.vertices[lp][:, 2].max() for lp in meshops.boundary_loops(head.faces))
     solid, rep = repair.repair_mesh(head, up=up)
     assert rep.neck is not None
     zmin = solid.vertices[:, 2].min()

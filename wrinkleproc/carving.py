@@ -52,6 +52,7 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import shape
 from wrinkleproc.errors import InputError, Problem
+from wrinkleproc.meshops import KEY_MASK, KEY_SHIFT, edge_key, face_areas, unit, vertex_normals
 
 __all__ = [
     "Wrinkle3D",
@@ -66,8 +67,6 @@ __all__ = [
 ]
 
 DEFAULTS = {"depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 20.0, "B": 80.0, "bulge": "both", "profile": "paper"}
-_SHIFT = np.int64(32)
-_MASK = (np.int64(1) << _SHIFT) - 1
 TARGETS = ("graded", "width", "error")
 DEFAULT_TARGET = "graded"
 FLOOR_LEVEL = math.sqrt(2.0)  # where the floor binds, edges end in [floor/sqrt2, floor*sqrt2]
@@ -227,30 +226,6 @@ def load_strokes3d(path_or_dict, defaults: dict | None = None, *, customer: str 
 # --------------------------------------------------------------------------------------
 # Geometry helpers
 # --------------------------------------------------------------------------------------
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
-    """Area-weighted smooth vertex normals, (n, 3) unit (zero rows for unused vertices)."""
-    n = len(vertices) if n_vertices is None else n_vertices
-    tri = vertices[faces]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # |fn| = 2 * area
-    out = np.zeros((n, 3))
-    for j in range(3):
-        out[:, 0] += np.bincount(faces[:, j], fn[:, 0], minlength=n)
-        out[:, 1] += np.bincount(faces[:, j], fn[:, 1], minlength=n)
-        out[:, 2] += np.bincount(faces[:, j], fn[:, 2], minlength=n)
-    return _unit(out)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
-
-
-def _key(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    lo = np.minimum(a, b).astype(np.int64)
-    hi = np.maximum(a, b).astype(np.int64)
-    return (lo << _SHIFT) | hi
 
 
 def _in_sorted(keys: np.ndarray, sorted_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -636,7 +611,7 @@ class _Refiner:
         self.nv = len(V)
         self.cells = cells  # (m, 4) int64, -1 in col 3 for triangles
         ea, eb = _cell_edges(cells)
-        self.K = np.where(ea >= 0, _key(ea, eb), -1)
+        self.K = np.where(ea >= 0, edge_key(ea, eb), -1)
         self.MID = np.full(cells.shape, -1, np.int64)
         self.root = np.arange(len(cells))  # work-set index of the input face a cell comes from
         self.is_orig = np.ones(len(cells), bool)  # an unrefined input face
@@ -676,8 +651,8 @@ class _Refiner:
         Ki = self.K[idx]
         valid = Ki >= 0
         uk, inv = np.unique(Ki[valid], return_inverse=True)
-        a = uk >> _SHIFT
-        b = uk & _MASK
+        a = uk >> KEY_SHIFT
+        b = uk & KEY_MASK
         M = 0.5 * (V[a] + V[b])
         e = np.linalg.norm(V[a] - V[b], axis=1)
         h = np.full(len(uk), np.inf)
@@ -715,8 +690,8 @@ class _Refiner:
         # closure: only cells with a corner on a newly split edge can change status
         while True:
             vm = np.zeros(self.nv, bool)
-            vm[E_new >> _SHIFT] = True
-            vm[E_new & _MASK] = True
+            vm[E_new >> KEY_SHIFT] = True
+            vm[E_new & KEY_MASK] = True
             cand = np.flatnonzero(~is_marked & vm[cc_all].any(axis=1))
             if len(cand) == 0:
                 break
@@ -726,7 +701,7 @@ class _Refiner:
             hm = Mc >= 0
             ea, eb = _cell_edges(cells[cand])
             mm = np.maximum(Mc, 0)
-            nested = (_in_sorted(_key(ea, mm), E)[0] | _in_sorted(_key(mm, eb), E)[0]) & hm
+            nested = (_in_sorted(edge_key(ea, mm), E)[0] | _in_sorted(edge_key(mm, eb), E)[0]) & hm
             nsplit = (in_E | hm).sum(axis=1)
             force = nested.any(axis=1) | ((nsplit >= nedges[cand] - 1) & (nsplit > 0))
             f = cand[force]
@@ -746,9 +721,9 @@ class _Refiner:
         found, _ = _in_sorted(E, self.mid_keys)
         new = E[~found]
         V, Nn = self.vertices()
-        a = new >> _SHIFT
-        b = new & _MASK
-        ids = self._add(0.5 * (V[a] + V[b]), _unit(Nn[a] + Nn[b]))
+        a = new >> KEY_SHIFT
+        b = new & KEY_MASK
+        ids = self._add(0.5 * (V[a] + V[b]), unit(Nn[a] + Nn[b]))
         mk = np.concatenate([self.mid_keys, new])
         mv = np.concatenate([self.mid_vert, ids])
         o = np.argsort(mk)  # keys are distinct
@@ -772,7 +747,7 @@ class _Refiner:
         V, Nn = self.vertices()
         cnt = np.where(tri, 3.0, 4.0)[:, None]
         pc = (V[cc].sum(axis=1) - np.where(tri[:, None], V[cc[:, 0]], 0.0)) / cnt
-        nc = _unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
+        nc = unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
         O = self._add(pc, nc)
         # children: corner i -> (c_i, m_i, O, m_{i-1})
         _, mi = _in_sorted(K[marked], self.mid_keys)
@@ -790,7 +765,7 @@ class _Refiner:
                 kids.append(np.column_stack([c[q, i], Mv[q, i], O[q], Mv[q, (i - 1) % 4]]))
                 kroot.append(mroot[q])
         kids = np.concatenate(kids)
-        kK = _key(kids, np.roll(kids, -1, axis=1))
+        kK = edge_key(kids, np.roll(kids, -1, axis=1))
         hit, hi = _in_sorted(kK, self.mid_keys)
         kM = np.where(hit, self.mid_vert[hi], -1)
         keep = np.flatnonzero(~is_marked)
@@ -868,7 +843,7 @@ class _Refiner:
             cc = np.where(c < 0, c[:, :1], c)
             cnt = np.where(tri, 3.0, 4.0)[:, None]
             pc = (V[cc].sum(axis=1) - np.where(tri[:, None], V[cc[:, 0]], 0.0)) / cnt
-            nc = _unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
+            nc = unit(Nn[cc].sum(axis=1) - np.where(tri[:, None], Nn[cc[:, 0]], 0.0))
             O = self._add(pc, nc)
             V, Nn = self.vertices()
             for i in range(n):
@@ -953,9 +928,9 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
             outside = np.setdiff1d(ring, work, assume_unique=True)
             if len(outside):
                 fo = F[outside]
-                ko = np.unique(_key(fo, np.roll(fo, -1, axis=1)).ravel())
+                ko = np.unique(edge_key(fo, np.roll(fo, -1, axis=1)).ravel())
                 fw = F[work]
-                kw = _key(fw, np.roll(fw, -1, axis=1)).ravel()
+                kw = edge_key(fw, np.roll(fw, -1, axis=1)).ravel()
                 frozen = np.intersect1d(kw, ko)
         cells = np.full((len(work), 4), -1, np.int64)
         cells[:, :3] = F[work]
@@ -1007,8 +982,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     loc[work_verts] = np.arange(len(work_verts))
     vA = np.zeros(len(work_verts))
     outf = np.concatenate([F[work][~changed_work], new_tris])
-    ot = Vall[outf]
-    oarea = 0.5 * np.linalg.norm(np.cross(ot[:, 1] - ot[:, 0], ot[:, 2] - ot[:, 0]), axis=1)
+    oarea = face_areas(Vall, outf)
     for j in range(3):
         vA += np.bincount(loc[outf[:, j]], oarea / 3.0, minlength=len(work_verts))
 
@@ -1054,11 +1028,6 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
     res.seconds = time.perf_counter() - t0
     return res
-
-
-def _areas(V, F):
-    t = V[F]
-    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
 
 
 def carve_mesh(mesh, wrinkles, **kw):

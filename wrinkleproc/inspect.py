@@ -24,7 +24,8 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from wrinkleproc.repair import edge_counts, self_intersecting_faces, to_manifold
+from wrinkleproc.meshops import edge_counts, to_manifold
+from wrinkleproc.repair import self_intersecting_faces
 
 IGNORE_AREA_MM2 = 1.0
 _ORDER = {"pass": 0, "warn": 1, "fail": 2}

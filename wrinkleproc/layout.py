@@ -18,7 +18,7 @@ import manifold3d as m3
 import numpy as np
 import trimesh
 
-from wrinkleproc.repair import from_manifold, to_manifold
+from wrinkleproc.meshops import face_cross, from_manifold, to_manifold
 
 #: defaults; the ``print`` section of config/config.yaml overrides them
 DEFAULTS: dict = {
@@ -74,8 +74,7 @@ def infer_up(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Up (3,) of a solid with a flat base: minus the normal of the largest planar region
     (faces whose normals agree to < 1°). Falls back to the scan's +z when no planar region
     covers 1% of the surface."""
-    tri = vertices[faces]
-    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cr = face_cross(vertices, faces)
     area = np.linalg.norm(cr, axis=1)
     ok = area > 0
     n = cr[ok] / area[ok, None]
@@ -202,7 +201,7 @@ def apply_transform(points: np.ndarray, scan_to_print) -> np.ndarray:
 def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
     """True when faces facing straight down at the lowest z cover enough of the footprint."""
     tri = v[f]
-    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cr = face_cross(v, f)
     area = 0.5 * np.linalg.norm(cr, axis=1)
     nz = np.divide(cr[:, 2], 2 * area, out=np.zeros(len(f)), where=area > 0)
     zmin = v[:, 2].min()

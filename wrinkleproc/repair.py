@@ -34,11 +34,12 @@ from pathlib import Path
 
 import manifold3d as m3
 import numpy as np
-import scipy.sparse as sp
 import trimesh
-from scipy.sparse.csgraph import connected_components
 
 from wrinkleproc import meshlab
+from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, duplicate_face_count, edge_counts, edges_of,
+                                 face_areas, face_components, from_manifold, loop_geometry, prove, signed_volumes,
+                                 surface_area, to_manifold)
 from wrinkleproc.errors import MeshRejected, Problem
 
 #: defaults; the ``print.repair`` section of config/config.yaml overrides them
@@ -54,115 +55,6 @@ DEFAULTS: dict = {
 
 
 # --------------------------------------------------------------------------- geometry
-
-
-def edges_of(faces: np.ndarray) -> np.ndarray:
-    """Directed edges (3m, 2) of faces (m, 3): (a,b), (b,c), (c,a) per face, face-major."""
-    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-
-
-def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """Labels (m,) of face-connected components (faces sharing a vertex are connected)."""
-    m = len(faces)
-    if m == 0:
-        return np.zeros(0, dtype=np.int64)
-    rows = np.repeat(np.arange(m), 3)
-    g = sp.coo_matrix((np.ones(3 * m), (rows, faces.reshape(-1) + m)), shape=(m + n_vertices, m + n_vertices))
-    _, labels = connected_components(g, directed=False)
-    _, labels = np.unique(labels[:m], return_inverse=True)
-    return labels.astype(np.int64)
-
-
-def signed_volumes(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray:
-    """Signed volume per component (k,) (or a 1-array for the whole mesh); > 0 = outward."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
-    if labels is None:
-        return np.array([vol.sum()])
-    return np.bincount(labels, weights=vol)
-
-
-def _edge_keys(edges: np.ndarray) -> np.ndarray:
-    """One int64 key per (a, b) edge row (a, b < 2**31): fast 1-D uniques instead of axis=0."""
-    e = edges.astype(np.int64)
-    return (e[:, 0] << 32) | e[:, 1]
-
-
-def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Undirected unique edges (e, 2), how many faces use each (e,), inverse (3m,)."""
-    und = np.sort(edges_of(faces), axis=1)
-    keys, inv, counts = np.unique(_edge_keys(und), return_inverse=True, return_counts=True)
-    uniq = np.column_stack([keys >> 32, keys & 0xFFFFFFFF])
-    return uniq, counts, inv.reshape(-1)
-
-
-def directed_edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each directed edge (3m,), how many faces traverse it the same way; and inverse."""
-    _, inv, counts = np.unique(_edge_keys(edges_of(faces)), return_inverse=True, return_counts=True)
-    return counts, inv.reshape(-1)
-
-
-def duplicate_face_count(faces: np.ndarray) -> int:
-    """Number of faces repeating another face's vertex set."""
-    if len(faces) < 2:
-        return 0
-    srt = np.sort(faces, axis=1)
-    order = np.lexsort((srt[:, 2], srt[:, 1], srt[:, 0]))
-    srt = srt[order]
-    return int((srt[1:] == srt[:-1]).all(axis=1).sum())
-
-
-def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.ndarray]:
-    """Ordered boundary loops: list of vertex index arrays, each walked in the direction of
-    its faces' edges (so a cap face (b, a, centre) on edge a→b matches the orientation).
-
-    Loops that cannot be walked cleanly (a vertex with several outgoing boundary edges)
-    are returned as the vertex set of their connected boundary component, unordered.
-    """
-    if len(faces) == 0:
-        return []
-    d = edges_of(faces)
-    _, counts, inv = _counts if _counts is not None else edge_counts(faces)
-    bd = d[counts[inv] == 1]
-    if len(bd) == 0:
-        return []
-    verts, local = np.unique(bd, return_inverse=True)
-    local = local.reshape(-1, 2)
-    n = len(verts)
-    g = sp.coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(n, n))
-    ncomp, lab = connected_components(g, directed=False)
-    out_deg = np.bincount(local[:, 0], minlength=n)
-    nxt = np.full(n, -1, dtype=np.int64)
-    nxt[local[:, 0]] = local[:, 1]
-    loops = []
-    for k in range(ncomp):
-        members = np.flatnonzero(lab == k)
-        if (out_deg[members] != 1).any():
-            loops.append(verts[members])
-            continue
-        order = np.empty(len(members), dtype=np.int64)
-        cur = members[0]
-        for i in range(len(members)):  # loop over the rim's vertices only (hundreds), not the mesh
-            order[i] = cur
-            cur = nxt[cur]
-        loops.append(verts[order])
-    return loops
-
-
-def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
-    """Diameter, perimeter, centroid, unit normal (vector area direction) of a loop."""
-    p = vertices[loop]
-    centre = p.mean(axis=0)
-    diam = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
-    perim = float(np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1).sum())
-    area_vec = 0.5 * np.cross(p - centre, np.roll(p, -1, axis=0) - centre).sum(axis=0)
-    norm = np.linalg.norm(area_vec)
-    normal = area_vec / norm if norm > 0 else np.zeros(3)
-    # size = diameter of the disk of the same (vector) area: a zero-width crack left by a
-    # needle triangle is long but has size ~0; a round hole's size is its diameter
-    size = float(2.0 * np.sqrt(norm / np.pi))
-    return {"diameter": diam, "size": size, "perimeter": perim, "centre": centre, "normal": normal,
-            "edges": int(len(loop))}
 
 
 def fan_cap(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -264,8 +156,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
     ec = edge_counts(faces)
     counts = ec[1]
     dcounts, _ = directed_edge_counts(faces)
-    area2 = np.linalg.norm(np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
-                                    vertices[faces[:, 2]] - vertices[faces[:, 0]]), axis=1)
+    area2 = 2.0 * face_areas(vertices, faces)
     scale = float(np.ptp(vertices, axis=0).max()) or 1.0
     watertight = bool((counts == 2).all())
     out.update(
@@ -281,33 +172,6 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
         self_intersecting_faces=int(self_intersecting_faces(vertices, faces).sum()) if self_intersections else None,
     )
     return out
-
-
-# --------------------------------------------------------------------------- manifold3d
-
-
-def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
-    """manifold3d solid from arrays (float32 positions, as manifold3d stores them)."""
-    mesh = m3.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
-                   tri_verts=np.ascontiguousarray(faces, dtype=np.uint32))
-    return m3.Manifold(mesh)
-
-
-def from_manifold(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
-    """Arrays (vertices (n, 3) float64, faces (m, 3) int64) of a manifold3d solid."""
-    mesh = man.to_mesh()
-    v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
-    f = np.asarray(mesh.tri_verts, dtype=np.int64)
-    return v, f
-
-
-def prove(vertices: np.ndarray, faces: np.ndarray | None = None) -> dict:
-    """manifold3d's verdict on a mesh (arrays, or a ``Manifold`` as the only argument):
-    status name, volume, number of shells."""
-    man = vertices if isinstance(vertices, m3.Manifold) else to_manifold(vertices, faces)
-    status = man.status()
-    shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
-    return {"status": status.name, "volume": float(man.volume()), "shells": shells}
 
 
 # --------------------------------------------------------------------------- report
@@ -441,10 +305,10 @@ def repair_mesh(
     rest = boundary_loops(f)
     if rest:
         # an open part that cannot be closed: drop it if it is small, reject otherwise
-        area_before = _area(v, f)
+        area_before = surface_area(v, f)
         v, f = meshlab.clean(v, f)
         v, f, _ = _drop_open_components(v, f)
-        if len(f) == 0 or _area(v, f) < 0.5 * area_before:  # never hand back a fragment as the head
+        if len(f) == 0 or surface_area(v, f) < 0.5 * area_before:  # never hand back a fragment as the head
             raise _reject(customer, file, "the scan's surface has openings that cannot be closed "
                           "(or it is a loose set of surfaces that do not enclose a volume).",
                           "rescan the person as one closed surface (or export the scanner's 'watertight' model).",
@@ -546,14 +410,6 @@ def _finish(man: m3.Manifold, v: np.ndarray, f: np.ndarray, rep: RepairReport, s
                             "slicers usually cope, check the preview")
     rep.seconds = time.perf_counter() - t0
     return trimesh.Trimesh(v, f, process=False), rep
-
-
-def _area(v: np.ndarray, f: np.ndarray) -> float:
-    """Total surface area of faces (m, 3)."""
-    if len(f) == 0:
-        return 0.0
-    t = v[f]
-    return float(0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
 
 
 def _bad_faces(f: np.ndarray) -> np.ndarray:

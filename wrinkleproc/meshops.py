@@ -1,0 +1,216 @@
+"""Basic operations on triangle meshes as arrays: one home for each (issue 15).
+
+Every stage (repair, carving, layout, inspection, thickening, decimation) works on
+``vertices (n, 3) float64`` and ``faces (m, 3) int64``; the small array functions they
+share live here, in the style of ``trimesh.triangles`` / ``trimesh.grouping``: pure,
+vectorised, no Python loops over faces or vertices.  The conversions to and from
+manifold3d (float32 / uint32, as it stores them) live here too, so that no stage writes
+them again.
+"""
+
+from __future__ import annotations
+
+import manifold3d as m3
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+#: edge keys pack two vertex indices (< 2**31) into one int64: (lo << 32) | hi
+KEY_SHIFT = np.int64(32)
+KEY_MASK = (np.int64(1) << KEY_SHIFT) - 1
+
+
+# --------------------------------------------------------------------------- per face
+
+
+def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) cross products (b − a) × (c − a): direction = face normal, length = 2 × area."""
+    tri = vertices[faces]
+    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) triangle areas."""
+    if len(faces) == 0:
+        return np.zeros(0)
+    return 0.5 * np.linalg.norm(face_cross(vertices, faces), axis=1)
+
+
+def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Total area of the faces."""
+    return float(face_areas(vertices, faces).sum())
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` scaled to length 1 (zero rows stay zero)."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v, dtype=np.float64), where=n > 0)
+
+
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) unit face normals (zero for degenerate faces)."""
+    return unit(face_cross(vertices, faces))
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
+    """Area-weighted smooth vertex normals, (n, 3) unit (zero rows for unused vertices)."""
+    n = len(vertices) if n_vertices is None else n_vertices
+    fn = face_cross(vertices, faces)  # |fn| = 2 * area: area weighting for free
+    out = np.zeros((n, 3))
+    for j in range(3):  # the three corners, not the faces
+        for c in range(3):
+            out[:, c] += np.bincount(faces[:, j], fn[:, c], minlength=n)
+    return unit(out)
+
+
+def signed_volumes(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray:
+    """Signed volume per component (k,) (or a 1-array for the whole mesh); > 0 = outward."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    if labels is None:
+        return np.array([vol.sum()])
+    return np.bincount(labels, weights=vol)
+
+
+# --------------------------------------------------------------------------- edges
+
+
+def edges_of(faces: np.ndarray) -> np.ndarray:
+    """Directed edges (3m, 2) of faces (m, 3): (a,b), (b,c), (c,a) per face, face-major."""
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def edge_key(a: np.ndarray, b: np.ndarray, *, directed: bool = False) -> np.ndarray:
+    """One int64 key per edge (a, b) (indices < 2**31): fast 1-D uniques and lookups
+    instead of ``np.unique(axis=0)``.  Undirected by default (the key of (a, b) and
+    (b, a) is the same)."""
+    a = np.asarray(a).astype(np.int64)
+    b = np.asarray(b).astype(np.int64)
+    if directed:
+        return (a << KEY_SHIFT) | b
+    return (np.minimum(a, b) << KEY_SHIFT) | np.maximum(a, b)
+
+
+def key_vertices(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two vertex indices of edge keys (inverse of :func:`edge_key`)."""
+    return keys >> KEY_SHIFT, keys & KEY_MASK
+
+
+def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Undirected unique edges (e, 2), how many faces use each (e,), inverse (3m,)."""
+    d = edges_of(faces)
+    keys, inv, counts = np.unique(edge_key(d[:, 0], d[:, 1]), return_inverse=True, return_counts=True)
+    uniq = np.column_stack(key_vertices(keys))
+    return uniq, counts, inv.reshape(-1)
+
+
+def directed_edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each directed edge (3m,), how many faces traverse it the same way; and inverse."""
+    d = edges_of(faces)
+    _, inv, counts = np.unique(edge_key(d[:, 0], d[:, 1], directed=True), return_inverse=True,
+                               return_counts=True)
+    return counts, inv.reshape(-1)
+
+
+def duplicate_face_count(faces: np.ndarray) -> int:
+    """Number of faces repeating another face's vertex set."""
+    if len(faces) < 2:
+        return 0
+    srt = np.sort(faces, axis=1)
+    order = np.lexsort((srt[:, 2], srt[:, 1], srt[:, 0]))
+    srt = srt[order]
+    return int((srt[1:] == srt[:-1]).all(axis=1).sum())
+
+
+def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Labels (m,) of face-connected components (faces sharing a vertex are connected)."""
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    rows = np.repeat(np.arange(m), 3)
+    g = sp.coo_matrix((np.ones(3 * m), (rows, faces.reshape(-1) + m)), shape=(m + n_vertices, m + n_vertices))
+    _, labels = connected_components(g, directed=False)
+    _, labels = np.unique(labels[:m], return_inverse=True)
+    return labels.astype(np.int64)
+
+
+def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.ndarray]:
+    """Ordered boundary loops: list of vertex index arrays, each walked in the direction of
+    its faces' edges (so a cap face (b, a, centre) on edge a→b matches the orientation).
+
+    Loops that cannot be walked cleanly (a vertex with several outgoing boundary edges)
+    are returned as the vertex set of their connected boundary component, unordered.
+    ``_counts`` is :func:`edge_counts` of ``faces`` when the caller has it already.
+    """
+    if len(faces) == 0:
+        return []
+    d = edges_of(faces)
+    _, counts, inv = _counts if _counts is not None else edge_counts(faces)
+    bd = d[counts[inv] == 1]
+    if len(bd) == 0:
+        return []
+    verts, local = np.unique(bd, return_inverse=True)
+    local = local.reshape(-1, 2)
+    n = len(verts)
+    g = sp.coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(n, n))
+    ncomp, lab = connected_components(g, directed=False)
+    out_deg = np.bincount(local[:, 0], minlength=n)
+    nxt = np.full(n, -1, dtype=np.int64)
+    nxt[local[:, 0]] = local[:, 1]
+    loops = []
+    for k in range(ncomp):
+        members = np.flatnonzero(lab == k)
+        if (out_deg[members] != 1).any():
+            loops.append(verts[members])
+            continue
+        order = np.empty(len(members), dtype=np.int64)
+        cur = members[0]
+        for i in range(len(members)):  # loop over the rim's vertices only (hundreds), not the mesh
+            order[i] = cur
+            cur = nxt[cur]
+        loops.append(verts[order])
+    return loops
+
+
+def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
+    """Diameter, size, perimeter, centroid, unit normal (vector-area direction) of a loop.
+
+    ``size`` is the diameter of the disk of the same (vector) area: a zero-width crack left
+    by a needle triangle is long but has size ~0; a round hole's size is its diameter."""
+    p = vertices[loop]
+    centre = p.mean(axis=0)
+    diam = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    perim = float(np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1).sum())
+    area_vec = 0.5 * np.cross(p - centre, np.roll(p, -1, axis=0) - centre).sum(axis=0)
+    norm = np.linalg.norm(area_vec)
+    normal = area_vec / norm if norm > 0 else np.zeros(3)
+    size = float(2.0 * np.sqrt(norm / np.pi))
+    return {"diameter": diam, "size": size, "perimeter": perim, "centre": centre, "normal": normal,
+            "edges": int(len(loop))}
+
+
+# --------------------------------------------------------------------------- manifold3d
+
+
+def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
+    """manifold3d solid from arrays (float32 positions, as manifold3d stores them)."""
+    mesh = m3.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+                   tri_verts=np.ascontiguousarray(faces, dtype=np.uint32))
+    return m3.Manifold(mesh)
+
+
+def from_manifold(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    """Arrays (vertices (n, 3) float64, faces (m, 3) int64) of a manifold3d solid."""
+    mesh = man.to_mesh()
+    v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    f = np.asarray(mesh.tri_verts, dtype=np.int64)
+    return v, f
+
+
+def prove(vertices, faces: np.ndarray | None = None) -> dict:
+    """manifold3d's verdict on a mesh (arrays, or a ``Manifold`` as the only argument):
+    status name, volume, number of shells."""
+    man = vertices if isinstance(vertices, m3.Manifold) else to_manifold(vertices, faces)
+    status = man.status()
+    shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
+    return {"status": status.name, "volume": float(man.volume()), "shells": shells}
