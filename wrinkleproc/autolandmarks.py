@@ -1,0 +1,505 @@
+"""Automatic landmarks on the photo and on the scan (issue 13, ``docs/landmarks.md``).
+
+Photo
+    MediaPipe Face Mesh (:mod:`wrinkleproc.facemesh`) gives 468 points; our names are read
+    from :data:`PHOTO_INDEX`.  The face-mesh crop is run five times (the crop the model's own
+    points define, and four crops shifted / scaled by a few per cent); the mean is the result
+    and the spread of the five runs is each point's uncertainty (px).
+
+Scan
+    The scan is rendered with our ray caster (:mod:`wrinkleproc.render`).  *Finding the
+    front*: six views along the scan's axes, each tried at four roll angles (the render
+    rotated by 90-degree steps), and, only when none shows a face, twenty diagonal views;
+    the detector's face score picks.  The face mesh on that view, carried back onto the
+    surface by ray casting, gives the face's own frame (left-right from the paired points,
+    up from eyes to mouth).  Then the face is rendered frontally and turned by
+    ``autolandmarks.views_yaw_deg`` (0, -15, +15 degrees); every view's 468 points are
+    carried back onto the surface.  The views' agreement is each point's uncertainty (mm);
+    a named landmark whose views disagree by more than ``max_view_disagreement_mm`` (3 mm)
+    makes the scan untrusted.  Pronasale and pogonion are then refined from the geometry
+    (the most anterior point of the nose tip, of the chin midline).
+
+Results are :class:`AutoLandmarks` (one per side); :func:`place_automatically` returns both
+halves in the ``landmarks.json`` schema for the annotation page.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from wrinkleproc.camera import Camera, look_at
+from wrinkleproc.errors import Problem
+from wrinkleproc.facemesh import FaceLandmarks, FaceMesh, Roi, roi_from_points, shared
+from wrinkleproc.landmarks import RECOMMENDED
+from wrinkleproc.projection import front_hits
+from wrinkleproc.render import intersector, render
+
+#: Our names among MediaPipe's 468 (subject's right / left), checked on real faces
+#: (docs/landmarks.md "Which index is which").
+PHOTO_INDEX: dict[str, int] = {
+    "exocanthion_r": 130, "exocanthion_l": 359,
+    "endocanthion_r": 133, "endocanthion_l": 362,
+    "pronasale": 4,
+    "alare_r": 129, "alare_l": 358,
+    "subnasale": 2,
+    "cheilion_r": 61, "cheilion_l": 291,
+    "labrale_superius": 0, "labrale_inferius": 17,
+    "pogonion": 199,
+}
+assert tuple(PHOTO_INDEX) == RECOMMENDED
+
+#: left/right pairs used for the face's lateral axis
+_PAIRS = (("exocanthion_r", "exocanthion_l"), ("endocanthion_r", "endocanthion_l"),
+          ("alare_r", "alare_l"), ("cheilion_r", "cheilion_l"))
+
+_DEFAULTS = {
+    "min_face_score": 0.5,          # detector score below which no face is found
+    "min_presence": 0.5,            # face-mesh presence probability below which the face is doubted
+    "photo_max_uncertainty_pct_eye": 5.0,  # a named photo point less stable than this is untrusted
+    "views_yaw_deg": [0.0, -15.0, 15.0],
+    "view_px": 192,                 # rendered scan views (square; the face-mesh crop is 192 px)
+    "search_px": 128,               # views used to find the front
+    "max_view_disagreement_mm": 3.0,
+    "refine": ["pronasale", "subnasale"],  # also: pogonion (docs/landmarks.md: off, measured worse)
+    "max_incidence_deg": 75.0,      # a view whose ray meets the surface more obliquely does not vote
+}
+
+
+def auto_config(config: dict | None) -> dict:
+    """The ``autolandmarks:`` section of ``config`` over the built-in defaults."""
+    cfg = dict(_DEFAULTS)
+    if config:
+        cfg.update(config.get("autolandmarks", {}) or {})
+    return cfg
+
+
+@dataclass
+class AutoLandmarks:
+    """Automatic landmarks of one side.
+
+    side        : "photo" (px) or "scan" (mm, the mesh's coordinates)
+    points      : {name: (2,) or (3,)} for the names found
+    uncertainty : {name: spread of the estimate, px (photo) or mm (scan)}
+    confidence  : {name: 0..1}, 1 - uncertainty / limit, times the face score
+    dense       : (468, d) all face-mesh points (NaN where not on the scan)
+    dense_uncertainty : (468,)
+    score       : detector x face-presence score of the face used
+    problems    : why the result is not to be trusted (empty = trusted)
+    info        : how it was found (views, frame, timings)
+    """
+
+    side: str
+    points: dict[str, np.ndarray]
+    uncertainty: dict[str, float]
+    confidence: dict[str, float]
+    dense: np.ndarray
+    dense_uncertainty: np.ndarray
+    score: float
+    problems: list[Problem] = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def trusted(self) -> bool:
+        return not any(p.severity == "error" for p in self.problems)
+
+    def half(self, decimals: int = 3) -> dict[str, list[float]]:
+        """This side as the landmarks.json half ``{name: [x, y(, z)]}``."""
+        return {n: [round(float(v), decimals) for v in p] for n, p in self.points.items()}
+
+    def to_json(self) -> dict:
+        return {
+            "side": self.side, "score": float(self.score), "trusted": self.trusted,
+            "points": self.half(), "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
+            "confidence": {n: float(v) for n, v in self.confidence.items()},
+            "problems": [p.to_json() for p in self.problems], "info": self.info,
+        }
+
+
+def _no_face(customer: str, file: str, what: str, side: str) -> Problem:
+    return Problem(customer, file, f"no face found on the {what} by the automatic landmark detector.",
+                   f"place the landmarks on the {side} in the annotation page (landmarks.json)",
+                   f"auto-landmarks-no-face-{side}")
+
+
+# --------------------------------------------------------------------------------------
+# photo
+
+
+def _jitter_rois(roi: Roi) -> list[Roi]:
+    d = 0.04 * roi.side
+    c, s = np.cos(roi.angle), np.sin(roi.angle)
+    ax, ay = np.array([c, s]), np.array([-s, c])
+    return [Roi(roi.center + d * ax, roi.side, roi.angle), Roi(roi.center - d * ay, roi.side, roi.angle),
+            Roi(roi.center, roi.side * 0.93, roi.angle), Roi(roi.center, roi.side * 1.07, roi.angle)]
+
+
+def face_points(fm: FaceMesh, image: np.ndarray, *, roi: Roi | None = None, jitter: bool = True,
+                min_score: float = 0.5) -> tuple[FaceLandmarks | None, np.ndarray, np.ndarray, float]:
+    """Face mesh with test-time jitter: (first result, mean points (468, 3), spread (468,) px,
+    detector score).  (None, ..) when no face is found."""
+    det_score = 1.0
+    if roi is None:
+        dets = fm.detect(image, min_score=min_score)
+        if not dets:
+            return None, np.full((468, 3), np.nan), np.full(468, np.nan), 0.0
+        first = fm.landmarks(image, dets[0])
+        det_score = dets[0].score
+    else:
+        first = fm.landmarks(image, roi=roi)
+    runs = [first.points]
+    if jitter:
+        base = roi_from_points(first.xy)
+        runs += [fm.landmarks(image, roi=r, passes=1).points for r in _jitter_rois(base)]
+    P = np.stack(runs)
+    mean = P.mean(0)
+    spread = np.sqrt(((P[:, :, :2] - mean[None, :, :2]) ** 2).sum(-1).mean(0))
+    return first, mean, spread, det_score
+
+
+def detect_photo(image: np.ndarray, *, fm: FaceMesh | None = None, customer: str = "",
+                 file: str = "photo", config: dict | None = None) -> AutoLandmarks:
+    """Our 13 landmarks on an RGB photo (pixels, origin top-left, y down)."""
+    cfg = auto_config(config)
+    fm = fm or shared()
+    first, mean, spread, det = face_points(fm, image, min_score=float(cfg["min_face_score"]))
+    if first is None:
+        return AutoLandmarks("photo", {}, {}, {}, mean[:, :2], spread, 0.0, [_no_face(customer, file, "photo", "photo")])
+    score = det * first.presence
+    eye = float(np.linalg.norm(mean[263, :2] - mean[33, :2]))
+    limit = float(cfg["photo_max_uncertainty_pct_eye"]) * eye / 100.0
+    pts = {n: mean[i, :2].copy() for n, i in PHOTO_INDEX.items()}
+    unc = {n: float(spread[i]) for n, i in PHOTO_INDEX.items()}
+    conf = {n: float(score * max(0.0, 1.0 - unc[n] / limit)) for n in pts}
+    problems = []
+    if first.presence < float(cfg["min_presence"]):
+        problems.append(Problem(customer, file, f"the automatic landmark detector doubts the face on the photo "
+                                f"(presence {first.presence:.2f}).", "place the landmarks on the photo in the "
+                                "annotation page (landmarks.json)", "auto-landmarks-doubtful-photo"))
+    shaky = [n for n in pts if unc[n] > limit]
+    if shaky:
+        problems.append(Problem(customer, file, f"automatic photo landmarks are unstable: {', '.join(shaky)} move by "
+                                f"more than {cfg['photo_max_uncertainty_pct_eye']:g}% of the eye distance between "
+                                "crops.", "place those landmarks on the photo in the annotation page",
+                                "auto-landmarks-unstable-photo"))
+    info = {"detector_score": det, "presence": first.presence, "eye_distance_px": eye,
+            "roi": {"center": first.roi.center.tolist(), "side": first.roi.side, "angle_deg": float(np.degrees(first.roi.angle))}}
+    return AutoLandmarks("photo", pts, unc, conf, mean[:, :2], spread, score, problems, info)
+
+
+# --------------------------------------------------------------------------------------
+# scan
+
+
+def _axis_views() -> list[np.ndarray]:
+    return [np.array(v, float) for v in np.vstack([np.eye(3), -np.eye(3)])]
+
+
+def _diagonal_views() -> list[np.ndarray]:
+    out = []
+    for v in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1])).reshape(3, -1).T:
+        if np.count_nonzero(v) >= 2:
+            out.append(v / np.linalg.norm(v))
+    return out
+
+
+def _some_perpendicular(d: np.ndarray) -> np.ndarray:
+    a = np.eye(3)[int(np.argmin(np.abs(d)))]
+    u = a - (a @ d) * d
+    return u / np.linalg.norm(u)
+
+
+def _search_camera(mesh: trimesh.Trimesh, view_dir: np.ndarray, up: np.ndarray, px: int) -> Camera:
+    c = mesh.bounds.mean(axis=0)
+    D = float(np.linalg.norm(mesh.extents))
+    dist = 2.5 * D
+    f = px / 2.0 * dist / (0.55 * D)
+    return look_at(c - dist * view_dir, c, up, f, px, px)
+
+
+def find_front(mesh: trimesh.Trimesh, fm: FaceMesh, *, rmi=None, px: int = 128, min_score: float = 0.5,
+               good_score: float = 0.9) -> dict:
+    """Best view of the face: {"camera", "score", "views_tried"}; score 0 when no view shows a
+    face.  Stops at the first view scoring ``good_score`` (a frontal face; turned faces and
+    profiles score lower)."""
+    rmi = rmi or intersector(mesh)
+    best = {"camera": None, "score": 0.0, "views_tried": 0}
+    for views in (_axis_views(), _diagonal_views()):
+        for d in views:
+            up0 = _some_perpendicular(d)
+            cam = _search_camera(mesh, d, up0, px)
+            img = render(mesh, cam, rmi=rmi, raking=0.3).image
+            for k in range(4):
+                best["views_tried"] += 1
+                dets = fm.detect(np.ascontiguousarray(np.rot90(img, k)), min_score=min_score)
+                if dets and dets[0].score > best["score"]:
+                    # np.rot90 turns the image counter-clockwise: what was right is now up
+                    up = [-cam.R[1], cam.R[0], cam.R[1], -cam.R[0]][k]
+                    best.update(camera=_search_camera(mesh, d, up, px), score=dets[0].score)
+            if best["score"] >= good_score:
+                return best
+        if best["score"] >= min_score:
+            break
+    return best
+
+
+def back_project(mesh: trimesh.Trimesh, cam: Camera, pixels: np.ndarray, *, rmi=None,
+                 max_grazing_deg: float = 80.0) -> np.ndarray:
+    """(n, 2) pixels of a render -> (n, 3) first front-facing hits (NaN for misses and for
+    grazing hits, where the surface turns more than ``max_grazing_deg`` from the ray)."""
+    o, d = cam.rays(pixels)
+    face, pts = front_hits(mesh, o, d, rmi=rmi)
+    ok = face >= 0
+    if ok.any():
+        cosang = -np.einsum("ij,ij->i", mesh.face_normals[face[ok]], d[ok])
+        bad = cosang < np.cos(np.radians(max_grazing_deg))
+        idx = np.flatnonzero(ok)[bad]
+        pts[idx] = np.nan
+    return pts
+
+
+def face_frame(points: dict[str, np.ndarray], toward_camera: np.ndarray | None = None) -> dict | None:
+    """The face's own frame from 3D landmarks: lateral (subject's right -> left), up (mouth ->
+    eyes), forward = lateral x up (out of the face for a right-handed scan), ``forward_out``
+    (forward, or its opposite when the scan is mirrored: the side the camera saw), centre,
+    eye distance.  None when too few landmarks are finite."""
+    ok = {n: np.asarray(p, float) for n, p in points.items() if np.all(np.isfinite(p))}
+    lat = [ok[b] - ok[a] for a, b in _PAIRS if a in ok and b in ok]
+    eyes = [ok[n] for n in ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l") if n in ok]
+    mouth = [ok[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius") if n in ok]
+    if len(lat) < 2 or not eyes or not mouth:
+        return None
+    L = np.sum(lat, axis=0)
+    L /= np.linalg.norm(L)
+    U = np.mean(eyes, axis=0) - np.mean(mouth, axis=0)
+    U -= (U @ L) * L
+    U /= np.linalg.norm(U)
+    F = np.cross(L, U)
+    mirrored = toward_camera is not None and float(F @ toward_camera) < 0
+    if "exocanthion_r" in ok and "exocanthion_l" in ok:
+        eye_mm = float(np.linalg.norm(ok["exocanthion_l"] - ok["exocanthion_r"]))
+    else:
+        eye_mm = 2.9 * float(np.linalg.norm(ok.get("endocanthion_l", 0) - ok.get("endocanthion_r", 0))) or 95.0
+    return {"lateral": L, "up": U, "forward": F, "forward_out": -F if mirrored else F,
+            "centre": np.mean(list(ok.values()), axis=0), "eye_mm": eye_mm, "mirrored": bool(mirrored)}
+
+
+def _view_camera(frame: dict, yaw_deg: float, px: int, pitch_deg: float = 0.0) -> Camera:
+    """A photo-like camera on the face: 6 eye distances away, the face filling ~70 % of the
+    height, turned by ``yaw_deg`` about the face's up axis."""
+    F, U, L = frame["forward_out"], frame["up"], frame["lateral"]
+    a, b = np.radians(yaw_deg), np.radians(pitch_deg)
+    direction = np.cos(b) * (np.cos(a) * F + np.sin(a) * L) + np.sin(b) * U
+    target = frame["centre"] + 0.25 * frame["eye_mm"] * U  # centre of chin..forehead
+    dist = 6.0 * frame["eye_mm"]
+    f = px / 2.0 * dist / (1.25 * frame["eye_mm"])
+    return look_at(target + dist * direction, target, U, f, px, px)
+
+
+def _named(dense: np.ndarray) -> dict[str, np.ndarray]:
+    return {n: dense[i].copy() for n, i in PHOTO_INDEX.items()}
+
+
+def _consensus(hits: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """hits (v, n, 3) per view -> (n, 3) robust mean and (n,) disagreement (mm): the largest
+    distance of a view's hit from the mean of the views within ``tol`` of the median."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: points no view saw
+        return _consensus_impl(hits, tol)
+
+
+def _consensus_impl(hits: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    med = np.nanmedian(hits, axis=0)
+    dist = np.linalg.norm(hits - med[None], axis=-1)
+    inl = dist <= tol
+    w = np.where(inl, 1.0, 0.0)
+    h0 = np.nan_to_num(hits)
+    cnt = w.sum(0)
+    mean = np.where(cnt[:, None] > 0, (h0 * w[..., None]).sum(0) / np.maximum(cnt, 1)[:, None], med)
+    spread = np.nanmax(np.linalg.norm(hits - mean[None], axis=-1), axis=0)
+    spread = np.where(np.isfinite(hits[..., 0]).sum(0) >= 2, spread, np.inf)
+    return mean, spread
+
+
+def _snap(mesh: trimesh.Trimesh, cam: Camera, pts: np.ndarray, rmi) -> np.ndarray:
+    """Points near the surface -> the surface, along the frontal camera's rays."""
+    ok = np.all(np.isfinite(pts), axis=1)
+    out = np.full_like(pts, np.nan)
+    if ok.any():
+        hit = back_project(mesh, cam, cam.project(pts[ok]), rmi=rmi, max_grazing_deg=89.0)
+        out[ok] = hit
+    return out
+
+
+def _grid_hits(mesh, frame: dict, centre: np.ndarray, lat: np.ndarray, up: np.ndarray, rmi) -> np.ndarray:
+    """First hits of rays cast along -forward through ``centre + lat * L + up * U`` (arrays of
+    equal shape); NaN where a ray misses.  Origins start one eye distance in front."""
+    F, L, U = frame["forward_out"], frame["lateral"], frame["up"]
+    pts = centre + np.multiply.outer(lat.ravel(), L) + np.multiply.outer(up.ravel(), U)
+    o = pts + 1.5 * frame["eye_mm"] * F
+    d = np.broadcast_to(-F, o.shape).copy()
+    _, hit = front_hits(mesh, o, d, rmi=rmi)
+    return hit
+
+
+def _forward(frame: dict, pts: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    return (pts - origin) @ frame["forward_out"]
+
+
+def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], frame: dict, rmi,
+                       names=("pronasale", "subnasale")) -> dict[str, np.ndarray]:
+    """Geometry refines what it defines well, by rays cast along the face's forward axis:
+
+    pronasale : the most anterior point of the nose within 0.08 eye distance (e) of the
+                detected one (a 0.4 mm ray grid);
+    subnasale : on the midline profile (rays in the mid-sagittal plane, 0.25 mm apart), the
+                deepest point below the chord from pronasale to labrale superius;
+    pogonion  : on the midline profile below the lower lip, the most anterior point of the
+                chin below the mentolabial sulcus (the deepest point under the lip).
+    The midline is the plane through the mean of the midline landmarks, normal to the
+    lateral axis.  Returns the refined points only (a step that finds nothing is skipped).
+    """
+    e = frame["eye_mm"]
+    L, U = frame["lateral"], frame["up"]
+    out: dict[str, np.ndarray] = {}
+    have = lambda *ns: all(n in points and np.all(np.isfinite(points[n])) for n in ns)  # noqa: E731
+    if "pronasale" in names and have("pronasale"):
+        g = np.arange(-0.08 * e, 0.08 * e + 1e-9, 0.4)
+        gx, gy = np.meshgrid(g, g)
+        hit = _grid_hits(mesh, frame, points["pronasale"], gx, gy, rmi)
+        f = _forward(frame, hit, points["pronasale"])
+        if np.isfinite(f).any():
+            out["pronasale"] = hit[int(np.nanargmax(f))]
+    mids = [n for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius") if have(n)]
+    if not mids or not have("labrale_superius", "labrale_inferius"):
+        return out
+    mid = np.mean([points[n] for n in mids], axis=0)
+    y_of = lambda p: float((p - mid) @ U)  # noqa: E731
+    step = 0.25
+    if "subnasale" in names and have("pronasale"):
+        top = out.get("pronasale", points["pronasale"])
+        y0, y1 = y_of(points["labrale_superius"]), y_of(top)
+        ys = np.arange(y0, y1, step)
+        if len(ys) > 4:
+            hit = _grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
+            f = _forward(frame, hit, mid)
+            fa, fb = _forward(frame, points["labrale_superius"][None], mid)[0], _forward(frame, top[None], mid)[0]
+            chord = fa + (fb - fa) * (ys - y0) / (y1 - y0)
+            depth = chord - f
+            if np.isfinite(depth).any():
+                out["subnasale"] = hit[int(np.nanargmax(depth))]
+    if "pogonion" in names and have("pogonion"):
+        yp = y_of(points["pogonion"])
+        ys = np.arange(yp + 0.1 * e, yp - 0.12 * e, -step)
+        hit = _grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
+        f = _forward(frame, hit, mid)
+        ok = np.flatnonzero(np.isfinite(f))
+        if len(ok) > 4:
+            i0, i1 = ok[0], ok[-1]
+            chord = f[i0] + (f[i1] - f[i0]) * (ys - ys[i0]) / (ys[i1] - ys[i0])
+            out["pogonion"] = hit[int(np.nanargmax(f - chord))]
+    return out
+
+
+def detect_scan(mesh: trimesh.Trimesh, *, fm: FaceMesh | None = None, customer: str = "", file: str = "scan",
+                config: dict | None = None, rmi=None) -> AutoLandmarks:
+    """Our 13 landmarks on a scan (its own coordinates, expected in mm)."""
+    cfg = auto_config(config)
+    fm = fm or shared()
+    rmi = rmi or intersector(mesh)
+    t0 = time.perf_counter()
+    min_score = float(cfg["min_face_score"])
+    px = int(cfg["view_px"])
+    front = find_front(mesh, fm, rmi=rmi, px=int(cfg["search_px"]), min_score=min_score)
+    t_front = time.perf_counter() - t0
+    nan3 = np.full((468, 3), np.nan)
+    if front["camera"] is None:
+        return AutoLandmarks("scan", {}, {}, {}, nan3, np.full(468, np.inf), 0.0,
+                             [_no_face(customer, file, "scan (rendered from 26 directions)", "scan")],
+                             {"views_tried": front["views_tried"]})
+    # the face's frame from the search view, rendered larger
+    c0 = front["camera"]
+    cam = Camera(c0.K * np.array([[px / c0.width], [px / c0.width], [1.0]]), c0.R, c0.t, px, px)
+    cam.K[2, 2] = 1.0
+    img = render(mesh, cam, rmi=rmi).image
+    first, mean, _, _ = face_points(fm, img, jitter=False, min_score=min_score * 0.5)
+    if first is None:
+        return AutoLandmarks("scan", {}, {}, {}, nan3, np.full(468, np.inf), 0.0,
+                             [_no_face(customer, file, "scan", "scan")], {"views_tried": front["views_tried"]})
+    pts0 = back_project(mesh, cam, mean[:, :2], rmi=rmi)
+    frame = face_frame(_named(pts0), -cam.view_dir)
+    if frame is None:
+        return AutoLandmarks("scan", {}, {}, {}, nan3, np.full(468, np.inf), 0.0,
+                             [_no_face(customer, file, "scan (the face's points miss the surface)", "scan")], {})
+
+    # the views: frontal and turned; each one's 468 points carried back onto the surface
+    hits, presences, views = [], [], []
+    for yaw in cfg["views_yaw_deg"]:
+        vc = _view_camera(frame, float(yaw), px)
+        im = render(mesh, vc, rmi=rmi).image
+        prev = vc.project(np.where(np.isfinite(pts0), pts0, frame["centre"]))
+        f_, m_, _, _ = face_points(fm, im, roi=roi_from_points(prev), jitter=False)
+        presences.append(f_.presence)
+        hits.append(back_project(mesh, vc, m_[:, :2], rmi=rmi, max_grazing_deg=float(cfg["max_incidence_deg"])))
+        views.append({"yaw_deg": float(yaw), "presence": float(f_.presence)})
+    H = np.stack(hits)
+    tol = float(cfg["max_view_disagreement_mm"])
+    dense, spread = _consensus(H, tol)
+    front_cam = _view_camera(frame, 0.0, px)
+    dense = _snap(mesh, front_cam, dense, rmi)
+    pts = {n: dense[i] for n, i in PHOTO_INDEX.items() if np.all(np.isfinite(dense[i]))}
+    unc = {n: float(spread[PHOTO_INDEX[n]]) for n in pts}
+    frame = face_frame(pts, -front_cam.view_dir) or frame
+    refined = refine_scan_points(mesh, pts, frame, rmi, tuple(cfg.get("refine") or ()))
+    moved = {n: float(np.linalg.norm(refined[n] - pts[n])) if n in pts else None for n in refined}
+    inputs = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
+              "pogonion": ("pogonion", "labrale_inferius")}
+    for n in refined:
+        if n not in unc or not np.isfinite(unc[n]):
+            unc[n] = max(unc.get(k, np.inf) for k in inputs.get(n, (n,)))
+    pts.update(refined)
+    score = float(front["score"] * np.min(presences))
+    conf = {n: float(score * max(0.0, 1.0 - unc[n] / tol)) for n in pts}
+    problems: list[Problem] = []
+    missing = [n for n in PHOTO_INDEX if n not in pts]
+    if missing:
+        problems.append(Problem(customer, file, f"automatic scan landmarks missing: {', '.join(missing)} (not on "
+                                "the surface).", "place those landmarks on the scan in the annotation page",
+                                "auto-landmarks-missing-scan"))
+    bad = {n: u for n, u in unc.items() if not u <= tol}
+    if bad:
+        worst = ", ".join(f"{n} {u:.1f} mm" for n, u in sorted(bad.items(), key=lambda kv: -kv[1])[:4])
+        problems.append(Problem(customer, file, f"automatic scan landmarks disagree between views by more than "
+                                f"{tol:g} mm: {worst}.", "check or place those landmarks on the scan in the "
+                                "annotation page", "auto-landmarks-views-disagree"))
+    if min(presences) < float(cfg["min_presence"]):
+        problems.append(Problem(customer, file, f"the detector doubts the face in a turned view of the scan "
+                                f"(presence {min(presences):.2f}).", "place the landmarks on the scan in the "
+                                "annotation page", "auto-landmarks-doubtful-scan"))
+    info = {"front_score": front["score"], "views_tried": front["views_tried"], "views": views,
+            "frame": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in frame.items()},
+            "refined_mm": moved, "time_s": time.perf_counter() - t0, "front_search_s": t_front}
+    return AutoLandmarks("scan", pts, unc, conf, dense, spread, score, problems, info)
+
+
+def place_automatically(image: np.ndarray, mesh: trimesh.Trimesh, *, mm_per_unit: float = 1.0,
+                        config: dict | None = None) -> dict:
+    """Both halves for the annotation page's "Place automatically": ``{"photo": {...},
+    "scan": {...} (in the scan's own units), "confidence": {"photo": {...}, "scan": {...}},
+    "problems": [...]}``.  ``mesh`` in the scan's own units; ``mm_per_unit`` converts."""
+    m = mesh
+    if mm_per_unit != 1.0:
+        m = mesh.copy()
+        m.apply_scale(mm_per_unit)
+    photo = detect_photo(image, config=config)
+    scan = detect_scan(m, config=config)
+    return {
+        "photo": photo.half(2),
+        "scan": {n: [round(float(v) / mm_per_unit, 5) for v in p] for n, p in scan.points.items()},
+        "confidence": {"photo": photo.confidence, "scan": scan.confidence},
+        "problems": [p.to_json() for p in photo.problems + scan.problems],
+    }
