@@ -200,11 +200,12 @@ def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
 
 
 def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
-    """f = 3W but no EXIF: perspective at the assumed f = W fits worse, auto says so."""
+    """f = 3W but no EXIF and no focal estimate (the fallback when the landmarks do not
+    determine the focal): perspective at the assumed f = W fits worse, auto says so."""
     mesh, names, X, front, up = heads["hrtf_head"]
     cam = true_camera(X, front, up, 20, 3)
     photo = cam.project(X) + np.random.default_rng(7).normal(0, NOISE_PX, (len(X), 2))
-    res = align(photo, X, names, (W, W))
+    res = align(photo, X, names, (W, W), estimate_focal_length=False)
     assert res.method == "weak_perspective" and "weak perspective fits better" in res.reason
     assert rotation_angle_deg(res.rotation, cam.R) < 4.0  # measured ~2 deg: weaker than with EXIF
     assert set(res.candidates) == {"perspective", "weak_perspective"}

@@ -60,6 +60,13 @@ _DEFAULTS = {
     "min_spread_ratio": 0.05,
     "eye_distance_mm": [85.0, 100.0],
     "units_tolerance": 1.4,
+    "max_landmark_pct_eye": 10.0,
+    "estimate_focal": True,
+    "focal_max_ratio": 1.5,
+    "focal_range": [0.25, 8.0],
+    "robust_k": 3.0,
+    "robust_floor_pct_eye": 1.0,
+    "robust_iterations": 5,
 }
 
 
@@ -113,6 +120,8 @@ class AlignmentResult:
     focal_source: str | None = None
     candidates: dict[str, dict] = field(default_factory=dict)
     warnings: list[Problem] = field(default_factory=list)
+    focal_estimate: dict | None = None
+    dense: dict | None = None
 
     # -- the camera model, the same calls for every method --------------------------
     @property
@@ -196,6 +205,8 @@ class AlignmentResult:
             },
             "candidates": self.candidates,
             "warnings": [w.to_json() for w in self.warnings],
+            "focal_estimate": self.focal_estimate,
+            "dense": self.dense,
         }
 
     @classmethod
@@ -213,6 +224,7 @@ class AlignmentResult:
             residuals_px=dict(d.get("residuals_px", {})), rms_px=float(d.get("rms_px", "nan")),
             rms_pct_eye=float(d.get("rms_pct_eye", "nan")), eye_distance_px=float(d.get("eye_distance_px", "nan")),
             focal_px=d.get("focal_px"), focal_source=d.get("focal_source"), candidates=d.get("candidates", {}),
+            focal_estimate=d.get("focal_estimate"), dense=d.get("dense"),
         )
 
 
@@ -324,6 +336,88 @@ def perspective_fit(photo: np.ndarray, scan: np.ndarray, K: np.ndarray):
         rvec, tvec = rvec2, tvec2
     R, _ = cv2.Rodrigues(rvec)
     return R, tvec.reshape(3)
+
+
+def _pnp_ssr(photo: np.ndarray, scan: np.ndarray, focal: float, w: int, h: int) -> float:
+    try:
+        R, t = perspective_fit(photo, scan, intrinsics(focal, w, h))
+    except (ValueError, Exception):  # noqa: BLE001 - OpenCV raises cv2.error on degenerate input
+        return float("inf")
+    pc = scan @ R.T + t
+    if not np.all(pc[:, 2] > 0):
+        return float("inf")
+    uv = pc[:, :2] / pc[:, 2:3] * focal + np.array([w / 2.0, h / 2.0])
+    return float(((uv - photo) ** 2).sum())
+
+
+def estimate_focal(photo: np.ndarray, scan: np.ndarray, image_size: tuple[int, int], *,
+                   focal_range=(0.25, 8.0), max_ratio: float = 1.5) -> dict:
+    """Focal length (px) from landmark pairs, and whether the landmarks determine it.
+
+    The pinhole pose is fitted (:func:`perspective_fit`) for focal lengths on a log grid over
+    ``focal_range`` x max(width, height), then refined (bounded Brent on log f) around the
+    best.  The noise level comes from the best fit, sigma^2 = SSR_min / (2n - 7); the
+    focal's 1-sigma interval is where SSR(f) <= SSR_min + sigma^2 (profile likelihood).
+    ``well_conditioned`` when that interval lies inside the range and hi / lo <= ``max_ratio``:
+    the landmarks' depth differences are large enough against the noise for the perspective
+    to show.  Returns {"focal_px", "lo_px", "hi_px", "ratio", "well_conditioned", "n",
+    "rms_px", "reason"}.
+    """
+    from scipy.optimize import minimize_scalar
+
+    P = np.asarray(photo, float)
+    X = np.asarray(scan, float)
+    w, h = (int(v) for v in image_size)
+    n = len(P)
+    base = float(max(w, h))
+    out = {"focal_px": None, "lo_px": None, "hi_px": None, "ratio": None, "well_conditioned": False, "n": n,
+           "rms_px": None, "reason": ""}
+    if n < 6:
+        out["reason"] = f"{n} landmarks: at least 6 are needed to estimate the focal length"
+        return out
+    lf = np.linspace(np.log(focal_range[0]), np.log(focal_range[1]), 36) + np.log(base)
+    ssr = np.array([_pnp_ssr(P, X, float(np.exp(v)), w, h) for v in lf])
+    if not np.isfinite(ssr).any():
+        out["reason"] = "no focal length gives a pose with every landmark in front of the camera"
+        return out
+    i = int(np.nanargmin(ssr))
+    a, b = lf[max(i - 1, 0)], lf[min(i + 1, len(lf) - 1)]
+    sol = minimize_scalar(lambda v: _pnp_ssr(P, X, float(np.exp(v)), w, h), bounds=(a, b), method="bounded",
+                          options={"xatol": 1e-4})
+    lbest, smin = (float(sol.x), float(sol.fun)) if sol.fun <= ssr[i] else (float(lf[i]), float(ssr[i]))
+    sigma2 = max(smin / max(2 * n - 7, 1), 1e-12)
+    level = smin + sigma2
+    grid = np.sort(np.append(lf, lbest))
+    vals = np.array([smin if g == lbest else ssr[list(lf).index(g)] for g in grid])
+    j = int(np.flatnonzero(grid == lbest)[0])
+
+    def cross(step):
+        k = j
+        while 0 <= k + step < len(grid):
+            if not vals[k + step] <= level:
+                # interpolate in log f between k and k + step
+                v0, v1 = vals[k], vals[k + step]
+                t = 1.0 if not np.isfinite(v1) else (level - v0) / max(v1 - v0, 1e-300)
+                return grid[k] + t * (grid[k + step] - grid[k]), True
+            k += step
+        return grid[k], False
+
+    lo, lo_ok = cross(-1)
+    hi, hi_ok = cross(+1)
+    ratio = float(np.exp(hi - lo))
+    out.update(focal_px=float(np.exp(lbest)), lo_px=float(np.exp(lo)), hi_px=float(np.exp(hi)), ratio=ratio,
+               rms_px=float(np.sqrt(smin / n)))
+    if not (lo_ok and hi_ok):
+        out["reason"] = (f"the fit is as good up to the end of the searched focal range "
+                         f"({np.exp(lo):.0f}-{np.exp(hi):.0f} px): the photo shows too little perspective")
+    elif ratio > max_ratio:
+        out["reason"] = (f"the landmarks allow focal lengths from {np.exp(lo):.0f} to {np.exp(hi):.0f} px "
+                         f"(ratio {ratio:.2f} > {max_ratio:g})")
+    else:
+        out["well_conditioned"] = True
+        out["reason"] = (f"estimated from {n} landmarks: {np.exp(lbest):.0f} px "
+                         f"(1-sigma {np.exp(lo):.0f}-{np.exp(hi):.0f} px)")
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -544,9 +638,35 @@ def _fit(method, names, photo, scan, image_size, focal_px, focal_source, eye_px)
     return res
 
 
+def _fit_robust(method, names, photo, scan, image_size, focal, fsource, eye_px, cfg) -> AlignmentResult:
+    """:func:`_fit` with outliers rejected: refit on the points whose residual is within
+    ``robust_k`` x 1.4826 x median residual (at least ``robust_floor_pct_eye`` % of the eye
+    distance), until the inlier set stops changing.  Residuals cover every point;
+    ``res.dense`` records the inliers."""
+    keep = np.ones(len(names), bool)
+    res = None
+    for _ in range(max(1, int(cfg["robust_iterations"]))):
+        idx = np.flatnonzero(keep)
+        res = _fit(method, [names[i] for i in idx], photo[idx], scan[idx], image_size, focal, fsource, eye_px)
+        if not np.isfinite(res.rms_px):
+            break
+        r = np.linalg.norm(res.project(scan) - photo, axis=1)
+        thr = max(float(cfg["robust_k"]) * 1.4826 * float(np.median(r[keep])),
+                  float(cfg["robust_floor_pct_eye"]) * eye_px / 100.0)
+        new = r <= thr
+        if new.sum() < max(6, len(names) // 2) or np.array_equal(new, keep):
+            break
+        keep = new
+    res.dense = {"points": int(len(names)), "inliers": int(keep.sum()), "rms_inliers_px": float(res.rms_px)}
+    return res
+
+
 def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], image_size: tuple[int, int], *,
           method: str | None = None, focal_px: float | None = None, focal_source: str | None = None,
-          customer: str = "", config: dict | None = None, check: bool = True) -> AlignmentResult:
+          customer: str = "", config: dict | None = None, check: bool = True,
+          estimate_focal_length: bool | None = None, robust: bool = False,
+          report: tuple[list[str], np.ndarray, np.ndarray] | None = None,
+          source: str = "landmarks.json") -> AlignmentResult:
     """Align the scan to the photo from landmark pairs.
 
     photo_points : (n, 2) px (origin top-left, y down); scan_points : (n, 3) mm;
@@ -555,8 +675,16 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
         "weak_perspective" or "perspective".
     focal_px : focal length in px (from EXIF); None -> ``max(width, height)``.
     check : raise InputError when the RMS exceeds ``alignment.max_rms_pct_eye`` % of the
-        photo's outer-eye distance (naming the worst landmarks) or the fit sees the face
+        photo's outer-eye distance (naming the worst landmarks), when one landmark's
+        residual exceeds ``alignment.max_landmark_pct_eye`` %, or the fit sees the face
         from behind; False only reports (tests of the limitation).
+    estimate_focal_length : without ``focal_px``, estimate the focal from the landmarks
+        (:func:`estimate_focal`) and use it when well conditioned (default: config
+        ``alignment.estimate_focal``); otherwise ``max(width, height)`` as before.
+    robust : reject outlier pairs (dense automatic correspondences, :func:`_fit_robust`).
+    report : (names, photo (k, 2), scan (k, 3)): the landmarks whose residuals are reported
+        and checked (default: the fitted ones), e.g. the 13 named among 468 dense points.
+    source : the file named in rejections ("landmarks.json" or "landmarks.auto.json").
     """
     cfg = alignment_config(config)
     method = method or cfg["method"]
@@ -579,13 +707,23 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
                                 f"outer eye corners ({', '.join(EYE_PAIR)}) are not both placed; the residual "
                                 f"limit uses an estimated eye distance of {eye_px:.0f} px.",
                                 "place both outer eye corners", "no-eye-distance", "warning"))
+    focal_info = None
+    if estimate_focal_length is None:
+        estimate_focal_length = bool(cfg["estimate_focal"])
     if focal_px is None:
         focal, fsource = float(max(w, h)), "default max(width, height)"
+        if estimate_focal_length and method in ("auto", "perspective"):
+            focal_info = estimate_focal(photo, scan, (w, h), focal_range=tuple(cfg["focal_range"]),
+                                        max_ratio=float(cfg["focal_max_ratio"]))
+            if focal_info["well_conditioned"]:
+                focal, fsource = float(focal_info["focal_px"]), "estimated from the landmarks"
+                focal_px = focal  # auto treats it as known
     else:
         focal, fsource = float(focal_px), focal_source or "given"
 
+    fit = (lambda *a: _fit_robust(*a, cfg)) if robust else _fit
     if method == "auto":
-        cands = {m: _fit(m, names, photo, scan, (w, h), focal, fsource, eye_px)
+        cands = {m: fit(m, names, photo, scan, (w, h), focal, fsource, eye_px)
                  for m in ("perspective", "weak_perspective")}
         p, wp = cands["perspective"], cands["weak_perspective"]
         margin = float(cfg["auto_margin"])
@@ -605,28 +743,44 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
             res.candidates[m] = {"rms_px": c.rms_px, "rms_pct_eye": c.rms_pct_eye}
         res.reason = "auto: " + reason
     else:
-        res = _fit(method, names, photo, scan, (w, h), focal, fsource, eye_px)
+        res = fit(method, names, photo, scan, (w, h), focal, fsource, eye_px)
         res.reason = "requested"
         res.candidates[method] = {"rms_px": res.rms_px, "rms_pct_eye": res.rms_pct_eye}
+    res.focal_estimate = focal_info
+    if report is not None:
+        # report (and check) the named landmarks; the camera came from all the points
+        rn, rp, rs = report
+        res.names, res.photo_points, res.scan_points = list(rn), np.asarray(rp, float), np.asarray(rs, float)
+        _residuals(res)
     res.warnings.extend(warnings)
-    uw = _units_warning(names, scan, cfg, customer)
+    uw = _units_warning(res.names, res.scan_points, cfg, customer)
     if uw:
         res.warnings.append(uw)
 
     if check:
         problems = []
-        facing = _facing_problem(names, scan, res.view_dir, customer)
+        facing = _facing_problem(res.names, res.scan_points, res.view_dir, customer)
         if facing:
             problems.append(facing)
         limit = float(cfg["max_rms_pct_eye"])
+        fix = ("check those landmarks in the photo and on the scan (same feature, subject's right = _r) "
+               "and save again" if source == "landmarks.json" else
+               "place the landmarks in the annotation page (landmarks.json): the automatic ones do not fit")
         if not np.isfinite(res.rms_pct_eye) or res.rms_pct_eye > limit:
             worst = ", ".join(f"{n} {v:.1f} px" for n, v in res.worst(3))
             problems.append(Problem(
-                customer, "landmarks.json",
+                customer, source,
                 f"photo and scan landmarks do not agree: RMS {res.rms_px:.1f} px = {res.rms_pct_eye:.1f}% of the "
-                f"eye distance (limit {limit:g}%, {res.method}); worst: {worst}.",
-                "check those landmarks in the photo and on the scan (same feature, subject's right = _r) "
-                "and save again", "alignment-residual"))
+                f"eye distance (limit {limit:g}%, {res.method}); worst: {worst}.", fix, "alignment-residual"))
+        else:
+            one = float(cfg["max_landmark_pct_eye"])
+            off = [(n, v) for n, v in res.worst(len(res.names)) if 100.0 * v / res.eye_distance_px > one]
+            if off:
+                items = ", ".join(f"{n} {v:.1f} px = {100.0 * v / res.eye_distance_px:.1f}%" for n, v in off[:4])
+                problems.append(Problem(
+                    customer, source,
+                    f"a landmark does not fit the others: {items} of the eye distance off (limit {one:g}% per "
+                    f"landmark; RMS {res.rms_pct_eye:.1f}%).", fix, "alignment-landmark-residual"))
         if problems:
             raise InputError(problems)
     return res
