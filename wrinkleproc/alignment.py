@@ -507,7 +507,7 @@ def _read_exif(photo_path) -> dict:
 # checks
 
 
-def _check_inputs(names, photo, scan, image_size, cfg, customer) -> None:
+def _check_inputs(names, photo, scan, image_size, cfg, customer, *, dense: bool = False) -> None:
     problems = []
     fix = "re-place the landmarks on the annotation page (each at its own feature) and save again"
     n = len(names)
@@ -520,8 +520,8 @@ def _check_inputs(names, photo, scan, image_size, cfg, customer) -> None:
     if not (np.all(np.isfinite(photo)) and np.all(np.isfinite(scan))):
         raise InputError(Problem(customer, "landmarks.json", "some landmark coordinates are not finite numbers.",
                                  fix, "landmark-not-finite"))
-    for what, pts, tol, unit in (("photo", photo, float(cfg["duplicate_px"]), "px"),
-                                 ("scan", scan, float(cfg["duplicate_mm"]), "mm")):
+    for what, pts, tol, unit in () if dense else (("photo", photo, float(cfg["duplicate_px"]), "px"),
+                                                  ("scan", scan, float(cfg["duplicate_mm"]), "mm")):
         d = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
         iu = np.argwhere(np.triu(d < tol, 1))
         if len(iu):
@@ -694,10 +694,10 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
     if not (len(names) == len(photo) == len(scan)):
         raise ValueError("names, photo_points and scan_points must have the same length")
     w, h = (int(v) for v in image_size)
-    _check_inputs(names, photo, scan, (w, h), cfg, customer)
+    _check_inputs(names, photo, scan, (w, h), cfg, customer, dense=robust)
 
     warnings: list[Problem] = []
-    eye_px = eye_distance_of(names, photo)
+    eye_px = eye_distance_of(names, photo) if report is None else eye_distance_of(list(report[0]), report[1])
     if eye_px is None or eye_px <= 0:
         # fall back to the inner eye corners (adult ratio outer/inner ~ 2.9) or the spread
         inner = eye_distance_of([n.replace("endo", "exo") for n in names], photo) if any(

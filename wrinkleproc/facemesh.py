@@ -331,8 +331,7 @@ class FaceMesh:
     # -- face mesh -------------------------------------------------------------------
     def _run_mesh(self, img: np.ndarray, roi: Roi) -> tuple[np.ndarray, float]:
         M = roi.affine(MESH_SIZE)
-        crop = cv2.warpAffine(img, M, (MESH_SIZE, MESH_SIZE), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                              borderMode=cv2.BORDER_REPLICATE)
+        crop = _crop(img, M, roi.side / MESH_SIZE)
         self._mesh.set_tensor(self._mesh_in, (crop.astype(np.float32) / 255.0)[None])
         self._mesh.invoke()
         raw = self._mesh.get_tensor(self._mesh_pts).reshape(N_POINTS, 3).astype(np.float64)
@@ -361,6 +360,30 @@ class FaceMesh:
             pts, presence = self._run_mesh(img, roi)
             n += 1
         return FaceLandmarks(pts, presence, detection, roi, n)
+
+
+def _crop(img: np.ndarray, M: np.ndarray, k: float) -> np.ndarray:
+    """The 192 x 192 crop that ``M`` (crop px -> image px, ``k`` image px per crop px) defines,
+    antialiased: the face's bounding region is first shrunk by the integer factor floor(k)
+    with area averaging, so the crop does not depend on the photo's resolution (a 4000 px
+    portrait and a 600 px render of the same face give the same crop)."""
+    h, w = img.shape[:2]
+    m = int(np.floor(k))
+    if m >= 2:
+        corners = np.array([[0, 0], [MESH_SIZE, 0], [0, MESH_SIZE], [MESH_SIZE, MESH_SIZE]], float) @ M[:, :2].T + M[:, 2]
+        x0, y0 = np.clip(np.floor(corners.min(0)).astype(int) - m, 0, [w, h])
+        x1, y1 = np.clip(np.ceil(corners.max(0)).astype(int) + m, 0, [w, h])
+        x0, y0 = x0 - x0 % m, y0 - y0 % m
+        sub = img[y0:y1, x0:x1]
+        if sub.shape[0] >= m and sub.shape[1] >= m:
+            small = cv2.resize(sub, (sub.shape[1] // m, sub.shape[0] // m), interpolation=cv2.INTER_AREA)
+            # image px p -> small px (p - origin + 0.5) / m - 0.5
+            M2 = M.copy() / m
+            M2[:, 2] = (M[:, 2] - [x0, y0] + 0.5) / m - 0.5
+            return cv2.warpAffine(small, M2, (MESH_SIZE, MESH_SIZE), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                  borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(img, M, (MESH_SIZE, MESH_SIZE), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
 
 
 def roi_from_detection(det: Detection, scale: float = 1.5) -> Roi:
