@@ -250,8 +250,10 @@ def test_astronaut_portrait_aligns_to_a_dev_head_and_overlay_is_written(heads, t
     names, photo, scan = pairs({"photo": photo_lm, "scan": dict(zip(names_all, X_all.tolist()))})
     assert len(names) >= 13
     img = skimage.data.astronaut()
-    # a different person (smiling, the scan is neutral): the limit is relaxed to 10%
-    res = align(photo, scan, names, (img.shape[1], img.shape[0]), config={"alignment": {"max_rms_pct_eye": 10.0}})
+    # a different person (smiling, the scan is neutral): the limits are relaxed to 10% RMS and
+    # 15% per landmark (her smiling mouth corners sit 11-12% away from the neutral scan's)
+    res = align(photo, scan, names, (img.shape[1], img.shape[0]),
+                config={"alignment": {"max_rms_pct_eye": 10.0, "max_landmark_pct_eye": 15.0}})
     assert res.rms_pct_eye < 10.0
     assert np.dot(res.view_dir, [0, 0, 1]) < -0.8  # the camera looks at the face (ICT faces +z)
     wr = [{"id": "forehead_1", "points": [[200, 75], [225, 72], [250, 75]]}]
@@ -421,3 +423,85 @@ def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, 
     err = capsys.readouterr().err
     assert "c007/strokes.json: wrinkle on_the_wall misses the scan entirely" in err and "Traceback" not in err
     assert (out / "overlay.png").exists() and not (out / "strokes3d.json").exists()
+
+
+# -------------------------------------------------------------------------------------- focal, outliers, one landmark
+
+
+def test_focal_estimated_when_the_landmarks_determine_it():
+    """Noise-free pinhole projection of a face-sized point set from 35 cm: the focal comes back
+    exactly and is well conditioned; from 20 m (no perspective left) it is not, and align
+    falls back to max(width, height) as before."""
+    from wrinkleproc.alignment import estimate_focal
+
+    rng = np.random.default_rng(11)
+    X = rng.normal(size=(15, 3)) * [40, 50, 25]
+    near = orbit_camera([0, 0, 0], 350, 20, 5, front=(0, 0, 1), up=(0, 1, 0), focal_px=900, width=W, height=W)
+    est = estimate_focal(near.project(X), X, (W, W))
+    assert est["well_conditioned"] and abs(est["focal_px"] / 900 - 1) < 1e-3, est
+    far = orbit_camera([0, 0, 0], 20000, 20, 5, front=(0, 0, 1), up=(0, 1, 0), focal_px=900 * 57, width=W, height=W)
+    photo = far.project(X) + rng.normal(0, NOISE_PX, (15, 2))
+    est = estimate_focal(photo, X, (W, W))
+    assert not est["well_conditioned"], est
+    res = align(photo, X, [f"p{i}" for i in range(15)], (W, W), check=False)
+    assert res.focal_estimate is not None and not res.focal_estimate["well_conditioned"]
+    assert res.method == "weak_perspective" or res.focal_px == W
+
+
+@pytest.mark.slow
+def test_estimated_focal_improves_stroke_placement_on_a_long_lens(heads):
+    """f = 3W, no EXIF, 1.5 px noise on 13 landmarks: with the focal estimated (when well
+    conditioned) the strokes land closer to the truth than with today's default focal."""
+    mesh, names, X, front, up = heads["hrtf_head"]
+    e_est, e_def = [], []
+    for yaw in (0, 20):
+        cam = true_camera(X, front, up, yaw, 3)
+        dense = np.vstack([resample_polyline(s, 1.0) for s in strokes_on_render(cam, names, X).values()])
+        o, d = cam.rays(dense)
+        f_true, p_true = front_hits(mesh, o, d)
+        for seed in range(3):
+            photo = cam.project(X) + np.random.default_rng(50 + seed).normal(0, NOISE_PX, (len(X), 2))
+            for est, out in ((True, e_est), (False, e_def)):
+                res = align(photo, X, names, (W, W), estimate_focal_length=est)
+                f_e, p_e = project_points(mesh, res, dense)
+                ok = (f_true >= 0) & (f_e >= 0)
+                out.append(np.linalg.norm(p_e[ok] - p_true[ok], axis=1))
+    assert np.median(np.concatenate(e_est)) < np.median(np.concatenate(e_def))
+
+
+def test_one_landmark_far_off_is_rejected_although_the_rms_passes(heads):
+    """One landmark 17 % of the eye distance off: RMS under the 6 % limit, rejected by the
+    per-landmark limit (10 %), naming it."""
+    names, photo, X = _frontal(heads)
+    eye = np.linalg.norm(photo[names.index("exocanthion_l")] - photo[names.index("exocanthion_r")])
+    bad = photo.copy()
+    bad[names.index("alare_l")] += [0.17 * eye, 0]
+    res = align(bad, X, names, (W, W), check=False)
+    assert res.rms_pct_eye < 6.0  # today's limit alone would pass it
+    with pytest.raises(InputError) as ei:
+        align(bad, X, names, (W, W))
+    assert _codes(ei) == {"alignment-landmark-residual"}
+    assert "alare_l" in ei.value.problems[0].message
+
+
+def test_robust_fit_ignores_outlier_correspondences(heads):
+    """Dense correspondences (random surface points) with 10 % gross outliers: the robust fit
+    recovers the camera within 0.5 degrees; the plain fit does not."""
+    mesh, names, X, front, up = heads["hrtf_head"]
+    cam = true_camera(X, front, up, 20, 1)
+    rng = np.random.default_rng(12)
+    c = cam.project(X).mean(0)
+    grid = c + rng.uniform(-120, 120, (600, 2))
+    o, d = cam.rays(grid)
+    f, S = front_hits(mesh, o, d)
+    S = S[f >= 0][:400]
+    P = cam.project(S) + rng.normal(0, 1.0, (len(S), 2))
+    out = rng.choice(len(S), 40, replace=False)
+    P[out] += rng.normal(0, 60, (40, 2))
+    kw = dict(check=False, focal_px=float(W), report=(names, cam.project(X), X))
+    plain = align(P, S, [f"d{i}" for i in range(len(S))], (W, W), **kw)
+    robust = align(P, S, [f"d{i}" for i in range(len(S))], (W, W), robust=True, **kw)
+    assert rotation_angle_deg(robust.rotation, cam.R) < 0.5
+    assert rotation_angle_deg(plain.rotation, cam.R) > rotation_angle_deg(robust.rotation, cam.R)
+    assert robust.dense["inliers"] <= len(S) - 35
+    assert robust.names == names and robust.rms_px < 2.0

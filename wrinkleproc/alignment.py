@@ -62,7 +62,7 @@ _DEFAULTS = {
     "units_tolerance": 1.4,
     "max_landmark_pct_eye": 10.0,
     "estimate_focal": True,
-    "focal_max_ratio": 1.5,
+    "focal_max_ratio": 3.0,
     "focal_range": [0.25, 8.0],
     "robust_k": 3.0,
     "robust_floor_pct_eye": 1.0,
@@ -351,7 +351,7 @@ def _pnp_ssr(photo: np.ndarray, scan: np.ndarray, focal: float, w: int, h: int) 
 
 
 def estimate_focal(photo: np.ndarray, scan: np.ndarray, image_size: tuple[int, int], *,
-                   focal_range=(0.25, 8.0), max_ratio: float = 1.5) -> dict:
+                   focal_range=(0.25, 8.0), max_ratio: float = 3.0) -> dict:
     """Focal length (px) from landmark pairs, and whether the landmarks determine it.
 
     The pinhole pose is fitted (:func:`perspective_fit`) for focal lengths on a log grid over
@@ -694,7 +694,7 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
     if not (len(names) == len(photo) == len(scan)):
         raise ValueError("names, photo_points and scan_points must have the same length")
     w, h = (int(v) for v in image_size)
-    _check_inputs(names, photo, scan, (w, h), cfg, customer, dense=robust)
+    _check_inputs(names, photo, scan, (w, h), cfg, customer, dense=robust or report is not None)
 
     warnings: list[Problem] = []
     eye_px = eye_distance_of(names, photo) if report is None else eye_distance_of(list(report[0]), report[1])

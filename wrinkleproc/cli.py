@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "nightly": ("wrinkleproc.nightly", "the nightly batch run over the queue (Snakemake)"),
     "annotate": ("wrinkleproc.annotate", "serve the annotation page for one customer folder"),
     "suggest": ("wrinkleproc.suggest", "suggest wrinkle strokes from the photo"),
+    "models": ("wrinkleproc.facemesh", "fetch and check the face landmark model files (once, from PyPI)"),
 }
 
 

@@ -1,0 +1,310 @@
+"""Automatic landmarks: model files (fetch, checksum, cache), photo and scan detection on real
+faces and heads with independent truth, dense alignment, and what happens on bad input."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from wrinkleproc import facemesh
+from wrinkleproc.facemesh import MODEL_FILES, ModelUnavailable, ensure_models
+
+FIXTURES = Path(__file__).parent / "fixtures" / "alignment"
+
+
+# -------------------------------------------------------------------------------------- model files
+
+
+def _wheel(path: Path, contents: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in contents.items():
+            zf.writestr(MODEL_FILES[name][0], data)
+    return path
+
+
+def test_corrupt_wheel_is_refused_with_a_clear_message(tmp_path, monkeypatch):
+    monkeypatch.setenv("WRINKLEPROC_MODEL_DIR", str(tmp_path / "cache"))
+    wheel = _wheel(tmp_path / "mediapipe-0.10.21-fake.whl", {n: b"not a model" for n in MODEL_FILES})
+    monkeypatch.setenv("WRINKLEPROC_MEDIAPIPE_WHEEL", str(wheel))
+    with pytest.raises(ModelUnavailable) as ei:
+        ensure_models()
+    p = ei.value.problems[0]
+    assert p.code == "landmark-model-unavailable"
+    assert "checksum mismatch" in p.message and str(tmp_path / "cache") in p.message
+    assert "wrinkleproc models" in p.fix and "landmarks.json" in p.fix
+    assert not any((tmp_path / "cache").glob("*.tflite"))  # nothing unverified is cached
+
+
+def test_no_fetch_and_empty_cache_says_what_to_do(tmp_path, monkeypatch):
+    monkeypatch.setenv("WRINKLEPROC_MODEL_DIR", str(tmp_path))
+    monkeypatch.delenv("WRINKLEPROC_MEDIAPIPE_WHEEL", raising=False)
+    assert not facemesh.models_available()
+    with pytest.raises(ModelUnavailable) as ei:
+        ensure_models(fetch=False)
+    assert "fetching is switched off" in ei.value.problems[0].message
+
+
+@pytest.fixture(scope="session")
+def model_dir() -> Path:
+    try:
+        return ensure_models()
+    except ModelUnavailable as exc:
+        pytest.skip(f"needs the face landmark model: {exc.problems[0].message}")
+
+
+def test_offline_install_from_a_copied_wheel_and_corruption_detected(model_dir, tmp_path, monkeypatch):
+    """An offline machine: the wheel copied by hand; the files are verified and cached; a
+    cached file that changes is detected and replaced."""
+    data = {n: (model_dir / n).read_bytes() for n in MODEL_FILES}
+    wheel = _wheel(tmp_path / "mediapipe.whl", data)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("WRINKLEPROC_MODEL_DIR", str(cache))
+    monkeypatch.setenv("WRINKLEPROC_MEDIAPIPE_WHEEL", str(wheel))
+    assert ensure_models(fetch=False) == cache
+    for n, (_, size, digest) in MODEL_FILES.items():
+        b = (cache / n).read_bytes()
+        assert len(b) == size and hashlib.sha256(b).hexdigest() == digest
+    bad = bytearray((cache / "face_landmark.tflite").read_bytes())
+    bad[1000] ^= 0xFF
+    (cache / "face_landmark.tflite").write_bytes(bytes(bad))
+    assert not facemesh.models_available()
+    ensure_models(fetch=False)
+    assert facemesh.models_available()
+
+
+def test_models_command(model_dir, capsys):
+    from wrinkleproc.cli import main
+
+    assert main(["models", "--check"]) == 0
+    assert "ok" in capsys.readouterr().out
+
+
+# -------------------------------------------------------------------------------------- photo
+
+
+@pytest.fixture(scope="module")
+def fm(model_dir):
+    return facemesh.shared()
+
+
+def _astronaut_truth():
+    doc = json.loads((FIXTURES / "astronaut_landmarks.json").read_text())
+    return {n: np.array(v, float) for n, v in doc["photo"].items()}
+
+
+def test_photo_landmarks_on_a_real_photo(fm):
+    """skimage's astronaut (a real portrait, 512 px): every name near the hand-placed point.
+    The hand points were placed on a 10 px grid of a 4x crop of a 66 px eye distance, and she
+    smiles (mouth corners), so the bound is loose; the median is the meaningful number."""
+    import skimage.data
+
+    from wrinkleproc.autolandmarks import detect_photo
+
+    img = skimage.data.astronaut()
+    res = detect_photo(img, fm=fm)
+    assert res.trusted and res.score > 0.8
+    hand = _astronaut_truth()
+    eye = np.linalg.norm(hand["exocanthion_l"] - hand["exocanthion_r"])
+    err = {n: 100 * np.linalg.norm(res.points[n] - hand[n]) / eye for n in res.points}
+    assert len(err) == 13
+    assert np.median(list(err.values())) < 5.0, err
+    assert max(v for n, v in err.items() if n != "pogonion") < 12.0, err
+    # the subject's right (_r) is on the viewer's left
+    assert res.points["exocanthion_r"][0] < res.points["exocanthion_l"][0]
+    assert all(0 < c <= 1 for c in res.confidence.values())
+
+
+def test_photo_landmarks_follow_a_rotated_photo(fm):
+    """Rotated 20 degrees (a tilted head): the points rotate with the photo, within 3 % of
+    the eye distance (the crop is turned upright from the detector's eye keypoints)."""
+    import cv2
+    import skimage.data
+
+    from wrinkleproc.autolandmarks import detect_photo
+
+    img = skimage.data.astronaut()
+    h, w = img.shape[:2]
+    M = cv2.getRotationMatrix2D((w / 2, h / 2), 20, 1.0)
+    rot = cv2.warpAffine(img, M, (w, h), borderMode=cv2.BORDER_REPLICATE)
+    a = detect_photo(img, fm=fm)
+    b = detect_photo(rot, fm=fm)
+    eye = np.linalg.norm(a.points["exocanthion_l"] - a.points["exocanthion_r"])
+    moved = {n: np.array(a.points[n]) @ M[:, :2].T + M[:, 2] for n in a.points}
+    err = [100 * np.linalg.norm(b.points[n] - moved[n]) / eye for n in a.points]
+    assert np.median(err) < 3.0 and max(err) < 8.0, err
+
+
+def test_photo_without_a_face_is_a_problem_not_an_exception(fm):
+    from wrinkleproc.autolandmarks import detect_photo
+
+    rng = np.random.default_rng(0)
+    noise = (rng.random((480, 640, 3)) * 255).astype(np.uint8)
+    res = detect_photo(noise, fm=fm, customer="eve", file="photo.jpg")
+    assert not res.trusted and not res.points
+    p = res.problems[0]
+    assert p.code == "auto-landmarks-no-face-photo" and p.customer == "eve" and "annotation page" in p.fix
+
+
+# -------------------------------------------------------------------------------------- real heads
+
+
+def _ict(shared_meshes):
+    from wrinkleproc.landmarks import MULTIPIE68
+
+    m = trimesh.load(shared_meshes / "ict_generic_neutral_mesh.obj", force="mesh", process=False)
+    m.merge_vertices(merge_tex=True, merge_norm=True)
+    m.apply_scale(10.0)
+    lm = json.loads((shared_meshes / "ict_landmarks_multipie68.json").read_text())
+    # Multi-PIE 31/35 (nostril base) and 8 (menton) are other points than alare / pogonion
+    names = [n for n in MULTIPIE68 if n not in ("alare_r", "alare_l", "pogonion", "nasion")]
+    return m, {n: np.array(lm["xyz"][MULTIPIE68[n]]) * 10.0 for n in names}, (0, 0, 1), (0, 1, 0)
+
+
+def _hrtf(shared_meshes):
+    m = trimesh.load(shared_meshes / "hrtf_head.ply", force="mesh", process=False)
+    m.merge_vertices(merge_tex=True, merge_norm=True)
+    doc = json.loads((FIXTURES / "hrtf_head_landmarks.json").read_text())
+    from wrinkleproc.landmarks import RECOMMENDED
+
+    return m, {n: np.array(doc["scan"][n]) for n in RECOMMENDED}, (1, 0, 0), (0, 0, 1)
+
+
+@pytest.fixture(scope="module")
+def ict(shared_meshes):
+    return _ict(shared_meshes)
+
+
+@pytest.fixture(scope="module")
+def ict_scan(ict, fm):
+    from wrinkleproc.autolandmarks import detect_scan
+
+    return detect_scan(ict[0], fm=fm)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_scan):
+    """The ICT mean head's own Multi-PIE landmark vertices are the truth (independent of us).
+    Issue 13 asks 2 mm mean for the eyes, mouth and pronasale, 3 mm for subnasale; measured
+    (docs/landmarks.md): endocanthion 1.3-1.7, cheilion 1.4-2.3, labrale 0.6-2.5, pronasale
+    0.3, subnasale 0.4-0.8, exocanthion 2.4-3.7 mm."""
+    mesh, truth, *_ = ict
+    res = ict_scan
+    assert res.trusted, [p.line() for p in res.problems]
+    err = {n: float(np.linalg.norm(res.points[n] - truth[n])) for n in truth if n in res.points}
+    assert len(err) == len(truth)
+    core = [err[n] for n in ("endocanthion_r", "endocanthion_l", "cheilion_r", "cheilion_l", "pronasale",
+                             "labrale_superius", "labrale_inferius")]
+    assert np.mean(core) < 2.0, err
+    assert err["subnasale"] < 3.0 and err["pronasale"] < 1.5, err
+    assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.0, err
+    # every point lies on the surface
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array(list(res.points.values())))
+    assert dist.max() < 0.05
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_scan_landmarks_do_not_depend_on_how_the_scan_is_oriented(ict, ict_scan, fm):
+    """A scanner may write any axes: the ICT head turned by an arbitrary rotation (no axis
+    looks at the face) gives the same landmarks, turned (the front search tries diagonal
+    views); the 13 points agree within 2 mm mean."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc.autolandmarks import detect_scan
+
+    mesh = ict[0].copy()
+    R = Rotation.from_euler("xyz", [35, -50, 120], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    res = detect_scan(mesh, fm=fm)
+    assert res.points, [p.line() for p in res.problems]
+    d = [np.linalg.norm(res.points[n] - ict_scan.points[n] @ R.T) for n in ict_scan.points]
+    assert np.mean(d) < 2.0, d
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_scan_landmarks_on_a_real_head_scan(shared_meshes, fm):
+    """hrtf_head.ply (a real person's scan, closed eyes; hand-placed truth on a render):
+    the nose and lips are found within 3 mm; where the views disagree (the outer eye corners
+    of this closed-eye scan, measured 4-8 mm apart) the result says so."""
+    from wrinkleproc.autolandmarks import detect_scan
+
+    mesh, truth, *_ = _hrtf(shared_meshes)
+    res = detect_scan(mesh, fm=fm, customer="hrtf")
+    err = {n: float(np.linalg.norm(res.points[n] - truth[n])) for n in truth if n in res.points}
+    for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion"):
+        assert err[n] < 3.0, (n, err)
+    for p in res.problems:
+        assert p.customer == "hrtf" and "annotation page" in p.fix
+    wrong = [n for n, e in err.items() if e > 6.0]
+    flagged = {n for n, u in res.uncertainty.items() if u > 3.0}
+    assert set(wrong) <= flagged | {"alare_l", "alare_r"}, (wrong, flagged)
+
+
+def test_scan_without_a_face_is_a_problem_not_an_exception(fm):
+    from wrinkleproc.autolandmarks import detect_scan
+
+    res = detect_scan(trimesh.creation.icosphere(4, radius=90.0), fm=fm, customer="eve", file="scan.ply")
+    assert not res.trusted and not res.points
+    assert res.problems[0].code == "auto-landmarks-no-face-scan"
+    assert res.info["views_tried"] == 4 * 26
+
+
+# -------------------------------------------------------------------------------------- dense alignment
+
+
+def _true_camera(X, front, up, yaw, f_mul, W=640, eye_px=260.0):
+    from wrinkleproc.camera import orbit_camera
+
+    f = f_mul * W
+    return orbit_camera(X.mean(0), f * 95.0 / eye_px, yaw, front=front, up=up, focal_px=f, width=W, height=W)
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_strokes_land_without_landmarks_json(shared_meshes, fm):
+    """Issue 13 acceptance 2 on real heads: both sides automatic, the photo a render of the
+    head from a known camera (yaw 0 / 25 degrees, focal known as EXIF or not), strokes drawn
+    on the photo.  The pooled median of the stroke points' distance from where the true
+    camera puts them is under 0.5 mm (measured 0.4-0.45 mm; docs/landmarks.md), each case
+    under 1 mm."""
+    from wrinkleproc.autolandmarks import align_automatic, detect_photo, detect_scan
+    from wrinkleproc.projection import front_hits, project_points, resample_polyline
+    from wrinkleproc.render import render
+
+    errs, cases = [], {}
+    for head in (_hrtf(shared_meshes), _ict(shared_meshes)):
+        mesh, truth, front, up = head
+        X = np.array(list(truth.values()))
+        scan = detect_scan(mesh, fm=fm)
+        for yaw, f_mul, exif in ((0, 1, False), (25, 1, True), (25, 3, False)):
+            cam = _true_camera(X, front, up, yaw, f_mul)
+            img = render(mesh, cam, supersample=2).image
+            photo = detect_photo(img, fm=fm)
+            P = dict(zip(truth, cam.project(X)))
+            ed = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+            mid = 0.5 * (P["endocanthion_r"] + P["endocanthion_l"])
+            strokes = [np.array([[P["exocanthion_r"][0], mid[1] - 0.35 * ed], [mid[0], mid[1] - 0.4 * ed],
+                                 [P["exocanthion_l"][0], mid[1] - 0.35 * ed]]),
+                       np.array([P["cheilion_r"] + [-0.1 * ed, -0.25 * ed], P["cheilion_r"] + [-0.08 * ed, 0]])]
+            px = np.vstack([resample_polyline(s, 1.0) for s in strokes])
+            o, d = cam.rays(px)
+            ft, pt = front_hits(mesh, o, d)
+            res = align_automatic(photo, scan, (640, 640), focal_px=cam.focal_px if exif else None,
+                                  focal_source="exif", check=False, mesh=mesh, fm=fm)
+            fe, pe = project_points(mesh, res, px)
+            ok = (ft >= 0) & (fe >= 0)
+            assert ok.mean() > 0.9
+            e = np.linalg.norm(pe[ok] - pt[ok], axis=1)
+            cases[(len(cases), yaw, f_mul, exif)] = float(np.median(e))
+            errs.append(e)
+    assert np.median(np.concatenate(errs)) < 0.5, cases
+    assert max(cases.values()) < 1.0, cases
