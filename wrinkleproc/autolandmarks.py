@@ -67,7 +67,8 @@ _DEFAULTS = {
     "max_view_disagreement_mm": 3.0,
     "refine": ["pronasale", "subnasale"],  # also: pogonion (docs/landmarks.md: off, measured worse)
     "synthesis_iterations": 4,      # re-detect on the scan rendered from the photo's camera
-    "max_incidence_deg": 75.0,      # a view whose ray meets the surface more obliquely does not vote
+    "frame_rounds": 2,              # view rounds (the 2nd aimed with the 1st round's face frame)
+    "max_incidence_deg": 80.0,      # a view whose ray meets the surface more obliquely does not vote
 }
 
 
@@ -305,25 +306,45 @@ def _named(dense: np.ndarray) -> dict[str, np.ndarray]:
     return {n: dense[i].copy() for n, i in PHOTO_INDEX.items()}
 
 
-def _consensus(hits: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """hits (v, n, 3) per view -> (n, 3) robust mean and (n,) disagreement (mm): the largest
-    distance of a view's hit from the mean of the views within ``tol`` of the median."""
+def _consensus(hits: np.ndarray, tol: float, front: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """hits (v, n, 3) per view -> (n, 3) consensus, (n,) disagreement (mm), (n,) voting views.
+
+    Distances are measured **across the frontal view's rays** (projected into the frontal
+    camera, mm at the point's depth): the final points are put on the surface along those
+    rays, so a depth difference on a steep slope (the outer eye corner) that projects to the
+    same place is no disagreement.  A view votes when its point lies within ``tol`` of the
+    views' median; the consensus is the mean of the voters, the disagreement the largest
+    distance of a voter from it, infinite when fewer than two views agree (consensus in the
+    sense of Paulsen et al. 2018)."""
+    v, n, _ = hits.shape
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: points no view saw
-        return _consensus_impl(hits, tol)
+        med = np.nanmedian(hits, axis=0)
 
+        def across(points):  # (v, n, 3) -> (v, n) mm across the frontal rays from ``med``
+            flat = points.reshape(-1, 3)
+            ok = np.all(np.isfinite(flat), axis=1)
+            uv = np.full((len(flat), 2), np.nan)
+            uv[ok] = front.project(flat[ok])
+            return uv.reshape(points.shape[0], n, 2)
 
-def _consensus_impl(hits: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    med = np.nanmedian(hits, axis=0)
-    dist = np.linalg.norm(hits - med[None], axis=-1)
-    inl = dist <= tol
-    w = np.where(inl, 1.0, 0.0)
-    h0 = np.nan_to_num(hits)
-    cnt = w.sum(0)
-    mean = np.where(cnt[:, None] > 0, (h0 * w[..., None]).sum(0) / np.maximum(cnt, 1)[:, None], med)
-    spread = np.nanmax(np.linalg.norm(hits - mean[None], axis=-1), axis=0)
-    spread = np.where(np.isfinite(hits[..., 0]).sum(0) >= 2, spread, np.inf)
-    return mean, spread
+        okm = np.all(np.isfinite(med), axis=1)
+        depth = np.full(n, np.nan)
+        depth[okm] = front.to_camera(med[okm])[:, 2]
+        mm_per_px = depth / front.focal_px
+        uv = across(hits)
+        d = np.linalg.norm(uv - across(med[None])[0][None], axis=-1) * mm_per_px
+        w = (d <= tol).astype(float)
+        cnt = w.sum(0)
+        mean = np.where(cnt[:, None] > 0, (np.nan_to_num(hits) * w[..., None]).sum(0) / np.maximum(cnt, 1)[:, None],
+                        med)
+        okn = np.all(np.isfinite(mean), axis=1)
+        uvm = np.full((n, 2), np.nan)
+        uvm[okn] = front.project(mean[okn])
+        dm = np.linalg.norm(uv - uvm[None], axis=-1) * mm_per_px
+        spread = np.nanmax(np.where(w > 0, dm, np.nan), axis=0)
+    spread = np.where((cnt >= 2) & np.isfinite(spread), spread, np.inf)
+    return mean, spread, cnt
 
 
 def _snap(mesh: trimesh.Trimesh, cam: Camera, pts: np.ndarray, rmi) -> np.ndarray:
@@ -435,33 +456,40 @@ def detect_scan(mesh: trimesh.Trimesh, *, fm: FaceMesh | None = None, customer: 
     frame = face_frame(_named(pts0), -cam.view_dir)
     if frame is None:
         return AutoLandmarks("scan", {}, {}, {}, nan3, np.full(468, np.inf), 0.0,
-                             [_no_face(customer, file, "scan (the face's points miss the surface)", "scan")], {})
+                             [_no_face(customer, file, "scan (the face's points miss the surface)", "scan")],
+                             {"views_tried": front["views_tried"]})
 
-    # the views: frontal and turned; each one's 468 points carried back onto the surface
-    hits, presences, views = [], [], []
-    for yaw in cfg["views_yaw_deg"]:
-        vc = _view_camera(frame, float(yaw), px)
-        im = render(mesh, vc, rmi=rmi).image
-        prev = vc.project(np.where(np.isfinite(pts0), pts0, frame["centre"]))
-        f_, m_, _, _ = face_points(fm, im, roi=roi_from_points(prev), jitter=False)
-        presences.append(f_.presence)
-        hits.append(back_project(mesh, vc, m_[:, :2], rmi=rmi, max_grazing_deg=float(cfg["max_incidence_deg"])))
-        views.append({"yaw_deg": float(yaw), "presence": float(f_.presence)})
-    H = np.stack(hits)
+    # the views: frontal and turned; each one's 468 points carried back onto the surface.  A
+    # second round re-aims the views with the frame of the first round's consensus, so the
+    # result does not depend on which search view found the face.
     tol = float(cfg["max_view_disagreement_mm"])
-    dense, spread = _consensus(H, tol)
-    front_cam = _view_camera(frame, 0.0, px)
-    dense = _snap(mesh, front_cam, dense, rmi)
-    pts = {n: dense[i] for n, i in PHOTO_INDEX.items() if np.all(np.isfinite(dense[i]))}
-    unc = {n: float(spread[PHOTO_INDEX[n]]) for n in pts}
+    for _round in range(max(1, int(cfg["frame_rounds"]))):
+        hits, presences, views = [], [], []
+        for yaw in cfg["views_yaw_deg"]:
+            vc = _view_camera(frame, float(yaw), px)
+            im = render(mesh, vc, rmi=rmi).image
+            prev = vc.project(np.where(np.isfinite(pts0), pts0, frame["centre"]))
+            f_, m_, _, _ = face_points(fm, im, roi=roi_from_points(prev), jitter=True)
+            presences.append(f_.presence)
+            hits.append(back_project(mesh, vc, m_[:, :2], rmi=rmi, max_grazing_deg=float(cfg["max_incidence_deg"])))
+            views.append({"yaw_deg": float(yaw), "presence": float(f_.presence)})
+        front_cam = _view_camera(frame, 0.0, px)
+        dense, spread, voters = _consensus(np.stack(hits), tol, front_cam)
+        dense = _snap(mesh, front_cam, dense, rmi)
+        pts = {n: dense[i] for n, i in PHOTO_INDEX.items() if np.all(np.isfinite(dense[i]))}
+        unc = {n: float(spread[PHOTO_INDEX[n]]) for n in pts}
+        new_frame = face_frame(pts, -front_cam.view_dir)
+        if new_frame is None:
+            break
+        frame = new_frame
+        pts0 = np.where(np.isfinite(dense), dense, pts0)
     frame = face_frame(pts, -front_cam.view_dir) or frame
     refined = refine_scan_points(mesh, pts, frame, rmi, tuple(cfg.get("refine") or ()))
     moved = {n: float(np.linalg.norm(refined[n] - pts[n])) if n in pts else None for n in refined}
     inputs = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
               "pogonion": ("pogonion", "labrale_inferius")}
-    for n in refined:
-        if n not in unc or not np.isfinite(unc[n]):
-            unc[n] = max(unc.get(k, np.inf) for k in inputs.get(n, (n,)))
+    for n in refined:  # a refined point is as certain as the detected points it was found from
+        unc[n] = max(unc.get(k, np.inf) for k in inputs.get(n, (n,)))
     pts.update(refined)
     score = float(front["score"] * np.min(presences))
     conf = {n: float(score * max(0.0, 1.0 - unc[n] / tol)) for n in pts}
@@ -473,9 +501,9 @@ def detect_scan(mesh: trimesh.Trimesh, *, fm: FaceMesh | None = None, customer: 
                                 "auto-landmarks-missing-scan"))
     bad = {n: u for n, u in unc.items() if not u <= tol}
     if bad:
-        worst = ", ".join(f"{n} {u:.1f} mm" for n, u in sorted(bad.items(), key=lambda kv: -kv[1])[:4])
-        problems.append(Problem(customer, file, f"automatic scan landmarks disagree between views by more than "
-                                f"{tol:g} mm: {worst}.", "check or place those landmarks on the scan in the "
+        worst = ", ".join(n for n in PHOTO_INDEX if n in bad)
+        problems.append(Problem(customer, file, f"automatic scan landmarks: no two of the "
+                                f"{len(cfg['views_yaw_deg'])} rendered views agree within {tol:g} mm on {worst}.", "check or place those landmarks on the scan in the "
                                 "annotation page", "auto-landmarks-views-disagree"))
     if min(presences) < float(cfg["min_presence"]):
         problems.append(Problem(customer, file, f"the detector doubts the face in a turned view of the scan "
