@@ -838,11 +838,16 @@ def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_me
                    scan_mm_per_unit: float = 1.0, method: str | None = None) -> dict:
     """Align one customer folder and project its strokes; write the outputs.
 
-    Reads photo.*, scan.* (unless ``scan_mesh``, already in mm, is given), landmarks.json,
-    strokes.json from ``customer_dir``; writes ``alignment.json``, ``strokes3d.json`` and
-    ``overlay.png`` into ``out_dir`` atomically.  Returns a summary dict.
+    Reads photo.*, scan.* (unless ``scan_mesh``, already in mm, is given), landmarks.json
+    (optional: absent, or not placing all 13 names on both sides, the automatic landmarks
+    fill in, :func:`wrinkleproc.autolandmarks.landmark_set`), strokes.json from
+    ``customer_dir``; writes ``alignment.json``, ``strokes3d.json``, ``overlay.png`` and,
+    when the detector ran, ``landmarks.auto.json`` into ``out_dir`` atomically.  Both sides
+    automatic: aligned from the dense face-mesh correspondences
+    (:func:`~wrinkleproc.autolandmarks.align_automatic`).  Returns a summary dict.
     Raises InputError for a rejected customer.
     """
+    from wrinkleproc import autolandmarks  # local import: the detector loads only when it is needed
     from wrinkleproc.config import load_config
     from wrinkleproc.fileio import write_json
     from wrinkleproc.overlay import draw_overlay, save_overlay
@@ -854,23 +859,41 @@ def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_me
     photo_path = _find(customer_dir, PHOTO_NAMES, "photo", customer)
     image = load_photo(photo_path)
     h, w = image.shape[:2]
+    scan_path = None
     if scan_mesh is None:
-        scan_mesh = load_scan(_find(customer_dir, SCAN_NAMES, "scan", customer), scan_mm_per_unit)
-    lm = _read_json(customer_dir / "landmarks.json", customer)
+        scan_path = _find(customer_dir, SCAN_NAMES, "scan", customer)
+        scan_mesh = load_scan(scan_path, scan_mm_per_unit)
+    lm = _read_json(customer_dir / "landmarks.json", customer) if (customer_dir / "landmarks.json").exists() else None
     strokes = _read_json(customer_dir / "strokes.json", customer)
-    names, photo_pts, scan_pts = pairs(lm)
-    scan_pts = scan_pts * float(scan_mm_per_unit)
     focal = exif_focal_px(photo_path, (w, h))
-    res = align(photo_pts, scan_pts, names, (w, h), method=method, focal_px=focal,
-                focal_source="exif" if focal else None, customer=customer, config=config)
-    write_json(out_dir / "alignment.json", res.to_json())
+    try:
+        ls = autolandmarks.landmark_set(lm, image, scan_mesh, mm_per_unit=float(scan_mm_per_unit), customer=customer,
+                                        photo_file=photo_path.name, scan_file=(scan_path.name if scan_path else "scan"),
+                                        config=config)
+    except InputError as exc:
+        bad = getattr(exc, "landmark_set", None)
+        if bad is not None and bad.auto_json is not None:
+            write_json(out_dir / "landmarks.auto.json", bad.auto_json)
+        raise
+    if ls.auto_json is not None:
+        write_json(out_dir / "landmarks.auto.json", ls.auto_json)
+    kw = dict(focal_px=focal, focal_source="exif" if focal else None, customer=customer, config=config)
+    if ls.mode == "automatic" and method in (None, "auto"):
+        res = autolandmarks.align_automatic(ls.photo_auto, ls.scan_auto, (w, h), mesh=scan_mesh, **kw)
+    else:
+        res = align(ls.photo, ls.scan, ls.names, (w, h), method=method, **kw,
+                    source="landmarks.json" if ls.mode == "operator" else "landmarks.json / landmarks.auto.json")
+    doc = res.to_json()
+    doc["landmark_source"] = ls.to_json()
+    write_json(out_dir / "alignment.json", doc)
     wrinkles = strokes.get("wrinkles", []) if isinstance(strokes, dict) else []
     proj = None
     try:
         proj = project_strokes(scan_mesh, res, wrinkles, customer=customer, config=config)
     finally:
         # the overlay is written even when the strokes are rejected: it shows why
-        save_overlay(out_dir / "overlay.png", draw_overlay(image, res, scan_mesh, wrinkles, proj))
+        save_overlay(out_dir / "overlay.png", draw_overlay(image, res, scan_mesh, wrinkles, proj,
+                                                           sources=ls.source["photo"]))
     write_json(out_dir / "strokes3d.json", proj.strokes3d)
     return {
         "customer": customer,
@@ -878,6 +901,7 @@ def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_me
         "reason": res.reason,
         "rms_px": res.rms_px,
         "rms_pct_eye": res.rms_pct_eye,
+        "landmarks": ls.to_json(),
         "wrinkles": len(proj.strokes3d["wrinkles"]),
         "fraction_lost": proj.fraction_lost,
         "warnings": [p.line() for p in res.warnings + proj.warnings],

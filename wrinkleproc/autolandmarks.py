@@ -114,12 +114,29 @@ class AutoLandmarks:
         return {n: [round(float(v), decimals) for v in p] for n, p in self.points.items()}
 
     def to_json(self) -> dict:
-        return {
+        return plain({
             "side": self.side, "score": float(self.score), "trusted": self.trusted,
             "points": self.half(), "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
             "confidence": {n: float(v) for n, v in self.confidence.items()},
             "problems": [p.to_json() for p in self.problems], "info": self.info,
-        }
+        })
+
+
+def plain(obj):
+    """``obj`` as plain JSON: numpy values as Python numbers and lists, inf / NaN as None."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
 
 
 def _no_face(customer: str, file: str, what: str, side: str) -> Problem:
@@ -224,29 +241,44 @@ def _search_camera(mesh: trimesh.Trimesh, view_dir: np.ndarray, up: np.ndarray, 
 
 
 def find_front(mesh: trimesh.Trimesh, fm: FaceMesh, *, rmi=None, px: int = 128, min_score: float = 0.5,
-               good_score: float = 0.9) -> dict:
+               good_score: float = 0.9, shortlist: int = 3) -> dict:
     """Best view of the face: {"camera", "score", "views_tried"}; score 0 when no view shows a
-    face.  Stops at the first view scoring ``good_score`` (a frontal face; turned faces and
-    profiles score lower)."""
+    face.  Views along the six axes, each at four roll angles, then (only when none shows a
+    face) the twenty diagonals.  A view scoring ``good_score`` (a frontal face) ends the
+    search; otherwise the ``shortlist`` best views are ranked by detector score x face-mesh
+    presence (a head's side can look like a face to the detector, not to the face mesh)."""
     rmi = rmi or intersector(mesh)
-    best = {"camera": None, "score": 0.0, "views_tried": 0}
+    cands: list[tuple[float, Camera, np.ndarray]] = []
+    tried = 0
     for views in (_axis_views(), _diagonal_views()):
         for d in views:
             up0 = _some_perpendicular(d)
             cam = _search_camera(mesh, d, up0, px)
             img = render(mesh, cam, rmi=rmi, raking=0.3).image
+            best_here = None
             for k in range(4):
-                best["views_tried"] += 1
-                dets = fm.detect(np.ascontiguousarray(np.rot90(img, k)), min_score=min_score)
-                if dets and dets[0].score > best["score"]:
+                tried += 1
+                rot = np.ascontiguousarray(np.rot90(img, k))
+                dets = fm.detect(rot, min_score=min_score)
+                if dets and (best_here is None or dets[0].score > best_here[0]):
                     # np.rot90 turns the image counter-clockwise: what was right is now up
                     up = [-cam.R[1], cam.R[0], cam.R[1], -cam.R[0]][k]
-                    best.update(camera=_search_camera(mesh, d, up, px), score=dets[0].score)
-            if best["score"] >= good_score:
-                return best
-        if best["score"] >= min_score:
+                    best_here = (dets[0].score, _search_camera(mesh, d, up, px), rot, dets[0])
+            if best_here is not None:
+                cands.append(best_here)
+                if best_here[0] >= good_score:
+                    return {"camera": best_here[1], "score": best_here[0], "views_tried": tried}
+        if cands:
             break
-    return best
+    if not cands:
+        return {"camera": None, "score": 0.0, "views_tried": tried}
+    cands.sort(key=lambda c: -c[0])
+    ranked = []
+    for score, cam, img, det in cands[:shortlist]:
+        lm = fm.landmarks(img, det, passes=1)
+        ranked.append((score * (lm.presence if lm is not None else 0.0), score, cam))
+    _, score, cam = max(ranked, key=lambda r: r[0])
+    return {"camera": cam, "score": score, "views_tried": tried}
 
 
 def back_project(mesh: trimesh.Trimesh, cam: Camera, pixels: np.ndarray, *, rmi=None,
@@ -623,3 +655,103 @@ def place_automatically(image: np.ndarray, mesh: trimesh.Trimesh, *, mm_per_unit
         "confidence": {"photo": photo.confidence, "scan": scan.confidence},
         "problems": [p.to_json() for p in photo.problems + scan.problems],
     }
+
+
+# --------------------------------------------------------------------------------------
+# the contract: landmarks.json optional, its names override the automatic ones
+
+
+@dataclass
+class LandmarkSet:
+    """The landmarks a customer is aligned with, and where each came from.
+
+    names, photo (n, 2) px, scan (n, 3) mm : the pairs used for alignment and reported
+    source  : {"photo": {name: "operator" | "auto"}, "scan": {...}}
+    mode    : "operator" (landmarks.json complete: no detector run), "automatic" (no
+              landmarks.json: both sides automatic, aligned from the dense correspondences)
+              or "mixed" (landmarks.json overrides some names, per side and per name)
+    photo_auto, scan_auto : the detector's results when it ran
+    auto_json : the ``landmarks.auto.json`` document (None when the detector did not run)
+    """
+
+    names: list[str]
+    photo: np.ndarray
+    scan: np.ndarray
+    source: dict
+    mode: str
+    photo_auto: AutoLandmarks | None = None
+    scan_auto: AutoLandmarks | None = None
+    auto_json: dict | None = None
+
+    def to_json(self) -> dict:
+        n_auto = {s: sum(v == "auto" for v in self.source[s].values()) for s in ("photo", "scan")}
+        return {"mode": self.mode, "source": self.source, "auto": n_auto}
+
+
+def landmark_set(operator: dict | None, image: np.ndarray, mesh_mm: trimesh.Trimesh, *, mm_per_unit: float = 1.0,
+                 customer: str = "", photo_file: str = "photo", scan_file: str = "scan",
+                 config: dict | None = None, rmi=None) -> LandmarkSet:
+    """Merge the operator's ``landmarks.json`` (or None) with automatic landmarks.
+
+    Operator names win, per side and per name.  When the operator placed all 13 names on
+    both sides the detector does not run.  Automatic names are used only when their side
+    is trusted; otherwise :class:`~wrinkleproc.errors.InputError` with the detector's
+    reasons (each says to place the landmarks in the annotation page).  Raises the same
+    for a model that cannot be fetched.  Scan points are returned in mm.
+    """
+    from wrinkleproc.errors import InputError
+    from wrinkleproc.facemesh import ModelUnavailable
+
+    op = operator or {}
+    op_photo = {n: np.asarray(v, float)[:2] for n, v in (op.get("photo") or {}).items()}
+    op_scan = {n: np.asarray(v, float)[:3] * mm_per_unit for n, v in (op.get("scan") or {}).items()}
+    names_all = list(PHOTO_INDEX) + [n for n in op_photo if n in op_scan and n not in PHOTO_INDEX]
+    if all(n in op_photo and n in op_scan for n in PHOTO_INDEX):
+        names = [n for n in names_all if n in op_photo and n in op_scan]
+        src = {s: {n: "operator" for n in names} for s in ("photo", "scan")}
+        return LandmarkSet(names, np.array([op_photo[n] for n in names]), np.array([op_scan[n] for n in names]),
+                           src, "operator")
+    try:
+        fm = shared()
+    except ModelUnavailable as exc:
+        p = exc.problems[0]
+        why = "landmarks.json is absent" if not op else "landmarks.json does not place all 13 landmarks on both sides"
+        raise InputError(type(p)(customer, "landmarks.json", f"{why} and {p.message}", p.fix, p.code)) from None
+    need_photo = any(n not in op_photo for n in PHOTO_INDEX)
+    need_scan = any(n not in op_scan for n in PHOTO_INDEX)
+    pa = detect_photo(image, fm=fm, customer=customer, file=photo_file, config=config) if need_photo else None
+    sa = detect_scan(mesh_mm, fm=fm, customer=customer, file=scan_file, config=config, rmi=rmi) if need_scan else None
+    problems = []
+    for a in (pa, sa):
+        if a is not None and not a.trusted:
+            problems += [p for p in a.problems if p.severity == "error"]
+    photo, scan, src = {}, {}, {"photo": {}, "scan": {}}
+    for n in names_all:
+        if n in op_photo:
+            photo[n], src["photo"][n] = op_photo[n], "operator"
+        elif pa is not None and n in pa.points:
+            photo[n], src["photo"][n] = pa.points[n], "auto"
+        if n in op_scan:
+            scan[n], src["scan"][n] = op_scan[n], "operator"
+        elif sa is not None and n in sa.points:
+            scan[n], src["scan"][n] = sa.points[n], "auto"
+    names = [n for n in names_all if n in photo and n in scan]
+    src = {s: {n: src[s][n] for n in names} for s in src}
+    mode = "automatic" if not op_photo and not op_scan else "mixed"
+    auto_json = plain({
+        "photo": pa.half(2) if pa is not None else {},
+        "scan": ({n: [round(float(v) / mm_per_unit, 5) for v in p] for n, p in sa.points.items()}
+                 if sa is not None else {}),
+        "confidence": {"photo": pa.confidence if pa else {}, "scan": sa.confidence if sa else {}},
+        "uncertainty": {"photo_px": pa.uncertainty if pa else {}, "scan_mm": sa.uncertainty if sa else {}},
+        "used": src, "mode": mode, "trusted": not problems,
+        "problems": [p.to_json() for p in (pa.problems if pa else []) + (sa.problems if sa else [])],
+        "detector": {"photo": pa.info if pa else None, "scan": sa.info if sa else None},
+    })
+    ls = LandmarkSet(names, np.array([photo[n] for n in names]).reshape(-1, 2),
+                     np.array([scan[n] for n in names]).reshape(-1, 3), src, mode, pa, sa, auto_json)
+    if problems:
+        err = InputError(problems)
+        err.landmark_set = ls  # the caller still writes landmarks.auto.json: it shows why
+        raise err
+    return ls

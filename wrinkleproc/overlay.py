@@ -15,6 +15,7 @@ from wrinkleproc.render import first_hits, intersector
 
 GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
     (230, 0, 200), (150, 150, 150)
+ORANGE = (255, 140, 0)  # automatic landmarks
 
 
 def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
@@ -42,8 +43,12 @@ def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
 
 
 def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] | None = None, projection=None,
-                 *, max_side: int = 1600) -> np.ndarray:
-    """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``."""
+                 *, max_side: int = 1600, sources: dict | None = None) -> np.ndarray:
+    """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``.
+
+    ``sources`` ({landmark name: "operator" | "auto"}): automatic photo landmarks are drawn
+    as orange diamonds, the operator's as green circles; each landmark is labelled with its
+    name when the face is large enough to read them."""
     import cv2
 
     img = np.ascontiguousarray(image[..., :3]).astype(np.uint8)
@@ -70,8 +75,19 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
     r = int(np.clip(0.035 * eye, 2, 6 * th))
     for g, q in zip(given, rep):
         cv2.line(img, tuple(P(g)[0]), tuple(P(q)[0]), YELLOW, th, cv2.LINE_AA, sh)
-    for g in given:
-        cv2.circle(img, tuple(P(g)[0]), r << sh, GREEN, th, cv2.LINE_AA, sh)
+    sources = sources or {}
+    for name, g in zip(alignment.names, given):
+        c = P(g)[0]
+        if sources.get(name) == "auto":
+            d = r << sh
+            pts = np.array([[c[0], c[1] - d], [c[0] + d, c[1]], [c[0], c[1] + d], [c[0] - d, c[1]]], np.int32)
+            cv2.polylines(img, [pts], True, ORANGE, th, cv2.LINE_AA, sh)
+        else:
+            cv2.circle(img, tuple(c), r << sh, GREEN, th, cv2.LINE_AA, sh)
+        if eye > 150:
+            x, y = (np.asarray(g, float) * f).astype(int)
+            cv2.putText(img, name, (int(x) + r + 2, int(y) + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.28 * th,
+                        ORANGE if sources.get(name) == "auto" else GREEN, 1, cv2.LINE_AA)
     for q in rep:
         x, y = P(q)[0]
         d = r << sh
@@ -90,7 +106,9 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
         x, y = (pts[0] * f).astype(int)
         cv2.putText(img, wid, (int(x) + 3, int(y) - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * th, MAGENTA, 1, cv2.LINE_AA)
     text = (f"{alignment.method}  RMS {alignment.rms_px:.1f} px = {alignment.rms_pct_eye:.1f}% eye dist"
-            f"  landmarks {len(given)}  wrinkles {len(wrinkles or [])}")
+            f"  landmarks {len(given)}"
+            + (f" ({sum(v == 'auto' for v in sources.values())} auto)" if sources else "")
+            + f"  wrinkles {len(wrinkles or [])}")
     scale = 0.4 * th
     (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     if tw + 8 > img.shape[1]:  # shrink the header to the photo's width

@@ -32,7 +32,7 @@ from wrinkleproc.errors import WrinkleprocError
 EXIT_CODES = {"ok": 0, "warn": 0, "rejected": 2, "unprintable": 3, "error": 1}
 #: files a build writes into the customer's result folder (cleaned before a rebuild)
 OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignment.json", "strokes3d.json",
-           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews")
+           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json")
 
 log = logging.getLogger("wrinkleproc")
 
@@ -205,9 +205,10 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     al = json.loads((out_dir / "alignment.json").read_text())
     summary["alignment"] = {"method": al["method"], "reason": al.get("reason"), "rms_px": al["rms_px"],
                             "rms_pct_eye": al["rms_pct_eye"],
-                            "worst": sorted(al["residuals_px"].items(), key=lambda kv: -kv[1])[:3]}
+                            "worst": sorted(al["residuals_px"].items(), key=lambda kv: -kv[1])[:3],
+                            "landmarks": al.get("landmark_source")}
     summary["warnings"] += info.get("warnings", [])
-    lm_mm = {k: np.asarray(v, float) * cust.mm_per_unit for k, v in cust.landmarks["scan"].items()}
+    lm_mm = {k: np.asarray(v["scan"], float) for k, v in al["landmarks"].items()}  # mm, operator or automatic
     frame = head_frame(lm_mm, camera_up=al["up"])
     up, forward = frame if frame else (np.asarray(al["up"]), -np.asarray(al["view_dir"]))
     ctx["up"], ctx["forward"] = up, forward

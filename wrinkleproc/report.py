@@ -248,9 +248,15 @@ img{{max-width:100%;border:1px solid #e0e0e0;border-radius:4px}} .grid{{display:
         parts.append(f"""<h2>Alignment</h2><p>method <b>{_e(al['method'])}</b> ({_e(al.get('reason') or '')}); landmark
 RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; largest residuals:
 {_e(', '.join(f'{n} {v:.1f} px' for n, v in al.get('worst', [])))}</p>""")
+        src = (al.get("landmarks") or {}).get("source")
+        if src:
+            parts.append("<p>Landmarks (" + _e(al["landmarks"].get("mode", "")) + "): " + _e(", ".join(
+                f"{n} {src['photo'].get(n, '?')}/{src['scan'].get(n, '?')}" for n in src.get("photo", {})))
+                + " (photo/scan source: operator = landmarks.json, auto = landmarks.auto.json)</p>")
     if "overlay" in images:
         parts.append(f'<figure><img src="{images["overlay"]}" style="max-width:560px" alt="photo overlay">'
-                     '<figcaption>Photo with the given landmarks (green), reprojected scan landmarks (red), residuals, '
+                     '<figcaption>Photo with the operator\'s landmarks (green circles), automatic landmarks (orange '
+                     'diamonds), reprojected scan landmarks (red), residuals, '
                      'strokes and the scan outline.</figcaption></figure>')
     views = [(k, v) for k, v in images.items() if k.startswith(("front_", "three_quarter_"))]
     if views:

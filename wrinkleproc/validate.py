@@ -369,7 +369,8 @@ def check_landmarks(pl: ProblemList, data: Any, photo_size, min_shared: int) -> 
         elif (name in photo) != (name in scan):
             half = "photo" if name in photo else "scan"
             other = "scan" if half == "photo" else "photo"
-            pl.warn(LANDMARKS, f"'{name}' is placed on the {half} but not on the {other}; it is ignored.",
+            pl.warn(LANDMARKS, f"'{name}' is placed on the {half} but not on the {other}; the {other} point is "
+                    "automatic (or, without automatic landmarks, the name is ignored).",
                     f"place '{name}' on the {other} too, or remove it.", "unpaired-landmark")
     shared = [n for n in photo if n in scan]
     if len(shared) < min_shared:
@@ -647,8 +648,11 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
     landmarks = None
     parsed_landmarks = None
     if LANDMARKS not in entries:
-        pl.error(LANDMARKS, "is missing.", "place the landmarks in the annotation page (wrinkleproc annotate).",
-                 "missing-landmarks")
+        # optional (issue 13): the landmarks are then found automatically on both sides
+        pl.warn(LANDMARKS, "is absent: the landmarks will be placed automatically on the photo and the scan "
+                "(landmarks.auto.json in the results).", "to correct them, place them in the annotation page "
+                "(wrinkleproc annotate); its names override the automatic ones.", "landmarks-automatic")
+        landmarks = {"photo": {}, "scan": {}}
     else:
         data = read_json(pl, folder, LANDMARKS, "fix the JSON syntax or place the landmarks again (wrinkleproc annotate).")
         if data is not None:
@@ -656,7 +660,7 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
             if landmarks is None and not any(p.code in ("schema", "nonfinite") for p in pl.problems
                                              if p.file == LANDMARKS):
                 parsed_landmarks = data
-    if landmarks is not None or parsed_landmarks is not None:
+    if LANDMARKS in entries and (landmarks is not None or parsed_landmarks is not None):
         check_scale(pl, landmarks or parsed_landmarks, mesh, mm_per_unit, units_given, limits)
 
     wrinkles = None
