@@ -41,6 +41,27 @@ alignment:
   duplicate_mm: 1.0           # two scan landmarks closer than this are the same spot (rejected)
   min_spread_ratio: 0.05      # 2nd/1st singular value of the centred landmarks below this = collinear
   units_tolerance: 1.4        # warn on scan units when the scan eye distance is outside limits.eye_distance_mm widened by this factor
+  max_landmark_pct_eye: 10.0  # reject when one landmark's residual exceeds this % of the eye distance
+  estimate_focal: true        # no EXIF focal: estimate it from the landmarks when they determine it
+  focal_max_ratio: 3.0        # ... i.e. its 1-sigma interval is bounded and hi/lo <= this
+  focal_range: [0.25, 8.0]    # focal lengths searched, x max(width, height)
+  robust_k: 3.0               # dense automatic correspondences: outliers beyond k x 1.4826 x median residual
+  robust_floor_pct_eye: 1.0   # ... but never below this % of the eye distance
+  robust_iterations: 5
+
+# Automatic landmarks (docs/landmarks.md): used when landmarks.json is absent or incomplete.
+autolandmarks:
+  min_face_score: 0.5         # BlazeFace score below which no face is found
+  min_presence: 0.5           # face-mesh presence below which the face is doubted (untrusted)
+  photo_max_uncertainty_pct_eye: 5.0  # a photo landmark moving more than this between crops is untrusted
+  views_yaw_deg: [0.0, -15.0, 15.0]   # scan views, turned about the face's up axis
+  view_px: 192                # scan view size (the face-mesh crop is 192 px)
+  search_px: 128              # views used to find the front of the scan
+  max_view_disagreement_mm: 3.0  # a scan landmark on which no two views agree within this is untrusted
+  frame_rounds: 2             # view rounds (the 2nd aimed with the 1st round's face frame)
+  max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
+  synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
+  refine: [pronasale, subnasale]  # landmarks refined from the scan's geometry (also: pogonion)
 
 projection:
   max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting

@@ -32,6 +32,27 @@ properties:
     properties:
       method: {enum: [auto, procrustes, weak_perspective, perspective]}
       max_rms_pct_eye: {type: number, exclusiveMinimum: 0}
+      max_landmark_pct_eye: {type: number, exclusiveMinimum: 0}
+      estimate_focal: {type: boolean}
+      focal_max_ratio: {type: number, minimum: 1}
+      focal_range: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
+      robust_k: {type: number, exclusiveMinimum: 0}
+      robust_floor_pct_eye: {type: number, minimum: 0}
+      robust_iterations: {type: integer, minimum: 1}
+  autolandmarks:
+    type: object
+    properties:
+      min_face_score: {type: number, minimum: 0, maximum: 1}
+      min_presence: {type: number, minimum: 0, maximum: 1}
+      photo_max_uncertainty_pct_eye: {type: number, exclusiveMinimum: 0}
+      views_yaw_deg: {type: array, items: {type: number, minimum: -60, maximum: 60}, minItems: 2}
+      view_px: {type: integer, minimum: 96}
+      search_px: {type: integer, minimum: 96}
+      max_view_disagreement_mm: {type: number, exclusiveMinimum: 0}
+      frame_rounds: {type: integer, minimum: 1}
+      max_incidence_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
+      synthesis_iterations: {type: integer, minimum: 0}
+      refine: {type: array, items: {enum: [pronasale, subnasale, pogonion]}}
   carving:
     type: object
     properties:
