@@ -207,7 +207,8 @@ def test_mark_ready_writes_checksums_that_check_accepts(server, customer):
     lm, st = sample_docs()
     status, body, _ = request(server, "POST", "/api/ready", {})
     assert status == 422 and not body["ok"] and not (customer / "READY").exists()
-    assert any(p["code"] == "missing-landmarks" for p in body["problems"])
+    codes = {p["code"] for p in body["problems"]}
+    assert "missing-strokes" in codes and "landmarks-automatic" in codes  # landmarks.json is optional (issue 13)
     assert request(server, "POST", "/api/save", {"files": {"landmarks.json": lm, "strokes.json": st}})[0] == 200
     status, body, _ = request(server, "POST", "/api/ready", {})
     assert status == 200 and body["ok"], body

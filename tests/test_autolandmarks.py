@@ -325,3 +325,134 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
             errs.append(e)
     assert np.median(np.concatenate(errs)) < 0.5, cases
     assert max(cases.values()) < 1.5, cases
+
+
+# -------------------------------------------------------------------------------------- the folder contract
+
+
+def _folder(tmp_path, mesh, image, *, landmarks=None, strokes=None, name="zoe-auto") -> Path:
+    from PIL import Image
+
+    d = tmp_path / name
+    d.mkdir()
+    mesh.export(d / "scan.ply", encoding="binary")
+    Image.fromarray(image).save(d / "photo.png")
+    (d / "strokes.json").write_text(json.dumps({"wrinkles": strokes or []}))
+    if landmarks is not None:
+        (d / "landmarks.json").write_text(json.dumps(landmarks))
+    return d
+
+
+def test_landmarks_json_is_optional_for_the_folder_check(tmp_path):
+    """A folder without landmarks.json is valid; the check says the landmarks will be automatic."""
+    import shutil
+
+    from wrinkleproc.validate import check_folder
+
+    src = Path(__file__).resolve().parents[1] / "samples" / "queue" / "alice-frontal"
+    d = tmp_path / "alice-frontal"
+    shutil.copytree(src, d)
+    (d / "landmarks.json").unlink()
+    (d / "READY").unlink()
+    res = check_folder(d)
+    assert res.valid, [p.line() for p in res.problems]
+    assert "landmarks-automatic" in {p.code for p in res.problems}
+
+
+def test_without_landmarks_and_without_the_model_the_customer_is_rejected_clearly(tmp_path, monkeypatch):
+    """No PyPI and no cached model: a customer without landmarks.json is rejected with a
+    reason naming landmarks.json and saying to place the landmarks in the page."""
+    from wrinkleproc.alignment import align_customer
+    from wrinkleproc.errors import InputError
+
+    monkeypatch.setenv("WRINKLEPROC_MODEL_DIR", str(tmp_path / "empty-cache"))
+    monkeypatch.setenv("WRINKLEPROC_MEDIAPIPE_WHEEL", str(_wheel(tmp_path / "bad.whl",
+                                                                 {n: b"x" for n in MODEL_FILES})))
+    monkeypatch.setattr(facemesh, "_SHARED", None)
+    img = np.full((400, 300, 3), 128, np.uint8)
+    d = _folder(tmp_path, trimesh.creation.icosphere(3, radius=90.0), img,
+                strokes=[{"id": "a", "points": [[10, 10], [50, 50]]}])
+    with pytest.raises(InputError) as ei:
+        align_customer(d, tmp_path / "out")
+    p = ei.value.problems[0]
+    assert p.code == "landmark-model-unavailable" and p.file == "landmarks.json" and p.customer == "zoe-auto"
+    assert "landmarks.json is absent" in p.message and "annotation page" in p.fix
+
+
+def test_untrusted_automatic_landmarks_reject_and_say_why(tmp_path, fm):
+    """A photo without a face and no landmarks.json: rejected, the reason says to place the
+    landmarks in the page, and landmarks.auto.json records what was (not) found."""
+    from wrinkleproc.alignment import align_customer
+    from wrinkleproc.errors import InputError
+
+    rng = np.random.default_rng(3)
+    img = (rng.random((400, 300, 3)) * 255).astype(np.uint8)
+    d = _folder(tmp_path, trimesh.creation.icosphere(3, radius=90.0), img,
+                strokes=[{"id": "a", "points": [[10, 10], [50, 50]]}])
+    with pytest.raises(InputError) as ei:
+        align_customer(d, tmp_path / "out")
+    codes = {p.code for p in ei.value.problems}
+    assert {"auto-landmarks-no-face-photo", "auto-landmarks-no-face-scan"} <= codes
+    assert all("annotation page" in p.fix for p in ei.value.problems)
+    doc = json.loads((tmp_path / "out" / "landmarks.auto.json").read_text())
+    assert doc["trusted"] is False and doc["photo"] == {} and doc["problems"]
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
+    """The ICT head as the scan, its render from a turned camera as the photo, a forehead
+    stroke, no landmarks.json: aligned from the automatic landmarks; landmarks.auto.json has
+    every name on both sides with a confidence; the alignment records the sources; the
+    overlay shows the automatic landmarks (orange); the stroke lands where the true camera
+    puts it (median < 1 mm).  Then a landmarks.json that places three photo names overrides
+    just those."""
+    from PIL import Image
+
+    from wrinkleproc.alignment import align_customer
+    from wrinkleproc.render import render
+
+    mesh, truth, front, up = ict
+    X = np.array(list(truth.values()))
+    cam = _true_camera(X, front, up, 20, 1.5)
+    img = render(mesh, cam, supersample=2).image
+    P = dict(zip(truth, cam.project(X)))
+    ed = np.linalg.norm(P["endocanthion_l"] - P["endocanthion_r"]) * 2.9
+    mid = 0.5 * (P["endocanthion_r"] + P["endocanthion_l"])
+    stroke = np.array([[mid[0] - 0.3 * ed, mid[1] - 0.38 * ed], [mid[0], mid[1] - 0.42 * ed],
+                       [mid[0] + 0.3 * ed, mid[1] - 0.38 * ed]])
+    d = _folder(tmp_path, mesh, img, strokes=[{"id": "forehead-1", "points": stroke.tolist()}])
+    out = tmp_path / "out"
+    info = align_customer(d, out)
+    assert info["landmarks"]["mode"] == "automatic"
+    auto = json.loads((out / "landmarks.auto.json").read_text())
+    assert set(auto["photo"]) == set(auto["scan"]) == set(RECOMMENDED_NAMES)
+    assert set(auto["confidence"]["scan"]) == set(RECOMMENDED_NAMES) and auto["trusted"]
+    aj = json.loads((out / "alignment.json").read_text())
+    assert aj["landmark_source"]["mode"] == "automatic" and aj["dense"]["inliers"] > 100
+    assert set(aj["landmark_source"]["source"]["photo"].values()) == {"auto"}
+    ov = np.asarray(Image.open(out / "overlay.png").convert("RGB")).astype(int)
+    orange = (ov[..., 0] > 230) & (np.abs(ov[..., 1] - 140) < 30) & (ov[..., 2] < 40)
+    assert orange.sum() > 50
+    s3 = json.loads((out / "strokes3d.json").read_text())["wrinkles"][0]["points3d"]
+    from wrinkleproc.projection import front_hits, resample_polyline
+
+    o, dd = cam.rays(resample_polyline(stroke, 1.0))
+    ft, pt = front_hits(mesh, o, dd)
+    pt = pt[ft >= 0]
+    e = np.linalg.norm(np.asarray(s3)[:, None, :] - pt[None], axis=-1).min(1)
+    assert np.median(e) < 1.0, np.median(e)
+
+    # the operator overrides three photo names; the rest stays automatic
+    over = {n: (np.asarray(auto["photo"][n]) + [1.0, 0.0]).tolist() for n in ("pronasale", "cheilion_r", "cheilion_l")}
+    (d / "landmarks.json").write_text(json.dumps({"photo": over, "scan": {}}))
+    info = align_customer(d, tmp_path / "out2")
+    src = json.loads((tmp_path / "out2" / "alignment.json").read_text())["landmark_source"]
+    assert src["mode"] == "mixed"
+    assert {n for n, v in src["source"]["photo"].items() if v == "operator"} == set(over)
+    assert set(src["source"]["scan"].values()) == {"auto"}
+
+
+RECOMMENDED_NAMES = ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l", "pronasale", "alare_r",
+                     "alare_l", "subnasale", "cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius",
+                     "pogonion")

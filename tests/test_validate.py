@@ -147,8 +147,8 @@ CASES = [
      "schema", "both height_mm and scale"),
     ("bad base value", lambda f: (f / "order.yaml").write_text("base: pedestal\n"), "order.yaml", "schema",
      "pedestal"),
-    ("landmarks missing", lambda f: (f / "landmarks.json").unlink(), "landmarks.json", "missing-landmarks",
-     "annotate"),
+    # "landmarks missing" is no longer a defect (issue 13): landmarks.json is optional, the check warns
+    # `landmarks-automatic` (tests/test_autolandmarks.py::test_landmarks_json_is_optional_for_the_folder_check)
     ("symlink outside", lambda f: ((f / "photo.jpg").unlink(), os.symlink(SAMPLE / "photo.jpg", f / "photo.jpg")),
      "photo.jpg", "symlink-outside", "outside the customer folder"),
 ]
