@@ -110,14 +110,16 @@ def main() -> None:
     for name, (mesh, truth, front, up) in cases.items():
         X = np.array(list(truth.values()))
         img = render(mesh, camera(X, front, up, 0, 1), supersample=2).image
-        tp, ts, tf, ta = [], [], [], []
+        tp, ts, tf, ta, cpu = [], [], [], [], []
         for _ in range(max(1, args.repeat)):
+            c0 = time.process_time()
             t = time.perf_counter()
             photo = al.detect_photo(img, fm=fm)
             tp.append(time.perf_counter() - t)
             t = time.perf_counter()
             scan = al.detect_scan(mesh, fm=fm)
             ts.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c0)
             tf.append(scan.info.get("front_search_s", float("nan")))
             t = time.perf_counter()
             if photo.points and scan.points:
@@ -125,7 +127,8 @@ def main() -> None:
             ta.append(time.perf_counter() - t)
         scan_res[name] = scan
         timing_rows.append([name, len(mesh.faces), float(np.median(tp)), float(np.median(tf)),
-                            float(np.median(ts)), float(np.median(tp) + np.median(ts)), float(np.median(ta))])
+                            float(np.median(ts)), float(np.median(tp) + np.median(ts)), float(np.median(cpu)),
+                            float(np.median(ta))])
         err = {n: float(np.linalg.norm(scan.points[n] - truth[n])) for n in truth if n in scan.points}
         groups = {"exo": ("exocanthion_r", "exocanthion_l"), "endo": ("endocanthion_r", "endocanthion_l"),
                   "prn": ("pronasale",), "al": ("alare_r", "alare_l"), "sn": ("subnasale",),
@@ -138,7 +141,8 @@ def main() -> None:
             row.append(float(np.mean(v)) if v else "–")
         scan_rows.append(row)
     table(f"1. time per customer, s (median of {args.repeat}; model load {t_load:.2f} s once per process)",
-          ["head", "triangles", "photo", "scan: front search", "scan: total", "detection total", "dense alignment"],
+          ["head", "triangles", "photo", "scan: front search", "scan: total", "detection total (wall)",
+           "detection CPU s (all threads)", "dense alignment"],
           timing_rows)
     table("2. scan landmarks: mean error per group, mm (issue 13: 2 mm for exo, endo, prn, ch, ls/li; 3 mm for "
           "al, sn, pg)", ["head", "trusted", "exo", "endo", "prn", "al", "sn", "ch", "ls/li", "pg"], scan_rows)

@@ -283,7 +283,8 @@ def test_cli_rejects_a_folder_without_photo(tmp_path):
 def test_preview_without_landmarks_shows_the_problem(server, customer):
     status, body, _ = request(server, "POST", "/api/preview", {})
     assert status == 422 and not body["ok"]
-    assert body["problems"] and body["problems"][0]["file"] == "landmarks.json"
+    # landmarks.json is optional (issue 13): the missing strokes are the problem shown
+    assert body["problems"] and body["problems"][0]["file"] == "strokes.json"
     assert "Traceback" not in json.dumps(body)
 
 
