@@ -456,3 +456,30 @@ def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
 RECOMMENDED_NAMES = ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l", "pronasale", "alare_r",
                      "alare_l", "subnasale", "cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius",
                      "pogonion")
+
+
+def test_enough_operator_landmarks_are_used_alone_when_the_detector_fails(tmp_path, fm):
+    """landmarks.json with 10 of the 13 names (say the far side was hidden) and a detector
+    that finds no face: processed with the operator's 10, as before issue 13, with a warning."""
+    import shutil
+
+    from wrinkleproc.alignment import align_customer
+
+    src = Path(__file__).resolve().parents[1] / "samples" / "queue" / "alice-frontal"
+    d = tmp_path / "alice-frontal"
+    shutil.copytree(src, d)
+    lm = json.loads((d / "landmarks.json").read_text())
+    for half in ("photo", "scan"):
+        for n in ("alare_l", "cheilion_l", "exocanthion_l"):
+            lm[half].pop(n)
+    (d / "landmarks.json").write_text(json.dumps(lm))
+    from PIL import Image
+
+    rng = np.random.default_rng(5)
+    noise = (rng.random((1200, 900, 3)) * 255).astype(np.uint8)  # the detector finds no face here
+    (d / "photo.jpg").unlink()
+    Image.fromarray(noise).save(d / "photo.png")
+    info = align_customer(d, tmp_path / "out")
+    assert info["landmarks"]["mode"] == "operator"
+    assert any("no face found on the photo" in w and "used alone" in w for w in info["warnings"])
+    assert (tmp_path / "out" / "landmarks.auto.json").exists()

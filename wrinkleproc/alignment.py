@@ -904,7 +904,7 @@ def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_me
         "landmarks": ls.to_json(),
         "wrinkles": len(proj.strokes3d["wrinkles"]),
         "fraction_lost": proj.fraction_lost,
-        "warnings": [p.line() for p in res.warnings + proj.warnings],
+        "warnings": [p.line() for p in ls.warnings + res.warnings + proj.warnings],
         "outputs": {k: str(out_dir / k) for k in ("alignment.json", "strokes3d.json", "overlay.png")},
     }
 

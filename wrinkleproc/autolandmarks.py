@@ -682,6 +682,7 @@ class LandmarkSet:
     photo_auto: AutoLandmarks | None = None
     scan_auto: AutoLandmarks | None = None
     auto_json: dict | None = None
+    warnings: list[Problem] = field(default_factory=list)
 
     def to_json(self) -> dict:
         n_auto = {s: sum(v == "auto" for v in self.source[s].values()) for s in ("photo", "scan")}
@@ -706,17 +707,26 @@ def landmark_set(operator: dict | None, image: np.ndarray, mesh_mm: trimesh.Trim
     op_photo = {n: np.asarray(v, float)[:2] for n, v in (op.get("photo") or {}).items()}
     op_scan = {n: np.asarray(v, float)[:3] * mm_per_unit for n, v in (op.get("scan") or {}).items()}
     names_all = list(PHOTO_INDEX) + [n for n in op_photo if n in op_scan and n not in PHOTO_INDEX]
+    op_names = [n for n in names_all if n in op_photo and n in op_scan]
+    min_shared = int(((config or {}).get("limits", {}) or {}).get("min_shared_landmarks", 6))
+
+    def operator_only(warn: list[Problem], auto_json=None, pa=None, sa=None) -> LandmarkSet:
+        src = {s: {n: "operator" for n in op_names} for s in ("photo", "scan")}
+        return LandmarkSet(op_names, np.array([op_photo[n] for n in op_names]).reshape(-1, 2),
+                           np.array([op_scan[n] for n in op_names]).reshape(-1, 3), src, "operator", pa, sa,
+                           auto_json, warn)
+
     if all(n in op_photo and n in op_scan for n in PHOTO_INDEX):
-        names = [n for n in names_all if n in op_photo and n in op_scan]
-        src = {s: {n: "operator" for n in names} for s in ("photo", "scan")}
-        return LandmarkSet(names, np.array([op_photo[n] for n in names]), np.array([op_scan[n] for n in names]),
-                           src, "operator")
+        return operator_only([])
     try:
         fm = shared()
     except ModelUnavailable as exc:
         p = exc.problems[0]
+        if len(op_names) >= min_shared:  # the operator's landmarks suffice, as before issue 13
+            return operator_only([Problem(customer, "landmarks.json", f"{p.message} The {len(op_names)} landmarks "
+                                          "of landmarks.json are used alone.", p.fix, p.code, "warning")])
         why = "landmarks.json is absent" if not op else "landmarks.json does not place all 13 landmarks on both sides"
-        raise InputError(type(p)(customer, "landmarks.json", f"{why} and {p.message}", p.fix, p.code)) from None
+        raise InputError(Problem(customer, "landmarks.json", f"{why} and {p.message}", p.fix, p.code)) from None
     need_photo = any(n not in op_photo for n in PHOTO_INDEX)
     need_scan = any(n not in op_scan for n in PHOTO_INDEX)
     pa = detect_photo(image, fm=fm, customer=customer, file=photo_file, config=config) if need_photo else None
@@ -750,6 +760,11 @@ def landmark_set(operator: dict | None, image: np.ndarray, mesh_mm: trimesh.Trim
     })
     ls = LandmarkSet(names, np.array([photo[n] for n in names]).reshape(-1, 2),
                      np.array([scan[n] for n in names]).reshape(-1, 3), src, mode, pa, sa, auto_json)
+    if problems and len(op_names) >= min_shared:
+        # the operator's landmarks suffice on their own: use them, say why the rest is not automatic
+        return operator_only([Problem(p.customer, p.file, p.message + f" The {len(op_names)} landmarks of "
+                                      "landmarks.json are used alone.", p.fix, p.code, "warning") for p in problems],
+                             auto_json, pa, sa)
     if problems:
         err = InputError(problems)
         err.landmark_set = ls  # the caller still writes landmarks.auto.json: it shows why

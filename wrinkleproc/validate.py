@@ -373,6 +373,11 @@ def check_landmarks(pl: ProblemList, data: Any, photo_size, min_shared: int) -> 
                     "automatic (or, without automatic landmarks, the name is ignored).",
                     f"place '{name}' on the {other} too, or remove it.", "unpaired-landmark")
     shared = [n for n in photo if n in scan]
+    missing13 = [n for n in NAMES[:13] if n not in photo or n not in scan]
+    if missing13 and len(shared) >= min_shared:
+        pl.warn(LANDMARKS, f"places {13 - len(missing13)} of the 13 recommended landmarks on both sides; the others "
+                f"({', '.join(missing13)}) will be automatic where the detector finds them.",
+                "place them in the annotation page to fix them by hand.", "landmarks-partial")
     if len(shared) < min_shared:
         pl.error(LANDMARKS, f"only {len(shared)} landmark names are on both the photo and the scan; "
                  f"at least {min_shared} are needed.", "place the missing landmarks on both the photo and the scan "
