@@ -353,7 +353,7 @@ def _consensus(hits: np.ndarray, tol: float, front: Camera) -> tuple[np.ndarray,
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: points no view saw
         med = np.nanmedian(hits, axis=0)
 
-        def across(points):  # (v, n, 3) -> (v, n) mm across the frontal rays from ``med``
+        def across(points):  # (k, n, 3) -> (k, n, 2) pixels in the frontal view
             flat = points.reshape(-1, 3)
             ok = np.all(np.isfinite(flat), axis=1)
             uv = np.full((len(flat), 2), np.nan)
@@ -412,8 +412,9 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
                 detected one (a 0.4 mm ray grid);
     subnasale : on the midline profile (rays in the mid-sagittal plane, 0.25 mm apart), the
                 deepest point below the chord from pronasale to labrale superius;
-    pogonion  : on the midline profile below the lower lip, the most anterior point of the
-                chin below the mentolabial sulcus (the deepest point under the lip).
+    pogonion  : (off by default, docs/landmarks.md) on the midline profile from 0.1 e above
+                to 0.12 e below the detected point, the most prominent point above the chord
+                joining the window's ends.
     The midline is the plane through the mean of the midline landmarks, normal to the
     lateral axis.  Returns the refined points only (a step that finds nothing is skipped).
     """
