@@ -65,6 +65,8 @@ print:
   plinth_height_mm: 6.0       # base "plinth": cylinder height (print mm)
   plinth_margin_mm: 4.0       # plinth radius = base footprint radius + this
   hollow_pitch_mm: 0.5        # voxel size for the hollowing inner surface (print mm)
+  flat_min_area_frac: 0.02    # a bottom already flat over this fraction of the footprint is kept as the base
+  plinth_overlap_mm: 0.5      # the figurine sinks this far into the plinth (a solid union)
   thin_ignore_area_mm2: 1.0   # thin-wall readings over less than this area are sharp-edge artefacts
   repair:
     hole_max_mm: 25.0         # holes up to this size (equal-area diameter, scan mm) are closed; larger ones reject the scan
@@ -72,6 +74,8 @@ print:
     debris_frac: 0.05         # loose parts smaller than this fraction of the main body are removed
     base_margin_mm: 1.0       # the neck is cut flat this far above its highest rim point
     self_intersection_rounds: 3
+    min_shell_volume_frac: 0.001  # after the union, closed shells below this fraction of the main volume are dropped
+    check_self_intersections: true
 
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)
@@ -80,6 +84,10 @@ annotate:
   front: "+z"                 # scan axis the face looks along (the page lets the operator change it)
   up: "+y"                    # scan axis that is up
   turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left
+  presets:                    # the stroke form's presets (any wrinkle parameter; label shown in the menu)
+    forehead: {label: "forehead line", depth_mm: 0.4, width_mm: 1.2, alpha: 0.5, A: 30, B: 70, bulge: both, profile: paper}
+    crows_feet: {label: "crow's foot (start the stroke at the eye)", depth_mm: 0.3, width_mm: 0.8, alpha: 0.5, A: 0, B: 30, bulge: both, profile: paper}
+    nasolabial: {label: "nasolabial fold (bulge on the cheek side only)", depth_mm: 0.6, width_mm: 2.0, alpha: 0.5, A: 20, B: 80, bulge: cheek, profile: paper}
 
 suggest:                      # wrinkleproc suggest: wrinkle lines from the photo (docs/suggest.md)
   in_report: true             # the nightly report shows suggestions over the photo (never written to the folder)
@@ -87,11 +95,18 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   widths_mm: [0.6, 0.9, 1.3, 1.9, 2.8, 4.0]  # wrinkle widths on the face the filter scales are matched to
   sigma_per_width: 0.3        # Hessian scale (px) per wrinkle width (px)
   method: hessian             # hessian (hybrid Sato magnitude x Frangi blob suppression) | sato | frangi
+  beta: 0.5                   # blob suppression (Frangi's beta)
+  flatten_mm: 6.0             # local-mean window (Gaussian sigma, mm) for relative contrast
   high: 0.012                 # hysteresis thresholds (relative contrast), raised to the region's noise floor:
   low: 0.006
   noise_k_high: 6.0           #   median + k x robust sigma of the region's response
   noise_k_low: 3.0
   gap_mm: 3.0                 # link line pieces whose ends are this close and aligned
+  link_angle_deg: 30.0        # ... and whose end directions differ by less than this
+  track_low: 0.35             # end tracking continues while the response > this x the line's median
+  step_px: 4.0                # suggested stroke points every this many px
+  duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate
+  center_pairs: true          # centre a dark line on the dark/bright pair of a lit furrow wall
   max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
   width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)
   depth_gain: 1.75            # depth_mm = this x contrast x width_mm (calibrated on raking-light renders)

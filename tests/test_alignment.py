@@ -416,7 +416,7 @@ def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, 
 
     d = _customer(tmp_path, heads, strokes=[{"id": "on_the_wall", "points": [[5, 5], [80, 10]]}])
     out = tmp_path / "out"
-    assert main(["align", str(d), str(out), "--scan-units", "cm"]) == 1
+    assert main(["align", str(d), str(out), "--scan-units", "cm"]) == 2  # rejected input
     err = capsys.readouterr().err
     assert "c007/strokes.json: wrinkle on_the_wall misses the scan entirely" in err and "Traceback" not in err
     assert (out / "overlay.png").exists() and not (out / "strokes3d.json").exists()

@@ -47,11 +47,11 @@ def test_profiles_complete_and_default_printer_exists():
 def test_fin_thickness_within_2_percent_and_sla_verdict():
     thin = inspect.inspect_mesh(_fin(0.5), PRINTERS["sla_resin"], printer="sla_resin")
     wall = thin.check("min_wall_thickness")
-    assert wall["value"] == pytest.approx(0.5, rel=0.02)
-    assert wall["status"] == "fail" and thin.verdict == "fail"
+    assert wall.value == pytest.approx(0.5, rel=0.02)
+    assert wall.status == "fail" and thin.verdict == "fail"
     thick = inspect.inspect_mesh(_fin(1.2), PRINTERS["sla_resin"], printer="sla_resin")
-    assert thick.check("min_wall_thickness")["value"] == pytest.approx(1.2, rel=0.02)
-    assert thick.check("min_wall_thickness")["status"] == "pass"
+    assert thick.check("min_wall_thickness").value == pytest.approx(1.2, rel=0.02)
+    assert thick.check("min_wall_thickness").status == "pass"
 
 
 def test_shell_thickness_within_2_percent():
@@ -61,32 +61,32 @@ def test_shell_thickness_within_2_percent():
     t = rep.thickness[np.isfinite(rep.thickness)]
     assert len(rep.thickness) == len(_solid(shell).faces)
     assert np.median(t) == pytest.approx(2.0, rel=0.02)
-    assert rep.check("sealed_voids")["status"] == "pass"
+    assert rep.check("sealed_voids").status == "pass"
 
 
 def test_sealed_void_fails():
     hollow_ball = m3.Manifold.sphere(20, 128) - m3.Manifold.sphere(15, 128)
     rep = inspect.inspect_mesh(_solid(hollow_ball), PRINTERS["sandstone_color"])
-    assert rep.check("sealed_voids")["status"] == "fail" and rep.check("sealed_voids")["value"] == 1
-    assert rep.check("shells")["value"] == 1
+    assert rep.check("sealed_voids").status == "fail" and rep.check("sealed_voids").value == 1
+    assert rep.check("shells").value == 1
 
 
 def test_tiny_thin_speck_is_ignored():
     # a 0.3 mm sliver over < 1 mm² on an otherwise thick part
     part = m3.Manifold.cube((20, 20, 20)) + m3.Manifold.cube((0.4, 0.3, 0.4)).translate((5, 5, 20))
     rep = inspect.inspect_mesh(_solid(part), PRINTERS["sla_resin"])
-    assert rep.check("min_wall_thickness")["status"] == "pass"
+    assert rep.check("min_wall_thickness").status == "pass"
 
 
 def test_build_volume_any_axis_order_and_open_mesh():
     bar = trimesh.creation.box((100, 370, 100))
     bar.apply_translation([0, 0, 50])
-    assert inspect.inspect_mesh(bar, PRINTERS["sandstone_color"]).check("build_volume")["status"] == "pass"
-    assert inspect.inspect_mesh(bar, PRINTERS["sla_resin"]).check("build_volume")["status"] == "fail"
+    assert inspect.inspect_mesh(bar, PRINTERS["sandstone_color"]).check("build_volume").status == "pass"
+    assert inspect.inspect_mesh(bar, PRINTERS["sla_resin"]).check("build_volume").status == "fail"
     s = trimesh.creation.icosphere(3, radius=10)
     open_s = trimesh.Trimesh(s.vertices, s.faces[10:], process=False)
     rep = inspect.inspect_mesh(open_s, PRINTERS["fdm_pla"])
-    assert rep.check("watertight")["status"] == "fail" and rep.verdict == "fail"
+    assert rep.check("watertight").status == "fail" and rep.verdict == "fail"
     json.dumps(rep.to_json(), allow_nan=False)
 
 
@@ -117,14 +117,14 @@ def test_wrinkle_visibility_changes_with_print_height():
         rep = inspect.inspect_mesh(out, prof, wrinkles=w, self_intersections=False)
         chk = rep.check("wrinkle_detail:forehead_1")
         expect_visible = D * k >= prof["min_engraved_depth_mm"] and W * k >= prof["min_engraved_width_mm"]
-        assert (chk["status"] == "pass") == expect_visible
+        assert (chk.status == "pass") == expect_visible
         row = rep.wrinkles[0]
         # the rays see the carved furrow: D deep below the skin, W wide at skin level,
         # bottom-to-bulge relief D (1 + e^-1.5 / 0.5) at alpha = 0.5
         assert row["measured_depth_mm"] == pytest.approx(D * k, rel=0.05)
         assert row["measured_width_mm"] == pytest.approx(W * k, rel=0.05)
         assert row["measured_relief_mm"] == pytest.approx(D * k * (1 + np.exp(-1.5) / 0.5), rel=0.05)
-        verdicts[height] = chk["status"]
+        verdicts[height] = chk.status
     assert verdicts == {30.0: "warn", 120.0: "pass"}
 
 
@@ -133,7 +133,7 @@ def test_cli_inspect_json(tmp_path):
     npy = tmp_path / "t.npy"
     cmd = [sys.executable, "-m", "wrinkleproc", "inspect", str(stl), "--printer", "sla_resin", "--json", "--thickness", str(npy)]
     run = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-    assert run.returncode == 1, run.stderr  # fails the SLA wall minimum
+    assert run.returncode == 3, run.stderr  # fails the SLA wall minimum: unprintable
     data = json.loads(run.stdout)
     assert data["verdict"] == "fail"
     assert {c["name"] for c in data["checks"]} >= {"watertight", "manifold3d_status", "volume", "shells", "sealed_voids",
@@ -151,11 +151,11 @@ def test_tipping_part_and_overhang_warn_on_fdm():
     stem = m3.Manifold.cube((4, 4, 20))
     cap = m3.Manifold.cube((40, 40, 6)).translate((-2, -2, 20))
     rep = inspect.inspect_mesh(_solid(stem + cap), PRINTERS["fdm_pla"], self_intersections=False)
-    assert rep.check("stability")["status"] == "warn"
-    assert rep.check("overhang")["status"] == "warn"
-    assert rep.check("overhang")["value"] >= 40 * 40 - 16 - 1e-6
+    assert rep.check("stability").status == "warn"
+    assert rep.check("overhang").status == "warn"
+    assert rep.check("overhang").value >= 40 * 40 - 16 - 1e-6
     box = inspect.inspect_mesh(_solid(m3.Manifold.cube((20, 20, 20))), PRINTERS["fdm_pla"], self_intersections=False)
-    assert box.check("stability")["status"] == "pass" and box.check("overhang")["status"] == "pass"
+    assert box.check("stability").status == "pass" and box.check("overhang").status == "pass"
     assert box.verdict == "pass"
 
 
@@ -180,8 +180,8 @@ def test_real_carving_repair_layout_inspect_chain():
         w = [{"id": "f1", "depth_mm": D * res.scale, "width_mm": W * res.scale,
               "points3d": layout.apply_transform(pts, res.scan_to_print)}]
         rep = inspect.inspect_mesh(out, prof, wrinkles=w, self_intersections=False)
-        assert rep.check("manifold3d_status")["status"] == "pass"
+        assert rep.check("manifold3d_status").status == "pass"
         assert rep.wrinkles[0]["measured_depth_mm"] == pytest.approx(D * res.scale, rel=0.15)
-        status[h] = rep.check("wrinkle_detail:f1")["status"]
+        status[h] = rep.check("wrinkle_detail:f1").status
         assert (status[h] == "pass") == (D * res.scale >= prof["min_engraved_depth_mm"])
     assert status == {40.0: "warn", 160.0: "pass"}

@@ -84,8 +84,8 @@ def test_hollow_walls_and_escape_holes():
     assert res.hollow["escape_holes"] == prof["hollow"]["escape_holes"]
     assert res.volume_mm3 < 0.6 * solid.volume
     rep = inspect.inspect_mesh(out, prof, printer="sandstone_color", self_intersections=False)
-    assert rep.check("shells")["status"] == "pass"
-    assert rep.check("sealed_voids")["status"] == "pass"  # the cavity is open through the base
+    assert rep.check("shells").status == "pass"
+    assert rep.check("sealed_voids").status == "pass"  # the cavity is open through the base
     t = rep.thickness[np.isfinite(rep.thickness)]
     # walls at the profile's hollow wall: the bulk of the skin measures >= the wall
     assert np.percentile(t, 10) >= 0.9 * prof["hollow"]["wall_mm"]
@@ -122,4 +122,4 @@ def test_hollow_with_plinth_keeps_escape_holes_open():
                                        up=(0, 0, 1), forward=(0, -1, 0))
     rep = inspect.inspect_mesh(out, prof, self_intersections=False)
     assert res.hollow["removed_mm3"] > 0
-    assert rep.check("sealed_voids")["status"] == "pass" and rep.check("shells")["status"] == "pass"
+    assert rep.check("sealed_voids").status == "pass" and rep.check("shells").status == "pass"

@@ -66,12 +66,12 @@ def test_rejected_customer_exit_code_report_and_untouched(tmp_path):
 
 
 def test_internal_error_is_status_error_not_a_crash(tmp_path, monkeypatch):
-    import wrinkleproc.carving as carving
+    import wrinkleproc.pipeline as pipeline
 
     def boom(*a, **k):
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setattr(carving, "carve_mesh", boom)
+    monkeypatch.setattr(pipeline, "carve_mesh", boom)  # a bug inside the carve stage
     folder = tmp_path / "alice-frontal"
     shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", folder)
     s = process_customer(folder, tmp_path / "out", render_previews=False)

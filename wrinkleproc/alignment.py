@@ -36,41 +36,36 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
+import exifread
 import numpy as np
+import trimesh
+from PIL import ExifTags, Image
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
+from wrinkleproc import folder
 from wrinkleproc.camera import Camera, intrinsics
-from wrinkleproc.errors import InputError, Problem
+from wrinkleproc.config import load_config, section
+from wrinkleproc.errors import InputError, Problem, WrinkleprocError, report_problems
+from wrinkleproc.fileio import write_json
 from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of, pairs
+from wrinkleproc.overlay import draw_overlay, save_overlay
+from wrinkleproc.projection import ProjectionResult, project_strokes
 
 METHODS = ("procrustes", "weak_perspective", "perspective")
 
-_DEFAULTS = {
-    "method": "auto",
-    "max_rms_pct_eye": 6.0,
-    "auto_margin": 1.05,
-    "auto_margin_known_focal": 1.5,
-    "min_landmarks": 4,
-    "duplicate_px": 2.0,
-    "duplicate_mm": 1.0,
-    "min_spread_ratio": 0.05,
-    "eye_distance_mm": [85.0, 100.0],
-    "units_tolerance": 1.4,
-}
-
-
 def alignment_config(config: dict | None) -> dict:
-    """The ``alignment:`` section of ``config`` over the built-in defaults."""
-    cfg = dict(_DEFAULTS)
-    if config:
-        cfg.update(config.get("alignment", {}) or {})
-        lim = (config.get("limits", {}) or {}).get("eye_distance_mm")
-        if lim and "eye_distance_mm" not in (config.get("alignment", {}) or {}):
-            cfg["eye_distance_mm"] = lim
+    """The ``alignment:`` section; the plausible eye distance from ``limits`` unless the
+    section sets its own."""
+    cfg = section(config, "alignment")
+    cfg.setdefault("eye_distance_mm", section(config, "limits")["eye_distance_mm"])
     return cfg
 
 
@@ -259,14 +254,10 @@ def procrustes_fit(photo: np.ndarray, scan: np.ndarray):
 
 
 def _rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(rv).as_matrix()
 
 
 def _matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_matrix(R).as_rotvec()
 
 
@@ -279,7 +270,6 @@ def weak_perspective_fit(photo: np.ndarray, scan: np.ndarray, *, refine: bool = 
     3. Levenberg-Marquardt refinement of (rotation vector, log s, t).
     Returns (s, R (3, 3), t (2,)).
     """
-    from scipy.optimize import least_squares
 
     P = np.asarray(photo, float)
     X = np.asarray(scan, float)
@@ -310,7 +300,6 @@ def perspective_fit(photo: np.ndarray, scan: np.ndarray, K: np.ndarray):
 
     photo (n, 2) px, scan (n, 3) mm, K (3, 3).  Returns (R (3, 3), t (3,)).
     """
-    import cv2
 
     obj = np.ascontiguousarray(scan, dtype=np.float64).reshape(-1, 1, 3)
     img = np.ascontiguousarray(photo, dtype=np.float64).reshape(-1, 1, 2)
@@ -341,10 +330,7 @@ def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = N
     if not tags:
         return None
     if image_size is None:
-        from PIL import Image
-
-        with Image.open(photo_path) as im:
-            image_size = im.size
+        image_size = folder.photo_size(photo_path)
     w, h = image_size
 
     def num(key):
@@ -383,10 +369,6 @@ def _read_exif(photo_path) -> dict:
     """EXIF tags by plain name (exifread, PIL as fallback)."""
     out: dict[str, Any] = {}
     try:
-        import logging
-
-        import exifread
-
         logging.getLogger("exifread").setLevel(logging.ERROR)  # "no EXIF" is not news
         with open(photo_path, "rb") as fh:
             tags = exifread.process_file(fh, details=False)
@@ -397,8 +379,6 @@ def _read_exif(photo_path) -> dict:
     except Exception:  # noqa: BLE001 - a broken EXIF block only means "no focal length"
         pass
     try:
-        from PIL import ExifTags, Image
-
         with Image.open(photo_path) as im:
             exif = im.getexif()
             sub = exif.get_ifd(ExifTags.IFD.Exif)
@@ -636,36 +616,75 @@ def align(photo_points: np.ndarray, scan_points: np.ndarray, names: list[str], i
 # files and CLI
 
 
-from wrinkleproc.validate import PHOTO_NAMES, SCAN_NAMES  # noqa: E402 - the folder contract has one home
+def align_and_project(image: np.ndarray, photo_path: Path | None, scan_mm: trimesh.Trimesh, landmarks: dict,
+                      wrinkles: list[dict], *, mm_per_unit: float = 1.0, config: dict | None = None,
+                      method: str | None = None, customer: str = "",
+                      out_dir: Path | None = None) -> tuple[AlignmentResult, ProjectionResult]:
+    """Align the scan (in mm) to the photo from the landmark pairs and project the strokes.
+
+    ``image`` is the photo as displayed (RGB, EXIF orientation applied), ``photo_path``
+    only for its EXIF focal length; ``landmarks`` is landmarks.json's content (scan half
+    in scan units: ``mm_per_unit`` converts), ``wrinkles`` strokes.json's list.  With
+    ``out_dir``, writes ``alignment.json``, ``overlay.png`` (also when the strokes are
+    rejected: it shows why) and ``strokes3d.json``.  Raises InputError for a rejected
+    customer (too few or inconsistent landmarks, strokes off the scan)."""
+    config = config if config is not None else load_config()
+    h, w = image.shape[:2]
+    names, photo_pts, scan_pts = pairs(landmarks)
+    focal = exif_focal_px(photo_path, (w, h)) if photo_path is not None else None
+    res = align(photo_pts, scan_pts * float(mm_per_unit), names, (w, h), method=method, focal_px=focal,
+                focal_source="exif" if focal else None, customer=customer, config=config)
+    if out_dir is not None:
+        write_json(Path(out_dir) / "alignment.json", res.to_json())
+    proj = None
+    try:
+        proj = project_strokes(scan_mm, res, wrinkles, customer=customer, config=config)
+    finally:
+        if out_dir is not None:
+            save_overlay(Path(out_dir) / "overlay.png", draw_overlay(image, res, scan_mm, wrinkles, proj))
+    if out_dir is not None:
+        write_json(Path(out_dir) / "strokes3d.json", proj.strokes3d)
+    return res, proj
 
 
-def _find(customer_dir: Path, candidates: tuple[str, ...], what: str, customer: str) -> Path:
-    lower = {p.name.lower(): p for p in customer_dir.iterdir() if p.is_file()}
-    for c in candidates:
-        if c in lower:
-            return lower[c]
-    raise InputError(Problem(customer, "", f"no {what} found (expected one of {', '.join(candidates)}).",
-                             f"add the {what} to the customer folder", f"missing-{what}"))
+def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_mesh=None,
+                   scan_mm_per_unit: float = 1.0, method: str | None = None) -> dict:
+    """Align one customer folder and project its strokes; write the outputs.
 
-
-def load_photo(path: Path):
-    """RGB uint8 (h, w, 3) photo with its EXIF orientation applied (as browsers show it)."""
-    from PIL import Image, ImageOps
-
-    with Image.open(path) as im:
-        im = ImageOps.exif_transpose(im)
-        return np.asarray(im.convert("RGB"))
-
-
-def load_scan(path: Path, mm_per_unit: float = 1.0):
-    """trimesh.Trimesh in mm, vertices merged by position (UV/normal seams are not holes)."""
-    import trimesh
-
-    mesh = trimesh.load(path, force="mesh", process=False)
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    if mm_per_unit != 1.0:
-        mesh.apply_scale(float(mm_per_unit))
-    return mesh
+    Reads photo.*, scan.* (unless ``scan_mesh``, already in mm, is given), landmarks.json,
+    strokes.json from ``customer_dir``; writes ``alignment.json``, ``strokes3d.json`` and
+    ``overlay.png`` into ``out_dir`` atomically.  Returns a summary dict.
+    Raises InputError for a rejected customer.  (The pipeline, which has the folder's
+    contents parsed already, calls :func:`align_and_project`.)
+    """
+    customer_dir, out_dir = Path(customer_dir), Path(out_dir)
+    customer = folder.customer_id(customer_dir)
+    inputs = folder.find_inputs(customer_dir)
+    for kind in ("photo", "scan"):
+        if inputs[kind] is None and not (kind == "scan" and scan_mesh is not None):
+            names = folder.PHOTO_NAMES if kind == "photo" else folder.SCAN_NAMES
+            raise InputError(Problem(customer, "", f"no single {kind} found (expected one of {', '.join(names)}).",
+                                     f"put exactly one {kind} in the customer folder (wrinkleproc check says more)",
+                                     f"missing-{kind}"))
+    if scan_mesh is None:
+        scan_mesh = folder.load_scan(inputs["scan"], scan_mm_per_unit)
+    landmarks = _read_json(customer_dir / folder.LANDMARKS, customer)
+    strokes = _read_json(customer_dir / folder.STROKES, customer)
+    res, proj = align_and_project(
+        folder.load_photo(inputs["photo"]), inputs["photo"], scan_mesh, landmarks,
+        strokes.get("wrinkles", []) if isinstance(strokes, dict) else [], mm_per_unit=scan_mm_per_unit,
+        config=config, method=method, customer=customer, out_dir=out_dir)
+    return {
+        "customer": customer,
+        "method": res.method,
+        "reason": res.reason,
+        "rms_px": res.rms_px,
+        "rms_pct_eye": res.rms_pct_eye,
+        "wrinkles": len(proj.strokes3d["wrinkles"]),
+        "fraction_lost": proj.fraction_lost,
+        "warnings": [p.line() for p in res.warnings + proj.warnings],
+        "outputs": {k: str(out_dir / k) for k in ("alignment.json", "strokes3d.json", "overlay.png")},
+    }
 
 
 def _read_json(path: Path, customer: str) -> dict:
@@ -680,80 +699,21 @@ def _read_json(path: Path, customer: str) -> dict:
                                  f"save {path.name} again from the annotation page", "bad-json")) from None
 
 
-def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_mesh=None,
-                   scan_mm_per_unit: float = 1.0, method: str | None = None) -> dict:
-    """Align one customer folder and project its strokes; write the outputs.
-
-    Reads photo.*, scan.* (unless ``scan_mesh``, already in mm, is given), landmarks.json,
-    strokes.json from ``customer_dir``; writes ``alignment.json``, ``strokes3d.json`` and
-    ``overlay.png`` into ``out_dir`` atomically.  Returns a summary dict.
-    Raises InputError for a rejected customer.
-    """
-    from wrinkleproc.config import load_config
-    from wrinkleproc.fileio import write_json
-    from wrinkleproc.overlay import draw_overlay, save_overlay
-    from wrinkleproc.projection import project_strokes
-
-    config = config if config is not None else load_config()
-    customer_dir, out_dir = Path(customer_dir), Path(out_dir)
-    customer = customer_dir.name
-    photo_path = _find(customer_dir, PHOTO_NAMES, "photo", customer)
-    image = load_photo(photo_path)
-    h, w = image.shape[:2]
-    if scan_mesh is None:
-        scan_mesh = load_scan(_find(customer_dir, SCAN_NAMES, "scan", customer), scan_mm_per_unit)
-    lm = _read_json(customer_dir / "landmarks.json", customer)
-    strokes = _read_json(customer_dir / "strokes.json", customer)
-    names, photo_pts, scan_pts = pairs(lm)
-    scan_pts = scan_pts * float(scan_mm_per_unit)
-    focal = exif_focal_px(photo_path, (w, h))
-    res = align(photo_pts, scan_pts, names, (w, h), method=method, focal_px=focal,
-                focal_source="exif" if focal else None, customer=customer, config=config)
-    write_json(out_dir / "alignment.json", res.to_json())
-    wrinkles = strokes.get("wrinkles", []) if isinstance(strokes, dict) else []
-    proj = None
-    try:
-        proj = project_strokes(scan_mesh, res, wrinkles, customer=customer, config=config)
-    finally:
-        # the overlay is written even when the strokes are rejected: it shows why
-        save_overlay(out_dir / "overlay.png", draw_overlay(image, res, scan_mesh, wrinkles, proj))
-    write_json(out_dir / "strokes3d.json", proj.strokes3d)
-    return {
-        "customer": customer,
-        "method": res.method,
-        "reason": res.reason,
-        "rms_px": res.rms_px,
-        "rms_pct_eye": res.rms_pct_eye,
-        "wrinkles": len(proj.strokes3d["wrinkles"]),
-        "fraction_lost": proj.fraction_lost,
-        "warnings": [p.line() for p in res.warnings + proj.warnings],
-        "outputs": {k: str(out_dir / k) for k in ("alignment.json", "strokes3d.json", "overlay.png")},
-    }
-
-
-UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("customer_dir", help="customer folder (photo.*, scan.*, landmarks.json, strokes.json)")
     parser.add_argument("out_dir", help="where alignment.json, strokes3d.json and overlay.png are written")
     parser.add_argument("--config", help="configuration file merged over config/config.yaml")
     parser.add_argument("--method", choices=("auto",) + METHODS, help="alignment method (default: config)")
-    parser.add_argument("--scan-units", choices=sorted(UNITS_MM), default="mm", help="units of the scan file")
+    parser.add_argument("--scan-units", choices=sorted(folder.UNITS_MM), default="mm", help="units of the scan file")
 
 
 def run(args: argparse.Namespace) -> int:
-    from wrinkleproc.config import load_config
-    from wrinkleproc.errors import WrinkleprocError
-
     config = load_config(args.config)
     try:
         summary = align_customer(args.customer_dir, args.out_dir, config=config,
-                                 scan_mm_per_unit=UNITS_MM[args.scan_units], method=args.method)
+                                 scan_mm_per_unit=folder.UNITS_MM[args.scan_units], method=args.method)
     except WrinkleprocError as exc:
-        for line in exc.reasons:
-            print(line, file=sys.stderr)
-        return 1
+        return report_problems(exc)
     for line in summary["warnings"]:
         print(line, file=sys.stderr)
     print(f"{summary['customer']}: {summary['method']} RMS {summary['rms_px']:.2f} px "

@@ -37,6 +37,7 @@ import json
 import sys
 import threading
 import time
+import traceback
 from dataclasses import dataclass, field
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -46,15 +47,33 @@ from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
+from PIL import Image
 
+from wrinkleproc import folder as folder_rules
+from wrinkleproc.alignment import align_customer
+from wrinkleproc.camera import orbit_camera
+from wrinkleproc.config import load_config, section
 from wrinkleproc.errors import InputError, Problem, ProblemList, WrinkleprocError
+from wrinkleproc.fileio import sha256_file, to_jsonable, write_json
+from wrinkleproc.landmarks import NAMES, OPTIONAL, RECOMMENDED
+from wrinkleproc.meshio import MeshFileError, load_mesh
+from wrinkleproc.render import first_hits, intersector, render
+from wrinkleproc.validate import (
+    LANDMARKS,
+    STROKES,
+    check_folder,
+    check_landmarks,
+    check_order,
+    check_photo,
+    check_scale,
+    check_strokes,
+    read_json,
+)
 
 MAX_BODY = 2 * 1024 * 1024
 #: Files the page may write (besides READY, written by "Mark ready" only).
-EDITABLE = ("landmarks.json", "strokes.json")
-SUGGESTED = "strokes.suggested.json"
-BACKUP_DIR = ".backup"
-PREVIEW_DIR = ".preview"
+EDITABLE = (folder_rules.LANDMARKS, folder_rules.STROKES)
+SUGGESTED, BACKUP_DIR, PREVIEW_DIR = folder_rules.SUGGESTED, folder_rules.BACKUP_DIR, folder_rules.PREVIEW_DIR
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
           "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/app.js": ("app.js", "text/javascript; charset=utf-8"),
@@ -62,34 +81,9 @@ STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
 AXES = {"+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
         "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
 
-_DEFAULTS = {
-    "port": 8765,
-    "view_width": 600,
-    "view_height": 750,
-    "front": "+z",
-    "up": "+y",
-    "turned_yaw_deg": 35.0,
-    "presets": {
-        "forehead": {"label": "forehead line", "depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 30, "B": 70,
-                     "bulge": "both", "profile": "paper"},
-        "crows_feet": {"label": "crow's foot (start the stroke at the eye)", "depth_mm": 0.3, "width_mm": 0.8,
-                       "alpha": 0.5, "A": 0, "B": 30, "bulge": "both", "profile": "paper"},
-        "nasolabial": {"label": "nasolabial fold (bulge on the cheek side only)", "depth_mm": 0.6, "width_mm": 2.0,
-                       "alpha": 0.5, "A": 20, "B": 80, "bulge": "cheek", "profile": "paper"},
-    },
-}
-
-
 def annotate_config(config: dict | None) -> dict:
-    """The ``annotate:`` section of ``config`` over the built-in defaults."""
-    cfg = {**_DEFAULTS, "presets": dict(_DEFAULTS["presets"])}
-    sec = (config or {}).get("annotate", {}) or {}
-    for k, v in sec.items():
-        if k == "presets" and isinstance(v, dict):
-            cfg["presets"].update(v)
-        else:
-            cfg[k] = v
-    return cfg
+    """The ``annotate:`` section (defaults, presets included, from config/config.yaml)."""
+    return section(config, "annotate")
 
 
 class Refused(Exception):
@@ -132,8 +126,6 @@ class Annotator:
     """
 
     def __init__(self, folder: str | Path, config: dict | None = None):
-        from wrinkleproc.config import load_config
-
         folder = Path(folder)
         if not folder.is_dir():
             raise InputError(Problem(folder.name, "", "the customer folder does not exist or is not a folder.",
@@ -148,7 +140,6 @@ class Annotator:
         self._views: dict[str, dict] = {}
         self.photo_path, self.scan_path = self._inputs()
         pl = ProblemList(self.customer)
-        from wrinkleproc.validate import check_photo
 
         self.photo_size = check_photo(pl, self.photo_path, self.config.get("limits", {}))
         if self.photo_size is None:
@@ -166,10 +157,8 @@ class Annotator:
         return path
 
     def _inputs(self) -> tuple[Path, Path]:
-        from wrinkleproc.validate import PHOTO_NAMES, SCAN_NAMES
-
         found = {}
-        for kind, names in (("photo", PHOTO_NAMES), ("scan", SCAN_NAMES)):
+        for kind, names in (("photo", folder_rules.PHOTO_NAMES), ("scan", folder_rules.SCAN_NAMES)):
             present = [n for n in names if (self.folder / n).is_file()]
             if len(present) != 1:
                 what = "no" if not present else f"{len(present)}"
@@ -185,17 +174,13 @@ class Annotator:
         return found["photo"], found["scan"]
 
     def _order(self) -> tuple[dict, float]:
-        from wrinkleproc.validate import UNITS_MM, check_order
-
-        if not (self.folder / "order.yaml").is_file():
+        if not (self.folder / folder_rules.ORDER).is_file():
             return {}, 1.0
         got = check_order(ProblemList(self.customer), self.folder, None)
         order = got[0] if got else {}
-        return order, UNITS_MM.get(order.get("scan_units", "mm"), 1.0)
+        return order, folder_rules.mm_per_unit(order)
 
     def _read_json(self, name: str) -> tuple[Any, Problem | None]:
-        from wrinkleproc.validate import read_json
-
         path = self.folder / name
         if not path.is_file():
             return None, None
@@ -205,7 +190,6 @@ class Annotator:
 
     def state(self) -> dict:
         """Everything the page needs to start: folder, photo, saved files, suggestions, presets."""
-        from wrinkleproc.landmarks import NAMES, OPTIONAL, RECOMMENDED
 
         problems = []
         out: dict[str, Any] = {}
@@ -227,7 +211,7 @@ class Annotator:
             "defaults": self.config.get("wrinkle_defaults", {}),
             "presets": self.cfg["presets"],
             "views": {"front": self.cfg["front"], "up": self.cfg["up"], "turned_yaw_deg": self.cfg["turned_yaw_deg"]},
-            "preview_available": _align_customer() is not None,
+            "preview_available": True,
             "problems": problems,
         }
 
@@ -236,8 +220,6 @@ class Annotator:
         """The scan in its own units (as landmarks.json stores scan points), with an intersector."""
         with self._lock:
             if self._mesh is None:
-                from wrinkleproc.meshio import MeshFileError, load_mesh
-                from wrinkleproc.render import intersector
 
                 try:
                     self._mesh = load_mesh(self.scan_path)
@@ -250,7 +232,6 @@ class Annotator:
     def view_camera(self, view: dict):
         """Camera of a scan view ``{"yaw": deg, "pitch": deg, "front": "+z", "up": "+y"}``
         looking at the scan's bounding-box centre, the whole scan in frame."""
-        from wrinkleproc.camera import orbit_camera
 
         try:
             yaw = float(view.get("yaw", 0.0))
@@ -286,9 +267,6 @@ class Annotator:
 
     def scan_view(self, view: dict) -> dict:
         """``{"camera": Camera.to_json(), "png": base64}`` of a shaded render of the scan."""
-        from PIL import Image
-
-        from wrinkleproc.render import render
 
         cam = self.view_camera(view)
         key = json.dumps(cam.to_json(), sort_keys=True)
@@ -306,7 +284,6 @@ class Annotator:
     def pick(self, view: dict, x: float, y: float) -> dict:
         """The first surface point under pixel (x, y) of a view (pixel centres at integers),
         in scan units; ``{"hit": false}`` when the ray misses the scan."""
-        from wrinkleproc.render import first_hits
 
         try:
             px = np.array([[float(x), float(y)]])
@@ -324,7 +301,6 @@ class Annotator:
     # -- validation and writes --------------------------------------------------------
     def validate(self, files: dict) -> ProblemList:
         """Problems of the given annotation documents, by the same code as ``wrinkleproc check``."""
-        from wrinkleproc.validate import LANDMARKS, STROKES, check_landmarks, check_scale, check_strokes
 
         pl = ProblemList(self.customer)
         limits = self.config.get("limits", {})
@@ -337,23 +313,17 @@ class Annotator:
         return pl
 
     def _backup(self, name: str, stamp: str) -> str | None:
-        from wrinkleproc.fileio import write_bytes
-
-        src = self._entry(name)
-        if not src.is_file():
-            return None
-        bdir = self._entry(BACKUP_DIR)
-        if bdir.exists() and not bdir.is_dir():
-            raise Refused(HTTPStatus.CONFLICT, f"'{BACKUP_DIR}' in the customer folder is not a folder.")
-        rel = f"{BACKUP_DIR}/{name}.{stamp}"
-        write_bytes(self.folder / rel, src.read_bytes())
-        return rel
+        self._entry(name)  # refuses a link out of the folder
+        self._entry(BACKUP_DIR)
+        try:
+            return folder_rules.backup(self.folder, name, stamp)
+        except folder_rules.BackupBlocked as exc:
+            raise Refused(HTTPStatus.CONFLICT, f"{exc}.") from None
 
     def save(self, files: dict) -> SaveResult:
         """Validate then write ``landmarks.json`` / ``strokes.json`` atomically, each after a
         backup of the version it replaces.  Nothing is written when any problem is an error.
         A save withdraws an existing READY (its checksums no longer hold)."""
-        from wrinkleproc.fileio import write_json
 
         if not isinstance(files, dict) or not files:
             raise Refused(HTTPStatus.BAD_REQUEST, "the body must be {\"files\": {\"landmarks.json\": ..., "
@@ -369,27 +339,23 @@ class Annotator:
             result = SaveResult(problems=pl.problems)
             if not result.ok:
                 return result
-            stamp = time.strftime("%Y%m%dT%H%M%S") + f"-{time.time_ns() % 1_000_000_000:09d}"
+            stamp = folder_rules.backup_stamp()
             for name in files:
                 b = self._backup(name, stamp)
                 if b:
                     result.backups.append(b)
                 write_json(self._entry(name), files[name])
                 result.written.append(name)
-            ready = self._entry("READY")
-            if ready.is_file():
-                b = self._backup("READY", stamp)
-                if b:
-                    result.backups.append(b)
-                ready.unlink()
+            self._entry(folder_rules.READY)
+            b = folder_rules.withdraw_ready(self.folder, stamp)
+            if b:
+                result.backups.append(b)
                 result.ready_withdrawn = True
             return result
 
     def mark_ready(self) -> dict:
         """Full ``check_folder``; when it passes, write READY = {"files": {name: sha256}}
         for the photo, scan, order.yaml and annotation files, then check again."""
-        from wrinkleproc.fileio import sha256_file, write_json
-        from wrinkleproc.validate import check_folder
 
         with self._lock:
             ready = self._entry("READY")
@@ -403,7 +369,7 @@ class Annotator:
             manifest = {"files": {n: sha256_file(self._entry(n)) for n in sorted(names)},
                         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "by": "wrinkleproc annotate"}
             if ready.is_file():
-                self._backup("READY", time.strftime("%Y%m%dT%H%M%S") + f"-{time.time_ns() % 1_000_000_000:09d}")
+                self._backup("READY", folder_rules.backup_stamp())
             write_json(ready, manifest)
             after = check_folder(self.folder, self.config)
             return {"ok": after.valid and after.ready, "manifest": manifest,
@@ -411,10 +377,6 @@ class Annotator:
 
     def preview(self) -> dict:
         """Align the saved landmarks and project the saved strokes (``.preview/``)."""
-        align_customer = _align_customer()
-        if align_customer is None:
-            raise Refused(HTTPStatus.NOT_IMPLEMENTED, "the alignment stage is not installed in this wrinkleproc; "
-                          "the preview is not available.")
         mesh_mm = self.mesh().copy()
         if self.mm_per_unit != 1.0:
             mesh_mm.apply_scale(self.mm_per_unit)
@@ -449,12 +411,6 @@ class Annotator:
         return p.read_bytes()
 
 
-def _align_customer():
-    try:
-        from wrinkleproc.alignment import align_customer
-    except ImportError:
-        return None
-    return align_customer
 
 
 # --------------------------------------------------------------------------------------
@@ -492,8 +448,6 @@ class Handler(BaseHTTPRequestHandler):
             self.wfile.write(body)
 
     def _json(self, status: int, obj: Any) -> None:
-        from wrinkleproc.fileio import to_jsonable
-
         self._send(status, json.dumps(to_jsonable(obj), allow_nan=False).encode("utf-8"),
                    "application/json; charset=utf-8")
 
@@ -602,8 +556,6 @@ class Handler(BaseHTTPRequestHandler):
             self._json(HTTPStatus.UNPROCESSABLE_ENTITY, {"ok": False, "error": str(exc),
                                                          "problems": [p.to_json() for p in exc.problems]})
         except Exception as exc:  # noqa: BLE001 - the page shows it; the server keeps running
-            import traceback
-
             traceback.print_exc()
             self._json(HTTPStatus.INTERNAL_SERVER_ERROR, {"ok": False, "error": f"internal error: "
                                                           f"{type(exc).__name__}: {exc}"})
@@ -648,8 +600,6 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from wrinkleproc.config import load_config
-
     config = load_config(args.config)
     port = args.port if args.port is not None else int(annotate_config(config)["port"])
     try:

@@ -12,19 +12,18 @@ from __future__ import annotations
 import csv
 import html
 import io
-import json
+import os
 import time
 from pathlib import Path
 
 from wrinkleproc.fileio import write_json, write_text
-from wrinkleproc.validate import CUSTOMER_ID
+from wrinkleproc.folder import CUSTOMER_ID, READY
+from wrinkleproc.summary import read_summary, versions
 
 ORDER = ("error", "rejected", "unprintable", "warn", "ok", "waiting")
 
 
 def _rel(target: Path, start: Path) -> str:
-    import os
-
     return os.path.relpath(target, start)
 
 
@@ -44,14 +43,11 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
             row["status"] = "rejected"
             row["reasons"] = [f"the folder name '{c}' is not a valid customer id: rename the folder using letters, "
                               "digits, '.', '_' or '-' (at most 64, starting with a letter or digit)"]
-        elif not (folder / "READY").exists():
+        elif not (folder / READY).exists():
             row["status"] = "waiting"
             row["reasons"] = ["no READY file: the folder is not complete yet"]
         elif summary.exists():
-            try:
-                s = json.loads(summary.read_text())
-            except (OSError, ValueError):
-                s = None
+            s = read_summary(summary)
             if s is None:
                 row["status"] = "error"
                 row["reasons"] = ["summary.json is unreadable; rerun the customer"]
@@ -89,12 +85,6 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
     return rows
 
 
-def _versions() -> dict:
-    from wrinkleproc.pipeline import versions
-
-    return versions()
-
-
 def write_batch_summary(queue, results, html_path, *, batch_id: str | None = None) -> dict:
     """Write summary.html, summary.tsv and summary.json next to ``html_path``; returns the JSON."""
     html_path = Path(html_path)
@@ -103,7 +93,7 @@ def write_batch_summary(queue, results, html_path, *, batch_id: str | None = Non
     counts = {k: sum(r["status"] == k for r in rows) for k in ORDER}
     data = {"batch": batch_id or out_dir.name, "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
             "queue": str(queue), "results": str(results), "counts": counts, "customers": rows,
-            "versions": _versions(),
+            "versions": versions(),
             "needs_operator": [r["customer"] for r in rows if r["status"] in ("rejected", "unprintable", "error")]}
     write_json(out_dir / "summary.json", data)
     buf = io.StringIO()

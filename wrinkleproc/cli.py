@@ -12,6 +12,9 @@ import argparse
 import importlib
 import sys
 
+from wrinkleproc import __version__
+from wrinkleproc.errors import EXIT_REJECTED, WrinkleprocError, report_problems
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "check": ("wrinkleproc.validate", "validate customer folders without changing them"),
@@ -26,35 +29,36 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
-    from wrinkleproc import __version__
-
-    parser = argparse.ArgumentParser(prog="wrinkleproc", description="wrinkleproc: face scan + portrait photo -> print-ready figurine with real wrinkles.")
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand listed; only ``command``'s module is imported (to
+    add its arguments), so a missing optional dependency fails only the command that
+    needs it and ``wrinkleproc check`` does not pay for the report's imports."""
+    parser = argparse.ArgumentParser(prog="wrinkleproc", description="wrinkleproc: face scan + portrait photo -> "
+                                     "print-ready figurine with real wrinkles.")
     parser.add_argument("--version", action="version", version=f"wrinkleproc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    modules: dict[str, object] = {}
     for name, (modname, help_) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("wrinkleproc"):
-                continue  # stage not built yet
-            raise
-        if not hasattr(mod, "add_arguments"):
-            continue
         p = sub.add_parser(name, help=help_, description=help_)
-        mod.add_arguments(p)
-        modules[name] = mod
-    return parser, modules
+        if name == command:
+            importlib.import_module(modname).add_arguments(p)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser, modules = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
-        return 2
-    return int(modules[args.command].run(args) or 0)
+        return EXIT_REJECTED
+    module = importlib.import_module(COMMANDS[args.command][0])
+    try:
+        return int(module.run(args) or 0)
+    except WrinkleprocError as exc:  # a command that lets an operator-facing error escape
+        return report_problems(exc)
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

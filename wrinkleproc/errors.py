@@ -10,7 +10,18 @@ the operator as the reason.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, dataclass, field
+
+#: exit codes of every command (README "Commands"): one outcome, one code
+EXIT_OK, EXIT_INTERNAL, EXIT_REJECTED, EXIT_UNPRINTABLE = 0, 1, 2, 3
+EXIT_CODES = {"ok": EXIT_OK, "warn": EXIT_OK, "rejected": EXIT_REJECTED, "unprintable": EXIT_UNPRINTABLE,
+              "error": EXIT_INTERNAL}
+
+
+def exit_code(status: str) -> int:
+    """The exit code of an outcome (ok / warn / rejected / unprintable / error)."""
+    return EXIT_CODES.get(status, EXIT_INTERNAL)
 
 
 @dataclass(frozen=True)
@@ -95,3 +106,10 @@ class ProblemList:
     def raise_if_errors(self) -> None:
         if self.errors:
             raise InputError(self.errors)
+
+
+def report_problems(exc: WrinkleprocError, stream=None) -> int:
+    """Print an error's problems, one line each (to stderr); return its exit code."""
+    for line in exc.reasons:
+        print(line, file=stream or sys.stderr)
+    return exit_code(exc.status)

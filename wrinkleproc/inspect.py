@@ -16,19 +16,55 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import manifold3d as m3
 import numpy as np
 import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
+from wrinkleproc import meshio
+from wrinkleproc.config import load_config, load_printers
+from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
+from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import edge_counts, to_manifold
 from wrinkleproc.repair import self_intersecting_faces
 
 IGNORE_AREA_MM2 = 1.0
 _ORDER = {"pass": 0, "warn": 1, "fail": 2}
+
+# the checks' names (summary.json "checks"[].name; the report and the batch read them)
+WATERTIGHT, MANIFOLD, VOLUME, SHELLS = "watertight", "manifold3d_status", "volume", "shells"
+SEALED_VOIDS, SELF_INTERSECTIONS, MIN_WALL = "sealed_voids", "self_intersections", "min_wall_thickness"
+WRINKLE_DETAIL = "wrinkle_detail:"  # + the wrinkle's id
+BUILD_VOLUME, TRIANGLES, FILE_SIZE = "build_volume", "triangles", "file_size"
+OVERHANG, STABILITY = "overhang", "stability"
+
+
+@dataclass(frozen=True)
+class Check:
+    """One printability check: status pass / warn / fail, the measured value against the
+    limit, and a sentence for the operator."""
+
+    name: str
+    status: str
+    value: Any
+    limit: Any
+    message: str
+
+    @property
+    def failed(self) -> bool:
+        return self.status == "fail"
+
+    @property
+    def warned(self) -> bool:
+        return self.status == "warn"
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "status": self.status, "value": self.value, "limit": self.limit,
+                "message": self.message}
 
 
 @dataclass
@@ -37,20 +73,20 @@ class InspectionReport:
     mm (NaN where the inward ray found no opposite wall), for a heat map."""
 
     printer: str
-    checks: list[dict]
+    checks: list[Check]
     verdict: str
     thickness: np.ndarray = field(repr=False)
     wrinkles: list[dict] = field(default_factory=list)
 
-    def check(self, name: str) -> dict:
-        return next(c for c in self.checks if c["name"] == name)
+    def check(self, name: str) -> Check:
+        return next(c for c in self.checks if c.name == name)
 
     def to_json(self) -> dict:
         t = self.thickness[np.isfinite(self.thickness)]
         return {
             "printer": self.printer,
             "verdict": self.verdict,
-            "checks": self.checks,
+            "checks": [c.to_json() for c in self.checks],
             "wrinkles": self.wrinkles,
             "thickness_summary": {
                 "faces": int(len(self.thickness)),
@@ -62,8 +98,8 @@ class InspectionReport:
         }
 
 
-def _check(name: str, status: str, value, limit, message: str) -> dict:
-    return {"name": name, "status": status, "value": value, "limit": limit, "message": message}
+def _check(name: str, status: str, value, limit, message: str) -> Check:
+    return Check(name, status, value, limit, message)
 
 
 def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3) -> np.ndarray:
@@ -194,34 +230,34 @@ def inspect_mesh(
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
-    checks: list[dict] = []
+    checks: list[Check] = []
 
     _, counts, _ = edge_counts(f)
     bad_edges = int((counts != 2).sum())
-    checks.append(_check("watertight", "pass" if bad_edges == 0 else "fail", bad_edges, 0,
+    checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,
                          "every edge joins exactly two triangles" if bad_edges == 0
                          else f"{bad_edges} open or non-manifold edge(s): run repair"))
     man = to_manifold(v, f)
     status = man.status()
     ok = status == m3.Error.NoError
-    checks.append(_check("manifold3d_status", "pass" if ok else "fail", status.name, "NoError",
+    checks.append(_check(MANIFOLD, "pass" if ok else "fail", status.name, "NoError",
                          "manifold3d accepts the solid" if ok else "manifold3d rejects the mesh: run repair"))
     vol = float(man.volume()) if ok else float(mesh.volume) if mesh.is_watertight else 0.0
-    checks.append(_check("volume", "pass" if vol > 0 else "fail", vol, "> 0",
+    checks.append(_check(VOLUME, "pass" if vol > 0 else "fail", vol, "> 0",
                          f"{vol:.0f} mm³" if vol > 0 else "no positive volume (inside-out or open): run repair"))
     parts = man.decompose() if ok else []
     vols = np.array([p.volume() for p in parts]) if parts else np.zeros(0)
     n_shells = int((vols > 0).sum())
     # a sealed void is a shell with negative volume (manifold3d decompose keeps its orientation)
     n_voids = int((vols < 0).sum())
-    checks.append(_check("shells", "pass" if n_shells == 1 else "fail", n_shells, 1,
+    checks.append(_check(SHELLS, "pass" if n_shells == 1 else "fail", n_shells, 1,
                          "one part" if n_shells == 1 else f"{n_shells} separate parts: print would come out in pieces"))
     voids_ok = bool((profile.get("hollow") or {}).get("sealed_voids_ok", False))
-    checks.append(_check("sealed_voids", "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
+    checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
         n_si = int(self_intersecting_faces(v, f).sum())
-        checks.append(_check("self_intersections", "pass" if n_si == 0 else "fail", n_si, 0,
+        checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 
     # wall thickness
@@ -243,7 +279,7 @@ def inspect_mesh(
         st, msg = "warn", f"{thin_warn_area:.1f} mm² of wall below {warn_wall} mm (thinnest {tmin:.2f} mm): fragile"
     else:
         st, msg = "pass", f"thinnest wall {tmin:.2f} mm (thin spots under {ignore_area_mm2} mm² ignored)"
-    checks.append(_check("min_wall_thickness", st, tmin, min_wall, msg))
+    checks.append(_check(MIN_WALL, st, tmin, min_wall, msg))
 
     # wrinkles
     wrinkle_rows = []
@@ -272,7 +308,7 @@ def inspect_mesh(
             mw = row.get("measured_width_mm")
             meas_txt = f" (measured {row['measured_depth_mm']:.2f} mm deep" + (f", {mw:.2f} mm wide)" if mw else ")")
         checks.append(_check(
-            f"wrinkle_detail:{row['id']}", "pass" if row["visible"] else "warn",
+            f"{WRINKLE_DETAIL}{row['id']}", "pass" if row["visible"] else "warn",
             {"depth_mm": row["depth_mm"], "width_mm": row["width_mm"]}, {"depth_mm": dmin, "width_mm": wmin},
             (f"wrinkle {row['id']} shows{meas_txt}" if row["visible"]
              else f"wrinkle {row['id']} will not show: {', '.join(why)}{meas_txt}; print larger or deepen"),
@@ -282,15 +318,15 @@ def inspect_mesh(
     ext = np.sort(np.ptp(v, axis=0))
     env = np.sort(np.asarray(profile["build_volume_mm"], dtype=np.float64))
     fits = bool((ext <= env).all())
-    checks.append(_check("build_volume", "pass" if fits else "fail", np.ptp(v, axis=0).round(2).tolist(),
+    checks.append(_check(BUILD_VOLUME, "pass" if fits else "fail", np.ptp(v, axis=0).round(2).tolist(),
                          list(map(float, profile["build_volume_mm"])),
                          "fits the build volume" if fits else "larger than the printer's build volume in every orientation: print smaller"))
     max_tri = int(profile.get("max_triangles", 1_000_000))
-    checks.append(_check("triangles", "pass" if len(f) <= max_tri else "fail", int(len(f)), max_tri,
+    checks.append(_check(TRIANGLES, "pass" if len(f) <= max_tri else "fail", int(len(f)), max_tri,
                          f"{len(f)} triangles" if len(f) <= max_tri else "too many triangles for upload: decimate"))
     size_mb = (Path(stl_path).stat().st_size if stl_path else 84 + 50 * len(f)) / 1e6
     max_mb = float(profile.get("max_file_mb", 64))
-    checks.append(_check("file_size", "pass" if size_mb <= max_mb else "fail", round(size_mb, 2), max_mb,
+    checks.append(_check(FILE_SIZE, "pass" if size_mb <= max_mb else "fail", round(size_mb, 2), max_mb,
                          f"{size_mb:.1f} MB binary STL" + ("" if stl_path else " (estimated)")))
 
     # overhang
@@ -299,19 +335,19 @@ def inspect_mesh(
     lim = profile.get("max_overhang_deg")
     base = (mesh.triangles[:, :, 2].max(axis=1) <= v[:, 2].min() + 0.05)
     if lim is None:
-        checks.append(_check("overhang", "pass", 0.0, None, "process supports overhangs (powder or gel)"))
+        checks.append(_check(OVERHANG, "pass", 0.0, None, "process supports overhangs (powder or gel)"))
     else:
         # downward faces steeper than the limit from vertical: angle to -z below 90 - lim
         cos_thr = np.cos(np.radians(90.0 - float(lim)))
         over = (-fn[:, 2] > cos_thr) & ~base
         oa = float(area[over].sum())
-        checks.append(_check("overhang", "warn" if oa > 0.01 * area.sum() else "pass", round(oa, 1), float(lim),
+        checks.append(_check(OVERHANG, "warn" if oa > 0.01 * area.sum() else "pass", round(oa, 1), float(lim),
                              f"{oa:.0f} mm² ({100 * oa / area.sum():.1f}%) overhang beyond {lim}° from vertical: needs supports"))
 
     # stability: centre of mass over the base contact polygon
     checks.append(_stability(mesh, base))
 
-    verdict = max((c["status"] for c in checks), key=_ORDER.get, default="pass")
+    verdict = max((c.status for c in checks), key=_ORDER.get, default="pass")
     return InspectionReport(printer, checks, verdict, thickness, wrinkle_rows)
 
 
@@ -325,20 +361,19 @@ def centre_of_mass(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return ((a + b + c) * vol[:, None]).sum(axis=0) / (4.0 * tot)
 
 
-def _stability(mesh: trimesh.Trimesh, base_faces: np.ndarray) -> dict:
+def _stability(mesh: trimesh.Trimesh, base_faces: np.ndarray) -> Check:
     """Is the centre of mass over the convex hull of the base contact points?"""
-    from scipy.spatial import ConvexHull
 
     pts = np.unique(np.asarray(mesh.vertices)[np.asarray(mesh.faces)[base_faces]].reshape(-1, 3)[:, :2], axis=0)
     com = centre_of_mass(np.asarray(mesh.vertices), np.asarray(mesh.faces))[:2]
     if len(pts) < 3:
-        return _check("stability", "warn", None, "centre of mass over the base", "no flat base contact found: the part may tip over")
+        return _check(STABILITY, "warn", None, "centre of mass over the base", "no flat base contact found: the part may tip over")
     try:
         hull = ConvexHull(pts)
         inside = bool((hull.equations[:, :2] @ com + hull.equations[:, 2] <= 1e-9).all())
     except Exception:  # collinear contact points
         inside = False
-    return _check("stability", "pass" if inside else "warn", com.round(2).tolist(), "inside the base",
+    return _check(STABILITY, "pass" if inside else "warn", com.round(2).tolist(), "inside the base",
                   "centre of mass over the base" if inside else "centre of mass outside the base: the figurine may tip over; use a plinth")
 
 
@@ -355,21 +390,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wrinkleproc import meshio
-    from wrinkleproc.config import load_config, load_printers
-    from wrinkleproc.fileio import atomic_path, to_jsonable
-
     cfg = load_config(args.config)
     printers = load_printers()
     name = args.printer or cfg.get("printer", "sandstone_color")
     if name not in printers:
         print(f"unknown printer '{name}'; known: {', '.join(printers)}", file=sys.stderr)
-        return 2
+        return EXIT_REJECTED
     try:
         mesh = meshio.load_mesh(args.mesh)
     except meshio.MeshFileError as exc:
         print(f"rejected: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_REJECTED
     if args.scale:
         mesh = trimesh.Trimesh(mesh.vertices * float(args.scale), mesh.faces, process=False)
     ignore = float((cfg.get("print") or {}).get("thin_ignore_area_mm2", IGNORE_AREA_MM2))
@@ -384,5 +415,5 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{Path(args.mesh).name} on {name}: {rep.verdict.upper()}")
         for c in rep.checks:
-            print(f"  {c['status']:4s}  {c['name']:24s} {c['message']}")
-    return 1 if rep.verdict == "fail" else 0
+            print(f"  {c.status:4s}  {c.name:24s} {c.message}")
+    return EXIT_UNPRINTABLE if rep.verdict == "fail" else EXIT_OK

@@ -17,25 +17,16 @@ from dataclasses import asdict, dataclass, field
 import manifold3d as m3
 import numpy as np
 import trimesh
+from scipy import ndimage
+from skimage import measure
 
+from wrinkleproc.config import section
 from wrinkleproc.meshops import face_cross, from_manifold, to_manifold
 
-#: defaults; the ``print`` section of config/config.yaml overrides them
-DEFAULTS: dict = {
-    "height_mm": 100.0,
-    "flat_cut_frac": 0.03,       # a base "flat" cuts this fraction of the height off a round bottom
-    "flat_min_area_frac": 0.02,  # a bottom already flat over this fraction of the footprint is kept
-    "plinth_height_mm": 6.0,
-    "plinth_margin_mm": 4.0,     # plinth radius = base footprint radius + margin
-    "plinth_overlap_mm": 0.5,    # the figurine sinks this far into the plinth (a solid union)
-    "hollow_pitch_mm": 0.5,      # voxel size of the inner surface
-}
 
-
-def layout_settings(cfg: dict) -> dict:
-    """The ``print`` section of a loaded configuration merged over DEFAULTS."""
-    sec = cfg.get("print") or {}
-    return {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+def layout_settings(cfg: dict | None) -> dict:
+    """The ``print`` section of the configuration (defaults from config/config.yaml)."""
+    return section(cfg, "print")
 
 
 class LayoutError(ValueError):
@@ -90,6 +81,35 @@ def infer_up(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return -_unit(normal)
 
 
+def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(up, forward) unit vectors of the head in scan coordinates, from the scan landmarks.
+
+    left = exocanthion_l - exocanthion_r (the most reliable pair); up = the photo's up
+    direction (``camera_up``, from the alignment: portraits are taken upright) made
+    orthogonal to left, or without it the direction from the mouth to the eyes (tilted
+    back by the face's profile, ~10-15 degrees); forward = left x up (x left, y up,
+    z forward is right-handed).  None without both outer eye corners.
+    """
+    s = {k: np.asarray(v, float) for k, v in landmarks_mm.items()}
+    if "exocanthion_r" not in s or "exocanthion_l" not in s:
+        return None
+    left = s["exocanthion_l"] - s["exocanthion_r"]
+    left /= np.linalg.norm(left)
+    if camera_up is not None:
+        up = np.asarray(camera_up, float).copy()
+    else:
+        low = [s[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "subnasale",
+                              "pogonion") if n in s]
+        if not low:
+            return None
+        up = 0.5 * (s["exocanthion_l"] + s["exocanthion_r"]) - np.mean(low, axis=0)
+    up -= np.dot(up, left) * left
+    if np.linalg.norm(up) < 1e-9:
+        return None
+    up /= np.linalg.norm(up)
+    return up, np.cross(left, up)
+
+
 def frame(up: np.ndarray, forward: np.ndarray | None) -> np.ndarray:
     """Rotation (3, 3) taking scan vectors to print axes: rows are print x, y, z in scan
     coordinates (z = up, -y = forward)."""
@@ -127,7 +147,7 @@ def layout_for_print(
     up, forward : (3,) unit vectors in scan coordinates (head up, direction the face looks)
     Returns (solid in print coordinates, :class:`LayoutResult`).
     """
-    s = {**DEFAULTS, **(settings or {})}
+    s = {**section(None, "print"), **(settings or {})}
     if base not in ("none", "flat", "plinth"):
         raise LayoutError(f"unknown base '{base}': use none, flat or plinth")
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -271,8 +291,6 @@ def _hollow(man: m3.Manifold, profile: dict, s: dict) -> tuple[m3.Manifold, dict
 
     Walls come out about pitch/3 thin at the voxel level, so the level is biased by pitch/3.
     """
-    from scipy import ndimage
-    from skimage import measure
 
     rules = profile.get("hollow") or {}
     if rules and not rules.get("allowed", True):

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from wrinkleproc.errors import Problem
 from wrinkleproc.fileio import write_bytes
 
 SUPPORTED_SUFFIXES = (".stl", ".ply", ".obj", ".off", ".glb", ".gltf", ".3mf")
@@ -33,7 +34,6 @@ class MeshFileError(ValueError):
 
     def problem(self, customer: str = "", code: str = "unreadable-scan"):
         """The same message as an operator-facing :class:`wrinkleproc.errors.Problem`."""
-        from wrinkleproc.errors import Problem
 
         return Problem(customer, self.path.name, self.what, self.fix, code)
 

@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from wrinkleproc.config import REPO_ROOT
+from wrinkleproc.config import REPO_ROOT, load_config
 
 EXIT_BUSY = 75
 
@@ -35,7 +35,6 @@ def _snakemake(args: list[str], cwd: Path, log) -> int:
 
 def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path = REPO_ROOT,
             extra: list[str] | None = None, quiet: bool = False) -> int:
-    from wrinkleproc.config import load_config
 
     cfg = load_config(configfile)
     results = Path(workdir, cfg["results"])

@@ -9,9 +9,10 @@ A header line gives the method, the RMS and the number of wrinkles.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from wrinkleproc.render import first_hits, intersector
+from wrinkleproc.render import first_hits, intersector, save_png
 
 GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
     (230, 0, 200), (150, 150, 150)
@@ -23,7 +24,6 @@ def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
     The silhouette is cast on a grid of at most ``max_side`` px on the long side and
     scaled back to photo pixels.
     """
-    import cv2
 
     w, h = alignment.image_size
     f = min(1.0, max_side / max(w, h))
@@ -44,7 +44,6 @@ def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
 def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] | None = None, projection=None,
                  *, max_side: int = 1600) -> np.ndarray:
     """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``."""
-    import cv2
 
     img = np.ascontiguousarray(image[..., :3]).astype(np.uint8)
     h, w = img.shape[:2]
@@ -103,6 +102,5 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
 
 def save_overlay(path, image: np.ndarray) -> None:
     """Write the overlay atomically as PNG."""
-    from wrinkleproc.render import save_png
 
     save_png(path, image)

@@ -25,29 +25,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from wrinkleproc.config import section
 from wrinkleproc.errors import InputError, Problem
 from wrinkleproc.render import first_hits, intersector
 
 PARAMS = ("depth_mm", "width_mm", "alpha", "A", "B", "bulge", "profile")
 
-_DEFAULTS = {
-    "max_step_px": 1.0,
-    "samples_per_width": 4.0,
-    "max_fraction_lost": 0.5,
-    "warn_fraction_lost": 0.02,
-    "max_jump_mm": 5.0,
-    "max_hits": 8,
-}
-
-_WRINKLE_DEFAULTS = {"depth_mm": 0.4, "width_mm": 1.2, "alpha": 0.5, "A": 20, "B": 80, "bulge": "both",
-                     "profile": "paper"}
-
-
 def projection_config(config: dict | None) -> dict:
-    cfg = dict(_DEFAULTS)
-    if config:
-        cfg.update(config.get("projection", {}) or {})
-    return cfg
+    return section(config, "projection")
 
 
 @dataclass
@@ -174,9 +159,7 @@ def _runs(ok: np.ndarray) -> list[tuple[int, int]]:
 
 def wrinkle_parameters(wrinkle: dict, config: dict | None) -> dict:
     """The carving parameters of one stroke, defaults from config ``wrinkle_defaults``."""
-    defaults = dict(_WRINKLE_DEFAULTS)
-    if config:
-        defaults.update(config.get("wrinkle_defaults", {}) or {})
+    defaults = section(config, "wrinkle_defaults")
     return {k: (wrinkle[k] if wrinkle.get(k) is not None else defaults[k]) for k in PARAMS}
 
 

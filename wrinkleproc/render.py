@@ -8,12 +8,16 @@ and depth per pixel, which the annotation page uses to map clicks to the surface
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from PIL import Image
+from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 from wrinkleproc.camera import Camera
+from wrinkleproc.fileio import write_bytes
 
 
 @dataclass
@@ -32,15 +36,8 @@ class Render:
 
 
 def intersector(mesh: trimesh.Trimesh):
-    """Embree-backed intersector when embreex is installed, trimesh's pure one otherwise."""
-    try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        return RayMeshIntersector(mesh)
-    except Exception:  # pragma: no cover - embreex missing
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-
-        return RayMeshIntersector(mesh)
+    """Embree-backed ray intersector (embreex is a dependency: fast, headless, no GPU)."""
+    return RayMeshIntersector(mesh)
 
 
 def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, rmi=None):
@@ -118,11 +115,6 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
 
 def save_png(path, image: np.ndarray) -> None:
     """Write an (h, w, 3) uint8 RGB image atomically as PNG."""
-    import io
-
-    from PIL import Image
-
-    from wrinkleproc.fileio import write_bytes
 
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG", compress_level=6)

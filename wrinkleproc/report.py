@@ -11,15 +11,28 @@ from __future__ import annotations
 
 import html
 import io
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")  # headless: before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np
 import trimesh
+from PIL import Image as PILImage
+from reportlab.lib import colors
+from reportlab.lib.pagesizes import A4
+from reportlab.lib.styles import getSampleStyleSheet
+from reportlab.lib.units import mm
+from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from wrinkleproc.camera import look_at
 from wrinkleproc.fileio import write_bytes, write_text
+from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.render import first_hits, intersector, render, save_png
+from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
                   "error": "#5f6368", "waiting": "#1a73e8"}
@@ -72,7 +85,6 @@ def _polyline_point(points: np.ndarray, frac: float):
 
 def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None):
     """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm)."""
-    from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
     P = apply_transform(wrinkle.points, M)
     frac = 0.5 * (wrinkle.A + wrinkle.B) / 100.0
@@ -105,11 +117,6 @@ def _png_bytes_from_fig(fig) -> bytes:
 
 
 def _plot_cross_section(data: dict, title: str, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(4.2, 2.4))
     ax.axhline(0, color="#bbb", lw=0.8)
     ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6, label="analytic D(l')·S(l)")
@@ -134,18 +141,27 @@ def _heat_colours(thickness: np.ndarray, limit: float) -> np.ndarray:
     return col
 
 
-def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dict:
-    """Render previews into ``out_dir/previews``; returns {key: relative path}."""
+@dataclass
+class ReportImages:
+    """What :func:`write_previews` made: image keys -> paths relative to the result folder,
+    and per wrinkle the cross-section measured on the final STL (summary.json "sections")."""
+
+    images: dict = field(default_factory=dict)
+    sections: dict = field(default_factory=dict)
+
+
+def write_previews(out_dir: Path, run) -> ReportImages:
+    """Render the previews of a run (``pipeline.CustomerRun``, read only) into
+    ``out_dir/previews``."""
     prev = out_dir / "previews"
     prev.mkdir(exist_ok=True)
-    out: dict = {}
-    printed = ctx.get("printed")
-    lay = ctx.get("layout")
+    out = ReportImages()
+    printed, lay = run.printed, run.layout
     if printed is None or lay is None:
         return out
     M = np.asarray(lay.scan_to_print)
     scale = lay.scale
-    solid = ctx["solid"]
+    solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
@@ -154,46 +170,35 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
             r = render(mesh, cam, raking=0.9, rmi=rmi, supersample=2)
             name = f"previews/{tag}_{key}.png"
             save_png(out_dir / name, r.image)
-            out[f"{tag}_{key}"] = name
-    insp = ctx.get("inspection")
+            out.images[f"{tag}_{key}"] = name
+    insp = run.inspection
     if insp is not None:
-        prof_limit = next((c["limit"] for c in insp.checks if c["name"] == "min_wall"), None)
-        limit = float(prof_limit) if isinstance(prof_limit, (int, float)) else 1.0
-        cols = _heat_colours(insp.thickness, limit)
+        cols = _heat_colours(insp.thickness, float(insp.check(MIN_WALL).limit))
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
             r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
             save_png(out_dir / f"previews/{tag}.png", r.image)
-            out[tag] = f"previews/{tag}.png"
-    from wrinkleproc.fileio import to_jsonable
-
-    sections = {}
-    for w in ctx.get("wrinkles3d", []):
+            out.images[tag] = f"previews/{tag}.png"
+    for w in run.wrinkles3d:
         try:
             data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r)
-        except Exception:  # a wrinkle off the final surface (e.g. trimmed away) has no plot
+        except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
             continue
         _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
                             out_dir / f"previews/section_{w.id}.png")
-        out[f"section_{w.id}"] = f"previews/section_{w.id}.png"
+        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
         P = apply_transform(w.points, M)
         L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
         mid = 0.5 * (P.min(0) + P.max(0))
         cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
         r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
         save_png(out_dir / f"previews/closeup_{w.id}.png", r.image)
-        out[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
+        out.images[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])
         err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
-        sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
-                          "measured_depth_mm": float(-np.nanmin(data["measured_mm"])) if fin.any() else None,
-                          "rms_error_mm": float(np.sqrt(np.mean(err ** 2))) if fin.any() else None,
-                          "max_error_mm": float(err.max()) if fin.any() else None}
-    summary["sections"] = to_jsonable(sections)
-    for w in summary.get("wrinkles", []):
-        s = sections.get(w["id"])
-        if s:
-            w["section_measured_depth_mm"] = s["measured_depth_mm"]
-            w["section_rms_error_mm"] = s["rms_error_mm"]
+        out.sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
+                              "measured_depth_mm": float(-np.nanmin(data["measured_mm"])) if fin.any() else None,
+                              "rms_error_mm": float(np.sqrt(np.mean(err ** 2))) if fin.any() else None,
+                              "max_error_mm": float(err.max()) if fin.any() else None}
     return out
 
 
@@ -327,11 +332,6 @@ def _order_text(summary: dict) -> str:
 
 def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     """A4 PDF of the same content (reportlab)."""
-    from reportlab.lib import colors
-    from reportlab.lib.pagesizes import A4
-    from reportlab.lib.styles import getSampleStyleSheet
-    from reportlab.lib.units import mm
-    from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
     buf = io.BytesIO()
     doc = SimpleDocTemplate(buf, pagesize=A4, leftMargin=14 * mm, rightMargin=14 * mm, topMargin=12 * mm,
@@ -357,7 +357,6 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         if key not in images:
             return None
         p = out_dir / images[key]
-        from PIL import Image as PILImage
 
         with PILImage.open(p) as im:
             w, h = im.size
@@ -422,16 +421,10 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     return buf.getvalue()
 
 
-def write_reports(out_dir: Path, summary: dict, ctx: dict, config: dict) -> None:
-    """Previews (when the stages got that far), report.html and report.pdf."""
+def write_documents(out_dir: Path, summary: dict) -> None:
+    """report.html and report.pdf from the summary document (read only; images are the
+    summary's "images", relative to ``out_dir``)."""
     out_dir = Path(out_dir)
-    images = {}
-    if (out_dir / "overlay.png").exists():
-        images["overlay"] = "overlay.png"
-    if (out_dir / "previews" / "suggestions.png").exists():
-        images["suggestions"] = "previews/suggestions.png"
-    if summary["status"] in ("ok", "warn", "unprintable"):
-        images.update(write_previews(out_dir, summary, ctx, config))
-    summary["images"] = images
+    images = summary.get("images") or {}
     write_text(out_dir / "report.html", render_html(summary, images))
     write_bytes(out_dir / "report.pdf", render_pdf(summary, images, out_dir))

@@ -38,6 +38,26 @@ BULGES = ("both", "left", "right")
 PROFILES = ("paper", "balanced")
 
 
+def parameter_errors(alpha: float, A: float, B: float) -> list[tuple[str, str, str]]:
+    """The method's rules on a wrinkle's shape parameters, in one place: α in (0, 1)
+    (method.md §2) and 0 ≤ A ≤ B ≤ 100 (**Erratum 2**: the paper's crow's-feet A = 30,
+    B = 0 means A = 0, B = 30).  Returns (code, what is wrong, fix) per broken rule."""
+    out = []
+    if not 0.0 < alpha < 1.0:
+        out.append(("alpha-range", f"alpha = {alpha:g} is outside (0, 1).",
+                    "use alpha between 0 and 1 exclusive (paper default 0.5; smaller gives taller bulges)."))
+    if not (0.0 <= A <= 100.0 and 0.0 <= B <= 100.0):
+        out.append(("ab-range", f"A = {A:g}, B = {B:g} must be percentages in [0, 100].", "use 0 <= A <= B <= 100."))
+    elif A > B:
+        hint = ""
+        if B == 0:
+            hint = (f" (the paper's crow's-feet example A = 30, B = 0 most likely means A = 0, B = 30: "
+                    f"try A = 0, B = {A:g})")
+        out.append(("a-greater-than-b", f"A = {A:g} is greater than B = {B:g}; the depth would divide by zero.",
+                    f"use 0 <= A <= B <= 100{hint}."))
+    return out
+
+
 def _attenuation(lp, L: float, v0: float, A: float, B: float) -> np.ndarray:
     lp = np.asarray(lp, dtype=np.float64)
     L = float(L)

@@ -39,6 +39,7 @@ crow's feet from the eye corner outward, nasolabial from the nose wing down.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import sys
@@ -47,52 +48,31 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw
+from scipy.ndimage import binary_closing, binary_opening, convolve, gaussian_filter, map_coordinates, median_filter
+from scipy.spatial import cKDTree
+from skimage.color import rgb2lab
+from skimage.draw import polygon as draw_polygon
+from skimage.feature import hessian_matrix
+from skimage.filters import apply_hysteresis_threshold, frangi, sato
+from skimage.morphology import skeletonize
 
-from wrinkleproc.errors import InputError, Problem, ProblemList
+from wrinkleproc import folder as folder_rules
+from wrinkleproc.config import load_config, section
+from wrinkleproc.errors import InputError, Problem, ProblemList, WrinkleprocError
+from wrinkleproc.fileio import write_bytes, write_json
+from wrinkleproc.landmarks import eye_distance
+from wrinkleproc.synthetic import densify
+from wrinkleproc.validate import check_order, check_strokes, read_json
 
 __all__ = [
     "Region", "SuggestResult", "face_regions", "valley_response", "suggest_strokes", "daf_profile", "fit_ab",
     "suggestions_png", "suggest_customer", "merge_suggestions", "add_arguments", "run",
 ]
 
-SUGGESTED = "strokes.suggested.json"
-STROKES = "strokes.json"
-BACKUP_DIR = ".backup"
+SUGGESTED, STROKES, BACKUP_DIR = folder_rules.SUGGESTED, folder_rules.STROKES, folder_rules.BACKUP_DIR
 
 #: Defaults of the ``suggest:`` section of config/config.yaml (the file wins).
-DEFAULTS: dict = {
-    "eye_distance_mm": 92.0,        # outer eye corners, used when the scan gives none
-    "widths_mm": [0.6, 0.9, 1.3, 1.9, 2.8, 4.0],  # wrinkle widths the filter scales are matched to
-    "sigma_per_width": 0.3,         # Hessian scale (px) per wrinkle width (px)
-    "method": "hessian",            # hessian (hybrid) | sato | frangi
-    "beta": 0.5,                    # blob suppression (Frangi's beta)
-    "flatten_mm": 6.0,              # local-mean window (Gaussian sigma, mm) for relative contrast
-    "high": 0.012,                  # hysteresis thresholds on the response (relative contrast)
-    "low": 0.006,
-    "noise_k_high": 6.0,            # ... raised to median + k * robust sigma of the region's response
-    "noise_k_low": 3.0,
-    "gap_mm": 3.0,                  # link pieces whose ends are this close and aligned
-    "link_angle_deg": 30.0,
-    "track_low": 0.35,              # end tracking continues while response > this x line median
-    "max_tortuosity": 1.25,         # path length / chord above this = implausible
-    "step_px": 4.0,                 # output stroke points every this many px
-    "width_per_sigma": 2.25,         # calibrated by benchmarks/bench_suggest.py
-    "depth_gain": 1.75,             # calibrated by benchmarks/bench_suggest.py
-    "duplicate_widths": 2.0,
-    "center_pairs": True,           # centre a dark line on the dark/bright pair of a lit furrow wall        # a weaker line this many widths from a stronger parallel one is a duplicate
-    "skin_mask": True,              # keep only pixels coloured like the cheeks (drops hair, brows, background)
-    "skin_mask_regions": ["forehead"],  # where hair meets skin; eye sockets and folds are too shaded to test
-    "skin_chroma_tol": 14.0,        # CIE a*b* distance to the cheeks' median colour
-    "skin_dark_tol": 22.0,          # L* darker than the cheeks by more than this is not skin
-    "accept_confidence": 0.5,       # --write merges suggestions at least this confident
-    "regions": {
-        "forehead": {"tol_deg": 25.0, "min_length_mm": 12.0, "alpha": 0.5, "bulge": "both"},
-        "periorbital": {"tol_deg": 30.0, "min_length_mm": 5.0, "alpha": 0.5, "bulge": "both"},
-        "nasolabial": {"tol_deg": 30.0, "min_length_mm": 10.0, "alpha": 0.4, "bulge": "lateral"},
-    },
-}
-
-
 # --------------------------------------------------------------------------- regions
 
 
@@ -198,7 +178,6 @@ def face_regions(landmarks: dict) -> list[Region]:
 
 def region_masks(regions: list[Region], shape: tuple[int, int]) -> np.ndarray:
     """(h, w) int16 label image: index into ``regions`` or -1; the first region wins overlaps."""
-    from skimage.draw import polygon as draw_polygon
 
     lab = np.full(shape, -1, np.int16)
     for i in range(len(regions) - 1, -1, -1):
@@ -229,8 +208,6 @@ def valley_response(gray: np.ndarray, sigmas: list[float], *, beta: float = 0.5,
     (h, w) int, Rs (n_scales, h, w) response per scale, Rbright (h, w) the same filter's
     bright-line response, max over scales).
     """
-    from scipy.ndimage import gaussian_filter
-    from skimage.feature import hessian_matrix
 
     mean = gaussian_filter(gray, flatten_px, mode="nearest")
     rel = gray / np.maximum(mean, 1e-3)
@@ -255,7 +232,6 @@ def valley_response(gray: np.ndarray, sigmas: list[float], *, beta: float = 0.5,
         ratio_b = np.where(neg, l1 / np.where(neg, l2, -1.0), 0.0)
         Rb[i] = np.where(neg, -l2 * np.exp(-(ratio_b ** 2) / (2 * beta * beta)), 0.0)
     if method in ("sato", "frangi"):
-        from skimage.filters import frangi, sato
 
         for i, s in enumerate(sigmas):
             if method == "sato":
@@ -294,8 +270,6 @@ def skin_mask(photo_rgb: np.ndarray, landmarks_local: dict, e: float, *, chroma_
     shaded for a lightness test.  Returns (mask, {"L", "a", "b"} reference); an all-True mask when no
     cheek can be sampled.
     """
-    from scipy.ndimage import binary_closing, binary_opening
-    from skimage.color import rgb2lab
 
     h, w = photo_rgb.shape[:2]
     lab = rgb2lab(photo_rgb[..., :3])
@@ -311,7 +285,6 @@ def skin_mask(photo_rgb: np.ndarray, landmarks_local: dict, e: float, *, chroma_
         return np.ones((h, w), bool), {}
     ref = np.median(lab[sel], axis=0)
     # colours and lightness over ~1 mm (lighter noise; hair regions are much larger)
-    from scipy.ndimage import gaussian_filter
 
     sm = [gaussian_filter(lab[..., i], 0.01 * e, mode="nearest") for i in range(3)]
     chroma = np.hypot(sm[1] - ref[1], sm[2] - ref[2])
@@ -332,7 +305,6 @@ def skeleton_paths(skel: np.ndarray) -> list[np.ndarray]:
     skel : (h, w) bool.  Returns a list of (k, 2) int arrays of (row, col), k >= 2.
     (Loops over skeleton pixels only, a few thousand at most.)
     """
-    from scipy.ndimage import convolve
 
     sk = skel.astype(np.uint8)
     nb = convolve(sk, np.ones((3, 3), np.uint8), mode="constant") - 1
@@ -419,8 +391,6 @@ def link_paths(paths: list[np.ndarray], gap_px: float, angle_deg: float) -> list
 
 
 def _sample(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    from scipy.ndimage import map_coordinates
-
     return map_coordinates(img, [xy[:, 1], xy[:, 0]], order=1, mode="nearest")
 
 
@@ -482,7 +452,6 @@ def suppress_duplicates(cands: list[tuple], widths: float) -> list[tuple]:
     line is dropped when over half of its points are within ``max(3, widths * 3 * sigma)``
     px of a kept line.  Returns the kept tuples, most confident first.
     """
-    from scipy.spatial import cKDTree
 
     kept: list[tuple] = []
     trees = []
@@ -513,7 +482,6 @@ def center_on_pair(R: np.ndarray, Rbright: np.ndarray, p: np.ndarray, max_px: fl
     symmetric), the point stays.  The shifts are median-
     filtered along the line so the centre line stays smooth.
     """
-    from scipy.ndimage import median_filter
 
     if len(p) < 3:
         return p
@@ -614,18 +582,12 @@ class SuggestResult:
 
 
 def suggest_config(config: dict | None) -> dict:
-    """DEFAULTS merged with ``config`` (either the whole configuration or its suggest section)."""
-    from wrinkleproc.config import deep_merge
-
-    if config is None:
-        try:
-            from wrinkleproc.config import load_config
-
-            config = load_config()
-        except Exception:  # noqa: BLE001 - the defaults work without a config file
-            config = {}
-    sec = config.get("suggest", config) if isinstance(config, dict) else {}
-    return deep_merge(DEFAULTS, {k: v for k, v in (sec or {}).items() if k in DEFAULTS})
+    """The ``suggest`` section (defaults from config/config.yaml); ``config`` is the whole
+    configuration or only its suggest section."""
+    if isinstance(config, dict) and "suggest" not in config and any(k in config for k in ("widths_mm", "regions",
+                                                                                          "high", "method")):
+        config = {"suggest": config}
+    return section(config, "suggest")
 
 
 def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo: dict, *, config: dict | None = None,
@@ -638,8 +600,6 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo: dict, *, config: dic
     the scan) to convert px to mm, else ``suggest.eye_distance_mm``.
     Raises ValueError when the landmarks cannot define the face frame.
     """
-    from skimage.filters import apply_hysteresis_threshold
-    from skimage.morphology import skeletonize
 
     t0 = time.perf_counter()
     cfg = suggest_config(config)
@@ -830,11 +790,6 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
     are outlined in light blue; ``existing`` strokes (strokes.json) are drawn in thin white.
     Small photos are enlarged so lines stay readable.  Written atomically.
     """
-    import io
-
-    from PIL import Image, ImageDraw
-
-    from wrinkleproc.fileio import write_bytes
 
     im = Image.open(photo_path).convert("RGB") if not isinstance(photo_path, np.ndarray) \
         else Image.fromarray(np.asarray(photo_path)[..., :3])
@@ -871,35 +826,24 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
 
 
 def _photo_path(folder: Path, pl: ProblemList) -> Path | None:
-    from wrinkleproc.validate import PHOTO_NAMES
-
-    present = [folder / n for n in PHOTO_NAMES if (folder / n).is_file()]
-    if len(present) != 1:
-        pl.error(present[0].name if present else PHOTO_NAMES[0],
-                 "the photo is missing." if not present else f"there are {len(present)} photo files.",
+    photo = folder_rules.find_inputs(folder)["photo"]
+    if photo is None:
+        pl.error(folder_rules.PHOTO_NAMES[0], "there is no single photo in the folder.",
                  "run `wrinkleproc check` on the folder and fix what it reports.", "photo")
-        return None
-    return present[0]
+    return photo
 
 
 def _scan_eye_mm(landmarks: dict, folder: Path, limits: dict) -> float | None:
     """The subject's outer eye corner distance in mm from the scan half of landmarks.json
     (scan units from order.yaml), or None when absent or implausible."""
-    from wrinkleproc.landmarks import eye_distance
-    from wrinkleproc.validate import UNITS_MM
-
     d = eye_distance(landmarks.get("scan", {}) or {})
     if not d:
         return None
-    units = "mm"
-    try:
-        import yaml
-
-        order = yaml.safe_load((folder / "order.yaml").read_text(encoding="utf-8")) or {}
-        units = order.get("scan_units", "mm") if isinstance(order, dict) else "mm"
-    except (OSError, ValueError, AttributeError, Exception):  # noqa: BLE001 - order.yaml is optional here
-        units = "mm"
-    d_mm = d * UNITS_MM.get(units, 1.0)
+    order = {}
+    if (folder / folder_rules.ORDER).is_file():
+        got = check_order(ProblemList(folder_rules.customer_id(folder)), folder, None)
+        order = got[0] if got else {}
+    d_mm = d * folder_rules.mm_per_unit(order)
     lo, hi = limits.get("eye_distance_mm", [85.0, 100.0])
     return d_mm if 0.8 * lo <= d_mm <= 1.2 * hi else None
 
@@ -913,17 +857,13 @@ def suggest_customer(folder: str | Path, config: dict | None = None, *, out: str
     the only file written into the folder, and the overlay ``png`` when given.
     Raises InputError (customer, file, what, fix) on unusable input.
     """
-    from PIL import Image
-
-    from wrinkleproc.config import load_config
-    from wrinkleproc.fileio import write_json
-    from wrinkleproc.validate import read_json
 
     config = config or load_config()
     folder = Path(folder)
-    pl = ProblemList(folder.name)
+    cid = folder_rules.customer_id(folder)
+    pl = ProblemList(cid)
     if not folder.is_dir():
-        raise InputError(Problem(folder.name, "", "the customer folder does not exist.", "check the path.", "no-folder"))
+        raise InputError(Problem(cid, "", "the customer folder does not exist.", "check the path.", "no-folder"))
     photo = _photo_path(folder, pl)
     lm = None
     if not (folder / "landmarks.json").is_file():
@@ -934,25 +874,24 @@ def suggest_customer(folder: str | Path, config: dict | None = None, *, out: str
     pl.raise_if_errors()
     photo_lm = (lm or {}).get("photo") if isinstance(lm, dict) else None
     if not isinstance(photo_lm, dict):
-        raise InputError(Problem(folder.name, "landmarks.json", "has no 'photo' landmarks.",
+        raise InputError(Problem(cid, "landmarks.json", "has no 'photo' landmarks.",
                                  "place the landmarks on the photo (wrinkleproc annotate).", "schema"))
     missing = [n for n in ("exocanthion_r", "exocanthion_l") if _pt(photo_lm, n) is None]
     if missing:
-        raise InputError(Problem(folder.name, "landmarks.json", f"photo landmark(s) {', '.join(missing)} missing or "
+        raise InputError(Problem(cid, "landmarks.json", f"photo landmark(s) {', '.join(missing)} missing or "
                                  "not [x, y] numbers: the face regions are built from the outer eye corners.",
                                  "place both outer eye corners on the photo (wrinkleproc annotate).",
                                  "missing-landmark"))
     try:
-        with Image.open(photo) as im:
-            rgb = np.asarray(im.convert("RGB"))
+        rgb = folder_rules.load_photo(photo)  # as displayed (EXIF orientation): the landmarks are on that image
     except Exception as exc:  # noqa: BLE001 - any decoder failure is the file's fault
-        raise InputError(Problem(folder.name, photo.name, f"cannot be decoded as an image ({exc}).",
+        raise InputError(Problem(cid, photo.name, f"cannot be decoded as an image ({exc}).",
                                  "export the photo again as JPEG or PNG.", "photo-unreadable")) from None
     eye_mm = _scan_eye_mm(lm, folder, config.get("limits", {}))
     try:
         res = suggest_strokes(rgb, photo_lm, config=config, eye_distance_mm=eye_mm)
     except ValueError as exc:
-        raise InputError(Problem(folder.name, "landmarks.json", f"the photo landmarks cannot define the face ({exc}).",
+        raise InputError(Problem(cid, "landmarks.json", f"the photo landmarks cannot define the face ({exc}).",
                                  "check the outer eye corners on the photo (wrinkleproc annotate).",
                                  "bad-landmarks")) from None
     if eye_mm is None:
@@ -984,9 +923,6 @@ def merge_suggestions(existing: dict | None, suggested: dict, min_confidence: fl
     within ``overlap_px`` of it); ids made unique.  Returns (document, added ids, skipped
     ids with reasons).
     """
-    from scipy.spatial import cKDTree
-
-    from wrinkleproc.synthetic import densify
 
     base = [dict(w) for w in ((existing or {}).get("wrinkles") or [])]
     ids = {w.get("id") for w in base}
@@ -1021,13 +957,10 @@ def write_accepted(folder: str | Path, suggested: dict, config: dict, min_confid
     save: its checksums no longer hold and the operator must review and mark ready again.
     Returns a summary dict; raises InputError (nothing written) when the merge is invalid.
     """
-    from PIL import Image
-
-    from wrinkleproc.fileio import write_bytes, write_json
-    from wrinkleproc.validate import check_strokes, read_json
 
     folder = Path(folder)
-    pl = ProblemList(folder.name)
+    cid = folder_rules.customer_id(folder)
+    pl = ProblemList(cid)
     existing = None
     if (folder / STROKES).is_file():
         existing = read_json(pl, folder, STROKES, "fix strokes.json (or move it away) before merging suggestions.")
@@ -1038,27 +971,20 @@ def write_accepted(folder: str | Path, suggested: dict, config: dict, min_confid
         return summary
     photo = _photo_path(folder, pl)
     pl.raise_if_errors()
-    with Image.open(photo) as im:
-        size = im.size
-    if check_strokes(pl, merged, size, config.get("wrinkle_defaults", {}), config.get("limits", {})) is None:
-        raise InputError(pl.errors or [Problem(folder.name, STROKES, "the merged strokes are invalid.",
+    if check_strokes(pl, merged, folder_rules.photo_size(photo), section(config, "wrinkle_defaults"),
+                     section(config, "limits")) is None:
+        raise InputError(pl.errors or [Problem(cid, STROKES, "the merged strokes are invalid.",
                                                "edit the suggestions in the annotation page.", "merge-invalid")])
-    stamp = time.strftime("%Y%m%dT%H%M%S") + f"-{time.time_ns() % 1_000_000_000:09d}"
-    bdir = folder / BACKUP_DIR
-    if bdir.exists() and not bdir.is_dir():
-        raise InputError(Problem(folder.name, BACKUP_DIR, "is not a folder, so no backup can be kept.",
-                                 f"move '{BACKUP_DIR}' out of the customer folder.", "backup-blocked"))
-    for name in (STROKES, "READY"):
-        src = folder / name
-        if src.is_file():
-            rel = f"{BACKUP_DIR}/{name}.{stamp}"
-            write_bytes(folder / rel, src.read_bytes())
-            summary["backups"].append(rel)
-    write_json(folder / STROKES, merged)
+    stamp = folder_rules.backup_stamp()
+    try:
+        rel = folder_rules.write_with_backup(folder, STROKES, merged, stamp)
+        ready = folder_rules.withdraw_ready(folder, stamp)
+    except folder_rules.BackupBlocked:
+        raise InputError(Problem(cid, BACKUP_DIR, "is not a folder, so no backup can be kept.",
+                                 f"move '{BACKUP_DIR}' out of the customer folder.", "backup-blocked")) from None
+    summary["backups"] += [r for r in (rel, ready) if r]
     summary["written"].append(STROKES)
-    if (folder / "READY").is_file():
-        (folder / "READY").unlink()
-        summary["ready_withdrawn"] = True
+    summary["ready_withdrawn"] = ready is not None
     return summary
 
 
@@ -1079,9 +1005,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from wrinkleproc.config import load_config
-    from wrinkleproc.errors import WrinkleprocError
-
     try:
         config = load_config(args.config)
         cfg = suggest_config(config)
@@ -1097,7 +1020,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({"suggest": res.to_json(), "out": str(out), "write": summary}, indent=2))
         return 0
-    cid = Path(args.dir).name
+    cid = folder_rules.customer_id(args.dir)
     print(f"{cid}: {len(res.wrinkles)} suggested stroke(s) in {res.seconds:.1f} s"
           + (f" -> {out}" if res.wrinkles else " (nothing written)"))
     for w in res.wrinkles:

@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
+from scipy.interpolate import PchipInterpolator
+
+from wrinkleproc.render import first_hits
 
 #: Landmark positions in face coordinates (x, y) before they are put on the surface.
 LANDMARKS_XY: dict[str, tuple[float, float]] = {
@@ -37,7 +40,6 @@ class HeadParams:
 
 def _smooth(x, xp, fp):
     """Shape-preserving C1 interpolation (no shading bands), constant beyond the ends."""
-    from scipy.interpolate import PchipInterpolator
 
     xp = np.asarray(xp, float)
     return PchipInterpolator(xp, np.asarray(fp, float), extrapolate=False)(np.clip(x, xp[0], xp[-1]))
@@ -127,7 +129,6 @@ def head_mesh(p: HeadParams | None = None) -> trimesh.Trimesh:
 
 def surface_points(mesh: trimesh.Trimesh, xy: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Points of the face at face coordinates (x, y): first hit of a ray along -z."""
-    from wrinkleproc.render import first_hits
 
     xy = np.asarray(xy, float).reshape(-1, 2) * scale
     origins = np.column_stack([xy, np.full(len(xy), 400.0 * scale)])

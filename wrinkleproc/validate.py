@@ -19,16 +19,31 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import numpy as np
+import yaml
+from PIL import Image, UnidentifiedImageError
 
+from wrinkleproc import shape
+from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.errors import InputError, Problem, ProblemList
-from wrinkleproc.landmarks import EYE_PAIR, NAMES, MIRROR
+from wrinkleproc.fileio import sha256_file
+from wrinkleproc.folder import (
+    CUSTOMER_ID,
+    LANDMARKS,
+    ORDER,
+    PHOTO_NAMES,
+    READY,
+    SCAN_NAMES,
+    STROKES,
+    UNITS_MM,
+    customer_id,
+    oriented_size,
+)
+from wrinkleproc.folder import entries as list_entries
+from wrinkleproc.landmarks import EYE_PAIR, MIRROR, NAMES
+from wrinkleproc.meshio import MeshFileError, load_mesh
 
-CUSTOMER_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
-PHOTO_NAMES = ("photo.jpg", "photo.jpeg", "photo.png")
-SCAN_NAMES = ("scan.ply", "scan.obj", "scan.stl", "scan.off", "scan.glb")
-LANDMARKS, STROKES, ORDER, READY = "landmarks.json", "strokes.json", "order.yaml", "READY"
-UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 # Units an eye distance may betray (inch included: some scanners export it).
 _UNIT_GUESS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4}
 
@@ -140,7 +155,6 @@ def _where(path) -> str:
 
 def schema_problems(pl: ProblemList, name: str, data: Any, schema_name: str, fix: str) -> bool:
     """Validate ``data`` against a schema; one problem per violation.  Returns True if valid."""
-    import jsonschema
 
     validator = jsonschema.Draft202012Validator(schema(schema_name))
     errors = sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
@@ -195,7 +209,6 @@ def _pick_one(pl: ProblemList, folder: Path, entries: dict[str, Path], names: tu
 
 def check_photo(pl: ProblemList, path: Path, limits: dict) -> tuple[int, int] | None:
     """Open the photo's header (size limit before decoding), then decode it fully."""
-    from PIL import Image, UnidentifiedImageError
 
     name = path.name
     max_mp = float(limits.get("max_megapixels", 60))
@@ -211,7 +224,7 @@ def check_photo(pl: ProblemList, path: Path, limits: dict) -> tuple[int, int] | 
     Image.MAX_IMAGE_PIXELS = None  # our own limit below, checked from the header before decoding
     try:
         with Image.open(path) as im:
-            w, h = im.size
+            w, h = oriented_size(im)  # as displayed: landmarks and strokes are drawn on that image
             if w * h > max_mp * 1e6:
                 pl.error(name, f"has {w * h / 1e6:.1f} megapixels ({w}x{h}), over the {max_mp:g} MP limit.",
                          f"downscale the photo to at most {max_mp:g} megapixels.", "photo-too-large")
@@ -288,7 +301,6 @@ def estimate_triangles(path: Path) -> int | None:
 
 def check_scan(pl: ProblemList, path: Path, limits: dict):
     """Size limits from the header, then load; returns the mesh or None."""
-    from wrinkleproc.meshio import MeshFileError, load_mesh
 
     name = path.name
     size = path.stat().st_size
@@ -477,18 +489,8 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
                 ok = False
         if not ok:
             continue
-        if not 0.0 < p["alpha"] < 1.0:
-            pl.error(STROKES, f"{tag}: alpha = {p['alpha']:g} is outside (0, 1).",
-                     "use alpha between 0 and 1 exclusive (paper default 0.5; smaller gives taller bulges).",
-                     "alpha-range")
-            ok = False
-        if p["A"] > p["B"]:
-            hint = ""
-            if p["B"] == 0:
-                hint = (f" (the paper's crow's-feet example A = 30, B = 0 most likely means A = 0, B = 30: "
-                        f"try A = 0, B = {p['A']:g})")
-            pl.error(STROKES, f"{tag}: A = {p['A']:g} is greater than B = {p['B']:g}; the depth would divide by "
-                     f"zero.", f"use 0 <= A <= B <= 100{hint}.", "a-greater-than-b")
+        for code, what, fix_ in shape.parameter_errors(p["alpha"], p["A"], p["B"]):
+            pl.error(STROKES, f"{tag}: {what}", fix_, code)
             ok = False
         for key, limit in (("depth_mm", max_d), ("width_mm", max_w)):
             val = p[key]
@@ -507,7 +509,6 @@ def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits
 def _order_loader():
     """A safe YAML loader without anchors and aliases: order.yaml is a flat list of keys, and an
     alias "bomb" (a few lines expanding to billions of items) would hang the schema messages."""
-    import yaml
 
     class OrderLoader(yaml.SafeLoader):
         def compose_node(self, parent, index):
@@ -521,8 +522,6 @@ def _order_loader():
 
 
 def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[dict, bool] | None:
-    import yaml
-
     _OrderLoader = _order_loader()
 
     path = folder / ORDER
@@ -558,7 +557,6 @@ def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[d
 
 def check_ready(pl: ProblemList, folder: Path, entries: dict[str, Path]) -> bool:
     """READY present? When it holds a manifest, every listed checksum must match."""
-    from wrinkleproc.fileio import sha256_file
 
     if READY not in entries:
         return False
@@ -592,11 +590,10 @@ def check_ready(pl: ProblemList, folder: Path, entries: dict[str, Path]) -> bool
 def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: bool = False,
                  printers: dict | None = None) -> CheckResult:
     """Validate one customer folder without modifying anything in it."""
-    from wrinkleproc.config import load_config, load_printers
 
     config = config or load_config()
     folder = Path(folder)
-    cid = folder.name
+    cid = customer_id(folder)
     pl = ProblemList(cid)
     limits = config.get("limits", {})
     if not CUSTOMER_ID.match(cid):
@@ -607,7 +604,7 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
         pl.error("", "the customer folder does not exist or is not a folder.", "check the path.", "no-folder")
         return CheckResult(cid, folder, False, pl.problems)
     try:
-        entries = {p.name: p for p in folder.iterdir()}
+        entries = list_entries(folder)
     except OSError as exc:
         pl.error("", f"the folder cannot be listed ({exc.strerror}).", "check its permissions.", "unreadable")
         return CheckResult(cid, folder, False, pl.problems)
@@ -699,15 +696,13 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from wrinkleproc.config import load_config
-
     config = load_config(args.config)
     results = []
     for d in args.dirs:
         try:
             results.append(check_folder(d, config))
         except Exception as exc:  # a bug must not hide the other folders' results
-            cid = Path(d).name
+            cid = customer_id(d)
             results.append(CheckResult(cid, Path(d), False, [Problem(
                 cid, "", f"internal error while checking ({type(exc).__name__}: {exc}).",
                 "report this to the developers with the folder attached.", "internal-error")]))

@@ -1,45 +1,169 @@
 $schema: "https://json-schema.org/draft/2020-12/schema"
-description: wrinkleproc configuration (config/config.yaml); every key is documented in config/README.md
+description: >
+  wrinkleproc configuration (config/config.yaml holds every default; every key is documented
+  in config/README.md). Checked by the workflow at start-up and by every command
+  (wrinkleproc.config.load_config); unknown keys are refused so that a typo never falls back
+  to a default silently.
 type: object
-required: [queue, results, printer, limits, wrinkle_defaults, alignment, carving, print]
+additionalProperties: false
+required: [queue, results, printer, limits, wrinkle_defaults, alignment, projection, carving, print]
+$defs:
+  pos: {type: number, exclusiveMinimum: 0}
+  nonneg: {type: number, minimum: 0}
+  frac: {type: number, minimum: 0, maximum: 1}
+  range2:
+    type: array
+    items: {type: number}
+    minItems: 2
+    maxItems: 2
+  bulge: {enum: [both, left, right]}
+  profile: {enum: [paper, balanced]}
+  wrinkle_params:
+    type: object
+    properties:
+      depth_mm: {$ref: "#/$defs/pos"}
+      width_mm: {$ref: "#/$defs/pos"}
+      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      A: {type: number, minimum: 0, maximum: 100}
+      B: {type: number, minimum: 0, maximum: 100}
+      bulge: {$ref: "#/$defs/bulge"}
+      profile: {$ref: "#/$defs/profile"}
 properties:
   queue: {type: string, minLength: 1}
   results: {type: string, minLength: 1}
   printer: {type: string, minLength: 1}
   limits:
     type: object
+    additionalProperties: false
     properties:
-      max_megapixels: {type: number, exclusiveMinimum: 0}
+      max_megapixels: {$ref: "#/$defs/pos"}
       max_triangles: {type: integer, minimum: 1}
-      max_scan_mb: {type: number, exclusiveMinimum: 0}
-      max_photo_mb: {type: number, exclusiveMinimum: 0}
-      eye_distance_mm: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
-      max_depth_mm: {type: number, exclusiveMinimum: 0}
-      max_width_mm: {type: number, exclusiveMinimum: 0}
+      max_scan_mb: {$ref: "#/$defs/pos"}
+      max_photo_mb: {$ref: "#/$defs/pos"}
+      eye_distance_mm: {$ref: "#/$defs/range2"}
+      max_depth_mm: {$ref: "#/$defs/pos"}
+      max_width_mm: {$ref: "#/$defs/pos"}
       min_shared_landmarks: {type: integer, minimum: 3}
   wrinkle_defaults:
-    type: object
-    properties:
-      depth_mm: {type: number, exclusiveMinimum: 0}
-      width_mm: {type: number, exclusiveMinimum: 0}
-      alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
-      A: {type: number, minimum: 0, maximum: 100}
-      B: {type: number, minimum: 0, maximum: 100}
-      bulge: {enum: [both, left, right]}
-      profile: {enum: [paper, balanced]}
+    allOf: [{$ref: "#/$defs/wrinkle_params"}]
+    additionalProperties: false
+    required: [depth_mm, width_mm, alpha, A, B, bulge, profile]
+    properties: {depth_mm: {}, width_mm: {}, alpha: {}, A: {}, B: {}, bulge: {}, profile: {}}
   alignment:
     type: object
+    additionalProperties: false
     properties:
       method: {enum: [auto, procrustes, weak_perspective, perspective]}
-      max_rms_pct_eye: {type: number, exclusiveMinimum: 0}
+      max_rms_pct_eye: {$ref: "#/$defs/pos"}
+      auto_margin: {type: number, minimum: 1}
+      auto_margin_known_focal: {type: number, minimum: 1}
+      min_landmarks: {type: integer, minimum: 3}
+      duplicate_px: {$ref: "#/$defs/nonneg"}
+      duplicate_mm: {$ref: "#/$defs/nonneg"}
+      min_spread_ratio: {$ref: "#/$defs/frac"}
+      units_tolerance: {type: number, minimum: 1}
+      eye_distance_mm: {$ref: "#/$defs/range2"}
+  projection:
+    type: object
+    additionalProperties: false
+    properties:
+      max_step_px: {$ref: "#/$defs/pos"}
+      samples_per_width: {$ref: "#/$defs/pos"}
+      max_fraction_lost: {$ref: "#/$defs/frac"}
+      warn_fraction_lost: {$ref: "#/$defs/frac"}
+      max_jump_mm: {$ref: "#/$defs/pos"}
+      max_hits: {type: integer, minimum: 1}
   carving:
     type: object
+    additionalProperties: false
     properties:
       k: {type: number, minimum: 1}
-      floor_mm: {type: number, exclusiveMinimum: 0}
+      floor_mm: {$ref: "#/$defs/pos"}
+      target: {enum: [graded, width, error]}
   print:
     type: object
+    additionalProperties: false
     properties:
-      height_mm: {type: number, exclusiveMinimum: 0}
+      height_mm: {$ref: "#/$defs/pos"}
       base: {enum: [none, flat, plinth]}
       hollow: {type: boolean}
+      flat_cut_frac: {type: number, minimum: 0, exclusiveMaximum: 0.5}
+      flat_min_area_frac: {$ref: "#/$defs/frac"}
+      plinth_height_mm: {$ref: "#/$defs/pos"}
+      plinth_margin_mm: {$ref: "#/$defs/nonneg"}
+      plinth_overlap_mm: {$ref: "#/$defs/nonneg"}
+      hollow_pitch_mm: {$ref: "#/$defs/pos"}
+      thin_ignore_area_mm2: {$ref: "#/$defs/nonneg"}
+      repair:
+        type: object
+        additionalProperties: false
+        properties:
+          hole_max_mm: {$ref: "#/$defs/pos"}
+          neck_min_mm: {$ref: "#/$defs/pos"}
+          debris_frac: {$ref: "#/$defs/frac"}
+          base_margin_mm: {$ref: "#/$defs/nonneg"}
+          self_intersection_rounds: {type: integer, minimum: 0}
+          min_shell_volume_frac: {$ref: "#/$defs/frac"}
+          check_self_intersections: {type: boolean}
+  annotate:
+    type: object
+    additionalProperties: false
+    properties:
+      port: {type: integer, minimum: 0, maximum: 65535}
+      view_width: {type: integer, minimum: 64}
+      view_height: {type: integer, minimum: 64}
+      front: {enum: ["+x", "-x", "+y", "-y", "+z", "-z"]}
+      up: {enum: ["+x", "-x", "+y", "-y", "+z", "-z"]}
+      turned_yaw_deg: {type: number}
+      presets:
+        type: object
+        additionalProperties:
+          type: object
+          properties:
+            label: {type: string}
+            depth_mm: {$ref: "#/$defs/pos"}
+            width_mm: {$ref: "#/$defs/pos"}
+            alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+            A: {type: number, minimum: 0, maximum: 100}
+            B: {type: number, minimum: 0, maximum: 100}
+            bulge: {enum: [both, left, right, cheek]}
+            profile: {$ref: "#/$defs/profile"}
+  suggest:
+    type: object
+    additionalProperties: false
+    properties:
+      in_report: {type: boolean}
+      eye_distance_mm: {$ref: "#/$defs/pos"}
+      widths_mm: {type: array, items: {$ref: "#/$defs/pos"}, minItems: 1}
+      sigma_per_width: {$ref: "#/$defs/pos"}
+      method: {enum: [hessian, sato, frangi]}
+      beta: {$ref: "#/$defs/pos"}
+      flatten_mm: {$ref: "#/$defs/pos"}
+      high: {$ref: "#/$defs/pos"}
+      low: {$ref: "#/$defs/pos"}
+      noise_k_high: {$ref: "#/$defs/nonneg"}
+      noise_k_low: {$ref: "#/$defs/nonneg"}
+      gap_mm: {$ref: "#/$defs/nonneg"}
+      link_angle_deg: {$ref: "#/$defs/nonneg"}
+      track_low: {$ref: "#/$defs/nonneg"}
+      max_tortuosity: {type: number, minimum: 1}
+      step_px: {$ref: "#/$defs/pos"}
+      width_per_sigma: {$ref: "#/$defs/pos"}
+      depth_gain: {$ref: "#/$defs/pos"}
+      duplicate_widths: {$ref: "#/$defs/nonneg"}
+      center_pairs: {type: boolean}
+      skin_mask: {type: boolean}
+      skin_mask_regions: {type: array, items: {enum: [forehead, periorbital, nasolabial]}}
+      skin_chroma_tol: {$ref: "#/$defs/pos"}
+      skin_dark_tol: {$ref: "#/$defs/pos"}
+      accept_confidence: {$ref: "#/$defs/frac"}
+      regions:
+        type: object
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          properties:
+            tol_deg: {$ref: "#/$defs/pos"}
+            min_length_mm: {$ref: "#/$defs/nonneg"}
+            alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+            bulge: {enum: [both, left, right, lateral, medial]}
