@@ -32,9 +32,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from wrinkleproc.alignment import AlignmentResult, align
 from wrinkleproc.camera import Camera, look_at
-from wrinkleproc.errors import Problem
-from wrinkleproc.facemesh import FaceLandmarks, FaceMesh, Roi, roi_from_points, shared
+from wrinkleproc.config import section
+from wrinkleproc.errors import InputError, Problem
+from wrinkleproc.facemesh import FaceLandmarks, FaceMesh, ModelUnavailable, Roi, roi_from_points, shared
 from wrinkleproc.landmarks import RECOMMENDED
 from wrinkleproc.projection import front_hits
 from wrinkleproc.render import intersector, render
@@ -57,27 +59,9 @@ assert tuple(PHOTO_INDEX) == RECOMMENDED
 _PAIRS = (("exocanthion_r", "exocanthion_l"), ("endocanthion_r", "endocanthion_l"),
           ("alare_r", "alare_l"), ("cheilion_r", "cheilion_l"))
 
-_DEFAULTS = {
-    "min_face_score": 0.5,          # detector score below which no face is found
-    "min_presence": 0.5,            # face-mesh presence probability below which the face is doubted
-    "photo_max_uncertainty_pct_eye": 5.0,  # a named photo point less stable than this is untrusted
-    "views_yaw_deg": [0.0, -15.0, 15.0],
-    "view_px": 192,                 # rendered scan views (square; the face-mesh crop is 192 px)
-    "search_px": 128,               # views used to find the front
-    "max_view_disagreement_mm": 3.0,
-    "refine": ["pronasale", "subnasale"],  # also: pogonion (docs/landmarks.md: off, measured worse)
-    "synthesis_iterations": 4,      # re-detect on the scan rendered from the photo's camera
-    "frame_rounds": 2,              # view rounds (the 2nd aimed with the 1st round's face frame)
-    "max_incidence_deg": 80.0,      # a view whose ray meets the surface more obliquely does not vote
-}
-
-
 def auto_config(config: dict | None) -> dict:
-    """The ``autolandmarks:`` section of ``config`` over the built-in defaults."""
-    cfg = dict(_DEFAULTS)
-    if config:
-        cfg.update(config.get("autolandmarks", {}) or {})
-    return cfg
+    """The ``autolandmarks:`` section (defaults in config/config.yaml)."""
+    return section(config, "autolandmarks")
 
 
 @dataclass
@@ -561,13 +545,11 @@ def dense_pairs(photo: AutoLandmarks, scan: AutoLandmarks, max_uncertainty_mm: f
 def align_automatic(photo: AutoLandmarks, scan: AutoLandmarks, image_size: tuple[int, int], *,
                     focal_px: float | None = None, focal_source: str | None = None, customer: str = "",
                     config: dict | None = None, check: bool = True, mesh: trimesh.Trimesh | None = None,
-                    fm: FaceMesh | None = None, rmi=None):
+                    fm: FaceMesh | None = None, rmi=None) -> AlignmentResult:
     """Alignment from the dense one-to-one correspondences (all face-mesh points found on the
     photo and on the scan), outliers rejected, focal estimated when the photo has none; the
     residuals are reported and checked on the 13 named landmarks.  Returns an
     :class:`~wrinkleproc.alignment.AlignmentResult` (``dense`` says how many points were used)."""
-    from wrinkleproc.alignment import align  # local import: alignment imports the folder contract
-
     cfg = auto_config(config)
     idx, P, S = dense_pairs(photo, scan, float(cfg["max_view_disagreement_mm"]))
     keep = ~np.isin(idx, FACE_OVAL)
@@ -701,15 +683,12 @@ def landmark_set(operator: dict | None, image: np.ndarray, mesh_mm: trimesh.Trim
     reasons (each says to place the landmarks in the annotation page).  Raises the same
     for a model that cannot be fetched.  Scan points are returned in mm.
     """
-    from wrinkleproc.errors import InputError
-    from wrinkleproc.facemesh import ModelUnavailable
-
     op = operator or {}
     op_photo = {n: np.asarray(v, float)[:2] for n, v in (op.get("photo") or {}).items()}
     op_scan = {n: np.asarray(v, float)[:3] * mm_per_unit for n, v in (op.get("scan") or {}).items()}
     names_all = list(PHOTO_INDEX) + [n for n in op_photo if n in op_scan and n not in PHOTO_INDEX]
     op_names = [n for n in names_all if n in op_photo and n in op_scan]
-    min_shared = int(((config or {}).get("limits", {}) or {}).get("min_shared_landmarks", 6))
+    min_shared = int(section(config, "limits")["min_shared_landmarks"])
 
     def operator_only(warn: list[Problem], auto_json=None, pa=None, sa=None) -> LandmarkSet:
         src = {s: {n: "operator" for n in op_names} for s in ("photo", "scan")}

@@ -9,9 +9,10 @@ A header line gives the method, the RMS and the number of wrinkles.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
-from wrinkleproc.render import first_hits, intersector
+from wrinkleproc.render import first_hits, intersector, save_png
 
 GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
     (230, 0, 200), (150, 150, 150)
@@ -24,7 +25,6 @@ def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
     The silhouette is cast on a grid of at most ``max_side`` px on the long side and
     scaled back to photo pixels.
     """
-    import cv2
 
     w, h = alignment.image_size
     f = min(1.0, max_side / max(w, h))
@@ -49,7 +49,6 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
     ``sources`` ({landmark name: "operator" | "auto"}): automatic photo landmarks are drawn
     as orange diamonds, the operator's as green circles; each landmark is labelled with its
     name when the face is large enough to read them."""
-    import cv2
 
     img = np.ascontiguousarray(image[..., :3]).astype(np.uint8)
     h, w = img.shape[:2]
@@ -121,6 +120,5 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
 
 def save_overlay(path, image: np.ndarray) -> None:
     """Write the overlay atomically as PNG."""
-    from wrinkleproc.render import save_png
 
     save_png(path, image)
