@@ -47,8 +47,7 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
     """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``.
 
     ``sources`` ({landmark name: "operator" | "auto"}): automatic photo landmarks are drawn
-    as orange diamonds, the operator's as green circles; each landmark is labelled with its
-    name when the face is large enough to read them."""
+    as orange diamonds, the operator's as green circles; the header counts the automatic ones."""
 
     img = np.ascontiguousarray(image[..., :3]).astype(np.uint8)
     h, w = img.shape[:2]
@@ -83,10 +82,6 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
             cv2.polylines(img, [pts], True, ORANGE, th, cv2.LINE_AA, sh)
         else:
             cv2.circle(img, tuple(c), r << sh, GREEN, th, cv2.LINE_AA, sh)
-        if eye > 150:
-            x, y = (np.asarray(g, float) * f).astype(int)
-            cv2.putText(img, name, (int(x) + r + 2, int(y) + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.28 * th,
-                        ORANGE if sources.get(name) == "auto" else GREEN, 1, cv2.LINE_AA)
     for q in rep:
         x, y = P(q)[0]
         d = r << sh
