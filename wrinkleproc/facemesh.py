@@ -39,7 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wrinkleproc.errors import Problem, WrinkleprocError
+from wrinkleproc.errors import Problem, WrinkleprocError, report_problems
 
 log = logging.getLogger(__name__)
 
@@ -447,9 +447,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         folder = ensure_models(fetch=True)
     except ModelUnavailable as exc:
-        for line in exc.reasons:
-            print(line, file=sys.stderr)
-        return 2
+        return report_problems(exc)  # exit 2: status rejected
     for name, (_, size, digest) in MODEL_FILES.items():
         print(f"{folder / name}: {size} bytes, sha256 {digest[:16]}... ok")
     return 0
