@@ -66,7 +66,7 @@ def _check(name: str, status: str, value, limit, message: str) -> dict:
     return {"name": name, "status": status, "value": value, "limit": limit, "message": message}
 
 
-def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3) -> np.ndarray:
+def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3, faces: np.ndarray | None = None) -> np.ndarray:
     """Wall thickness (m,) per face: distance from the face centroid along the inward normal
     to the first surface hit (NaN when nothing is hit, e.g. an open mesh).
 
@@ -74,17 +74,20 @@ def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3) -> np.ndar
     within ~72 degrees of the ray, ``min_facing`` = cos): a wall has two roughly parallel
     sides, while a ray leaving through a face nearly parallel to it is a corner (e.g. where
     a wall meets the flat base at a slight undercut), not a thin wall.
+    ``faces`` (indices) casts rays from those faces only (the others stay NaN).
     """
     normals = np.asarray(mesh.face_normals)
     centres = np.asarray(mesh.triangles_center)
+    idx = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, dtype=np.int64)
     eps = 1e-4 * float(mesh.scale or 1.0)
-    origins = centres - normals * eps
-    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, -normals, multiple_hits=False)
+    origins = centres[idx] - normals[idx] * eps
+    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, -normals[idx], multiple_hits=False)
     out = np.full(len(mesh.faces), np.nan)
     if len(ray_idx):
-        facing = np.einsum("ij,ij->i", normals[tri_idx], -normals[ray_idx])
+        src = idx[ray_idx]
+        facing = np.einsum("ij,ij->i", normals[tri_idx], -normals[src])
         ok = facing >= min_facing
-        out[ray_idx[ok]] = np.linalg.norm(locs[ok] - centres[ray_idx[ok]], axis=1)
+        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
     return out
 
 

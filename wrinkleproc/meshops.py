@@ -214,3 +214,20 @@ def prove(vertices, faces: np.ndarray | None = None) -> dict:
     status = man.status()
     shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
     return {"status": status.name, "volume": float(man.volume()), "shells": shells}
+
+
+def to_manifold64(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
+    """manifold3d solid from arrays in double precision (``Mesh64``): vertices that a boolean
+    leaves alone come back bit-exact (thickening relies on it)."""
+    # nanobind refuses read-only arrays (e.g. views of another manifold's mesh): require writeable
+    mesh = m3.Mesh64(vert_properties=np.require(vertices, np.float64, ["C", "W"]),
+                     tri_verts=np.require(faces, np.uint64, ["C", "W"]))
+    return m3.Manifold(mesh)
+
+
+def from_manifold64(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    """Arrays (vertices (n, 3) float64, faces (m, 3) int64) of a solid, in double precision."""
+    mesh = man.to_mesh64()
+    v = np.array(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], order="C")
+    f = np.array(mesh.tri_verts, dtype=np.int64)
+    return v, f

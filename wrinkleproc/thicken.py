@@ -1,0 +1,355 @@
+"""Thin-wall thickening (issue 12, docs/printing.md "Thin-wall thickening").
+
+Ears, nostril wings, eyelid folds and strands of hair print thinner than a process's
+minimum wall at figurine scale.  This stage makes every such region at least
+``min_wall_mm (1 + margin)`` thick at print scale and leaves the rest of the surface
+exactly as it was (same float64 vertices, same faces).
+
+How (library operations where they exist):
+
+1. **Where.**  Wall thickness per face by one inward ray (``inspect.face_thickness``, the
+   inspection's own rule: the stage fixes what the inspection would fail).  On large meshes
+   the rays are cast from an area-uniform sample of faces first (a probe every
+   ``probe_area_mm2`` of print surface), then from every face near a thin probe.  Thin
+   regions smaller than the inspection's ``ignore_area_mm2`` are sharp-edge artefacts and
+   are left alone, as the inspection ignores them.
+2. **What to add.**  The wall's mid-surface (each thin face moved half its thickness
+   inward, sampled densely) grown by half the target thickness: a slab exactly
+   ``target`` thick around the mid-surface, so a thin wall grows equally on both sides.
+   It is a distance field on a voxel grid per region (scipy's exact Euclidean distance
+   transform to the nearest mid-surface sample), turned into a closed surface by
+   scikit-image's marching cubes, as the hollowing in layout does.
+3. **Union.**  manifold3d's exact boolean union of the solid and the slabs (in double
+   precision, ``Mesh64``): where the slab is inside the solid nothing changes, where it
+   sticks out it replaces the thin wall.  Cavities a slab might close are filled (negative
+   shells dropped); the result is proven (one shell, NoError, volume up).
+
+Thickening runs **before carving** (and before the relief gain, whose wall limit needs the
+final walls): it must never smooth a groove away, and carving keeps a closed solid closed.
+Core: :func:`thicken` (arrays) and :func:`thicken_mesh` (trimesh).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import manifold3d as m3
+import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from skimage import measure
+
+from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
+from wrinkleproc.meshops import face_areas, face_components, face_normals, from_manifold64, to_manifold64
+
+#: defaults; the ``thicken`` section of config/config.yaml overrides them (docs/printing.md)
+DEFAULTS: dict = {
+    "mode": "auto",            # auto | off
+    "margin": 0.15,            # thicken to min_wall_mm x (1 + margin)
+    "pitch_frac": 0.125,       # voxel size = this x the target thickness
+    "max_voxels": 6_000_000,   # per region grid; a larger region gets a coarser grid
+    "probe_area_mm2": 0.25,    # print mm² of surface per probe ray on large meshes
+    "probe_above": 300_000,    # meshes with more faces are probed first (fewer rays)
+    "ignore_area_mm2": IGNORE_AREA_MM2,  # thin regions smaller than this (print mm²) are artefacts
+    "passes": 3,               # rounds: later ones fix slivers where a slab meets the old surface
+}
+
+
+def thicken_settings(cfg: dict | None, order_value=None) -> dict:
+    """The ``thicken`` section of a configuration over DEFAULTS; ``print.thin_ignore_area_mm2``
+    is the inspection's artefact area (one home) and an order's ``thicken:`` overrides mode."""
+    sec = (cfg or {}).get("thicken") or {}
+    out = {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+    ignore = ((cfg or {}).get("print") or {}).get("thin_ignore_area_mm2")
+    if ignore is not None and "ignore_area_mm2" not in sec:
+        out["ignore_area_mm2"] = float(ignore)
+    if order_value is not None:
+        out["mode"] = order_value
+    out["mode"] = parse_mode(out["mode"])
+    return out
+
+
+def parse_mode(value) -> str:
+    if value is False or value is None:
+        return "off"
+    if value is True:
+        return "auto"
+    v = str(value).strip().lower()
+    if v not in ("auto", "off"):
+        raise ValueError(f"thicken must be auto or off, got {value!r}")
+    return v
+
+
+@dataclass
+class ThickenResult:
+    """What thickening did.  Lengths, areas and volumes in **print** mm (scan mm x scale)."""
+
+    mode: str
+    scale: float
+    min_wall_mm: float
+    target_mm: float
+    changed: bool = False
+    thin_area_mm2: float = 0.0        # surface thinner than min_wall before (significant regions)
+    thinnest_mm: float | None = None  # thinnest significant wall before
+    regions: int = 0                  # regions thickened
+    thickened_area_mm2: float = 0.0   # original surface replaced by the slabs
+    added_volume_mm3: float = 0.0
+    pitch_mm: float | None = None     # voxel size used (print mm; the coarsest if several)
+    rays: int = 0
+    triangles_in: int = 0
+    triangles_out: int = 0
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+    thickness_before: np.ndarray | None = field(default=None, repr=False)  # (m_in,) print mm, NaN unmeasured
+    kept_faces: np.ndarray | None = field(default=None, repr=False)  # (m_in,) bool: face is in the output
+
+    def summary(self) -> str:
+        if not self.changed:
+            return ""
+        return f"thin walls thickened to {self.target_mm:.2f} mm (+{self.added_volume_mm3:.0f} mm³)"
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k) for k in (
+            "mode", "scale", "min_wall_mm", "target_mm", "changed", "thin_area_mm2", "thinnest_mm", "regions",
+            "thickened_area_mm2", "added_volume_mm3", "pitch_mm", "rays", "triangles_in", "triangles_out",
+            "seconds", "notes")}
+
+
+def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float, st: dict) -> tuple[np.ndarray, int]:
+    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast."""
+    m = len(tm.faces)
+    if m <= int(st["probe_above"]):
+        return face_thickness(tm), m
+    probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
+    rng = np.random.default_rng(0)
+    probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
+    t = face_thickness(tm, faces=probes)
+    cand = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
+    rays = len(probes)
+    if len(cand) == 0:
+        return t, rays
+    centres = np.asarray(tm.triangles_center)
+    near = _near(centres, centres[cand], 2.0 * limit + 2.0 * math.sqrt(probe_area))
+    near = near[np.isnan(t[near])]
+    t2 = face_thickness(tm, faces=near)
+    t[near] = t2[near]
+    return t, rays + len(near)
+
+
+def _mid_samples(v: np.ndarray, f: np.ndarray, normals: np.ndarray, t: np.ndarray, spacing: float) -> np.ndarray:
+    """Points of the walls' mid-surface: each face sampled on a barycentric grid fine enough
+    for ``spacing``, moved half its thickness inward.  (k, 3)."""
+    tri = v[f]
+    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    n = np.clip(np.ceil(edge / spacing).astype(np.int64), 1, 64)
+    out = []
+    for k in np.unique(n):  # a handful of subdivision levels, not faces
+        sel = np.flatnonzero(n == k)
+        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        ok = (i + j) <= k
+        b = np.column_stack([i[ok], j[ok]]).astype(np.float64) / k  # barycentric (u, w)
+        a0, a1, a2 = tri[sel, 0], tri[sel, 1], tri[sel, 2]
+        p = (a0[:, None, :] * (1 - b[:, 0] - b[:, 1])[None, :, None] + a1[:, None, :] * b[:, 0][None, :, None]
+             + a2[:, None, :] * b[:, 1][None, :, None])
+        p -= (normals[sel] * (0.5 * t[sel])[:, None])[:, None, :]
+        out.append(p.reshape(-1, 3))
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> tuple[m3.Manifold | None, float]:
+    """Closed solid {x : dist(x, samples) <= radius} by EDT + marching cubes; (solid, pitch)."""
+    pad = radius + 3.0 * pitch
+    lo = samples.min(axis=0) - pad
+    hi = samples.max(axis=0) + pad
+    ext = hi - lo
+    while np.prod(np.ceil(ext / pitch) + 1) > max_voxels:
+        pitch *= 1.25
+    shape = (np.ceil(ext / pitch).astype(np.int64) + 1)
+    ijk = np.rint((samples - lo) / pitch).astype(np.int64)
+    seed_of = np.full(tuple(shape), -1, dtype=np.int64)
+    seed_of[tuple(ijk.T)] = np.arange(len(samples))  # one representative sample per seed voxel
+    idx = ndimage.distance_transform_edt(seed_of < 0, return_distances=False, return_indices=True)
+    nearest = seed_of[idx[0], idx[1], idx[2]]  # nearest seed voxel's sample, per voxel
+    del idx
+    off = samples - lo
+    d2 = np.zeros(tuple(shape))
+    for ax in range(3):  # exact distance to that sample, one axis at a time (no (N, 3) arrays)
+        c = pitch * np.arange(shape[ax], dtype=np.float64).reshape([-1 if i == ax else 1 for i in range(3)])
+        d2 += (c - off[nearest, ax]) ** 2
+    del nearest
+    dist = np.sqrt(d2) - radius
+    del d2
+    # the nearest seed voxel's sample is not always the nearest sample: exact distances in
+    # the band where the surface is extracted (a KD-tree over the samples)
+    band = np.flatnonzero(np.abs(dist.ravel()) < 2.0 * pitch)
+    if len(band):
+        pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
+        exact, _ = cKDTree(samples).query(pts)
+        dist.ravel()[band] = exact - radius
+    if dist.min() >= 0:
+        return None, pitch
+    verts, tris, _, _ = measure.marching_cubes(dist, level=0.0, spacing=(pitch, pitch, pitch))
+    verts = verts + lo
+    tris = tris.astype(np.uint64)
+    for cand in (tris[:, ::-1], tris):
+        man = to_manifold64(verts, cand)
+        if man.status() == m3.Error.NoError and man.volume() > 0:
+            return man, pitch
+    return None, pitch
+
+
+def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of the centres within ``radius`` of any seed point (box prefilter + KD-tree)."""
+    if len(seeds) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo = seeds.min(axis=0) - radius
+    hi = seeds.max(axis=0) + radius
+    box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius)
+    return box[np.isfinite(d)]
+
+
+def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
+    """Faces below the target inside the inspection's significant regions (connected faces
+    below max(target, warn_wall) covering >= ignore_area print mm²); thin area; thinnest."""
+    limit_s = max(target, warn_wall) / s
+    below = np.flatnonzero(np.isfinite(t) & (t < limit_s))
+    if len(below) == 0:
+        return below, 0.0, None
+    lab = face_components(F[below], len(V))
+    reg_area = np.bincount(lab, weights=areas[below]) * s * s
+    significant = below[reg_area[lab] >= ignore_area]
+    fix = significant[t[significant] < target / s]
+    thin = significant[t[significant] < min_wall / s]
+    thinnest = float(t[significant].min() * s) if len(significant) else None
+    return fix, float(areas[thin].sum() * s * s), thinnest
+
+
+def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: dict,
+            settings: dict | None = None) -> tuple[np.ndarray, np.ndarray, ThickenResult]:
+    """Thicken the thin walls of a closed solid (scan mm) printed at ``scale`` on ``profile``.
+
+    Returns (vertices (n', 3) float64, faces (m', 3) int64, :class:`ThickenResult`).  With
+    nothing thin (or ``mode`` off) the input arrays are returned as they are.  Outside the
+    thickened regions every face and vertex of the input is in the output unchanged.
+    Up to ``passes`` rounds: a later round measures only around the slabs just added (where
+    a slab meets the old surface at a shallow angle it can leave a sliver thinner than the
+    target) and thickens what is still thin there.
+    """
+    t0 = time.perf_counter()
+    st = {**DEFAULTS, **(settings or {})}
+    mode = parse_mode(st["mode"])
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    s = float(scale)
+    min_wall = float(profile["min_wall_mm"])
+    warn_wall = float(profile.get("warn_wall_mm") or min_wall)
+    target = min_wall * (1.0 + float(st["margin"]))
+    res = ThickenResult(mode, s, min_wall, target, triangles_in=len(F), triangles_out=len(F))
+    res.kept_faces = np.ones(len(F), dtype=bool)
+    if mode == "off" or len(F) == 0:
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    target_s = target / s
+    limit_s = max(target, warn_wall) / s
+    pitch0 = target_s * float(st["pitch_frac"])
+    V0, F0 = V, F
+    before_vol = None
+    new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
+    for rnd in range(int(st["passes"])):
+        tm = trimesh.Trimesh(V, F, process=False)
+        areas = face_areas(V, F)
+        if new_faces is None:
+            t, rays = _thickness(tm, areas, s, limit_s, st)
+            res.thickness_before = t * s
+        else:
+            centres = np.asarray(tm.triangles_center)
+            around = _near(centres, centres[new_faces], 2.0 * limit_s)
+            t = face_thickness(tm, faces=around)
+            rays = len(around)
+        res.rays += rays
+        fix, thin_area, thinnest = _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall,
+                                                 float(st["ignore_area_mm2"]))
+        if rnd == 0:
+            res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
+        if len(fix) == 0:
+            if rnd == 0:
+                res.notes.append("no wall thinner than the target")
+            break
+        normals = face_normals(V, F)
+        lab = face_components(F[fix], len(V))
+        slabs, pitches = [], []
+        for k in range(int(lab.max()) + 1):  # one grid per connected region (ears, nostrils, ...)
+            g = fix[lab == k]
+            slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
+                                int(st["max_voxels"]))
+            if slab is not None:
+                slabs.append(slab)
+                pitches.append(pitch)
+        if not slabs:
+            res.notes.append("thin regions found but no slab could be built")
+            break
+        if rnd == 0:
+            res.regions = len(slabs)
+        res.pitch_mm = float(max(max(pitches) * s, res.pitch_mm or 0.0))
+        if max(pitches) > pitch0 * 1.01:
+            res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
+        solid = to_manifold64(V, F)
+        if before_vol is None:
+            before_vol = solid.volume()
+        out = m3.Manifold.batch_boolean([solid] + slabs, m3.OpType.Add)
+        parts = out.decompose()
+        vols = np.array([p.volume() for p in parts])
+        if (vols < 0).any():  # a slab closed a cavity: fill it
+            res.notes.append(f"filled {int((vols < 0).sum())} cavit(y/ies) closed by thickening")
+            out = m3.Manifold.batch_boolean([p for p, vo in zip(parts, vols) if vo > 0], m3.OpType.Add)
+            parts = out.decompose()
+        if out.status() != m3.Error.NoError or len(parts) != 1 or out.volume() <= solid.volume():
+            res.notes.append(f"thickening round {rnd + 1} gave no single solid (manifold3d {out.status().name}, "
+                             f"{len(parts)} shells): kept the walls as they were before it")
+            break
+        Vn, Fn = from_manifold64(out)
+        kept = _kept_faces(V, F, Vn, Fn)        # faces of this round's input still present
+        new_faces = np.flatnonzero(~_kept_faces(Vn, Fn, V, F[kept]))
+        V, F = Vn, Fn
+        res.changed = True
+    if res.changed:
+        res.kept_faces = _kept_faces(V0, F0, V, F)
+        areas0 = face_areas(V0, F0)
+        res.thickened_area_mm2 = float(areas0[~res.kept_faces].sum() * s * s)
+        res.added_volume_mm3 = float((to_manifold64(V, F).volume()
+                                      - before_vol) * s**3)
+        res.triangles_out = len(F)
+    res.seconds = time.perf_counter() - t0
+    return V, F, res
+
+
+def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
+    """(m,) bool: input face present in the output with the same three vertex positions."""
+    # map output vertices to input vertices by exact position (manifold3d keeps them bit-exact)
+    key_in = np.ascontiguousarray(V).view(np.dtype((np.void, 24))).ravel()
+    key_out = np.ascontiguousarray(Vo).view(np.dtype((np.void, 24))).ravel()
+    order = np.argsort(key_in)
+    pos = np.searchsorted(key_in[order], key_out)
+    pos = np.minimum(pos, len(V) - 1)
+    hit = key_in[order][pos] == key_out
+    to_in = np.where(hit, order[pos], -1)
+    g = to_in[Fo]
+    g = g[(g >= 0).all(axis=1)]
+
+    def tri_key(a):
+        a = np.sort(a, axis=1).astype(np.int64)
+        return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
+
+    return np.isin(tri_key(F), tri_key(g))
+
+
+def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenResult]:
+    """:func:`thicken` on a trimesh; returns (trimesh built with process=False, result)."""
+    v, f, res = thicken(np.asarray(mesh.vertices), np.asarray(mesh.faces), **kw)
+    if not res.changed:
+        return mesh, res
+    return trimesh.Trimesh(v, f, process=False), res
