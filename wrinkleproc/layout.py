@@ -18,7 +18,7 @@ import manifold3d as m3
 import numpy as np
 import trimesh
 
-from wrinkleproc.meshops import face_cross, from_manifold, to_manifold
+from wrinkleproc.meshops import face_cross, from_manifold, from_manifold64, to_manifold, to_manifold64
 
 #: defaults; the ``print`` section of config/config.yaml overrides them
 DEFAULTS: dict = {
@@ -137,17 +137,7 @@ def layout_for_print(
     rot = frame(up_vec, forward)
     vr = v @ rot.T
     ext = np.ptp(vr, axis=0)
-    plinth_h = s["plinth_height_mm"] - s["plinth_overlap_mm"] if base == "plinth" else 0.0
-    if scale is not None:
-        k = float(scale)
-        if not np.isfinite(k) or k <= 0:
-            raise LayoutError(f"scale must be a positive number, got {scale}")
-    else:
-        target = float(height_mm if height_mm is not None else s["height_mm"])
-        if not np.isfinite(target) or target <= plinth_h:
-            raise LayoutError(f"height_mm must be larger than the plinth ({plinth_h} mm), got {height_mm}")
-        cut = 0.0 if base == "none" or _flat_bottom(vr, f, s) else s["flat_cut_frac"] * ext[2]
-        k = (target - plinth_h) / (ext[2] - cut)
+    k = _scale(vr, f, ext, height_mm, scale, base, s)
     vr = vr * k
     centre = 0.5 * (vr.min(axis=0) + vr.max(axis=0))
     t = np.array([-centre[0], -centre[1], -vr[:, 2].min()])
@@ -190,6 +180,56 @@ def layout_for_print(
         notes=notes,
     )
     return trimesh.Trimesh(vo, fo, process=False), res
+
+
+def _scale(vr: np.ndarray, f: np.ndarray, ext: np.ndarray, height_mm, scale, base: str, s: dict) -> float:
+    """The scan-to-print scale (one rule for layout and for the stages that need it first)."""
+    plinth_h = s["plinth_height_mm"] - s["plinth_overlap_mm"] if base == "plinth" else 0.0
+    if scale is not None:
+        k = float(scale)
+        if not np.isfinite(k) or k <= 0:
+            raise LayoutError(f"scale must be a positive number, got {scale}")
+        return k
+    target = float(height_mm if height_mm is not None else s["height_mm"])
+    if not np.isfinite(target) or target <= plinth_h:
+        raise LayoutError(f"height_mm must be larger than the plinth ({plinth_h} mm), got {height_mm}")
+    cut = 0.0 if base == "none" or _flat_bottom(vr, f, s) else s["flat_cut_frac"] * ext[2]
+    return (target - plinth_h) / (ext[2] - cut)
+
+
+def print_scale(mesh: trimesh.Trimesh, *, height_mm: float | None = None, scale: float | None = None,
+                base: str = "flat", up: np.ndarray | None = None, settings: dict | None = None) -> float:
+    """The scale :func:`layout_for_print` will use for this solid (the relief gain and the
+    thickening need it before carving).  Only ``up`` matters (the height is along it)."""
+    s = {**DEFAULTS, **(settings or {})}
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    rot = frame(_unit(up) if up is not None else infer_up(v, f), None)
+    vr = v @ rot.T
+    return _scale(vr, f, np.ptp(vr, axis=0), height_mm, scale, base, s)
+
+
+def cut_flat_base(mesh: trimesh.Trimesh, *, base: str = "flat", up: np.ndarray | None = None,
+                  settings: dict | None = None) -> tuple[trimesh.Trimesh, str | None]:
+    """The flat-base cut of :func:`layout_for_print`, done in scan coordinates ahead of it, so
+    that thickening sees the walls as they will be printed (a cut through a round bottom
+    leaves a thin rim); layout then finds the bottom flat and cuts nothing more.  The scale
+    is unchanged: layout's height rule already excludes the cut.  Returns (solid, note or None)."""
+    s = {**DEFAULTS, **(settings or {})}
+    if base not in ("flat", "plinth"):
+        return mesh, None
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    z = _unit(up) if up is not None else infer_up(v, f)
+    rot = frame(z, None)
+    vr = v @ rot.T
+    if _flat_bottom(vr, f, s):
+        return mesh, None
+    h = vr[:, 2]
+    offset = float(h.min() + s["flat_cut_frac"] * np.ptp(h))
+    man = to_manifold64(v, f).trim_by_plane(tuple(float(x) for x in z), offset)
+    vo, fo = from_manifold64(man)
+    return trimesh.Trimesh(vo, fo, process=False), f"cut a flat base {offset - h.min():.2f} scan mm above the lowest point"
 
 
 def apply_transform(points: np.ndarray, scan_to_print) -> np.ndarray:

@@ -38,12 +38,14 @@ from dataclasses import dataclass, field
 import manifold3d as m3
 import numpy as np
 import trimesh
+import scipy.sparse as sp
 from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
-from wrinkleproc.meshops import face_areas, face_components, face_normals, from_manifold64, to_manifold64
+from wrinkleproc.meshops import face_areas, face_components, face_normals, from_manifold64, signed_volumes, to_manifold64
 
 #: defaults; the ``thicken`` section of config/config.yaml overrides them (docs/printing.md)
 DEFAULTS: dict = {
@@ -193,18 +195,43 @@ def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> 
         return None, pitch
     verts, tris, _, _ = measure.marching_cubes(dist, level=0.0, spacing=(pitch, pitch, pitch))
     verts = verts + lo
-    tris = tris.astype(np.uint64)
-    for cand in (tris[:, ::-1], tris):
-        man = to_manifold64(verts, cand)
-        if man.status() == m3.Error.NoError and man.volume() > 0:
-            return man, pitch
-    return None, pitch
+    tris = tris.astype(np.int64)
+    if signed_volumes(verts, tris)[0] < 0:  # outward normals for manifold3d
+        tris = tris[:, ::-1]
+    man = to_manifold64(verts, tris)
+    if man.status() != m3.Error.NoError or man.volume() <= 0:
+        return None, pitch
+    return man, pitch
+
+
+def _groups(V: np.ndarray, F: np.ndarray, fix: np.ndarray, pad: float) -> list[np.ndarray]:
+    """The faces to fix in groups that get one grid each: connected regions whose padded
+    bounding boxes overlap are merged (two ears stay apart, a crumpled rim is one grid)."""
+    lab = face_components(F[fix], len(V))
+    k = int(lab.max()) + 1
+    pts = V[F[fix]].reshape(-1, 3)
+    rl = np.repeat(lab, 3)
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, rl, pts)
+    np.maximum.at(hi, rl, pts)
+    lo -= pad
+    hi += pad
+    parent = np.arange(k)
+    over = np.all((lo[:, None, :] <= hi[None, :, :]) & (hi[:, None, :] >= lo[None, :, :]), axis=2)  # k x k, k small
+    _, comp = connected_components(sp.csr_matrix(over), directed=False)
+    del parent
+    g = comp[lab]
+    return [fix[g == i] for i in range(int(comp.max()) + 1)]
 
 
 def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     """Indices of the centres within ``radius`` of any seed point (box prefilter + KD-tree)."""
     if len(seeds) == 0:
         return np.zeros(0, dtype=np.int64)
+    cell = 0.5 * radius  # thin the seeds to one per cell (the radius grows by the cell's diagonal)
+    seeds = np.unique(np.floor(seeds / cell), axis=0) * cell + 0.5 * cell
+    radius = radius + cell * math.sqrt(3.0)
     lo = seeds.min(axis=0) - radius
     hi = seeds.max(axis=0) + radius
     box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
@@ -229,12 +256,14 @@ def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
 
 
 def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: dict,
-            settings: dict | None = None) -> tuple[np.ndarray, np.ndarray, ThickenResult]:
+            settings: dict | None = None, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, ThickenResult]:
     """Thicken the thin walls of a closed solid (scan mm) printed at ``scale`` on ``profile``.
 
     Returns (vertices (n', 3) float64, faces (m', 3) int64, :class:`ThickenResult`).  With
     nothing thin (or ``mode`` off) the input arrays are returned as they are.  Outside the
     thickened regions every face and vertex of the input is in the output unchanged.
+    ``up`` (the head's up, scan coordinates): slabs are trimmed at the lowest point along it,
+    so that thickening never adds material under the base.
     Up to ``passes`` rounds: a later round measures only around the slabs just added (where
     a slab meets the old surface at a shallow angle it can leave a sliver thinner than the
     target) and thickens what is still thin there.
@@ -257,6 +286,10 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     limit_s = max(target, warn_wall) / s
     pitch0 = target_s * float(st["pitch_frac"])
     V0, F0 = V, F
+    floor = None
+    if up is not None:
+        upv = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+        floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
     before_vol = None
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
     for rnd in range(int(st["passes"])):
@@ -280,13 +313,13 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 res.notes.append("no wall thinner than the target")
             break
         normals = face_normals(V, F)
-        lab = face_components(F[fix], len(V))
         slabs, pitches = [], []
-        for k in range(int(lab.max()) + 1):  # one grid per connected region (ears, nostrils, ...)
-            g = fix[lab == k]
+        for g in _groups(V, F, fix, 0.5 * target_s + 3 * pitch0):  # one grid per group (ears, nose, ...)
             slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
                                 int(st["max_voxels"]))
-            if slab is not None:
+            if slab is not None and floor is not None:
+                slab = slab.trim_by_plane(*floor)
+            if slab is not None and not slab.is_empty():
                 slabs.append(slab)
                 pitches.append(pitch)
         if not slabs:
@@ -327,24 +360,36 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     return V, F, res
 
 
-def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
-    """(m,) bool: input face present in the output with the same three vertex positions."""
-    # map output vertices to input vertices by exact position (manifold3d keeps them bit-exact)
-    key_in = np.ascontiguousarray(V).view(np.dtype((np.void, 24))).ravel()
-    key_out = np.ascontiguousarray(Vo).view(np.dtype((np.void, 24))).ravel()
-    order = np.argsort(key_in)
-    pos = np.searchsorted(key_in[order], key_out)
-    pos = np.minimum(pos, len(V) - 1)
-    hit = key_in[order][pos] == key_out
-    to_in = np.where(hit, order[pos], -1)
-    g = to_in[Fo]
-    g = g[(g >= 0).all(axis=1)]
+def _match(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
+    """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
+    hash of the coordinates' bits, sorted, then verified."""
+    def h(a):
+        b = np.ascontiguousarray(a).view(np.uint64)
+        with np.errstate(over="ignore"):
+            return b[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) ^ b[:, 2]
+    hi = h(V)
+    order = np.argsort(hi, kind="stable")
+    hs = hi[order]
+    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
+    cand = order[pos]
+    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
+    return np.where(ok, cand, -1)
 
-    def tri_key(a):
+
+def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
+    """(m,) bool: input face present in the output with the same three vertex positions
+    (manifold3d's Mesh64 keeps untouched vertices bit-exact)."""
+    g = _match(V, Vo)[Fo]
+    g = g[(g >= 0).all(axis=1)]
+    n = np.int64(len(V))
+
+    def key(a):  # sorted vertex triple as one int64 (n < 2**21) or a byte string
         a = np.sort(a, axis=1).astype(np.int64)
+        if n < 2**21:
+            return (a[:, 0] * n + a[:, 1]) * n + a[:, 2]
         return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
 
-    return np.isin(tri_key(F), tri_key(g))
+    return np.isin(key(F), key(g))
 
 
 def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenResult]:
