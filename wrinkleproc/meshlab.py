@@ -120,3 +120,21 @@ def remove_faces_and_close(
     ms.meshing_remove_unreferenced_vertices()
     ms.meshing_close_holes(maxholesize=int(max_edges), selfintersection=True, refinehole=False)
     return _arrays(ms)
+
+
+def hausdorff(v_sampled: np.ndarray, f_sampled: np.ndarray, v_target: np.ndarray, f_target: np.ndarray) -> dict:
+    """One-sided Hausdorff distance from a surface (sampled at its vertices and on its faces)
+    to another: {max, mean, RMS, n_samples} (pymeshlab ``get_hausdorff_distance``)."""
+    if len(f_sampled) == 0 or len(f_target) == 0:
+        return {"max": 0.0, "mean": 0.0, "RMS": 0.0, "n_samples": 0}
+    ms = _meshset(*_compact(v_sampled, f_sampled))
+    ms.add_mesh(pymeshlab.Mesh(*[np.ascontiguousarray(a) for a in _compact(v_target, f_target, np.int32)]))
+    r = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, samplevert=True, sampleface=True,
+                                  samplenum=int(2 * len(f_sampled)), maxdist=pymeshlab.PercentageValue(100))
+    return {"max": float(r["max"]), "mean": float(r["mean"]), "RMS": float(r["RMS"]), "n_samples": int(r["n_samples"])}
+
+
+def _compact(vertices: np.ndarray, faces: np.ndarray, dtype=np.int64) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices a face subset uses, re-indexed."""
+    used, inv = np.unique(np.asarray(faces), return_inverse=True)
+    return np.asarray(vertices, dtype=np.float64)[used], inv.reshape(-1, 3).astype(dtype)

@@ -231,3 +231,64 @@ def from_manifold64(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
     v = np.array(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], order="C")
     f = np.array(mesh.tri_verts, dtype=np.int64)
     return v, f
+
+
+def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(m,) bool: rows of ``faces`` whose vertex set is a row of ``other`` (indices into the
+    same vertex array of ``n_vertices``; rows with a negative index never match)."""
+    def key(a):
+        a = np.sort(np.asarray(a, dtype=np.int64).reshape(-1, 3), axis=1)
+        if n_vertices < 2**21:  # three 21-bit indices in one int64
+            return (a[:, 0] * n_vertices + a[:, 1]) * n_vertices + a[:, 2]
+        return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
+
+    other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
+    other = other[(other >= 0).all(axis=1)]
+    return np.isin(key(faces), key(other))
+
+
+def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row
+    (the closest point by Voronoi regions of the triangle, Ericson, Real-Time Collision
+    Detection §5.1.5; degenerate triangles fall back to their nearest corner or edge)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        q = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edges
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    q = np.where(e_bc[:, None], b + (c - b) * t_bc[:, None], q)
+    q = np.where(e_ac[:, None], a + ac * t_ac[:, None], q)
+    q = np.where(e_ab[:, None], a + ab * t_ab[:, None], q)
+    # corners
+    q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
+    q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
+    q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
+    return np.linalg.norm(p - q, axis=1)
+
+
+def closed_and_oriented(faces: np.ndarray) -> bool:
+    """Every directed edge appears once and its reverse once too: closed, edge-manifold and
+    consistently oriented (one sort of the directed edge keys)."""
+    d = edges_of(np.asarray(faces, dtype=np.int64))
+    keys = np.sort(edge_key(d[:, 0], d[:, 1], directed=True))
+    if len(keys) == 0 or (keys[1:] == keys[:-1]).any():
+        return False
+    rev = edge_key(d[:, 1], d[:, 0], directed=True)
+    pos = np.minimum(np.searchsorted(keys, rev), len(keys) - 1)
+    return bool((keys[pos] == rev).all())

@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
-from wrinkleproc.meshops import face_areas, face_components, face_normals, from_manifold64, signed_volumes, to_manifold64
+from wrinkleproc.meshops import face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes, to_manifold64
 
 #: defaults; the ``thicken`` section of config/config.yaml overrides them (docs/printing.md)
 DEFAULTS: dict = {
@@ -379,17 +379,7 @@ def _match(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
 def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
     """(m,) bool: input face present in the output with the same three vertex positions
     (manifold3d's Mesh64 keeps untouched vertices bit-exact)."""
-    g = _match(V, Vo)[Fo]
-    g = g[(g >= 0).all(axis=1)]
-    n = np.int64(len(V))
-
-    def key(a):  # sorted vertex triple as one int64 (n < 2**21) or a byte string
-        a = np.sort(a, axis=1).astype(np.int64)
-        if n < 2**21:
-            return (a[:, 0] * n + a[:, 1]) * n + a[:, 2]
-        return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
-
-    return np.isin(key(F), key(g))
+    return faces_in(F, _match(V, Vo)[Fo], len(V))
 
 
 def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenResult]:

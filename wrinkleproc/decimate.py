@@ -1,0 +1,242 @@
+"""Triangle and file budget: decimation that leaves the carved wrinkles untouched (issue 12).
+
+Print services cap uploads (Shapeways: 1,000,000 triangles, 64 MB); a 1M-triangle scan
+comes out of carving at ~1.1M.  This stage brings the final mesh (print coordinates, after
+layout: plinth and hollowing counted) under ``max_triangles`` and the STL size under
+``max_file_mb`` of the printer profile, with a ``margin`` below both.
+
+* **Protected.**  Every face with a vertex within a wrinkle's influence region (its
+  radius at the carved width, plus a margin of two local edge lengths) is locked: the
+  wrinkles are exactly as carved.
+* **How.**  meshoptimizer's simplifier (``meshopt_simplify``: edge collapse under a
+  quadric error, ``LockBorder`` keeps the edges shared with the protected faces fixed) on
+  the unprotected faces.  It only collapses vertices onto existing ones, so every
+  remaining vertex keeps its exact position, and its error bound is absolute: the
+  deviation is held below ``max_deviation`` (default half the printer's layer height).
+  pymeshlab's quadric edge collapse with "selected faces only" does the same job but took
+  12-19 s for 150k collapses on a 1M head here (meshopt: ~2 s).
+* **Measured.**  The symmetric Hausdorff distance between the surfaces before and after,
+  from samples where they can differ (every removed vertex and old face centroid against
+  the new faces, every new face centroid against the old ones; exact point-triangle
+  distances).  pymeshlab's ``get_hausdorff_distance`` gives the same figure (tests) but
+  took 58 s on the decimated region of a 1M head.  The result must be closed and
+  consistently oriented (every edge twice, once each way), else the undecimated mesh is
+  kept and the result says so; the inspection then proves the final mesh with manifold3d.
+
+Core: :func:`decimate` (arrays) and :func:`decimate_mesh` (trimesh).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import meshoptimizer
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from wrinkleproc.meshops import closed_and_oriented, faces_in, point_triangle_distance
+
+#: defaults; the ``decimate`` section of config/config.yaml overrides them (docs/printing.md)
+DEFAULTS: dict = {
+    "mode": "auto",           # auto | off
+    "margin": 0.05,           # aim this fraction below the triangle / file-size limits
+    "deviation_frac": 0.5,    # max deviation = this x the printer's layer height (print mm)
+    "protect_edges": 2.0,     # protected band beyond the influence radius, in local edge lengths
+}
+STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
+
+
+def decimate_settings(cfg: dict | None) -> dict:
+    sec = (cfg or {}).get("decimate") or {}
+    out = {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+    out["mode"] = parse_mode(out["mode"])
+    return out
+
+
+def parse_mode(value) -> str:
+    if value is False or value is None:
+        return "off"
+    if value is True:
+        return "auto"
+    v = str(value).strip().lower()
+    if v not in ("auto", "off"):
+        raise ValueError(f"decimate must be auto or off, got {value!r}")
+    return v
+
+
+def triangle_limit(profile: dict) -> int:
+    """The profile's binding triangle limit: ``max_triangles`` or what fits ``max_file_mb``
+    as a binary STL (inspect's file-size rule, 1 MB = 10^6 bytes)."""
+    by_tri = int(profile.get("max_triangles", 1_000_000))
+    by_size = int((float(profile.get("max_file_mb", 64)) * 1e6 - STL_HEADER) // STL_PER_FACE)
+    return min(by_tri, by_size)
+
+
+@dataclass
+class DecimateResult:
+    """What decimation did (print mm)."""
+
+    mode: str
+    limit: int                       # the profile's binding triangle limit
+    budget: int                      # aimed at (limit x (1 - margin))
+    triangles_in: int
+    triangles_out: int
+    protected_faces: int = 0
+    max_deviation_mm: float = 0.0    # the bound given to the simplifier
+    hausdorff_mm: float | None = None       # symmetric Hausdorff distance, before vs after
+    hausdorff_mean_mm: float | None = None
+    changed: bool = False
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        if not self.changed:
+            return ""
+        h = f", deviation {self.hausdorff_mm:.3f} mm" if self.hausdorff_mm is not None else ""
+        return f"{_m(self.triangles_in)} -> {_m(self.triangles_out)} triangles{h}"
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _m(n: int) -> str:
+    return f"{n / 1e6:.2f}M" if n >= 100_000 else f"{n:,}"
+
+
+def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[np.ndarray, float]],
+                    edges: float = DEFAULTS["protect_edges"]) -> np.ndarray:
+    """(m,) bool: faces with a vertex within ``radius`` (+ ``edges`` local edge lengths) of a
+    polyline.  ``lines`` = [(points (k, 3), radius)], same units as the mesh."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    near_v = np.zeros(len(V), dtype=bool)
+    if len(F) == 0:
+        return np.zeros(0, dtype=bool)
+    for pts, radius in lines:  # a few wrinkles, not faces
+        p = np.asarray(pts, dtype=np.float64)
+        if len(p) < 2 or not radius > 0:
+            continue
+        lo, hi = p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius
+        box = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
+        if len(box) == 0:
+            continue
+        fb = F[np.any(np.isin(F, box), axis=1)]
+        e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
+        band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
+        step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
+        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(seg)]
+        ts = np.linspace(0.0, s[-1], max(2, int(math.ceil(s[-1] / step)) + 1))
+        q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
+        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step)
+        near_v[box[np.isfinite(d)]] = True
+    return near_v[F].any(axis=1)
+
+
+def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 8) -> np.ndarray:
+    """(n,) distance from points P to the triangles F of V: exact point-triangle distances
+    to the k triangles whose centroids are nearest (never below the true distance)."""
+    if len(P) == 0 or len(F) == 0:
+        return np.zeros(len(P))
+    k = min(k, len(F))
+    _, j = cKDTree(V[F].mean(axis=1)).query(P, k=k)
+    j = j.reshape(len(P), k)
+    best = np.full(len(P), np.inf)
+    for c in range(k):  # k candidates, vectorised over the points
+        tri = F[j[:, c]]
+        best = np.minimum(best, point_triangle_distance(P, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    return best
+
+
+def _hausdorff(V: np.ndarray, F: np.ndarray, F1: np.ndarray, gone: np.ndarray) -> tuple[float, float]:
+    """Symmetric Hausdorff (max, mean) between the surfaces F and F1 (both on the vertices
+    V; F1 keeps a subset of them): they differ only where faces were replaced, and the
+    replaced old faces and the new faces tile the same patches.  Old -> new: every removed
+    vertex against the new faces; new -> old: every new face centroid against the old
+    faces (meshopt's vertices stay on both surfaces, so these samples carry the deviation;
+    a closest point just outside a patch only makes the figure larger)."""
+    is_gone = np.zeros(len(V), dtype=bool)
+    is_gone[gone] = True
+    old = np.flatnonzero(is_gone[F].any(axis=1))
+    new = np.flatnonzero(~faces_in(F1, F, len(V)))
+    if len(old) == 0 or len(new) == 0:
+        return 0.0, 0.0
+    d_a = _surface_distance(V[gone], V, F1[new], k=6)
+    d_b = _surface_distance(V[F1[new]].mean(axis=1), V, F[old], k=4)
+    d = np.concatenate([d_a, d_b])
+    return float(d.max()), float(d.mean())
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect: np.ndarray | None = None,
+             settings: dict | None = None, reserve: int = 0) -> tuple[np.ndarray, np.ndarray, DecimateResult]:
+    """Bring a closed solid (print mm) under the profile's triangle and file-size limits.
+
+    protect : (m,) bool, faces never touched (see :func:`protected_faces`)
+    reserve : triangles a later stage will add (kept free in the budget)
+    Returns (vertices, faces, :class:`DecimateResult`); the input arrays unchanged when
+    nothing is needed (or mode off) and when decimation could not be proven.
+    """
+    t0 = time.perf_counter()
+    st = {**DEFAULTS, **(settings or {})}
+    mode = parse_mode(st["mode"])
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    limit = triangle_limit(profile)
+    budget = int(limit * (1.0 - float(st["margin"]))) - int(reserve)
+    tol = float(st["deviation_frac"]) * float(profile.get("layer_mm") or 0.1)
+    res = DecimateResult(mode, limit, budget, len(F), len(F), max_deviation_mm=tol)
+    if mode == "off" or len(F) <= limit - reserve:
+        if mode != "off":
+            res.notes.append("within the limits: nothing to do")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    prot = np.zeros(len(F), dtype=bool) if protect is None else np.asarray(protect, dtype=bool)
+    res.protected_faces = int(prot.sum())
+    free = np.flatnonzero(~prot)
+    want_free = budget - res.protected_faces  # what the unprotected part may keep
+    if want_free <= 0:
+        res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    sub = np.ascontiguousarray(F[free].astype(np.uint32).ravel())
+    dest = np.zeros_like(sub)
+    n = meshoptimizer.simplify(dest, sub, np.ascontiguousarray(V, dtype=np.float32), target_index_count=3 * want_free,
+                               target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
+                               | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
+    kept = dest[:n].reshape(-1, 3).astype(np.int64)
+    F1 = np.concatenate([F[prot], kept])
+    if len(F1) > budget:
+        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
+    # closed and consistently oriented: every edge used twice, each direction once (the
+    # inspection proves the final mesh with manifold3d)
+    if not closed_and_oriented(F1):
+        res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    in_use = np.zeros(len(V), dtype=bool)
+    in_use[F1.ravel()] = True
+    gone = np.flatnonzero(~in_use & _used(F, len(V)))
+    res.hausdorff_mm, res.hausdorff_mean_mm = _hausdorff(V, F, F1, gone)
+    remap = np.cumsum(in_use) - 1
+    V1, F1 = V[in_use], remap[F1]
+    res.triangles_out = len(F1)
+    res.changed = True
+    res.seconds = time.perf_counter() - t0
+    return V1, F1, res
+
+
+def _used(F: np.ndarray, n: int) -> np.ndarray:
+    m = np.zeros(n, dtype=bool)
+    m[F.ravel()] = True
+    return m
+
+
+def decimate_mesh(mesh: trimesh.Trimesh, profile: dict, **kw) -> tuple[trimesh.Trimesh, DecimateResult]:
+    """:func:`decimate` on a trimesh; returns (trimesh built with process=False, result)."""
+    v, f, res = decimate(np.asarray(mesh.vertices), np.asarray(mesh.faces), profile, **kw)
+    if not res.changed:
+        return mesh, res
+    return trimesh.Trimesh(v, f, process=False), res
