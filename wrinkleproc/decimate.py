@@ -37,7 +37,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from wrinkleproc.meshops import closed_and_oriented, faces_in, point_triangle_distance
+from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
 
 #: defaults; the ``decimate`` section of config/config.yaml overrides them (docs/printing.md)
 DEFAULTS: dict = {
@@ -136,38 +136,85 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
     return near_v[F].any(axis=1)
 
 
-def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 8) -> np.ndarray:
-    """(n,) distance from points P to the triangles F of V: exact point-triangle distances
-    to the k triangles whose centroids are nearest (never below the true distance)."""
+def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -> np.ndarray:
+    """(n,) distance from points P to the triangles F of V.  Every point gets the exact
+    distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
+    the largest bound down, points are measured exactly against every triangle that can be
+    closer (centroid within bound + the largest centroid-to-corner distance) until the
+    largest exact value exceeds every remaining bound: the maximum is exact, the other
+    values are upper bounds."""
     if len(P) == 0 or len(F) == 0:
         return np.zeros(len(P))
+    cen = V[F].mean(axis=1)
+    reach = float(np.linalg.norm(V[F] - cen[:, None, :], axis=2).max())
+    tree = cKDTree(cen)
     k = min(k, len(F))
-    _, j = cKDTree(V[F].mean(axis=1)).query(P, k=k)
+    _, j = tree.query(P, k=k)
     j = j.reshape(len(P), k)
     best = np.full(len(P), np.inf)
     for c in range(k):  # k candidates, vectorised over the points
         tri = F[j[:, c]]
         best = np.minimum(best, point_triangle_distance(P, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    # and every triangle around the nearest vertex (long slivers have far centroids)
+    verts = np.unique(F)
+    _, nv = cKDTree(V[verts]).query(P)
+    nv = verts[nv]
+    flat = F.ravel()
+    srt = np.argsort(flat, kind="stable")
+    start, stop = np.searchsorted(flat[srt], nv), np.searchsorted(flat[srt], nv, side="right")
+    cnt = stop - start
+    pi = np.repeat(np.arange(len(P)), cnt)
+    fi = srt[np.repeat(start, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)] // 3
+    tri = F[fi]
+    np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    order = np.argsort(-best)
+    exact_max = 0.0
+    for b in range(0, min(len(P), 20_000), 64):  # batches of the largest bounds
+        idx = order[b:b + 64]
+        if best[idx[0]] <= exact_max:
+            break
+        for i in idx:  # 64 points per batch, few batches: not a loop over the mesh
+            cand = tree.query_ball_point(P[i], best[i] + reach)
+            if cand:
+                tri = F[cand]
+                pi = np.repeat(P[i][None], len(cand), axis=0)
+                best[i] = min(best[i], float(point_triangle_distance(pi, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]).min()))
+        exact_max = max(exact_max, float(best[idx].max()))
     return best
 
 
-def _hausdorff(V: np.ndarray, F: np.ndarray, F1: np.ndarray, gone: np.ndarray) -> tuple[float, float]:
-    """Symmetric Hausdorff (max, mean) between the surfaces F and F1 (both on the vertices
-    V; F1 keeps a subset of them): they differ only where faces were replaced, and the
-    replaced old faces and the new faces tile the same patches.  Old -> new: every removed
-    vertex against the new faces; new -> old: every new face centroid against the old
-    faces (meshopt's vertices stay on both surfaces, so these samples carry the deviation;
-    a closest point just outside a patch only makes the figure larger)."""
-    is_gone = np.zeros(len(V), dtype=bool)
-    is_gone[gone] = True
-    old = np.flatnonzero(is_gone[F].any(axis=1))
-    new = np.flatnonzero(~faces_in(F1, F, len(V)))
+def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float]:
+    """Symmetric Hausdorff (max, mean) between two surfaces on the same vertices V that
+    differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3) faces tiling the
+    same holes.  Old -> new: every removed vertex against the new faces; new -> old: every
+    new face centroid against the old faces (the kept vertices lie on both surfaces, so
+    these samples carry the deviation; a closest point just outside a patch only makes the
+    figure larger)."""
     if len(old) == 0 or len(new) == 0:
         return 0.0, 0.0
-    d_a = _surface_distance(V[gone], V, F1[new], k=6)
-    d_b = _surface_distance(V[F1[new]].mean(axis=1), V, F[old], k=4)
+    d_a = _surface_distance(V[gone], V, new)
+    d_b = _surface_distance(V[new].mean(axis=1), V, old)
     d = np.concatenate([d_a, d_b])
     return float(d.max()), float(d.mean())
+
+
+def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Vertices where the faces ``new``, replacing ``old`` in a closed, consistently oriented
+    mesh, would break it: a directed edge used twice among the new faces, or a patch
+    boundary edge (a directed edge without its reverse) that is not the old one's."""
+    def split(F):
+        d = edges_of(F)
+        k = edge_key(d[:, 0], d[:, 1], directed=True)
+        ks = np.sort(k)
+        dup = ks[1:][ks[1:] == ks[:-1]]
+        r = edge_key(d[:, 1], d[:, 0], directed=True)
+        pos = np.minimum(np.searchsorted(ks, r), len(ks) - 1) if len(ks) else np.zeros(0, np.int64)
+        return dup, np.unique(k[ks[pos] != r]) if len(ks) else ks
+
+    dup, b_new = split(new)
+    _, b_old = split(old)
+    bad = np.concatenate([dup, np.setxor1d(b_new, b_old)])
+    return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect: np.ndarray | None = None,
@@ -196,30 +243,67 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     prot = np.zeros(len(F), dtype=bool) if protect is None else np.asarray(protect, dtype=bool)
     res.protected_faces = int(prot.sum())
     free = np.flatnonzero(~prot)
-    want_free = budget - res.protected_faces  # what the unprotected part may keep
-    if want_free <= 0:
+    remove = len(F) - budget  # triangles to take out
+    if budget - res.protected_faces <= 0:
         res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
         res.seconds = time.perf_counter() - t0
         return V, F, res
-    sub = np.ascontiguousarray(F[free].astype(np.uint32).ravel())
-    dest = np.zeros_like(sub)
-    n = meshoptimizer.simplify(dest, sub, np.ascontiguousarray(V, dtype=np.float32), target_index_count=3 * want_free,
-                               target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
-                               | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
-    kept = dest[:n].reshape(-1, 3).astype(np.int64)
-    F1 = np.concatenate([F[prot], kept])
-    if len(F1) > budget:
-        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
-    # closed and consistently oriented: every edge used twice, each direction once (the
-    # inspection proves the final mesh with manifold3d)
-    if not closed_and_oriented(F1):
+    # work on the part of the free surface farthest from the protected faces first (a
+    # patch ~3x the triangles to remove: less work, the face left alone); all of it if needed
+    pos = np.float32(V)
+    if prot.any() and len(free) > 4 * remove:
+        centre = V[F[prot].ravel()].mean(axis=0)
+        far = np.linalg.norm(V[F[free, 0]] - centre, axis=1)
+        tries = [free[np.argsort(-far)[: 3 * remove]], free]
+    else:
+        tries = [free]
+    used_in = _used(F, len(V))
+    excluded = np.zeros(len(F), dtype=bool)
+    for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo
+        for patch in tries:  # at most two
+            patch = patch[~excluded[patch]]
+            sub = np.ascontiguousarray(F[patch].astype(np.uint32).ravel())
+            dest = np.zeros_like(sub)
+            n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, len(patch) - remove),
+                                       target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
+                                       | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
+            if len(F) - len(patch) + n // 3 <= budget:
+                break
+        rest = np.ones(len(F), dtype=bool)
+        rest[patch] = False
+        kept = dest[:n].reshape(-1, 3).astype(np.int64)
+        F1 = np.concatenate([F[rest], kept])
+        in_use = np.zeros(len(V), dtype=bool)
+        in_use[F1.ravel()] = True
+        gone = np.flatnonzero(~in_use & used_in)
+        is_gone = np.zeros(len(V), dtype=bool)
+        is_gone[gone] = True
+        old = np.flatnonzero(is_gone[F].any(axis=1))           # input faces replaced
+        touched = np.zeros(len(V), dtype=bool)
+        touched[F[old].ravel()] = True
+        cand = len(F) - len(patch) + np.flatnonzero(touched[kept].all(axis=1))  # output faces in the patches
+        near = np.flatnonzero(touched[F].all(axis=1))  # input faces there (replaced ones and neighbours)
+        new = cand[~faces_in(F1[cand], F[near], len(V))]
+        # closed and consistently oriented: the new faces tile exactly the holes the old ones
+        # leave (same directed boundary, no directed edge twice); the inspection proves the
+        # final mesh with manifold3d
+        faults = _patch_faults(F[old], F1[new])
+        if len(faults) == 0:
+            break
+        res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier folded the surface: locked")
+        bad = np.zeros(len(V), dtype=bool)
+        bad[faults] = True
+        for _ in range(3):  # three rings around the fault stay as they were
+            ring = bad[F].any(axis=1)
+            bad[F[ring].ravel()] = True
+        excluded |= bad[F].any(axis=1)
+    else:
         res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
         res.seconds = time.perf_counter() - t0
         return V, F, res
-    in_use = np.zeros(len(V), dtype=bool)
-    in_use[F1.ravel()] = True
-    gone = np.flatnonzero(~in_use & _used(F, len(V)))
-    res.hausdorff_mm, res.hausdorff_mean_mm = _hausdorff(V, F, F1, gone)
+    if len(F1) > budget:
+        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
+    res.hausdorff_mm, res.hausdorff_mean_mm = _hausdorff(V, F[old], F1[new], gone)
     remap = np.cumsum(in_use) - 1
     V1, F1 = V[in_use], remap[F1]
     res.triangles_out = len(F1)
