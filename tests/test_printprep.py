@@ -1,0 +1,230 @@
+"""Print preparation (issue 12): relief gain, thin-wall thickening, triangle budget.
+
+Measured geometry against analytic expectations: gained grooves measured on the mesh,
+wall thickness by rays, manifold3d proofs, unchanged faces compared bit for bit, the
+deviation of the decimation against pymeshlab's Hausdorff distance."""
+
+from __future__ import annotations
+
+import manifold3d as m3
+import numpy as np
+import pytest
+import trimesh
+
+from wrinkleproc import decimate, inspect, layout, meshio, relief, repair, thicken
+from wrinkleproc.carving import Wrinkle3D, carve_mesh
+from wrinkleproc.config import load_printers
+from wrinkleproc.meshlab import hausdorff
+from wrinkleproc.meshops import faces_in, from_manifold, prove
+
+PRINTERS = load_printers()
+SAND = PRINTERS["sandstone_color"]
+FACE_D = np.array([0.5, 0.4, 0.3, 0.35, 0.35, 0.8])
+FACE_W = np.array([1.4, 1.2, 1.0, 0.9, 0.9, 2.4])
+
+
+def _solid(man: m3.Manifold) -> trimesh.Trimesh:
+    v, f = from_manifold(man)
+    return trimesh.Trimesh(v, f, process=False)
+
+
+# --------------------------------------------------------------------------- relief gain
+
+
+def test_lift_rule_reaches_the_minimum_keeps_order_and_clearance():
+    s, dmin, wmin, margin = 0.43, 0.5, 0.5, 0.15
+    p = relief.plan_gains(FACE_D, FACE_W, s, dmin, wmin, max_gain=5.0, margin=margin)
+    printed = s * p["gain"] * FACE_D
+    width = s * p["width_gain"] * FACE_W
+    T = dmin * (1 + margin)
+    assert (p["gain"] >= 1).all() and (p["gain"] <= 5.0 + 1e-12).all()
+    assert printed.min() == pytest.approx(T, rel=1e-9)          # the shallowest lands on the target
+    assert (printed >= T - 1e-12).all()
+    # deeper on the face stays deeper on the print, by the face difference times s
+    i, j = np.argmin(FACE_D), np.argmax(FACE_D)
+    assert printed[j] - printed[i] == pytest.approx(s * (FACE_D[j] - FACE_D[i]), rel=1e-9)
+    order = np.argsort(FACE_D, kind="stable")
+    assert (np.diff(printed[order]) >= -1e-12).all()
+    assert (width >= wmin * (1 + margin) - 1e-12).all() and (width >= 1.5 * printed - 1e-12).all()
+
+
+def test_random_depths_keep_their_order():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        d = rng.uniform(0.05, 1.2, rng.integers(1, 12))
+        w = d * rng.uniform(1.5, 5, len(d))
+        s = rng.uniform(0.1, 1.0)
+        p = relief.plan_gains(d, w, s, 0.5, 0.5, max_gain=float(rng.uniform(3, 5)))
+        printed = s * p["gain"] * d
+        o = np.argsort(d)
+        strictly = np.diff(d[o]) > 1e-9
+        assert (np.diff(printed[o])[strictly] > 0).all()
+
+
+def test_cap_reports_the_size_at_which_it_would_show():
+    w = Wrinkle3D("faint", np.array([[0.0, 0, 0], [20, 0, 0]]), depth_mm=0.1, width_mm=0.8)
+    res = relief.plan_relief([w], 0.4, SAND, {"max_gain": 4.0}, print_height_mm=100.0)
+    g = res.wrinkles[0]
+    assert g.gain == pytest.approx(4.0) and g.limited_by == "max_gain" and not g.shows
+    assert g.printed_depth_mm == pytest.approx(0.4 * 4.0 * 0.1)
+    # at the reported size the capped groove reaches the minimum exactly
+    assert g.shows_at_scale * 4.0 * 0.1 == pytest.approx(SAND["min_engraved_depth_mm"])
+    assert g.shows_at_height_mm == pytest.approx(100.0 * g.shows_at_scale / 0.4)
+
+
+def test_modes_off_and_fixed():
+    ws = [Wrinkle3D(f"w{i}", np.array([[0.0, 0, 0], [20, 0, 0]]), depth_mm=d, width_mm=w)
+          for i, (d, w) in enumerate(zip(FACE_D, FACE_W))]
+    off = relief.plan_relief(ws, 0.43, SAND, {"mode": "off"})
+    assert all(g.gain == 1 and g.width_gain == 1 for g in off.wrinkles) and not off.changed
+    assert [w.depth_mm for w in off.apply(ws)] == list(FACE_D)
+    fixed = relief.plan_relief(ws, 0.43, SAND, relief.relief_settings({}, 2.5))
+    assert all(g.gain == pytest.approx(2.5) and g.width_gain >= 2.5 for g in fixed.wrinkles)
+    assert relief.parse_mode(False) == "off" and relief.parse_mode("auto") == "auto"
+    with pytest.raises(ValueError):
+        relief.parse_mode(0.5)
+
+
+def test_wall_limit_on_a_thin_slab():
+    """A 3 mm slab: the carved depth may not exceed 30 % of it anywhere along the line."""
+    slab = _solid(m3.Manifold.cube((60, 40, 3), center=True))
+    slab = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(slab.vertices, slab.faces, 1.0), process=False)
+    w = Wrinkle3D("w", np.array([[-20.0, 0, 1.5], [20, 0, 1.5]]), depth_mm=0.3, width_mm=1.0, A=20, B=80)
+    allow, thin = relief.wall_limits(slab, [w], 0.3)
+    assert thin[0] == pytest.approx(3.0, rel=1e-6)
+    assert allow[0] == pytest.approx(0.9, rel=1e-6)   # 0.3 x 3 mm where the DAF is 1
+    res = relief.plan_relief([w], 0.2, SAND, {}, mesh=slab)   # would need a gain of ~9.6
+    g = res.wrinkles[0]
+    assert g.limited_by in ("wall", "max_gain") and g.carved_depth_mm <= 0.9 + 1e-9
+
+
+def test_gained_groove_measured_within_10_percent_of_target():
+    """Gain -> carve the gained wrinkle -> scale to print -> measure the groove by rays."""
+    R, s = 60.0, 0.4
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=R)
+    th = np.radians(np.linspace(-12, 12, 40))
+    pts = np.column_stack([R * np.sin(th), np.zeros_like(th), R * np.cos(th)])
+    w = Wrinkle3D("forehead", pts, depth_mm=0.3, width_mm=1.0)
+    res = relief.plan_relief([w], s, SAND, {}, mesh=sphere)
+    g = res.wrinkles[0]
+    assert g.gain > 3 and g.shows
+    carved, _ = carve_mesh(sphere, res.apply([w]))
+    printed = trimesh.Trimesh(np.asarray(carved.vertices) * s, carved.faces, process=False)
+    m = inspect.measure_groove(printed, pts * s, g.printed_width_mm)
+    assert m["depth_mm"] == pytest.approx(g.printed_depth_mm, rel=0.10)
+    assert m["width_mm"] == pytest.approx(g.printed_width_mm, rel=0.10)
+    assert m["depth_mm"] >= SAND["min_engraved_depth_mm"]
+
+
+# --------------------------------------------------------------------------- thickening
+
+PROFILE_2MM = {"min_wall_mm": 2.0, "warn_wall_mm": 2.0}
+
+
+def _fin_part(t=0.5):
+    block = m3.Manifold.cube((30, 30, 10))
+    fin = m3.Manifold.cube((20, t, 15)).translate((5, 15 - t / 2, 9))
+    return _solid(block + fin)
+
+
+def test_thin_fin_thickened_to_target_rest_unchanged():
+    part = _fin_part(0.5)
+    v0, f0 = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 2.0)  # faces far from the fin exist
+    part = trimesh.Trimesh(v0, f0, process=False)
+    v, f, res = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM, settings={"margin": 0.15, "pitch_frac": 0.2})
+    assert res.changed and res.thin_area_mm2 > 500 and res.thinnest_mm == pytest.approx(0.5, rel=0.02)
+    proof = prove(v, f)
+    assert proof["status"] == "NoError" and proof["shells"] == 1
+    out = trimesh.Trimesh(v, f, process=False)
+    rep = inspect.inspect_mesh(out, PROFILE_2MM | {"build_volume_mm": [500, 500, 500]}, self_intersections=False)
+    assert rep.check("min_wall_thickness")["status"] == "pass", rep.check("min_wall_thickness")["message"]
+    # the fin grew to ~2.3 mm: added volume ~ (2.3 - 0.5) x 20 x 14 (above the block) plus rounded rims
+    assert 1.8 * 20 * 14 * 0.95 < res.added_volume_mm3 < 1.8 * 20 * 14 * 1.5
+    # away from the fin the surface is exactly where it was (manifold3d may merge coplanar
+    # triangles of the flat block, so compare surfaces, not triangles)
+    far = np.abs(part.triangles[:, :, 1] - 15).min(axis=1) > 5
+    _, dist, _ = trimesh.proximity.closest_point(out, part.triangles_center[far])
+    assert dist.max() < 1e-9
+    assert res.kept_faces[far].mean() > 0.95
+
+
+def test_thicken_leaves_thick_solids_and_off_mode_alone():
+    cube = _solid(m3.Manifold.cube((20, 20, 20)))
+    v0, f0 = np.asarray(cube.vertices), np.asarray(cube.faces)
+    v, f, res = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM)
+    assert not res.changed and v is not None and np.array_equal(f, f0)
+    part = _fin_part(0.5)
+    v, f, res = thicken.thicken(np.asarray(part.vertices), np.asarray(part.faces), scale=1.0, profile=PROFILE_2MM,
+                                settings={"mode": "off"})
+    assert not res.changed and len(f) == len(part.faces)
+
+
+def test_thickening_stays_above_the_base():
+    """A thin fin standing on the build plate: the slab must not reach below z = 0."""
+    fin = _solid(m3.Manifold.cube((8, 0.6, 6)) + m3.Manifold.cube((8, 8, 2)).translate((0, -3.7, 0)))
+    v, f, res = thicken.thicken(np.asarray(fin.vertices), np.asarray(fin.faces), scale=1.0, profile=PROFILE_2MM,
+                                up=np.array([0.0, 0, 1]), settings={"pitch_frac": 0.25})
+    assert res.changed and v[:, 2].min() >= -1e-9
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("name,units,up", [("hrtf_head.ply", 1.0, (0, 0, 1)), ("nefertiti-lowres.obj", 1.0, (0, 1, 0)),
+                                           ("max-planck.obj", 250.0, (0, 1, 0))])
+def test_real_heads_at_100mm_on_every_profile(shared_meshes, name, units, up):
+    """Acceptance 2: no thin-wall failure after thickening where it can fix it, surface
+    outside the thickened regions bit-identical, one solid."""
+    mesh = meshio.load_mesh(shared_meshes / name)
+    mesh.vertices = np.asarray(mesh.vertices) * units
+    solid, _ = repair.repair_mesh(mesh, customer="t", file=name)
+    up = np.asarray(up, float)
+    cut, _ = layout.cut_flat_base(solid, base="flat", up=up)
+    for pname, prof in PRINTERS.items():
+        s = layout.print_scale(cut, height_mm=100.0, base="flat", up=up)
+        v, f, res = thicken.thicken(np.asarray(cut.vertices), np.asarray(cut.faces), scale=s, profile=prof, up=up)
+        proof = prove(v, f)
+        assert proof["status"] == "NoError" and proof["shells"] == 1, (pname, proof)
+        out, lay = layout.layout_for_print(trimesh.Trimesh(v, f, process=False), height_mm=100.0, profile=prof, up=up)
+        assert lay.scale == pytest.approx(s, rel=0.01)
+        wall = inspect.inspect_mesh(out, prof, self_intersections=False).check("min_wall_thickness")
+        assert wall["status"] != "fail", (name, pname, wall["message"], res.notes)
+        kept = res.kept_faces
+        assert faces_in(np.asarray(cut.faces)[kept], np.asarray(cut.faces), len(cut.vertices)).all()
+        vv = np.unique(v, axis=0)
+        orig = np.asarray(cut.vertices)[np.unique(np.asarray(cut.faces)[kept])]
+        assert len(np.unique(np.vstack([vv, orig]), axis=0)) == len(vv)  # every kept vertex bit-exact in the output
+
+
+# --------------------------------------------------------------------------- decimation
+
+
+def test_triangle_limit_is_the_binding_one():
+    assert decimate.triangle_limit({"max_triangles": 1_000_000, "max_file_mb": 64}) == 1_000_000
+    assert decimate.triangle_limit({"max_triangles": 2_000_000, "max_file_mb": 10}) == (10_000_000 - 84) // 50
+
+
+def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=40.0)   # 20,480 faces
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    line = np.array([[-10.0, 0, 38.7], [10.0, 0, 38.7]])
+    prot = decimate.protected_faces(v, f, [(line, 3.0)])
+    prof = {"max_triangles": 15_000, "max_file_mb": 64, "layer_mm": 0.2}
+    v1, f1, res = decimate.decimate(v, f, prof, protect=prot)
+    assert res.changed and res.triangles_out <= res.budget == int(15_000 * 0.95)
+    proof = prove(v1, f1)
+    assert proof["status"] == "NoError" and proof["shells"] == 1
+    # protected faces are in the output with the same vertices
+    key = {tuple(sorted(map(tuple, t))) for t in v1[f1]}
+    assert all(tuple(sorted(map(tuple, t))) in key for t in v[f[prot]])
+    # the deviation: within the bound, and pymeshlab's Hausdorff distance agrees
+    assert res.hausdorff_mm <= res.max_deviation_mm * 1.5
+    ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
+    assert res.hausdorff_mm == pytest.approx(ref, rel=0.15, abs=1e-4)
+
+
+def test_decimation_not_needed_or_off():
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    for st in ({}, {"mode": "off"}):
+        v1, f1, res = decimate.decimate(v, f, {"max_triangles": 1_000_000, "layer_mm": 0.1}, settings=st)
+        assert not res.changed and len(f1) == len(f)
