@@ -73,6 +73,28 @@ print:
     base_margin_mm: 1.0       # the neck is cut flat this far above its highest rim point
     self_intersection_rounds: 3
 
+# Print preparation (issue 12, docs/printing.md): each stage on by default; order.yaml's
+# `relief:` / `thicken:` switch the first two per customer.
+relief:                       # wrinkles deepened and widened so they show at print scale
+  mode: auto                  # auto | off | a number >= 1 (the same fixed gain for every wrinkle)
+  max_gain: 5.0               # cap of the automatic gain (why 5: docs/printing.md "Relief gain")
+  margin: 0.15                # aim this fraction above the printer's engraved minimum depth / width
+  wall_share: 0.30            # never carve deeper than this share of the wall under the wrinkle
+  clear_ratio: 1.5            # printed width >= this x printed depth (powder / resin clears the groove)
+thicken:                      # walls thinner than the printer's minimum grown locally, the rest untouched
+  mode: auto                  # auto | off
+  margin: 0.15                # thicken to min_wall_mm x (1 + margin)
+  pitch_frac: 0.125           # voxel size of the added slabs = this x the target thickness
+  max_voxels: 6000000         # per region grid; a larger region gets a coarser grid
+  probe_area_mm2: 0.25        # meshes above probe_above faces: one probe ray per this much print surface first
+  probe_above: 300000
+  passes: 3                   # later rounds fix slivers where a slab meets the old surface
+decimate:                     # the final mesh brought under the profile's triangle / file-size limits
+  mode: auto                  # auto | off
+  margin: 0.05                # aim this fraction below the binding limit
+  deviation_frac: 0.5         # surface deviation held below this x the printer's layer height
+  protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
+
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)
   view_width: 600             # rendered scan views for placing scan landmarks (px)

@@ -37,6 +37,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from wrinkleproc import shape
+from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
 
 #: defaults; the ``decimate`` section of config/config.yaml overrides them (docs/printing.md)
@@ -324,3 +326,19 @@ def decimate_mesh(mesh: trimesh.Trimesh, profile: dict, **kw) -> tuple[trimesh.T
     if not res.changed:
         return mesh, res
     return trimesh.Trimesh(v, f, process=False), res
+
+
+def for_print(printed: trimesh.Trimesh, wrinkles: list, lay, profile: dict,
+              config: dict | None) -> tuple[trimesh.Trimesh, DecimateResult]:
+    """The pipeline's budget step on the laid-out mesh: the carved wrinkles (their
+    polylines taken to print coordinates, their influence radius at the carved width) are
+    protected, then :func:`decimate`."""
+    st = decimate_settings(config)
+    v, f = np.asarray(printed.vertices), np.asarray(printed.faces)
+    prot = None
+    if st["mode"] != "off" and len(f) > triangle_limit(profile):
+        k = float(lay.scale)
+        lines = [(apply_transform(w.points, lay.scan_to_print),
+                  float(shape.influence_radius(w.width_mm * k, w.width_mm * k, w.alpha))) for w in wrinkles]
+        prot = protected_faces(v, f, lines, float(st["protect_edges"]))
+    return decimate_mesh(printed, profile, protect=prot, settings=st)

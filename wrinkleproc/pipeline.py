@@ -171,6 +171,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     from wrinkleproc.errors import InputError, Problem
     from wrinkleproc.inspect import inspect_mesh
     from wrinkleproc.layout import LayoutError, apply_transform, layout_for_print
+    from wrinkleproc import decimate, relief, thicken
     from wrinkleproc.repair import repair_mesh, repair_settings
     from wrinkleproc.validate import load_customer
 
@@ -190,7 +191,8 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     order = {"height_mm": cust.order.get("height_mm"), "scale": cust.order.get("scale"),
              "base": cust.order.get("base", pcfg.get("base", "flat")),
              "hollow": bool(cust.order.get("hollow", pcfg.get("hollow", False))),
-             "scan_units": cust.order.get("scan_units", "mm"), "reference": cust.order.get("reference")}
+             "scan_units": cust.order.get("scan_units", "mm"), "reference": cust.order.get("reference"),
+             "relief": cust.order.get("relief"), "thicken": cust.order.get("thicken")}
     if order["height_mm"] is None and order["scale"] is None:
         order["height_mm"] = float(pcfg.get("height_mm", 100.0))
     summary["order"] = order
@@ -214,11 +216,20 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
 
     with timer("repair"):
         solid, rep = repair_mesh(mesh, customer=cid, file=cust.scan.name, up=up, settings=repair_settings(config))
-    ctx["solid"] = solid
+    ctx["solid_repaired"] = solid
     summary["repair"] = rep.to_json()
 
+    with timer("thicken"):  # before carving: nothing may smooth a groove afterwards (docs/printing.md)
+        solid, tres = thicken.for_order(solid, order, profile, config, up)
+    ctx["solid"], ctx["thicken"] = solid, tres
+
+    with timer("relief"):  # the gain must be known before carving: it scales each wrinkle's d0, w0
+        wrinkles_face = load_strokes3d(out_dir / "strokes3d.json", config.get("wrinkle_defaults"), customer=cid)
+        rres = relief.for_order(solid, wrinkles_face, order, profile, config, up)
+        wrinkles = rres.apply(wrinkles_face)
+    ctx["relief"], ctx["wrinkles_face"] = rres, wrinkles_face
+
     with timer("carve"):
-        wrinkles = load_strokes3d(out_dir / "strokes3d.json", config.get("wrinkle_defaults"), customer=cid)
         ccfg = config.get("carving", {})
         floor = carving_floor_mm(solid, up, order, profile, float(ccfg.get("floor_mm", 0.02)))
         kw = {"target": ccfg["target"]} if ccfg.get("target") else {}
@@ -235,9 +246,11 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         except LayoutError as exc:
             raise InputError(Problem(cid, "order.yaml", f"the print layout is impossible: {exc}.",
                                      "correct height_mm, scale or base in order.yaml.", "layout")) from exc
+    with timer("decimate"):  # on the final mesh (plinth, hollowing counted), wrinkle regions locked
+        printed, dres = decimate.for_print(printed, wrinkles, lay, profile, config)
         stl = out_dir / "figurine.stl"
         meshio.save_stl(printed, stl)
-    ctx["printed"], ctx["layout"] = printed, lay
+    ctx["printed"], ctx["layout"], ctx["decimate"] = printed, lay, dres
     M = lay.scan_to_print
     summary["scan_to_print"] = M
     summary["layout"] = lay.to_json()
@@ -258,17 +271,23 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     summary["checks"] = insp.checks
     summary["verdict"] = insp.verdict
     by_id = {w.get("id"): w for w in insp.wrinkles}
-    for w, st in zip(wrinkles, cres.wrinkles):
+    gains = {g.id: g for g in rres.wrinkles}
+    for w, wf, st in zip(wrinkles, wrinkles_face, cres.wrinkles):
         iw = by_id.get(w.id, {})
+        g = gains[w.id]
         summary["wrinkles"].append({
-            "id": w.id, "length_mm": st.length_mm, "depth_mm": w.depth_mm, "width_mm": w.width_mm,
+            "id": w.id, "length_mm": st.length_mm, "depth_mm": wf.depth_mm, "width_mm": wf.width_mm,
             "alpha": w.alpha, "A": w.A, "B": w.B, "bulge": w.bulge, "profile": w.profile,
             "printed_depth_mm": w.depth_mm * k, "printed_width_mm": w.width_mm * k,
             "measured_depth_mm": iw.get("measured_depth_mm"), "measured_width_mm": iw.get("measured_width_mm"),
             "visible": bool(iw.get("visible", iw.get("status") in ("pass", "warn"))),
             "detail_status": iw.get("status"), "deepest_carved_mm": st.deepest_mm,
             "net_volume_mm3": st.net_volume_mm3, "triangles_added": st.triangles_added,
+            "gain": g.gain, "width_gain": g.width_gain, "carved_depth_mm": w.depth_mm, "carved_width_mm": w.width_mm,
+            "printed_depth_before_gain_mm": wf.depth_mm * k, "printed_width_before_gain_mm": wf.width_mm * k,
+            "gain_limited_by": g.limited_by or None, "wall_mm": g.wall_mm, "shows_at_height_mm": g.shows_at_height_mm,
         })
+    summary["print_prep"] = print_prep_summary(rres, tres, dres)
     with timer("suggest"):
         _suggestions(cust, out_dir, config, summary)
     summary["mesh"] = {"triangles": int(len(printed.faces)), "watertight": insp.check("watertight")["status"] == "pass",
@@ -285,12 +304,15 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         # per-wrinkle detail warnings are summed up in one line below (the table has each)
         summary["reasons"] = [f"{c['name']}: {c['message']}" for c in warned
                               if not c["name"].startswith("wrinkle_detail:")]
-    invisible = [w["id"] for w in summary["wrinkles"] if not w["visible"]]
+    invisible = [w for w in summary["wrinkles"] if not w["visible"]]
     if invisible and summary["status"] == "ok":
         summary["status"] = "warn"
     if invisible:
+        at = [w["shows_at_height_mm"] for w in invisible if w.get("shows_at_height_mm")]
+        larger = (f"they would show at {max(at):.0f} mm tall" if at and len(at) == len(invisible)
+                  else "print larger")
         summary["reasons"].append(f"{len(invisible)} wrinkle(s) will not show at this print size on {name}: "
-                                  f"{', '.join(invisible)}; print larger or choose a finer printer.")
+                                  f"{', '.join(w['id'] for w in invisible)}; {larger} or choose a finer printer.")
 
 
 def _suggestions(cust, out_dir: Path, config: dict, summary: dict) -> None:
@@ -315,6 +337,16 @@ def _suggestions(cust, out_dir: Path, config: dict, summary: dict) -> None:
                                    "B": w.get("B")} for w in res.wrinkles]
     except Exception as exc:  # suggestions are advice: never fail a customer for them
         summary["warnings"].append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
+
+
+def print_prep_summary(rres, tres, dres) -> dict:
+    """summary["print_prep"]: the gain rule, the thickening, the decimation, and the one
+    sentence the report leads with."""
+    parts = [x for x in (rres.summary() if rres else "", tres.summary() if tres else "",
+                         dres.summary() if dres else "") if x]
+    sentence = ("Changed for printing: " + "; ".join(parts) + ".") if parts else "Nothing was changed for printing."
+    return {"changed": sentence, "relief": rres.to_json() if rres else None,
+            "thicken": tres.to_json() if tres else None, "decimate": dres.to_json() if dres else None}
 
 
 def carving_floor_mm(solid, up, order: dict, profile: dict, floor_cfg: float) -> float:

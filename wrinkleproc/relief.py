@@ -39,7 +39,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from wrinkleproc import shape
+from wrinkleproc import layout, shape
 from wrinkleproc.carving import Wrinkle3D
 from wrinkleproc.meshops import unit
 
@@ -342,3 +342,20 @@ def plan_relief(wrinkles: list[Wrinkle3D], scale: float, profile: dict, settings
             float(plan["target"][i]), float(thin[i] * s) if np.isfinite(thin[i]) else None,
             str(plan["limited_by"][i]), shows, at_height, at_scale))
     return res
+
+
+def for_order(solid: trimesh.Trimesh, wrinkles: list[Wrinkle3D], order: dict, profile: dict, config: dict | None,
+              up: np.ndarray | None) -> ReliefResult:
+    """The pipeline's gain step: the print scale layout will use for this solid, the
+    order's ``relief`` over the configuration, then :func:`plan_relief` with the wall limit
+    measured on the solid that will be carved."""
+    st = relief_settings(config, order.get("relief"))
+    pcfg = (config or {}).get("print") or {}
+    s = layout.print_scale(solid, height_mm=order.get("height_mm"), scale=order.get("scale"),
+                           base=order.get("base", "flat"), up=up, settings=pcfg)
+    height = order.get("height_mm")
+    if not height:
+        axis = np.asarray(up, dtype=np.float64) if up is not None else np.array([0.0, 0.0, 1.0])
+        height = float(np.ptp(np.asarray(solid.vertices) @ (axis / np.linalg.norm(axis)))) * s
+    return plan_relief(wrinkles, s, profile, st, mesh=solid if st["mode"] != "off" else None,
+                       print_height_mm=float(height))

@@ -44,6 +44,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from skimage import measure
 
+from wrinkleproc import layout
 from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
 from wrinkleproc.meshops import face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes, to_manifold64
 
@@ -304,8 +305,10 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             t = face_thickness(tm, faces=around)
             rays = len(around)
         res.rays += rays
+        # later rounds measure only around the slabs, so the regions they see are cut short:
+        # there every reading below the target counts (the slabs are smooth, not sharp edges)
         fix, thin_area, thinnest = _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall,
-                                                 float(st["ignore_area_mm2"]))
+                                                 float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
         if rnd == 0:
             res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
         if len(fix) == 0:
@@ -388,3 +391,26 @@ def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenR
     if not res.changed:
         return mesh, res
     return trimesh.Trimesh(v, f, process=False), res
+
+
+def for_order(solid: trimesh.Trimesh, order: dict, profile: dict, config: dict | None,
+              up: np.ndarray | None) -> tuple[trimesh.Trimesh, ThickenResult]:
+    """The pipeline's thickening step: the order's base cut done ahead of layout (so the
+    walls are measured as they will print), the print scale layout will use, then
+    :func:`thicken`.  ``order``: height_mm, scale, base, thicken (auto / off / None)."""
+    st = thicken_settings(config, order.get("thicken"))
+    pcfg = (config or {}).get("print") or {}
+    if st["mode"] == "off":  # today's behaviour: the solid as repaired
+        s = layout.print_scale(solid, height_mm=order.get("height_mm"), scale=order.get("scale"),
+                               base=order.get("base", "flat"), up=up, settings=pcfg)
+        res = ThickenResult("off", s, float(profile["min_wall_mm"]),
+                            float(profile["min_wall_mm"]) * (1 + float(st["margin"])),
+                            triangles_in=len(solid.faces), triangles_out=len(solid.faces))
+        return solid, res
+    cut, note = layout.cut_flat_base(solid, base=order.get("base", "flat"), up=up, settings=pcfg)
+    s = layout.print_scale(cut, height_mm=order.get("height_mm"), scale=order.get("scale"),
+                           base=order.get("base", "flat"), up=up, settings=pcfg)
+    v, f, res = thicken(np.asarray(cut.vertices), np.asarray(cut.faces), scale=s, profile=profile, settings=st, up=up)
+    if note:
+        res.notes.insert(0, note + " (ahead of layout, so that thin rims at the base are seen)")
+    return (trimesh.Trimesh(v, f, process=False) if res.changed else cut), res

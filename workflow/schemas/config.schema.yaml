@@ -37,6 +37,34 @@ properties:
     properties:
       k: {type: number, minimum: 1}
       floor_mm: {type: number, exclusiveMinimum: 0}
+  relief:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {anyOf: [{enum: [auto, "off", false]}, {type: number, minimum: 1}]}
+      max_gain: {type: number, minimum: 1}
+      margin: {type: number, minimum: 0, maximum: 1}
+      wall_share: {type: number, exclusiveMinimum: 0, maximum: 1}
+      clear_ratio: {type: number, minimum: 0}
+  thicken:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {type: number, minimum: 0, maximum: 1}
+      pitch_frac: {type: number, exclusiveMinimum: 0, maximum: 0.5}
+      max_voxels: {type: integer, minimum: 1000}
+      probe_area_mm2: {type: number, exclusiveMinimum: 0}
+      probe_above: {type: integer, minimum: 0}
+      passes: {type: integer, minimum: 1, maximum: 10}
+  decimate:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {type: number, minimum: 0, maximum: 0.5}
+      deviation_frac: {type: number, exclusiveMinimum: 0}
+      protect_edges: {type: number, minimum: 0}
   print:
     type: object
     properties:
