@@ -228,3 +228,48 @@ def test_decimation_not_needed_or_off():
     for st in ({}, {"mode": "off"}):
         v1, f1, res = decimate.decimate(v, f, {"max_triangles": 1_000_000, "layer_mm": 0.1}, settings=st)
         assert not res.changed and len(f1) == len(f)
+
+
+# --------------------------------------------------------------------------- in the pipeline
+
+
+def _customer(tmp_path, name, **order):
+    """A copy of a sample customer with extra order.yaml keys (READY re-marked)."""
+    import shutil
+
+    import yaml
+
+    from tests.conftest import REPO
+
+    folder = tmp_path / name
+    shutil.copytree(REPO / "samples" / "queue" / name, folder)
+    o = yaml.safe_load((folder / "order.yaml").read_text()) or {}
+    o.update(order)
+    (folder / "order.yaml").write_text(yaml.safe_dump(o))
+    (folder / "READY").write_text("")
+    return folder
+
+
+@pytest.mark.slow
+def test_pipeline_print_prep_on_and_off(tmp_path):
+    """alice-frontal (sandstone, 100 mm): relief on by default deepens every wrinkle to show or
+    to the cap (with the size at which it shows); off reproduces the old verdict."""
+    from wrinkleproc.pipeline import process_customer
+
+    on = process_customer(_customer(tmp_path, "alice-frontal"), tmp_path / "on", render_previews=False)
+    off = process_customer(_customer(tmp_path / "o", "alice-frontal", relief="off", thicken="off"), tmp_path / "off",
+                           render_previews=False)
+    assert off["status"] == "warn" and not any(w["visible"] for w in off["wrinkles"])
+    assert all(w["gain"] == 1 for w in off["wrinkles"])
+    assert on["status"] in ("ok", "warn") and on["print_prep"]["changed"].startswith("Changed for printing: wrinkles")
+    prof = PRINTERS[on["printer"]]
+    for w in on["wrinkles"]:
+        assert w["gain"] >= 1 and w["printed_depth_mm"] == pytest.approx(w["printed_depth_before_gain_mm"] * w["gain"])
+        if w["visible"]:
+            assert w["printed_depth_mm"] >= prof["min_engraved_depth_mm"]
+        else:  # only a wrinkle held at the cap may stay invisible, and it says when it would show
+            assert w["gain_limited_by"] == "max_gain" and w["shows_at_height_mm"] > 100
+    iso = next(w for w in on["wrinkles"] if w["id"] == "nasolabial-l")  # no neighbour biases its skin fit
+    assert iso["measured_depth_mm"] == pytest.approx(iso["printed_depth_mm"], rel=0.10)
+    assert sum(w["visible"] for w in on["wrinkles"]) > sum(w["visible"] for w in off["wrinkles"])
+    assert on["print_prep"]["relief"]["rule"] and on["print_prep"]["decimate"]["mode"] == "auto"

@@ -70,8 +70,10 @@ def _polyline_point(points: np.ndarray, frac: float):
     return c, tan / np.linalg.norm(tan), float(s[-1])
 
 
-def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None):
-    """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm)."""
+def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None, face=None):
+    """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm);
+    ``face``: the wrinkle as measured on the face (before the relief gain), whose profile
+    at print scale is returned too (``face_mm``)."""
     from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
     P = apply_transform(wrinkle.points, M)
@@ -94,8 +96,13 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
     meas = np.where((fp >= 0) & (fr >= 0), (pp - closest[0]) @ n - (pr - closest[0]) @ n, np.nan)
     side = np.sign(offs)
     analytic = cross_section(np.abs(offs), W, D, wrinkle.alpha, wrinkle.bulge, wrinkle.profile, side=side)
+    face_mm = None
+    if face is not None and (face.depth_mm != wrinkle.depth_mm or face.width_mm != wrinkle.width_mm):
+        Wf = float(width_attenuation(np.array([lp]), L, face.width_mm * scale, face.A, face.B)[0])
+        Df = float(depth_attenuation(np.array([lp]), L, face.depth_mm * scale, face.A, face.B)[0])
+        face_mm = cross_section(np.abs(offs), Wf, Df, face.alpha, face.bulge, face.profile, side=side)
     return {"offsets_mm": offs, "analytic_mm": analytic, "measured_mm": meas, "W_mm": W, "D_mm": D,
-            "frac": frac, "centre": closest[0], "normal": n, "tangent": t}
+            "frac": frac, "centre": closest[0], "normal": n, "tangent": t, "face_mm": face_mm}
 
 
 def _png_bytes_from_fig(fig) -> bytes:
@@ -112,7 +119,11 @@ def _plot_cross_section(data: dict, title: str, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(4.2, 2.4))
     ax.axhline(0, color="#bbb", lw=0.8)
-    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6, label="analytic D(l')·S(l)")
+    if data.get("face_mm") is not None:
+        ax.plot(data["offsets_mm"], data["face_mm"], color="#80868b", lw=1.2, ls="--",
+                label="face at print scale (before gain)")
+    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6,
+            label="carved, after gain" if data.get("face_mm") is not None else "analytic D(l')·S(l)")
     ax.plot(data["offsets_mm"], data["measured_mm"], color="#c5221f", lw=0, marker=".", ms=3,
             label="measured on figurine.stl")
     ax.set_xlabel("across the wrinkle, mm (+ = viewer's left)")
@@ -157,19 +168,28 @@ def write_previews(out_dir: Path, summary: dict, ctx: dict, config: dict) -> dic
             out[f"{tag}_{key}"] = name
     insp = ctx.get("inspection")
     if insp is not None:
-        prof_limit = next((c["limit"] for c in insp.checks if c["name"] == "min_wall"), None)
+        prof_limit = next((c["limit"] for c in insp.checks if c["name"] == "min_wall_thickness"), None)
         limit = float(prof_limit) if isinstance(prof_limit, (int, float)) else 1.0
         cols = _heat_colours(insp.thickness, limit)
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
             r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
             save_png(out_dir / f"previews/{tag}.png", r.image)
             out[tag] = f"previews/{tag}.png"
+        th = ctx.get("thicken")
+        if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
+            before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
+            cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
+            for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
+                r = render(before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b)
+                save_png(out_dir / f"previews/{tag}.png", r.image)
+                out[tag] = f"previews/{tag}.png"
     from wrinkleproc.fileio import to_jsonable
 
     sections = {}
+    faces = {w.id: w for w in ctx.get("wrinkles_face", [])}
     for w in ctx.get("wrinkles3d", []):
         try:
-            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r)
+            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
         except Exception:  # a wrinkle off the final surface (e.g. trimmed away) has no plot
             continue
         _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
@@ -235,6 +255,9 @@ img{{max-width:100%;border:1px solid #e0e0e0;border-radius:4px}} .grid{{display:
 </style></head><body>
 <div class="banner"><h1>{_e(summary['customer'])} — {_e(STATUS_TEXT.get(st, st))}</h1>
 <div>printer: {_e(summary.get('printer') or '—')} · order: {_e(_order_text(summary))}</div></div>"""]
+    changed = (summary.get("print_prep") or {}).get("changed")
+    if changed:
+        parts.append(f"<p class='changed'><b>{_e(changed)}</b></p>")
     if summary.get("reasons"):
         parts.append("<h2>What needs attention</h2><ul>" + "".join(f"<li>{_e(r)}</li>" for r in summary["reasons"])
                      + "</ul>")
@@ -261,12 +284,13 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
     if summary.get("wrinkles"):
         rows = "".join(
             f"<tr><td>{_e(w['id'])}</td><td>{_num(w['length_mm'])}</td><td>{_num(w['depth_mm'])}</td>"
-            f"<td>{_num(w['width_mm'])}</td><td>{_num(w['printed_depth_mm'])}</td><td>{_num(w['printed_width_mm'])}</td>"
+            f"<td>{_num(w['width_mm'])}</td><td>{_num(w.get('gain'), 2)}</td>"
+            f"<td>{_num(w['printed_depth_mm'])}</td><td>{_num(w['printed_width_mm'])}</td>"
             f"<td>{_num(w.get('section_measured_depth_mm'))}</td><td>{_num(w.get('net_volume_mm3'))}</td>"
             f"<td class='{'pass' if w['visible'] else 'warn'}'>{'yes' if w['visible'] else 'NO'}</td></tr>"
             for w in summary["wrinkles"])
         parts.append("<h2>Wrinkles</h2><table><tr><th>id</th><th>length mm</th><th>depth mm</th><th>width mm</th>"
-                     "<th>printed depth mm</th><th>printed width mm</th><th>measured depth mm (STL)</th>"
+                     "<th>gain</th><th>printed depth mm</th><th>printed width mm</th><th>measured depth mm (STL)</th>"
                      "<th>net volume mm³ (face)</th><th>visible</th></tr>" + rows + "</table>")
         figs = []
         for w in summary["wrinkles"]:
@@ -296,9 +320,14 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
                      + rows + "</table>")
     heat = [(k, v) for k, v in images.items() if k.startswith("thickness")]
     if heat:
+        th = (summary.get("print_prep") or {}).get("thicken") or {}
+        note = (f" Before thickening (top row) and after: {th['thickened_area_mm2']:.0f} mm² of wall replaced, "
+                f"+{th['added_volume_mm3']:.0f} mm³." if th.get("changed") else "")
         parts.append("<h3>Wall thickness</h3><p>red: below the printer's minimum wall; orange: below 1.25×; "
-                     "yellow: below 2×; grey: thicker.</p><div class='grid'>" + "".join(
-                         f"<figure><img src='{v}' alt='{k}'></figure>" for k, v in heat) + "</div>")
+                     "yellow: below 2×; grey: thicker (before thickening: or not measured)." + _e(note)
+                     + "</p><div class='grid'>" + "".join(
+                         f"<figure><img src='{v}' alt='{k}'><figcaption>{_e(k.replace('_', ' '))}</figcaption></figure>"
+                         for k, v in sorted(heat, key=lambda kv: "before" not in kv[0])) + "</div>")
     if summary.get("mesh"):
         m = summary["mesh"]
         parts.append(f"<h2>Mesh</h2><p>{m['triangles']:,} triangles, watertight: {_num(m['watertight'])}, volume "
@@ -348,6 +377,9 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     banner.setStyle(TableStyle([("BACKGROUND", (0, 0), (-1, -1), col), ("TOPPADDING", (0, 0), (-1, -1), 8),
                                 ("BOTTOMPADDING", (0, 0), (-1, -1), 8)]))
     story += [banner, Spacer(1, 4 * mm)]
+    changed = (summary.get("print_prep") or {}).get("changed")
+    if changed:
+        story += [Paragraph(f"<b>{_e(changed)}</b>", ss["BodyText"]), Spacer(1, 2 * mm)]
     for r in summary.get("reasons", []):
         story.append(Paragraph("• " + _e(r), ss["BodyText"]))
     for r in summary.get("warnings", []):
@@ -374,9 +406,9 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         story.append(Table([row]))
     if summary.get("wrinkles"):
         story.append(Paragraph("<b>Wrinkles</b>", ss["Heading3"]))
-        data = [["id", "length", "depth", "width", "printed depth", "printed width", "measured (STL)", "visible"]]
+        data = [["id", "length", "depth", "width", "gain", "printed depth", "printed width", "measured (STL)", "visible"]]
         for w in summary["wrinkles"]:
-            data.append([w["id"], _num(w["length_mm"]), _num(w["depth_mm"]), _num(w["width_mm"]),
+            data.append([w["id"], _num(w["length_mm"]), _num(w["depth_mm"]), _num(w["width_mm"]), _num(w.get("gain"), 2),
                          _num(w["printed_depth_mm"]), _num(w["printed_width_mm"]),
                          _num(w.get("section_measured_depth_mm")), "yes" if w["visible"] else "NO"])
         t = Table(data, repeatRows=1)
@@ -405,8 +437,11 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                 {"pass": "#1e8e3e", "warn": "#e37400", "fail": "#c5221f"}.get(c["status"], "#000000"))))
         t.setStyle(TableStyle(style))
         story.append(t)
-        heat = [x for x in (img("thickness_front", 50), img("thickness_back", 50)) if x]
+        heat = [x for x in (img("thickness_before_front", 42), img("thickness_before_back", 42),
+                            img("thickness_front", 42), img("thickness_back", 42)) if x]
         if heat:
+            if len(heat) == 4:
+                story.append(Paragraph("Wall thickness before thickening (left two) and after (right two).", small))
             story.append(Table([heat]))
     if summary.get("suggestions") is not None and "suggestions" in images:
         story.append(Paragraph(f"<b>Suggested strokes</b> ({len(summary['suggestions'])}, not carved; review in the "

@@ -57,7 +57,7 @@ DEFAULTS: dict = {
     "probe_area_mm2": 0.25,    # print mm² of surface per probe ray on large meshes
     "probe_above": 300_000,    # meshes with more faces are probed first (fewer rays)
     "ignore_area_mm2": IGNORE_AREA_MM2,  # thin regions smaller than this (print mm²) are artefacts
-    "passes": 3,               # rounds: later ones fix slivers where a slab meets the old surface
+    "passes": 4,               # rounds: later ones fix slivers where a slab meets the old surface
 }
 
 
@@ -108,6 +108,7 @@ class ThickenResult:
     notes: list[str] = field(default_factory=list)
     thickness_before: np.ndarray | None = field(default=None, repr=False)  # (m_in,) print mm, NaN unmeasured
     kept_faces: np.ndarray | None = field(default=None, repr=False)  # (m_in,) bool: face is in the output
+    mesh_before: trimesh.Trimesh | None = field(default=None, repr=False)  # the input (for the "before" heat map)
 
     def summary(self) -> str:
         if not self.changed:
@@ -311,6 +312,16 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                                                  float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
         if rnd == 0:
             res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
+        elif len(fix):
+            # a sliver is a face or two: grow it by two rings of measured faces below the
+            # region threshold, so the new slab is wide enough to meet the surface smoothly
+            cand = np.isfinite(t) & (t < limit_s)
+            grow = np.zeros(len(V), dtype=bool)
+            grow[F[fix].ravel()] = True
+            for _ in range(2):
+                ring = grow[F].any(axis=1) & cand
+                grow[F[ring].ravel()] = True
+            fix = np.flatnonzero(grow[F].any(axis=1) & cand)
         if len(fix) == 0:
             if rnd == 0:
                 res.notes.append("no wall thinner than the target")
@@ -413,4 +424,5 @@ def for_order(solid: trimesh.Trimesh, order: dict, profile: dict, config: dict |
     v, f, res = thicken(np.asarray(cut.vertices), np.asarray(cut.faces), scale=s, profile=profile, settings=st, up=up)
     if note:
         res.notes.insert(0, note + " (ahead of layout, so that thin rims at the base are seen)")
+    res.mesh_before = cut
     return (trimesh.Trimesh(v, f, process=False) if res.changed else cut), res
