@@ -162,7 +162,7 @@ def test_thicken_leaves_thick_solids_and_off_mode_alone():
 def test_thickening_stays_above_the_base():
     """A thin fin standing on the build plate: the slab must not reach below z = 0."""
     fin = _solid(m3.Manifold.cube((8, 0.6, 6)) + m3.Manifold.cube((8, 8, 2)).translate((0, -3.7, 0)))
-    v, f, res = thicken.thicken(np.asarray(fin.vertices), np.asarray(fin.faces), scale=1.0, profile=PROFILE_2MM,
+    v, _, res = thicken.thicken(np.asarray(fin.vertices), np.asarray(fin.faces), scale=1.0, profile=PROFILE_2MM,
                                 up=np.array([0.0, 0, 1]), settings={"pitch_frac": 0.25})
     assert res.changed and v[:, 2].min() >= -1e-9
 
@@ -226,7 +226,7 @@ def test_decimation_not_needed_or_off():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
     v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
     for st in ({}, {"mode": "off"}):
-        v1, f1, res = decimate.decimate(v, f, {"max_triangles": 1_000_000, "layer_mm": 0.1}, settings=st)
+        _, f1, res = decimate.decimate(v, f, {"max_triangles": 1_000_000, "layer_mm": 0.1}, settings=st)
         assert not res.changed and len(f1) == len(f)
 
 

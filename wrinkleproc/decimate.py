@@ -131,7 +131,7 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
         step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
         seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
         s = np.r_[0.0, np.cumsum(seg)]
-        ts = np.linspace(0.0, s[-1], max(2, int(math.ceil(s[-1] / step)) + 1))
+        ts = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step) + 1))
         q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
         d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step)
         near_v[box[np.isfinite(d)]] = True

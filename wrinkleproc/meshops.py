@@ -281,14 +281,3 @@ def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.n
     q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
     return np.linalg.norm(p - q, axis=1)
 
-
-def closed_and_oriented(faces: np.ndarray) -> bool:
-    """Every directed edge appears once and its reverse once too: closed, edge-manifold and
-    consistently oriented (one sort of the directed edge keys)."""
-    d = edges_of(np.asarray(faces, dtype=np.int64))
-    keys = np.sort(edge_key(d[:, 0], d[:, 1], directed=True))
-    if len(keys) == 0 or (keys[1:] == keys[:-1]).any():
-        return False
-    rev = edge_key(d[:, 1], d[:, 0], directed=True)
-    pos = np.minimum(np.searchsorted(keys, rev), len(keys) - 1)
-    return bool((keys[pos] == rev).all())

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 
 import manifold3d as m3
 import numpy as np
-import trimesh
 import scipy.sparse as sp
+import trimesh
 from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -46,7 +46,8 @@ from skimage import measure
 
 from wrinkleproc import layout
 from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
-from wrinkleproc.meshops import face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes, to_manifold64
+from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes,
+                                 to_manifold64)
 
 #: defaults; the ``thicken`` section of config/config.yaml overrides them (docs/printing.md)
 DEFAULTS: dict = {
@@ -219,10 +220,8 @@ def _groups(V: np.ndarray, F: np.ndarray, fix: np.ndarray, pad: float) -> list[n
     np.maximum.at(hi, rl, pts)
     lo -= pad
     hi += pad
-    parent = np.arange(k)
     over = np.all((lo[:, None, :] <= hi[None, :, :]) & (hi[:, None, :] >= lo[None, :, :]), axis=2)  # k x k, k small
     _, comp = connected_components(sp.csr_matrix(over), directed=False)
-    del parent
     g = comp[lab]
     return [fix[g == i] for i in range(int(comp.max()) + 1)]
 
