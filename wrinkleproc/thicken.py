@@ -293,16 +293,23 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
     before_vol = None
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
+    solid = None  # the manifold3d solid of the current round (kept from round to round)
     for rnd in range(int(st["passes"])):
-        tm = trimesh.Trimesh(V, F, process=False)
         areas = face_areas(V, F)
         if new_faces is None:
-            t, rays = _thickness(tm, areas, s, limit_s, st)
+            t, rays = _thickness(trimesh.Trimesh(V, F, process=False), areas, s, limit_s, st)
             res.thickness_before = t * s
         else:
-            centres = np.asarray(tm.triangles_center)
+            # around the new slabs only, and with rays cast into the faces nearby only: a
+            # thickness above limit_s does not matter, so a scene 2 limit_s around suffices
+            centres = V[F].mean(axis=1)
             around = _near(centres, centres[new_faces], 2.0 * limit_s)
-            t = face_thickness(tm, faces=around)
+            local = _near(centres, centres[around], 2.0 * limit_s)
+            lt = face_thickness(trimesh.Trimesh(V, F[local], process=False),
+                                faces=np.searchsorted(local, around))
+            t = np.full(len(F), np.nan)
+            t[local] = lt
+            t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
             rays = len(around)
         res.rays += rays
         # later rounds measure only around the slabs, so the regions they see are cut short:
@@ -311,9 +318,10 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                                                  float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
         if rnd == 0:
             res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
-        elif len(fix):
-            # a sliver is a face or two: grow it by two rings of measured faces below the
-            # region threshold, so the new slab is wide enough to meet the surface smoothly
+        if len(fix):
+            # grow by two rings of measured faces below the region threshold: where the wall
+            # is already thicker the slab stays inside it, and the slab meets the surface at a
+            # gentler angle (fewer slivers for a later round; a sliver is a face or two)
             cand = np.isfinite(t) & (t < limit_s)
             grow = np.zeros(len(V), dtype=bool)
             grow[F[fix].ravel()] = True
@@ -343,8 +351,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         res.pitch_mm = float(max(max(pitches) * s, res.pitch_mm or 0.0))
         if max(pitches) > pitch0 * 1.01:
             res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
-        solid = to_manifold64(V, F)
-        if before_vol is None:
+        if solid is None:
+            solid = to_manifold64(V, F)
             before_vol = solid.volume()
         out = m3.Manifold.batch_boolean([solid] + slabs, m3.OpType.Add)
         parts = out.decompose()
@@ -358,16 +366,14 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                              f"{len(parts)} shells): kept the walls as they were before it")
             break
         Vn, Fn = from_manifold64(out)
-        kept = _kept_faces(V, F, Vn, Fn)        # faces of this round's input still present
-        new_faces = np.flatnonzero(~_kept_faces(Vn, Fn, V, F[kept]))
-        V, F = Vn, Fn
+        new_faces = np.flatnonzero((_match(V, Vn) < 0)[Fn].any(axis=1))  # faces with a vertex of a slab
+        V, F, solid = Vn, Fn, out
         res.changed = True
     if res.changed:
         res.kept_faces = _kept_faces(V0, F0, V, F)
         areas0 = face_areas(V0, F0)
         res.thickened_area_mm2 = float(areas0[~res.kept_faces].sum() * s * s)
-        res.added_volume_mm3 = float((to_manifold64(V, F).volume()
-                                      - before_vol) * s**3)
+        res.added_volume_mm3 = float((solid.volume() - before_vol) * s**3)
         res.triangles_out = len(F)
     res.seconds = time.perf_counter() - t0
     return V, F, res
