@@ -98,7 +98,7 @@ class DecimateResult:
         if not self.changed:
             return ""
         h = f", deviation {self.hausdorff_mm:.3f} mm" if self.hausdorff_mm is not None else ""
-        return f"{_m(self.triangles_in)} -> {_m(self.triangles_out)} triangles{h}"
+        return f"{_m(self.triangles_in)} to {_m(self.triangles_out)} triangles{h}"
 
     def to_json(self) -> dict:
         return asdict(self)

@@ -287,7 +287,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
             "printed_depth_before_gain_mm": wf.depth_mm * k, "printed_width_before_gain_mm": wf.width_mm * k,
             "gain_limited_by": g.limited_by or None, "wall_mm": g.wall_mm, "shows_at_height_mm": g.shows_at_height_mm,
         })
-    summary["print_prep"] = print_prep_summary(rres, tres, dres)
+    summary["print_prep"] = print_prep_summary(rres, tres, dres, name)
     with timer("suggest"):
         _suggestions(cust, out_dir, config, summary)
     summary["mesh"] = {"triangles": int(len(printed.faces)), "watertight": insp.check("watertight")["status"] == "pass",
@@ -339,10 +339,10 @@ def _suggestions(cust, out_dir: Path, config: dict, summary: dict) -> None:
         summary["warnings"].append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
 
 
-def print_prep_summary(rres, tres, dres) -> dict:
+def print_prep_summary(rres, tres, dres, printer: str | None = None) -> dict:
     """summary["print_prep"]: the gain rule, the thickening, the decimation, and the one
     sentence the report leads with."""
-    parts = [x for x in (rres.summary() if rres else "", tres.summary() if tres else "",
+    parts = [x for x in (rres.summary(printer) if rres else "", tres.summary() if tres else "",
                          dres.summary() if dres else "") if x]
     sentence = ("Changed for printing: " + "; ".join(parts) + ".") if parts else "Nothing was changed for printing."
     return {"changed": sentence, "relief": rres.to_json() if rres else None,

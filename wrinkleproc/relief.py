@@ -141,13 +141,16 @@ class ReliefResult:
                 f"gain <= {self.max_gain:g}, depth <= {100 * self.wall_share:.0f} % of the wall; widths >= "
                 f"{self.min_width_mm * (1 + self.margin):.2f} mm and >= 1.5 x depth")
 
-    def summary(self) -> str:
+    def summary(self, printer: str | None = None) -> str:
         """Half a sentence for the report's "changed for printing" line ("" when unchanged)."""
         if not self.changed:
             return ""
         lo, hi = self.gain_range()
-        g = f"x{lo:.1f}" if abs(hi - lo) < 0.05 else f"x{lo:.1f}-{hi:.1f}"
-        return f"wrinkles deepened {g}"
+        g = f"×{lo:.1f}" if abs(hi - lo) < 0.05 else f"×{lo:.1f}–{hi:.1f}"
+        where = f" to show on {printer}" if printer else ""
+        if self.print_height_mm:
+            where += f" at {self.print_height_mm:.0f} mm"
+        return f"wrinkles deepened {g}{where}"
 
     def apply(self, wrinkles: list[Wrinkle3D]) -> list[Wrinkle3D]:
         """The wrinkles to carve: d0 and w0 multiplied by their gains (same order)."""

@@ -114,7 +114,8 @@ class ThickenResult:
     def summary(self) -> str:
         if not self.changed:
             return ""
-        return f"thin walls thickened to {self.target_mm:.2f} mm (+{self.added_volume_mm3:.0f} mm³)"
+        return (f"thin walls thickened to {self.target_mm:.2f} mm over {self.thickened_area_mm2:.0f} mm² "
+                f"(+{self.added_volume_mm3:.0f} mm³)")
 
     def to_json(self) -> dict:
         return {k: getattr(self, k) for k in (
