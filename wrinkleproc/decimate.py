@@ -144,7 +144,7 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     the largest bound down, points are measured exactly against every triangle that can be
     closer (centroid within bound + the largest centroid-to-corner distance) until the
     largest exact value exceeds every remaining bound: the maximum is exact, the other
-    values are upper bounds."""
+    values are upper bounds (after 4,096 refined points the maximum is an upper bound too)."""
     if len(P) == 0 or len(F) == 0:
         return np.zeros(len(P))
     cen = V[F].mean(axis=1)
@@ -171,7 +171,7 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
     order = np.argsort(-best)
     exact_max = 0.0
-    for b in range(0, min(len(P), 20_000), 64):  # batches of the largest bounds
+    for b in range(0, min(len(P), 4096), 64):  # batches of the largest bounds (at most 64)
         idx = order[b:b + 64]
         if best[idx[0]] <= exact_max:
             break
