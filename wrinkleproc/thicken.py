@@ -252,6 +252,12 @@ def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
     reg_area = np.bincount(lab, weights=areas[below]) * s * s
     significant = below[reg_area[lab] >= ignore_area]
     fix = significant[t[significant] < target / s]
+    # a thin speck next to a thickened region is part of it once the slab joins them (the
+    # inspection would then count it): fix the specks within reach of the regions too
+    specks = below[(reg_area[lab] < ignore_area) & (t[below] < target / s)]
+    if len(specks) and len(fix):
+        cen = V[F[specks]].mean(axis=1)
+        fix = np.union1d(fix, specks[_near(cen, V[F[fix]].mean(axis=1), 2.0 * limit_s)])
     thin = significant[t[significant] < min_wall / s]
     thinnest = float(t[significant].min() * s) if len(significant) else None
     return fix, float(areas[thin].sum() * s * s), thinnest
