@@ -38,22 +38,15 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from wrinkleproc import shape
+from wrinkleproc.config import section
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
 
-#: defaults; the ``decimate`` section of config/config.yaml overrides them (docs/printing.md)
-DEFAULTS: dict = {
-    "mode": "auto",           # auto | off
-    "margin": 0.05,           # aim this fraction below the triangle / file-size limits
-    "deviation_frac": 0.5,    # max deviation = this x the printer's layer height (print mm)
-    "protect_edges": 2.0,     # protected band beyond the influence radius, in local edge lengths
-}
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
 
 
 def decimate_settings(cfg: dict | None) -> dict:
-    sec = (cfg or {}).get("decimate") or {}
-    out = {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+    out = section(cfg, "decimate")
     out["mode"] = parse_mode(out["mode"])
     return out
 
@@ -109,7 +102,7 @@ def _m(n: int) -> str:
 
 
 def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[np.ndarray, float]],
-                    edges: float = DEFAULTS["protect_edges"]) -> np.ndarray:
+                    edges: float = 2.0) -> np.ndarray:
     """(m,) bool: faces with a vertex within ``radius`` (+ ``edges`` local edge lengths) of a
     polyline.  ``lines`` = [(points (k, 3), radius)], same units as the mesh."""
     V = np.asarray(vertices, dtype=np.float64)
@@ -229,7 +222,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     nothing is needed (or mode off) and when decimation could not be proven.
     """
     t0 = time.perf_counter()
-    st = {**DEFAULTS, **(settings or {})}
+    st = {**section(None, "decimate"), **(settings or {})}
     mode = parse_mode(st["mode"])
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.ascontiguousarray(faces, dtype=np.int64)

@@ -41,23 +41,18 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import layout, shape
 from wrinkleproc.carving import Wrinkle3D
+from wrinkleproc.config import section
 from wrinkleproc.meshops import unit
 
-#: defaults; the ``relief`` section of config/config.yaml overrides them (docs/printing.md)
-DEFAULTS: dict = {
-    "mode": "auto",       # auto | off | a number (fixed gain)
-    "max_gain": 5.0,      # cap of the automatic gain (product decision, docs/printing.md)
-    "margin": 0.15,       # aim this fraction above the printer's minimum depth / width
-    "wall_share": 0.30,   # never carve deeper than this share of the wall under the wrinkle
-    "clear_ratio": 1.5,   # printed width >= this x printed depth (powder / resin clears)
-}
+def _defaults() -> dict:
+    """The ``relief`` section of config/config.yaml (the one home of its defaults)."""
+    return section(None, "relief")
 
 
 def relief_settings(cfg: dict | None, order_value=None) -> dict:
-    """The ``relief`` section of a loaded configuration merged over DEFAULTS; an order's
+    """The ``relief`` section of a loaded configuration (defaults from config/config.yaml); an order's
     ``relief:`` value (auto / off / a number) overrides ``mode``."""
-    sec = (cfg or {}).get("relief") or {}
-    out = {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
+    out = section(cfg, "relief")
     if order_value is not None:
         out["mode"] = order_value
     out["mode"] = parse_mode(out["mode"])
@@ -172,8 +167,8 @@ class ReliefResult:
 
 
 def plan_gains(depth_mm, width_mm, scale: float, min_depth_mm: float, min_width_mm: float, *,
-               mode="auto", max_gain: float = DEFAULTS["max_gain"], margin: float = DEFAULTS["margin"],
-               clear_ratio: float = DEFAULTS["clear_ratio"], wall_depth_mm=None) -> dict:
+               mode="auto", max_gain: float | None = None, margin: float | None = None,
+               clear_ratio: float | None = None, wall_depth_mm=None) -> dict:
     """Depth and width gains for wrinkles (k,) of face depth/width (mm) at print scale s.
 
     wall_depth_mm : (k,) deepest face depth d0 the wall allows for each wrinkle (inf: no
@@ -181,6 +176,10 @@ def plan_gains(depth_mm, width_mm, scale: float, min_depth_mm: float, min_width_
     Returns arrays {gain, width_gain, target (printed target before caps), limited_by
     (str), lift} -- see the module docstring for the rule.
     """
+    dflt = _defaults()
+    max_gain = float(dflt["max_gain"] if max_gain is None else max_gain)
+    margin = float(dflt["margin"] if margin is None else margin)
+    clear_ratio = float(dflt["clear_ratio"] if clear_ratio is None else clear_ratio)
     d = np.asarray(depth_mm, dtype=np.float64)
     w = np.asarray(width_mm, dtype=np.float64)
     k = len(d)
@@ -228,7 +227,7 @@ def plan_gains(depth_mm, width_mm, scale: float, min_depth_mm: float, min_width_
     return {"gain": g, "width_gain": gw, "target": target, "limited_by": limited, "lift": float(lift)}
 
 
-def wall_limits(mesh: trimesh.Trimesh, wrinkles: list[Wrinkle3D], share: float = DEFAULTS["wall_share"],
+def wall_limits(mesh: trimesh.Trimesh, wrinkles: list[Wrinkle3D], share: float = 0.30,
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per wrinkle: (deepest face depth d0 the wall allows (mm), thinnest wall under the
     line (mm)), both in the mesh's units (scan mm).
@@ -308,7 +307,7 @@ def plan_relief(wrinkles: list[Wrinkle3D], scale: float, profile: dict, settings
     mesh : the solid that will be carved (scan mm), for the wall limit (None: no limit).
     print_height_mm : the figurine's height, for "would show at ... mm tall".
     """
-    st = {**DEFAULTS, **(settings or {})}
+    st = {**_defaults(), **(settings or {})}
     mode = parse_mode(st["mode"])
     dmin = float(profile.get("min_engraved_depth_mm") or 0.0)
     wmin = float(profile.get("min_engraved_width_mm") or 0.0)

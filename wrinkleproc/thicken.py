@@ -45,31 +45,21 @@ from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc import layout
-from wrinkleproc.inspect import IGNORE_AREA_MM2, face_thickness
+from wrinkleproc.config import section
+from wrinkleproc.inspect import face_thickness
 from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes,
                                  to_manifold64)
 
-#: defaults; the ``thicken`` section of config/config.yaml overrides them (docs/printing.md)
-DEFAULTS: dict = {
-    "mode": "auto",            # auto | off
-    "margin": 0.15,            # thicken to min_wall_mm x (1 + margin)
-    "pitch_frac": 0.125,       # voxel size = this x the target thickness
-    "max_voxels": 6_000_000,   # per region grid; a larger region gets a coarser grid
-    "probe_area_mm2": 0.25,    # print mm² of surface per probe ray on large meshes
-    "probe_above": 300_000,    # meshes with more faces are probed first (fewer rays)
-    "ignore_area_mm2": IGNORE_AREA_MM2,  # thin regions smaller than this (print mm²) are artefacts
-    "passes": 4,               # rounds: later ones fix slivers where a slab meets the old surface
-}
+def _defaults() -> dict:
+    """The ``thicken`` section of config/config.yaml (the one home of its defaults), with the
+    inspection's artefact area ``print.thin_ignore_area_mm2``."""
+    return {**section(None, "thicken"), "ignore_area_mm2": float(section(None, "print")["thin_ignore_area_mm2"])}
 
 
 def thicken_settings(cfg: dict | None, order_value=None) -> dict:
-    """The ``thicken`` section of a configuration over DEFAULTS; ``print.thin_ignore_area_mm2``
+    """The ``thicken`` section of a configuration (defaults from config.yaml); ``print.thin_ignore_area_mm2``
     is the inspection's artefact area (one home) and an order's ``thicken:`` overrides mode."""
-    sec = (cfg or {}).get("thicken") or {}
-    out = {**DEFAULTS, **{k: sec[k] for k in DEFAULTS if k in sec}}
-    ignore = ((cfg or {}).get("print") or {}).get("thin_ignore_area_mm2")
-    if ignore is not None and "ignore_area_mm2" not in sec:
-        out["ignore_area_mm2"] = float(ignore)
+    out = {**section(cfg, "thicken"), "ignore_area_mm2": float(section(cfg, "print")["thin_ignore_area_mm2"])}
     if order_value is not None:
         out["mode"] = order_value
     out["mode"] = parse_mode(out["mode"])
@@ -277,7 +267,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     target) and thickens what is still thin there.
     """
     t0 = time.perf_counter()
-    st = {**DEFAULTS, **(settings or {})}
+    st = {**_defaults(), **(settings or {})}
     mode = parse_mode(st["mode"])
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     F = np.ascontiguousarray(faces, dtype=np.int64)
