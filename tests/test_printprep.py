@@ -137,7 +137,7 @@ def test_thin_fin_thickened_to_target_rest_unchanged():
     assert proof["status"] == "NoError" and proof["shells"] == 1
     out = trimesh.Trimesh(v, f, process=False)
     rep = inspect.inspect_mesh(out, PROFILE_2MM | {"build_volume_mm": [500, 500, 500]}, self_intersections=False)
-    assert rep.check("min_wall_thickness")["status"] == "pass", rep.check("min_wall_thickness")["message"]
+    assert rep.check("min_wall_thickness").status == "pass", rep.check("min_wall_thickness").message
     # the fin grew to ~2.3 mm: added volume ~ (2.3 - 0.5) x 20 x 14 (above the block) plus rounded rims
     assert 1.8 * 20 * 14 * 0.95 < res.added_volume_mm3 < 1.8 * 20 * 14 * 1.5
     # away from the fin the surface is exactly where it was (manifold3d may merge coplanar
@@ -187,7 +187,7 @@ def test_real_heads_at_100mm_on_every_profile(shared_meshes, name, units, up):
         out, lay = layout.layout_for_print(trimesh.Trimesh(v, f, process=False), height_mm=100.0, profile=prof, up=up)
         assert lay.scale == pytest.approx(s, rel=0.01)
         wall = inspect.inspect_mesh(out, prof, self_intersections=False).check("min_wall_thickness")
-        assert wall["status"] != "fail", (name, pname, wall["message"], res.notes)
+        assert wall.status != "fail", (name, pname, wall.message, res.notes)
         kept = res.kept_faces
         assert faces_in(np.asarray(cut.faces)[kept], np.asarray(cut.faces), len(cut.vertices)).all()
         vv = np.unique(v, axis=0)

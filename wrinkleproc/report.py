@@ -190,7 +190,7 @@ def write_previews(out_dir: Path, run) -> ReportImages:
             r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
             save_png(out_dir / f"previews/{tag}.png", r.image)
             out.images[tag] = f"previews/{tag}.png"
-        th = run.thicken  # issue 12: the thickness before thickening, on the solid it was measured on
+        th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
             before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
             cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
@@ -198,7 +198,7 @@ def write_previews(out_dir: Path, run) -> ReportImages:
                 r = render(before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b)
                 save_png(out_dir / f"previews/{tag}.png", r.image)
                 out.images[tag] = f"previews/{tag}.png"
-    faces = {w.id: w for w in run.wrinkles_face}
+    faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
     for w in run.wrinkles3d:
         try:
             data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
