@@ -92,7 +92,7 @@ thicken:                      # walls thinner than the printer's minimum grown l
   max_voxels: 6000000         # per region grid; a larger region gets a coarser grid
   probe_area_mm2: 0.25        # meshes above probe_above faces: one probe ray per this much print surface first
   probe_above: 300000
-  passes: 4                   # later rounds fix slivers where a slab meets the old surface
+  passes: 8                   # later rounds fix slivers where a slab meets the old surface
 decimate:                     # the final mesh brought under the profile's triangle / file-size limits
   mode: auto                  # auto | off
   margin: 0.05                # aim this fraction below the binding limit
