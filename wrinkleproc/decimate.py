@@ -131,15 +131,16 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
     return near_v[F].any(axis=1)
 
 
-def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -> np.ndarray:
+def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -> tuple[np.ndarray, bool]:
     """(n,) distance from points P to the triangles F of V.  Every point gets the exact
     distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
     the largest bound down, points are measured exactly against every triangle that can be
     closer (centroid within bound + the largest centroid-to-corner distance) until the
     largest exact value exceeds every remaining bound: the maximum is exact, the other
-    values are upper bounds (after 4,096 refined points the maximum is an upper bound too)."""
+    values are upper bounds (after 4,096 refined points the maximum is an upper bound too:
+    the flag returned says whether it is exact)."""
     if len(P) == 0 or len(F) == 0:
-        return np.zeros(len(P))
+        return np.zeros(len(P)), True
     cen = V[F].mean(axis=1)
     reach = float(np.linalg.norm(V[F] - cen[:, None, :], axis=2).max())
     tree = cKDTree(cen)
@@ -164,9 +165,11 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
     order = np.argsort(-best)
     exact_max = 0.0
+    exact = False
     for b in range(0, min(len(P), 4096), 64):  # batches of the largest bounds (at most 64)
         idx = order[b:b + 64]
         if best[idx[0]] <= exact_max:
+            exact = True
             break
         for i in idx:  # 64 points per batch, few batches: not a loop over the mesh
             cand = tree.query_ball_point(P[i], best[i] + reach)
@@ -175,22 +178,22 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
                 pi = np.repeat(P[i][None], len(cand), axis=0)
                 best[i] = min(best[i], float(point_triangle_distance(pi, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]).min()))
         exact_max = max(exact_max, float(best[idx].max()))
-    return best
+    return best, exact or len(P) <= 4096
 
 
-def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float]:
-    """Symmetric Hausdorff (max, mean) between two surfaces on the same vertices V that
+def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float, bool]:
+    """Symmetric Hausdorff (max, mean, exact) between two surfaces on the same vertices V that
     differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3) faces tiling the
     same holes.  Old -> new: every removed vertex against the new faces; new -> old: every
     new face centroid against the old faces (the kept vertices lie on both surfaces, so
     these samples carry the deviation; a closest point just outside a patch only makes the
     figure larger)."""
     if len(old) == 0 or len(new) == 0:
-        return 0.0, 0.0
-    d_a = _surface_distance(V[gone], V, new)
-    d_b = _surface_distance(V[new].mean(axis=1), V, old)
+        return 0.0, 0.0, True
+    d_a, ex_a = _surface_distance(V[gone], V, new)
+    d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old)
     d = np.concatenate([d_a, d_b])
-    return float(d.max()), float(d.mean())
+    return float(d.max()), float(d.mean()), ex_a and ex_b
 
 
 def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
@@ -298,7 +301,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         return V, F, res
     if len(F1) > budget:
         res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
-    res.hausdorff_mm, res.hausdorff_mean_mm = _hausdorff(V, F[old], F1[new], gone)
+    res.hausdorff_mm, res.hausdorff_mean_mm, exact = _hausdorff(V, F[old], F1[new], gone)
+    if not exact:
+        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
     remap = np.cumsum(in_use) - 1
     V1, F1 = V[in_use], remap[F1]
     res.triangles_out = len(F1)
