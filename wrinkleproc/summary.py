@@ -44,10 +44,13 @@ def _wrinkle_rows(run: CustomerRun) -> list[dict]:
     by_id = {w.get("id"): w for w in run.inspection.wrinkles}
     sections = run.images.sections if run.images else {}
     rows = []
+    gains = {g.id: g for g in run.relief.wrinkles} if run.relief else {}
+    faces = {w.id: w for w in run.wrinkles_face}
     for w, st in zip(run.wrinkles3d, run.carve.wrinkles):
         iw = by_id.get(w.id, {})
+        wf = faces.get(w.id, w)  # as measured on the face (before the relief gain)
         row = {
-            "id": w.id, "length_mm": st.length_mm, "depth_mm": w.depth_mm, "width_mm": w.width_mm,
+            "id": w.id, "length_mm": st.length_mm, "depth_mm": wf.depth_mm, "width_mm": wf.width_mm,
             "alpha": w.alpha, "A": w.A, "B": w.B, "bulge": w.bulge, "profile": w.profile,
             "printed_depth_mm": w.depth_mm * k, "printed_width_mm": w.width_mm * k,
             "measured_depth_mm": iw.get("measured_depth_mm"), "measured_width_mm": iw.get("measured_width_mm"),
@@ -55,12 +58,28 @@ def _wrinkle_rows(run: CustomerRun) -> list[dict]:
             "detail_status": iw.get("status"), "deepest_carved_mm": st.deepest_mm,
             "net_volume_mm3": st.net_volume_mm3, "triangles_added": st.triangles_added,
         }
+        g = gains.get(w.id)
+        if g is not None:  # issue 12: the gain and what it gave
+            row.update({"gain": g.gain, "width_gain": g.width_gain, "carved_depth_mm": w.depth_mm,
+                        "carved_width_mm": w.width_mm, "printed_depth_before_gain_mm": wf.depth_mm * k,
+                        "printed_width_before_gain_mm": wf.width_mm * k, "gain_limited_by": g.limited_by or None,
+                        "wall_mm": g.wall_mm, "shows_at_height_mm": g.shows_at_height_mm})
         s = sections.get(w.id)
         if s:
             row["section_measured_depth_mm"] = s["measured_depth_mm"]
             row["section_rms_error_mm"] = s["rms_error_mm"]
         rows.append(row)
     return rows
+
+
+def print_prep(run: CustomerRun) -> dict:
+    """summary["print_prep"]: the gain rule, the thickening, the decimation, and the one
+    sentence the report leads with (issue 12)."""
+    r, t, d = run.relief, run.thicken, run.decimate
+    parts = [x for x in (r.summary(run.printer) if r else "", t.summary() if t else "", d.summary() if d else "") if x]
+    sentence = ("Changed for printing: " + "; ".join(parts) + ".") if parts else "Nothing was changed for printing."
+    return {"changed": sentence, "relief": r.to_json() if r else None, "thicken": t.to_json() if t else None,
+            "decimate": d.to_json() if d else None}
 
 
 def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
@@ -85,6 +104,8 @@ def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
         s["repair"] = run.repair.to_json()
     if run.carve is not None:
         s["carving"] = {k: v for k, v in run.carve.to_json().items() if k != "wrinkles"}
+    if run.relief is not None or run.thicken is not None or run.decimate is not None:
+        s["print_prep"] = print_prep(run)
     if lay is not None:
         s["scan_to_print"] = lay.scan_to_print
         s["layout"] = lay.to_json()

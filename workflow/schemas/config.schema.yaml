@@ -127,6 +127,34 @@ properties:
           self_intersection_rounds: {type: integer, minimum: 0}
           min_shell_volume_frac: {$ref: "#/$defs/frac"}
           check_self_intersections: {type: boolean}
+  relief:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {anyOf: [{enum: [auto, "off", false]}, {type: number, minimum: 1}]}
+      max_gain: {type: number, minimum: 1}
+      margin: {$ref: "#/$defs/frac"}
+      wall_share: {type: number, exclusiveMinimum: 0, maximum: 1}
+      clear_ratio: {$ref: "#/$defs/nonneg"}
+  thicken:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {$ref: "#/$defs/frac"}
+      pitch_frac: {type: number, exclusiveMinimum: 0, maximum: 0.5}
+      max_voxels: {type: integer, minimum: 1000}
+      probe_area_mm2: {$ref: "#/$defs/pos"}
+      probe_above: {type: integer, minimum: 0}
+      passes: {type: integer, minimum: 1, maximum: 10}
+  decimate:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {type: number, minimum: 0, maximum: 0.5}
+      deviation_frac: {$ref: "#/$defs/pos"}
+      protect_edges: {$ref: "#/$defs/nonneg"}
   annotate:
     type: object
     additionalProperties: false
