@@ -1,18 +1,21 @@
-# SLURM via snakemake-executor-plugin-slurm (pip install snakemake-executor-plugin-slurm).
+# SLURM via snakemake-executor-plugin-slurm (a dependency of wrinkleproc).
 #   wrinkleproc nightly -- --profile profiles/slurm      or      snakemake --profile profiles/slurm
-# The shared filesystem must hold the repository, the queue and results; the nodes need the
-# project installed (pip install -e .) or --software-deployment-method conda.
+# Tested against a real one-node cluster (tests/cluster/slurm-up.sh, tests/test_slurm.py; README
+# "On a cluster"). For your site change the partition and the account below; memory and runtime
+# come from each rule's `resources:` in workflow/rules/*.smk (measured peaks, see the README).
+# The repository, the queue and results must be on a filesystem the nodes share, and the nodes
+# need the same Python environment at the same path (jobs run Snakemake with the submitting
+# interpreter and inherit its environment: sbatch --export=ALL).
 executor: slurm
 jobs: 50
 keep-going: true
 rerun-incomplete: true
 latency-wait: 60
+# the executor polls sacct this long after a submission, then more slowly while nothing finishes
+slurm-init-seconds-before-status-checks: 20
+# a job whose node fails (NODE_FAIL) is put back in the queue by SLURM and Snakemake waits for it
+slurm-requeue: true
 default-resources:
   slurm_partition: "cpu"        # your site's partition
   slurm_account: "figurines"    # your site's account
-  mem_mb: 6000
-  runtime: 30                   # minutes
-set-resources:
-  build:
-    mem_mb: 8000
-    cpus_per_task: 2
+  runtime: 30                   # minutes, for a rule that declares none
