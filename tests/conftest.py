@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
+
+from wrinkleproc.fileio import folder_fingerprint
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
@@ -43,3 +48,26 @@ def need_tool(name: str) -> str:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def sample_batch(tmp_path_factory) -> dict:
+    """One local ``wrinkleproc nightly`` over a copy of the sample queue plus a rejected folder (dora-invalid)
+    and a waiting one (eve-waiting, alice without READY).  The run is the expensive part, so it is shared:
+    tests/test_workflow.py asserts on it, tests/test_slurm.py compares the SLURM run's results with it."""
+    root = tmp_path_factory.mktemp("nightly")
+    queue, results = root / "queue", root / "results"
+    queue.mkdir()
+    for d in sorted((REPO / "samples" / "queue").iterdir()):
+        shutil.copytree(d, queue / d.name)
+    shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
+    shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", queue / "eve-waiting")
+    (queue / "eve-waiting" / "READY").unlink()
+    before = folder_fingerprint(queue)
+    cfg = root / "config.yaml"
+    cfg.write_text(f"queue: {queue}\nresults: {results}\n")
+    t0 = time.time()
+    r = subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
+                        "--workdir", str(root)], capture_output=True, text=True, timeout=1200)
+    return {"root": root, "queue": queue, "results": results, "cfg": cfg, "run": r, "before": before,
+            "seconds": time.time() - t0}

@@ -10,7 +10,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -22,33 +21,16 @@ REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def _config(root: Path, queue: Path, results: Path) -> Path:
-    cfg = root / "config.yaml"
-    cfg.write_text(f"queue: {queue}\nresults: {results}\n")
-    return cfg
-
-
 def nightly(cfg: Path, root: Path, *extra, timeout=1200, **kw):
     return subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
                            "--workdir", str(root), *extra], capture_output=True, text=True, timeout=timeout, **kw)
 
 
 @pytest.fixture(scope="module")
-def batch(tmp_path_factory):
-    root = tmp_path_factory.mktemp("nightly")
-    queue, results = root / "queue", root / "results"
-    queue.mkdir()
-    for d in sorted((REPO / "samples" / "queue").iterdir()):
-        shutil.copytree(d, queue / d.name)
-    shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
-    shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", queue / "eve-waiting")
-    (queue / "eve-waiting" / "READY").unlink()
-    before = snapshot(queue)
-    cfg = _config(root, queue, results)
-    t0 = time.time()
-    r = nightly(cfg, root)
-    return {"root": root, "queue": queue, "results": results, "cfg": cfg, "run": r, "before": before,
-            "seconds": time.time() - t0}
+def batch(sample_batch):
+    """The local nightly run over the samples + a rejected and a waiting folder (tests/conftest.py: shared
+    with tests/test_slurm.py, which compares the SLURM run with it)."""
+    return sample_batch
 
 
 def _batch_json(results: Path) -> dict:
