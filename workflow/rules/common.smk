@@ -29,3 +29,8 @@ def customer_files(wildcards):
         for p in folder.iterdir()
         if p.is_file() and not p.is_symlink() and not p.name.startswith(".")
     )
+
+
+def scan_mb(files):
+    """Size of the customer's scan file in MB: a job's memory and time grow with it (README "On a cluster")."""
+    return sum(os.path.getsize(f) for f in files if Path(f).name.startswith("scan.")) / 1e6

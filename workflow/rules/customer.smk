@@ -13,6 +13,10 @@ rule validate:
         f"{RESULTS}/logs/{{customer}}/validate.log",
     benchmark:
         f"{RESULTS}/benchmarks/{{customer}}/validate.tsv"
+    resources:
+        # measured peak (sacct MaxRSS, all steps): 0.4 GB for a 2.4 MB scan, 0.7 GB for 26 MB (1M triangles)
+        mem_mb=lambda wc, input: int(1000 + 20 * scan_mb(input)),
+        runtime=10,
     conda:
         "../envs/wrinkleproc.yaml"
     script:
@@ -37,8 +41,10 @@ rule build:
     benchmark:
         f"{RESULTS}/benchmarks/{{customer}}/build.tsv"
     resources:
-        mem_mb=6000,
-        runtime=20,
+        # measured peak (sacct MaxRSS, all steps): 1.3 GB for a 2.4 MB scan, 2.3 GB for 26 MB (1M triangles);
+        # asked: 2 GB + 60 MB per MB of scan (GLB, the densest format, holds a triangle in ~18 bytes)
+        mem_mb=lambda wc, input: int(2000 + 60 * scan_mb(input.files)),
+        runtime=lambda wc, input: int(20 + scan_mb(input.files) / 4),
     conda:
         "../envs/wrinkleproc.yaml"
     script:
