@@ -11,7 +11,14 @@ jobs: 50
 keep-going: true
 rerun-incomplete: true
 latency-wait: 60
-# the executor polls sacct this long after a submission, then more slowly while nothing finishes
+# Job states from squeue, not sacct: the plugin (2.8.0) takes sacct's "CANCELLED by <uid>" (a job
+# cancelled with scancel) for a running job and would wait for it forever; squeue says "CANCELLED".
+# squeue keeps a finished job for MinJobAge (SLURM's default 300 s), longer than the plugin's longest
+# poll interval (180 s); on a cluster with MinJobAge < 3 x the interval below the plugin falls back
+# to sacct by itself. Accounting (slurmdbd) is still needed: the account check (sacctmgr), a failed
+# node's name, and `sacct` for the operator (and the tests).
+slurm-status-command: squeue
+# the first status poll this long after a submission, then more slowly while nothing finishes
 slurm-init-seconds-before-status-checks: 20
 # a job whose node fails (NODE_FAIL) is put back in the queue by SLURM and Snakemake waits for it
 slurm-requeue: true
