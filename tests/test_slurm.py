@@ -293,7 +293,8 @@ def faults(cluster, tmp_path_factory, scan_bytes, request):
 
     def kim_build_running():
         running = [j for j in squeue("rule_build_wildcards_kim-01") if j["state"] == "RUNNING"]
-        return running[0]["id"] if running and build_log.exists() else None
+        # mid-run: the job is running in SLURM and the build has begun writing its log
+        return running[0]["id"] if running and build_log.exists() and build_log.stat().st_size > 0 else None
 
     try:
         wait_for(kim_build_running, p, "kim-01's build running in SLURM", timeout=1800)
