@@ -45,6 +45,7 @@ PROFILE = REPO / "profiles" / "slurm"
 SAMPLES = ("alice-frontal", "bruno-turned", "chen-close")
 # the profile waits 20 s before the first sacct poll (kind to a big cluster's slurmdbd); tests poll sooner
 FAST = ["--slurm-init-seconds-before-status-checks", "5"]
+DOWN_S = 20  # how long the node stays down under a running job
 pytestmark = [pytest.mark.slurm, pytest.mark.slow]
 
 
@@ -323,7 +324,7 @@ def faults(cluster, tmp_path_factory, scan_bytes, request):
         assert down.returncode == 0, down.stderr
         t_down = time.time()
         seen = []
-        while time.time() - t_down < 40:  # the batch waits: Snakemake runs on, the job is back in the queue
+        while time.time() - t_down < DOWN_S:  # the batch waits: Snakemake runs on, the job is back in the queue
             assert p.poll() is None, f"the nightly run ended (exit {p.returncode}) while the node was down"
             seen += [j["state"] + " " + j["reason"] for j in squeue("rule_build_wildcards_kim-01")]
             time.sleep(1)
@@ -335,6 +336,9 @@ def faults(cluster, tmp_path_factory, scan_bytes, request):
             "lee_same": (results / "lee-02" / "summary.json").stat().st_mtime_ns == out["a_summaries"].get("lee-02"),
         }
         _run(["scontrol", "update", f"nodename={node}", "state=resume"])
+        # SLURM holds a requeued job for about 2 minutes (BeginTime) before it starts it again; the
+        # operator who brought the node back releases it at once, as the README says
+        _run(["scontrol", "update", f"jobid={job}", "starttime=now"])
         out["b_rc"] = p.wait(timeout=1800)
     except BaseException:
         _run(["scontrol", "update", f"nodename={node}", "state=resume"])
@@ -348,7 +352,7 @@ def faults(cluster, tmp_path_factory, scan_bytes, request):
     out["b_job"] = job
     out["queue_same"] = folder_fingerprint(env["queue"]) == before
     show(request.config, f"\nsacct, run A (scancel {cancelled}):\n{sacct_table(out['a_rows'])}"
-                         f"\nsacct, run B (node {node} down for 40 s under job {job}):\n{sacct_table(out['b_rows'])}"
+                         f"\nsacct, run B (node {node} down for {DOWN_S} s under job {job}):\n{sacct_table(out['b_rows'])}"
                          f"\nsqueue while the node was down: {sorted(set(out['while_down']['states']))}")
     return out
 
