@@ -88,11 +88,13 @@ def sacct(since: datetime, after_id: int = 0, steps: bool = False) -> list[dict]
     cmd = ["sacct", "-a", "-P", "-n", "-S", since.strftime("%Y-%m-%dT%H:%M:%S"), "-o", ",".join(cols)]
     out = _run([*cmd] if steps else [*cmd, "-X"]).stdout
     rows = [dict(zip(cols, line.split("|"))) for line in out.splitlines() if line.strip()]
-    return [r for r in rows if int(r["JobIDRaw"]) > after_id]
+    for r in rows:
+        r["job"] = int(r["JobIDRaw"].split(".")[0])  # a step (12.batch, 12.0) belongs to job 12
+    return [r for r in rows if r["job"] > after_id]
 
 
 def last_job_id(since: datetime) -> int:
-    return max((int(r["JobIDRaw"]) for r in sacct(since)), default=0)
+    return max((r["job"] for r in sacct(since)), default=0)
 
 
 def customer_jobs(rows: list[dict]) -> dict[tuple[str, str], dict]:
@@ -254,13 +256,13 @@ def test_each_job_fits_the_memory_it_asks_for(samples, request):
     """The requested memory (the rule's mem_mb, sbatch --mem) covers the measured peak: SLURM's MaxRSS of the
     job's steps (the jobstep Snakemake plus the job itself) and the rule's benchmark file (the job alone)."""
     jobs = customer_jobs(samples["rows1"])
-    by_job: dict[str, float] = {}
+    by_job: dict[int, float] = {}
     for step in samples["steps"]:
-        by_job[step["JobIDRaw"]] = by_job.get(step["JobIDRaw"], 0.0) + _mb(step["MaxRSS"])
+        by_job[step["job"]] = by_job.get(step["job"], 0.0) + _mb(step["MaxRSS"])
     lines = []
     for (rule, c), job in sorted(jobs.items()):
         asked = _mb(job["ReqMem"])
-        peak = by_job.get(job["JobIDRaw"], 0.0)
+        peak = by_job.get(job["job"], 0.0)
         bench = samples["results"] / "benchmarks" / c / f"{rule}.tsv"
         rss = float(bench.read_text().splitlines()[1].split("\t")[2])
         lines.append(f"  {rule:<9} {c:<14} asks {asked:6.0f} MB   sacct MaxRSS (all steps) {peak:6.0f} MB   "
