@@ -12,7 +12,8 @@
 # Everything lives in $WRINKLEPROC_SLURM_STATE (default /var/lib/wrinkleproc-slurm): pid files,
 # logs, controller state, the MariaDB data; plus /etc/slurm/slurm.conf and slurmdbd.conf, which
 # it writes only when they are absent or were written by this script (a machine that already
-# belongs to a cluster is left alone). Every daemon listens on the loopback address only.
+# belongs to a cluster is left alone). Every address in the configuration is 127.0.0.1 (MariaDB
+# listens there only; the SLURM daemons bind their ports 6817-6819 on all interfaces, as SLURM does).
 #
 # Exit 0: the cluster is up and a test job was accounted COMPLETED in sacct.
 # Exit 2: this machine cannot have it (not root, no apt-get, packages not installable, a
