@@ -71,7 +71,7 @@ def cluster(request):
     was_up = bool(shutil.which("scontrol")) and "UP" in _run(["scontrol", "ping"], timeout=30).stdout
     t0 = time.time()
     r = _run(["bash", str(UP)], timeout=900)
-    if r.returncode == 2:
+    if r.returncode == 77:  # this machine cannot have the cluster: the script says why
         pytest.skip(r.stderr.strip().splitlines()[-1])
     assert r.returncode == 0, r.stdout + r.stderr
     show(request.config, f"\n{r.stdout.strip()}\n(slurm-up.sh from the test: {time.time() - t0:.1f} s)")

@@ -29,7 +29,7 @@ stop() {
   rm -f "$(pidfile "$1")"
 }
 
-[ "$(id -u)" = 0 ] || { echo "slurm-down: needs root" >&2; exit 2; }
+[ "$(id -u)" = 0 ] || { echo "slurm-down: needs root" >&2; exit 77; }
 
 # the jobs first: a job left running would outlive slurmd as an orphaned slurmstepd
 if alive slurmctld && command -v squeue >/dev/null 2>&1; then

@@ -16,8 +16,9 @@
 # listens there only; the SLURM daemons bind their ports 6817-6819 on all interfaces, as SLURM does).
 #
 # Exit 0: the cluster is up and a test job was accounted COMPLETED in sacct.
-# Exit 2: this machine cannot have it (not root, no apt-get, packages not installable, a
-#         foreign slurm.conf); the message says which. Exit 1: it was installed but failed to start.
+# Exit 77 (the "skip" of automake tests): this machine cannot have it (not root, no apt-get,
+#         packages not installable, a foreign slurm.conf); the message says which.
+# Any other code: it failed (1: installed but did not start; 2: bash itself, e.g. a syntax error).
 set -euo pipefail
 
 STATE=${WRINKLEPROC_SLURM_STATE:-/var/lib/wrinkleproc-slurm}
@@ -31,7 +32,7 @@ PACKAGES=(munge slurmctld slurmd slurm-client slurmdbd mariadb-server)
 T0=$(date +%s.%N)
 
 say() { printf 'slurm-up: %s\n' "$*"; }
-cannot() { printf 'slurm-up: cannot set up SLURM here: %s\n' "$*" >&2; exit 2; }
+cannot() { printf 'slurm-up: cannot set up SLURM here: %s\n' "$*" >&2; exit 77; }
 fail() {
   printf 'slurm-up: FAILED: %s\n' "$*" >&2
   for f in "$STATE"/log/*.log /var/log/munge/munged.log; do [ -f "$f" ] && { echo "--- tail $f" >&2; tail -n 15 "$f" >&2; }; done
