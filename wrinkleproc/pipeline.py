@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from wrinkleproc import folder, meshio
+from wrinkleproc import decimate, folder, meshio, relief, thicken
 from wrinkleproc.alignment import AlignmentResult, align_and_project
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
 from wrinkleproc.config import ConfigError, load_config, load_printers, section
@@ -87,10 +87,16 @@ class Order:
     hollow: bool
     scan_units: str
     reference: str | None
+    relief: Any = None    # order.yaml relief: auto / off / a gain (None: the configuration's)
+    thicken: Any = None   # order.yaml thicken: auto / off (None: the configuration's)
 
     def to_json(self) -> dict:  # summary.json "order" (the printer has its own key)
         return {"height_mm": self.height_mm, "scale": self.scale, "base": self.base, "hollow": self.hollow,
-                "scan_units": self.scan_units, "reference": self.reference}
+                "scan_units": self.scan_units, "reference": self.reference, "relief": self.relief,
+                "thicken": self.thicken}
+
+    def get(self, key, default=None):  # the print-preparation stages read an order like a mapping
+        return getattr(self, key, default)
 
 
 @dataclass
@@ -117,9 +123,14 @@ class CustomerRun:
     projection: ProjectionResult | None = None
     up: np.ndarray | None = None
     forward: np.ndarray | None = None
-    solid: trimesh.Trimesh | None = None
+    solid: trimesh.Trimesh | None = None           # the solid carved (after thickening)
     repair: RepairReport | None = None
-    wrinkles3d: list[Wrinkle3D] = field(default_factory=list)
+    solid_repaired: trimesh.Trimesh | None = None
+    thicken: thicken.ThickenResult | None = None
+    relief: relief.ReliefResult | None = None
+    wrinkles_face: list[Wrinkle3D] = field(default_factory=list)  # as measured on the face
+    wrinkles3d: list[Wrinkle3D] = field(default_factory=list)     # as carved (after the relief gain)
+    decimate: decimate.DecimateResult | None = None
     carved: trimesh.Trimesh | None = None
     carve: CarveResult | None = None
     printed: trimesh.Trimesh | None = None
@@ -153,7 +164,7 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
         height = float(pcfg["height_mm"])
     run.order = Order(printer=name, height_mm=height, scale=scale, base=o.get("base", pcfg["base"]),
                       hollow=bool(o.get("hollow", pcfg["hollow"])), scan_units=o.get("scan_units", "mm"),
-                      reference=o.get("reference"))
+                      reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
     mesh = cust.mesh.copy()
@@ -178,10 +189,22 @@ def stage_repair(run: CustomerRun) -> None:
                                         up=run.up, settings=repair_settings(run.config))
 
 
+def stage_thicken(run: CustomerRun) -> None:
+    """Before carving: nothing may change a groove afterwards (docs/printing.md)."""
+    run.solid_repaired = run.solid
+    run.solid, run.thicken = thicken.for_order(run.solid, run.order, run.profile, run.config, run.up)
+
+
+def stage_relief(run: CustomerRun) -> None:
+    """Before carving: the gain scales each wrinkle's d0 and w0 (the paper's profile stays)."""
+    run.wrinkles_face = load_strokes3d(run.projection.strokes3d, section(run.config, "wrinkle_defaults"),
+                                       customer=run.customer_id)
+    run.relief = relief.for_order(run.solid, run.wrinkles_face, run.order, run.profile, run.config, run.up)
+    run.wrinkles3d = run.relief.apply(run.wrinkles_face)
+
+
 def stage_carve(run: CustomerRun) -> None:
     ccfg = section(run.config, "carving")
-    run.wrinkles3d = load_strokes3d(run.projection.strokes3d, section(run.config, "wrinkle_defaults"),
-                                    customer=run.customer_id)
     floor = carving_floor_mm(run.solid, run.up, run.order, run.profile, float(ccfg["floor_mm"]))
     run.carved, run.carve = carve_mesh(run.solid, run.wrinkles3d, k=float(ccfg["k"]), floor_mm=floor,
                                        target=ccfg["target"])
@@ -197,6 +220,11 @@ def stage_layout(run: CustomerRun) -> None:
     except LayoutError as exc:
         raise InputError(Problem(run.customer_id, folder.ORDER, f"the print layout is impossible: {exc}.",
                                  "correct height_mm, scale or base in order.yaml.", "layout")) from exc
+
+
+def stage_decimate(run: CustomerRun) -> None:
+    """On the final mesh (plinth, hollowing counted), the wrinkle regions locked; then the STL."""
+    run.printed, run.decimate = decimate.for_print(run.printed, run.wrinkles3d, run.layout, run.profile, run.config)
     run.stl_path = meshio.save_stl(run.printed, run.out_dir / "figurine.stl")
 
 
@@ -249,12 +277,16 @@ def decide(run: CustomerRun) -> None:
     if invisible and run.status == "ok":
         run.status = "warn"
     if invisible:
+        gains = {g.id: g for g in run.relief.wrinkles} if run.relief else {}
+        at = [gains[i].shows_at_height_mm for i in invisible if i in gains and gains[i].shows_at_height_mm]
+        larger = f"they would show at {max(at):.0f} mm tall" if at and len(at) == len(invisible) else "print larger"
         run.reasons.append(f"{len(invisible)} wrinkle(s) will not show at this print size on {run.printer}: "
-                           f"{', '.join(invisible)}; print larger or choose a finer printer.")
+                           f"{', '.join(invisible)}; {larger} or choose a finer printer.")
 
 
-STAGES = (("align", stage_align), ("repair", stage_repair), ("carve", stage_carve), ("layout", stage_layout),
-          ("inspect", stage_inspect), ("suggest", stage_suggest))
+STAGES = (("align", stage_align), ("repair", stage_repair), ("thicken", stage_thicken), ("relief", stage_relief),
+          ("carve", stage_carve), ("layout", stage_layout), ("decimate", stage_decimate), ("inspect", stage_inspect),
+          ("suggest", stage_suggest))
 
 
 def carving_floor_mm(solid, up, order: Order | dict, profile: dict, floor_cfg: float) -> float:
