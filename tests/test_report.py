@@ -40,3 +40,21 @@ def test_heat_map_uses_the_profiles_minimum_wall(tmp_path, min_wall, expect_red)
     out = write_previews(tmp_path, _run(1.5, min_wall))
     share = _red_share(tmp_path / out.images["thickness_front"])
     assert (share > 0.5) == expect_red, share
+
+
+def test_previews_of_a_carved_wrinkle_measure_its_depth(tmp_path):
+    """The close-up and cross-section of a wrinkle are drawn, and the section measured on
+    the carved mesh finds the carved depth (the report's own number in summary.json)."""
+    from wrinkleproc.carving import Wrinkle3D, carve_mesh
+
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=40.0)
+    ang = np.linspace(-0.35, 0.35, 12)
+    line = np.column_stack([40.0 * np.sin(ang), np.zeros_like(ang), 40.0 * np.cos(ang)])
+    w = Wrinkle3D("f1", line, depth_mm=0.8, width_mm=2.5, A=0, B=100)
+    carved, _ = carve_mesh(ball, [w], k=8)
+    lay = SimpleNamespace(scan_to_print=np.eye(4).tolist(), scale=1.0)
+    run = SimpleNamespace(printed=carved, layout=lay, solid=ball, inspection=None, wrinkles3d=[w])
+    out = write_previews(tmp_path, run)
+    for key in ("closeup_f1", "section_f1", "front_after", "front_before"):
+        assert (tmp_path / out.images[key]).stat().st_size > 1000, key
+    assert out.sections["f1"]["measured_depth_mm"] == pytest.approx(0.8, rel=0.1)

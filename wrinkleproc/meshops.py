@@ -248,9 +248,15 @@ def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarra
 
 
 def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row
-    (the closest point by Voronoi regions of the triangle, Ericson, Real-Time Collision
+    """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row."""
+    return np.linalg.norm(p - closest_on_triangles(p, a, b, c), axis=1)
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k, 3) closest points to p ((k, 3), or (3,) for all rows) on triangles (a, b, c)
+    (k, 3 each), by Voronoi regions of the triangle (Ericson, Real-Time Collision
     Detection §5.1.5; degenerate triangles fall back to their nearest corner or edge)."""
+    p = np.broadcast_to(np.asarray(p, dtype=np.float64), a.shape)
     ab, ac, ap = b - a, c - a, p - a
     d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
     bp = p - b
@@ -279,5 +285,24 @@ def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.n
     q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
     q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
     q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
-    return np.linalg.norm(p - q, axis=1)
+    return q
+
+
+def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray,
+                       radius: float) -> tuple[np.ndarray, int] | None:
+    """The closest point on the surface to ``point`` (3,) and its face, searched among the
+    faces with a vertex within ``radius`` (a box) of it, the search box doubled up to 8x
+    until faces are found; None when none are.  A box test over the vertices costs
+    milliseconds at 1M triangles, where an R-tree over all faces costs seconds to build:
+    for a handful of queries near the surface (a wrinkle's centre) this is the cheap way."""
+    p = np.asarray(point, dtype=np.float64)
+    for r in radius * 2.0 ** np.arange(4):
+        near = np.all(np.abs(vertices - p) <= r, axis=1)
+        cand = np.flatnonzero(near[faces].any(axis=1))
+        if len(cand):
+            a, b, c = (vertices[faces[cand, i]] for i in range(3))
+            cp = closest_on_triangles(p, a, b, c)
+            i = int(np.argmin(np.linalg.norm(cp - p, axis=1)))
+            return cp[i], int(cand[i])
+    return None
 

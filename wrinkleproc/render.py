@@ -36,8 +36,11 @@ class Render:
 
 
 def intersector(mesh: trimesh.Trimesh):
-    """Embree-backed ray intersector (embreex is a dependency: fast, headless, no GPU)."""
-    return RayMeshIntersector(mesh)
+    """The mesh's Embree ray intersector (embreex is a dependency: fast, headless, no GPU).
+    trimesh keeps it on the mesh (``mesh.ray``), so every stage casting rays at the same
+    mesh object (inspection, previews, close-ups) shares one scene."""
+    rmi = mesh.ray
+    return rmi if isinstance(rmi, RayMeshIntersector) else RayMeshIntersector(mesh)
 
 
 def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, rmi=None):

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import html
 import io
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +34,7 @@ from wrinkleproc.camera import look_at
 from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
+from wrinkleproc.meshops import closest_point_near
 from wrinkleproc.render import first_hits, intersector, render, save_png
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
@@ -94,8 +98,11 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
     lp = (frac - 0.5) * L
     W = float(width_attenuation(np.array([lp]), L, wrinkle.width_mm * scale, wrinkle.A, wrinkle.B)[0])
     D = float(depth_attenuation(np.array([lp]), L, wrinkle.depth_mm * scale, wrinkle.A, wrinkle.B)[0])
-    closest, _, tri = trimesh.proximity.closest_point(reference, c[None])
-    n = reference.face_normals[tri[0]]
+    near = closest_point_near(reference.vertices, reference.faces, c, radius=max(2.0 * wrinkle.width_mm * scale, 1.0))
+    if near is None:
+        raise ValueError(f"wrinkle {wrinkle.id} is not near the reference surface")
+    closest, tri = near[0][None], near[1]
+    n = reference.face_normals[tri]
     t = t - np.dot(t, n) * n
     t /= np.linalg.norm(t)
     left = -np.cross(t, n)  # viewer's left of the walking direction (side convention)
@@ -123,8 +130,13 @@ def _png_bytes_from_fig(fig) -> bytes:
     return buf.getvalue()
 
 
-def _plot_cross_section(data: dict, title: str, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(4.2, 2.4))
+def _plot_cross_section(data: dict, title: str, path: Path, fig=None) -> None:
+    """One cross-section plot into ``path``; ``fig`` is reused across a report's plots
+    (a new matplotlib figure per plot costs more than drawing it)."""
+    own = fig is None
+    fig = fig or plt.figure(figsize=(4.2, 2.4))
+    fig.clf()
+    ax = fig.add_subplot()
     ax.axhline(0, color="#bbb", lw=0.8)
     if data.get("face_mm") is not None:
         ax.plot(data["offsets_mm"], data["face_mm"], color="#80868b", lw=1.2, ls="--",
@@ -140,7 +152,8 @@ def _plot_cross_section(data: dict, title: str, path: Path) -> None:
     ax.tick_params(labelsize=7)
     fig.tight_layout()
     write_bytes(path, _png_bytes_from_fig(fig))
-    plt.close(fig)
+    if own:
+        plt.close(fig)
 
 
 def _heat_colours(thickness: np.ndarray, limit: float) -> np.ndarray:
@@ -163,7 +176,8 @@ class ReportImages:
 
 def write_previews(out_dir: Path, run) -> ReportImages:
     """Render the previews of a run (``pipeline.CustomerRun``, read only) into
-    ``out_dir/previews``."""
+    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``, shared with the
+    inspection); the independent renders run in threads (Embree and numpy release the GIL)."""
     prev = out_dir / "previews"
     prev.mkdir(exist_ok=True)
     out = ReportImages()
@@ -175,45 +189,51 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
+    jobs: list[tuple[str, Callable[[], np.ndarray]]] = []  # (image key, render) in report order
+
+    def job(image_key: str, mesh, cam, **kw) -> None:
+        jobs.append((image_key, lambda: render(mesh, cam, **kw).image))
+
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            cam = _view(printed, yaw, 480, 620)
-            r = render(mesh, cam, raking=0.9, rmi=rmi, supersample=2)
-            name = f"previews/{tag}_{key}.png"
-            save_png(out_dir / name, r.image)
-            out.images[f"{tag}_{key}"] = name
+            job(f"{tag}_{key}", mesh, _view(printed, yaw, 480, 620), raking=0.9, rmi=rmi, supersample=2)
     insp = run.inspection
     if insp is not None:
         limit = float(insp.check(MIN_WALL).limit)
         cols = _heat_colours(insp.thickness, limit)
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
-            r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
-            save_png(out_dir / f"previews/{tag}.png", r.image)
-            out.images[tag] = f"previews/{tag}.png"
+            job(tag, printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
             before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
             cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
+            rmi_b = intersector(before)
             for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
-                r = render(before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b)
-                save_png(out_dir / f"previews/{tag}.png", r.image)
-                out.images[tag] = f"previews/{tag}.png"
+                job(tag, before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b, rmi=rmi_b)
     faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
+    fig = plt.figure(figsize=(4.2, 2.4))
+    sections = []
     for w in run.wrinkles3d:
         try:
             data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
         except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
             continue
+        sections.append((w, data))
         _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                            out_dir / f"previews/section_{w.id}.png")
-        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
+                            out_dir / f"previews/section_{w.id}.png", fig)
         P = apply_transform(w.points, M)
         L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
         mid = 0.5 * (P.min(0) + P.max(0))
         cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-        r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
-        save_png(out_dir / f"previews/closeup_{w.id}.png", r.image)
-        out.images[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
+        job(f"closeup_{w.id}", printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
+    plt.close(fig)
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        for (image_key, _), image in zip(jobs, pool.map(lambda j: j[1](), jobs)):
+            name = f"previews/{image_key}.png"
+            save_png(out_dir / name, image)
+            out.images[image_key] = name
+    for w, data in sections:
+        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])
         err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
         out.sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
@@ -393,13 +413,16 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         story.append(Paragraph("! " + _e(r), small))
 
     def img(key, width_mm):
+        """The preview as a JPEG flowable: reportlab embeds JPEG data as it is (DCT), where a
+        PNG is decoded and compressed again (seconds for a report's two dozen images)."""
         if key not in images:
             return None
-        p = out_dir / images[key]
-
-        with PILImage.open(p) as im:
+        with PILImage.open(out_dir / images[key]) as im:
             w, h = im.size
-        return Image(str(p), width=width_mm * mm, height=width_mm * mm * h / w)
+            jpg = io.BytesIO()
+            im.convert("RGB").save(jpg, format="JPEG", quality=92)
+        jpg.seek(0)
+        return Image(jpg, width=width_mm * mm, height=width_mm * mm * h / w)
 
     al = summary.get("alignment")
     if al:
