@@ -185,3 +185,83 @@ def test_real_carving_repair_layout_inspect_chain():
         status[h] = rep.check("wrinkle_detail:f1").status
         assert (status[h] == "pass") == (D * res.scale >= prof["min_engraved_depth_mm"])
     assert status == {40.0: "warn", 160.0: "pass"}
+
+
+def _carved_sphere_printed():
+    """A repaired sphere (proven free of self-intersections), one short wrinkle carved, laid
+    out with a flat base: (printed mesh, proven mesh in print coordinates, scan_to_print, stroke)."""
+    from wrinkleproc import carving, repair
+
+    solid, rep = repair.repair_mesh(trimesh.creation.icosphere(5, radius=80.0), up=(0, 0, 1))
+    assert rep.after["self_intersecting_faces"] == 0
+    th = np.radians(np.linspace(-5, 15, 12))
+    pts = np.column_stack([80 * np.cos(th), np.zeros_like(th), 80 * np.sin(th)])
+    carved, _ = carving.carve_mesh(solid, [carving.Wrinkle3D("f1", pts, depth_mm=1.0, width_mm=4.0)])
+    out, res = layout.layout_for_print(carved, height_mm=100, base="flat", up=(0, 0, 1), forward=(1, 0, 0))
+    proven = (layout.apply_transform(solid.vertices, res.scan_to_print), np.asarray(solid.faces))
+    return out, proven, res.scan_to_print, pts
+
+
+def _spike(v, M, at, to):
+    """Move the vertex nearest ``at`` (scan coordinates) to ``to``: its faces pierce the far wall."""
+    v = v.copy()
+    i = int(np.argmin(np.linalg.norm(v - layout.apply_transform(np.asarray(at)[None], M)[0], axis=1)))
+    v[i] = layout.apply_transform(np.asarray(to, dtype=float)[None], M)[0]
+    return v
+
+
+@pytest.mark.slow
+def test_restricted_self_intersection_test_equals_the_full_one():
+    """Issue 14: after carving only the changed faces and their neighbours are tested. On a carved
+    head with intersections planted inside the carved region, outside it, and both, the
+    restricted test flags exactly the faces the full test flags; unplanted, it tests a minority
+    of the faces and finds none (like the full test)."""
+    from wrinkleproc import repair
+    from wrinkleproc.meshops import changed_faces, faces_near
+
+    out, proven, M, pts = _carved_sphere_printed()
+    v, f = np.asarray(out.vertices), np.asarray(out.faces)
+    tol = 8.0 * float(np.finfo(np.float32).eps) * float(np.abs(v).max())
+    changed = changed_faces(v, f, *proven, tol)
+    tested = faces_near(v, f, changed)
+    assert 0 < changed.sum() and tested.sum() < 0.5 * len(f), (changed.sum(), tested.sum(), len(f))
+    assert not inspect.self_intersecting_faces_since(v, f, proven).any()
+    assert not repair.self_intersecting_faces(v, f).any()
+    inside = (pts[6], (-85.0, 0.0, 10.0))        # a carved vertex pushed through the back of the head
+    outside = ((0.0, -80.0, 0.0), (0.0, 85.0, 0.0))  # a vertex far from the wrinkle, through the other side
+    for plants in ([inside], [outside], [inside, outside]):
+        vv = v
+        for at, to in plants:
+            vv = _spike(vv, M, at, to)
+        full = repair.self_intersecting_faces(vv, f)
+        assert full.sum() >= 4, plants  # the planted spike crosses the far wall
+        np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, proven), full)
+    # without a proof it is the full test
+    np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, None), full)
+
+
+def test_carving_leaves_faces_outside_the_influence_region_bit_identical():
+    """What the restricted test relies on: carving returns every face away from the wrinkle with
+    the same three vertex positions, bit for bit, and changes faces only near the stroke."""
+    from wrinkleproc import carving, repair
+    from wrinkleproc.meshops import faces_in, match_rows
+
+    solid, _ = repair.repair_mesh(trimesh.creation.icosphere(4, radius=80.0), up=(0, 0, 1))
+    th = np.radians(np.linspace(-5, 15, 12))
+    pts = np.column_stack([80 * np.cos(th), np.zeros_like(th), 80 * np.sin(th)])
+    W = 4.0
+    carved, _ = carving.carve_mesh(solid, [carving.Wrinkle3D("f1", pts, depth_mm=1.0, width_mm=W)])
+    V, F = np.asarray(carved.vertices), np.asarray(carved.faces)
+    SV, SF = np.asarray(solid.vertices), np.asarray(solid.faces)
+    src = match_rows(SV, V)  # each carved vertex -> its bit-identical input vertex, or -1
+    whole = (src[F] >= 0).all(axis=1)
+    unchanged = np.zeros(len(F), dtype=bool)
+    unchanged[whole] = faces_in(src[F[whole]], SF, len(SV))
+    # the influence region (3 W) plus the subdivision's closure rings (a few input edges)
+    edge = float(np.linalg.norm(SV[SF[:, 0]] - SV[SF[:, 1]], axis=1).mean())
+    reach = 3 * W + 3 * edge
+    far = cKDTree(pts).query(SV[SF].mean(axis=1))[0] > reach
+    kept = faces_in(SF[far], src[F[unchanged]], len(SV))  # every input face far from the stroke is still there
+    assert far.sum() > 0.8 * len(SF) and kept.all(), (far.sum(), (~kept).sum())
+    near = cKDTree(pts).query(V[F[~unchanged]].mean(axis=1))[0]  # and every changed face is near the stroke
+    assert 0 < (~unchanged).sum() and near.max() < reach, near.max()

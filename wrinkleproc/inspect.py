@@ -29,7 +29,7 @@ from wrinkleproc import meshio
 from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
-from wrinkleproc.meshops import edge_counts, to_manifold
+from wrinkleproc.meshops import changed_faces, edge_counts, faces_near, to_manifold
 from wrinkleproc.repair import self_intersecting_faces
 
 IGNORE_AREA_MM2 = 1.0
@@ -215,6 +215,30 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     }
 
 
+def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, proven: tuple | None) -> np.ndarray:
+    """Mask (m,) of self-intersecting faces of a mesh, given ``proven``: (vertices, faces) of
+    an earlier state in the same coordinates that had none (the repaired solid), or None.
+
+    A pair of faces that both stand unchanged since that state cannot cross, so only the
+    pairs with a changed face are tested: the faces moved, added or re-triangulated since
+    (by geometry: :func:`meshops.changed_faces`; the tolerance is float32 rounding, as the
+    layout passes through manifold3d's float32 mesh) and the faces near them.  Same answer as
+    the full test (tests/test_inspect.py); the full test runs when most faces changed."""
+    if proven is None:
+        return self_intersecting_faces(vertices, faces)
+    v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
+    sel = faces_near(v, f, changed_faces(v, f, proven[0], proven[1], tol))
+    if sel.mean() > 0.5:
+        return self_intersecting_faces(v, f)
+    out = np.zeros(len(f), dtype=bool)
+    if not sel.any():
+        return out
+    used, inv = np.unique(f[sel], return_inverse=True)
+    out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
+    return out
+
+
 def inspect_mesh(
     mesh: trimesh.Trimesh,
     profile: dict,
@@ -224,11 +248,14 @@ def inspect_mesh(
     stl_path: str | Path | None = None,
     ignore_area_mm2: float = IGNORE_AREA_MM2,
     self_intersections: bool = True,
+    proven: tuple | None = None,
 ) -> InspectionReport:
     """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
 
     wrinkles : items {id, depth_mm, width_mm (printed), optional points3d (k, 3) print coords}
     stl_path : the STL that will be sent (for the file-size check; estimated otherwise)
+    proven : (vertices, faces) of an earlier state, same coordinates, free of self-intersections
+             (the repaired solid): only what changed since is tested (:func:`self_intersecting_faces_since`)
     Returns an :class:`InspectionReport`.
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -259,7 +286,7 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(self_intersecting_faces(v, f).sum())
+        n_si = int(self_intersecting_faces_since(v, f, proven).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 

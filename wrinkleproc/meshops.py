@@ -14,6 +14,7 @@ import manifold3d as m3
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 #: edge keys pack two vertex indices (< 2**31) into one int64: (lo << 32) | hi
 KEY_SHIFT = np.int64(32)
@@ -306,3 +307,77 @@ def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarra
             return cp[i], int(cand[i])
     return None
 
+
+
+def match_rows(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
+    """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
+    hash of the coordinates' bits, sorted, then verified."""
+    def mix(x):  # splitmix64's finaliser: every input bit reaches every output bit
+        with np.errstate(over="ignore"):
+            x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            return x ^ (x >> np.uint64(31))
+
+    def h(a):  # coordinates from float32 scans end in 29 zero bits: a plain multiply would drop their high bits
+        b = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3).view(np.uint64)
+        return mix(b[:, 0] ^ mix(b[:, 1] ^ mix(b[:, 2])))
+    hi = h(V)
+    order = np.argsort(hi, kind="stable")
+    hs = hi[order]
+    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
+    cand = order[pos]
+    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
+    return np.where(ok, cand, -1)
+
+
+def match_points(V: np.ndarray, Vo: np.ndarray, tol: float) -> np.ndarray:
+    """For each row of Vo, the index of a row of V within ``tol`` (the nearest; -1 if none)."""
+    if len(V) == 0 or len(Vo) == 0:
+        return np.full(len(Vo), -1, dtype=np.int64)
+    d, i = cKDTree(V).query(Vo, distance_upper_bound=tol)
+    return np.where(np.isfinite(d), i, -1).astype(np.int64)
+
+
+def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndarray, ref_faces: np.ndarray,
+                  tol: float) -> np.ndarray:
+    """(m,) bool: faces of a mesh that are not faces of a reference mesh, comparing by
+    geometry (each corner within ``tol`` of the reference face's corner), not by index:
+    whatever a stage did, a face it moved, added or re-triangulated counts as changed."""
+    idx = match_points(np.asarray(ref_vertices, dtype=np.float64), np.asarray(vertices, dtype=np.float64), tol)
+    mapped = idx[np.asarray(faces, dtype=np.int64)]
+    kept = (mapped >= 0).all(axis=1)
+    out = np.ones(len(faces), dtype=bool)
+    out[kept] = ~faces_in(mapped[kept], ref_faces, len(ref_vertices))
+    return out
+
+
+def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(m,) bool: the faces that could touch a face in ``mask`` (those included), by
+    bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
+    cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
+    included and searched around one by one, so the query radius stays that of ordinary
+    faces; ordinary faces are tested by their distance to the nearest masked centroid."""
+    mask = np.asarray(mask, dtype=bool)
+    out = mask.copy()
+    if not mask.any() or mask.all():
+        return out
+    tri = vertices[faces]
+    centre = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    big = rad > 4.0 * float(np.percentile(rad, 99))  # refined regions make the median small: not a measure of "big"
+    out |= big
+    small = np.flatnonzero(~big)
+    if len(small) == 0:
+        return out
+    r_small = float(rad[small].max())
+    m_small = np.flatnonzero(mask & ~big)
+    if len(m_small):
+        reach = float(rad[m_small].max()) + r_small
+        d, _ = cKDTree(centre[m_small]).query(centre[small], distance_upper_bound=reach)
+        out[small[np.isfinite(d)]] = True
+    m_big = np.flatnonzero(mask & big)
+    if len(m_big):  # few (a plinth's, a cut's): their neighbourhoods one by one
+        hits = cKDTree(centre[small]).query_ball_point(centre[m_big], rad[m_big] + r_small)
+        near = [np.asarray(h, dtype=np.int64) for h in hits]
+        out[small[np.concatenate(near)]] = True
+    return out

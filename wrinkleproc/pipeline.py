@@ -233,8 +233,12 @@ def stage_inspect(run: CustomerRun) -> None:
     k, M = run.layout.scale, run.layout.scan_to_print
     items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
               "points3d": apply_transform(w.points, M)} for w in run.wrinkles3d]
+    # the repaired solid was proven free of self-intersections: only what changed since is tested
+    solid = run.solid_repaired if run.solid_repaired is not None else run.solid
+    proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
+              if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
     run.inspection = inspect_mesh(run.printed, run.profile, printer=run.printer, wrinkles=items,
-                                  stl_path=run.stl_path,
+                                  stl_path=run.stl_path, proven=proven,
                                   ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
     write_json(run.out_dir / "inspection.json", run.inspection.to_json())
     with atomic_path(run.out_dir / "thickness.npy") as tmp:

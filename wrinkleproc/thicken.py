@@ -47,8 +47,9 @@ from skimage import measure
 from wrinkleproc import layout
 from wrinkleproc.config import section
 from wrinkleproc.inspect import face_thickness
-from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes,
-                                 to_manifold64)
+from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, match_rows,
+                                 signed_volumes, to_manifold64)
+
 
 def _defaults() -> dict:
     """The ``thicken`` section of config/config.yaml (the one home of its defaults), with the
@@ -363,7 +364,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                              f"{len(parts)} shells): kept the walls as they were before it")
             break
         Vn, Fn = from_manifold64(out)
-        new_faces = np.flatnonzero((_match(V, Vn) < 0)[Fn].any(axis=1))  # faces with a vertex of a slab
+        new_faces = np.flatnonzero((match_rows(V, Vn) < 0)[Fn].any(axis=1))  # faces with a vertex of a slab
         V, F, solid = Vn, Fn, out
         res.changed = True
     if res.changed:
@@ -376,26 +377,10 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     return V, F, res
 
 
-def _match(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
-    """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
-    hash of the coordinates' bits, sorted, then verified."""
-    def h(a):
-        b = np.ascontiguousarray(a).view(np.uint64)
-        with np.errstate(over="ignore"):
-            return b[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) ^ b[:, 2]
-    hi = h(V)
-    order = np.argsort(hi, kind="stable")
-    hs = hi[order]
-    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
-    cand = order[pos]
-    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
-    return np.where(ok, cand, -1)
-
-
 def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
     """(m,) bool: input face present in the output with the same three vertex positions
     (manifold3d's Mesh64 keeps untouched vertices bit-exact)."""
-    return faces_in(F, _match(V, Vo)[Fo], len(V))
+    return faces_in(F, match_rows(V, Vo)[Fo], len(V))
 
 
 def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenResult]:
