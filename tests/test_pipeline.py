@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_validate import snapshot
+from tests.helpers import snapshot
 from wrinkleproc.pipeline import EXIT_CODES, carving_floor_mm, head_frame, process_customer
 
 REPO = Path(__file__).resolve().parents[1]

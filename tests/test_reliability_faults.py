@@ -24,9 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_reliability_hostile import small_folder
-from tests.test_validate import snapshot
-from wrinkleproc.synthetic import HeadParams, head_mesh
+from tests.helpers import small_folder, small_scan_bytes, snapshot
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -35,10 +33,7 @@ CUSTOMERS = ("kim-01", "lee-02")
 
 @pytest.fixture(scope="module")
 def scan_bytes() -> bytes:
-    import trimesh
-
-    m = head_mesh(HeadParams(n_theta=96, n_face_rows=80, n_dome_rows=24))
-    return trimesh.exchange.ply.export_ply(m, encoding="binary")
+    return small_scan_bytes()
 
 
 def make_root(root: Path, scan_bytes: bytes, customers=CUSTOMERS) -> dict:

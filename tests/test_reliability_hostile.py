@@ -22,35 +22,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_validate import snapshot
-from wrinkleproc.synthetic import HeadParams, head_mesh
+from tests.helpers import SAMPLE, small_folder, small_scan_bytes, snapshot
 from wrinkleproc.validate import check_folder
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLE = REPO / "samples" / "queue" / "alice-frontal"
 TEN_MILLION = 10_000_000
-
-
-def small_folder(dest: Path, scan_bytes: bytes) -> Path:
-    """A valid, cheap customer: the sample's photo, landmarks and order, one stroke, a low-resolution scan of the
-    same head."""
-    dest.mkdir(parents=True)
-    for name in ("photo.jpg", "landmarks.json", "order.yaml"):
-        shutil.copyfile(SAMPLE / name, dest / name)
-    strokes = json.loads((SAMPLE / "strokes.json").read_text())
-    strokes["wrinkles"] = strokes["wrinkles"][:1]
-    (dest / "strokes.json").write_text(json.dumps(strokes, indent=1))
-    (dest / "scan.ply").write_bytes(scan_bytes)
-    (dest / "READY").write_text("")
-    return dest
 
 
 @pytest.fixture(scope="module")
 def scan_bytes() -> bytes:
-    import trimesh
-
-    m = head_mesh(HeadParams(n_theta=96, n_face_rows=80, n_dome_rows=24))
-    return trimesh.exchange.ply.export_ply(m, encoding="binary")
+    return small_scan_bytes()
 
 
 def _ply_ascii(vertices, faces) -> str:

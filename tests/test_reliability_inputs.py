@@ -20,7 +20,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.test_validate import snapshot
+from tests.helpers import snapshot
 from wrinkleproc.config import load_config
 from wrinkleproc.errors import InputError
 from wrinkleproc.landmarks import NAMES

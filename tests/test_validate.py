@@ -11,25 +11,16 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import REPO, SAMPLE, small_scan_bytes, snapshot, write_manifest
 from wrinkleproc.config import load_config
-from wrinkleproc.fileio import folder_fingerprint as snapshot
-from wrinkleproc.fileio import sha256_file
-from wrinkleproc.synthetic import HeadParams, head_mesh
 from wrinkleproc.validate import check_folder
 
-REPO = Path(__file__).resolve().parents[1]
-SAMPLE = REPO / "samples" / "queue" / "alice-frontal"
-
-
-def _manifest(folder: Path) -> None:
-    files = {p.name: sha256_file(p) for p in sorted(folder.iterdir()) if p.is_file() and p.name != "READY"}
-    (folder / "READY").write_text(json.dumps({"files": files}))
 
 
 @pytest.fixture(scope="session")
 def small_scan(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scan") / "scan.ply"
-    head_mesh(HeadParams(n_theta=96, n_face_rows=80, n_dome_rows=24)).export(path, encoding="binary")
+    path.write_bytes(small_scan_bytes())
     return path
 
 
@@ -41,7 +32,7 @@ def folder(tmp_path, small_scan) -> Path:
     for name in ("photo.jpg", "landmarks.json", "strokes.json", "order.yaml"):
         shutil.copyfile(SAMPLE / name, f / name)
     shutil.copyfile(small_scan, f / "scan.ply")
-    _manifest(f)
+    write_manifest(f)
     return f
 
 
@@ -158,7 +149,7 @@ CASES = [
 def test_malformed_folder(folder, name, mutate, file, code, phrase):
     mutate(folder)
     if code not in ("checksum-mismatch", "manifest-missing-file") and (folder / "READY").exists():
-        _manifest(folder)  # isolate the defect under test from the checksum check
+        write_manifest(folder)  # isolate the defect under test from the checksum check
     before = snapshot(folder)
     r = check_folder(folder)
     after = snapshot(folder)
@@ -180,12 +171,12 @@ def test_scan_in_cm_without_units_suggests_cm(folder):
     m.vertices *= 0.1
     m.export(folder / "scan.ply", encoding="binary")
     edit_json(folder / "landmarks.json", lambda d: d.update(scan={k: [c * 0.1 for c in v] for k, v in d["scan"].items()}))
-    _manifest(folder)
+    write_manifest(folder)
     r = check_folder(folder)
     hits = [p for p in r.problems if p.code == "implausible-scale"]
     assert hits and "scan_units: cm" in hits[0].fix
     (folder / "order.yaml").write_text("scan_units: cm\n")
-    _manifest(folder)
+    write_manifest(folder)
     r = check_folder(folder)
     assert r.valid, [p.line() for p in r.problems]
     assert r.customer_data.mm_per_unit == 10.0
@@ -219,7 +210,7 @@ def test_unknown_printer(folder):
     if not DEFAULT_PRINTERS.exists():
         pytest.skip("config/printers.yaml not present yet")
     (folder / "order.yaml").write_text("printer: laser-cutter\n")
-    _manifest(folder)
+    write_manifest(folder)
     r = check_folder(folder)
     hits = [p for p in r.problems if p.code == "unknown-printer"]
     assert hits and "laser-cutter" in hits[0].message

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import need_tool
-from tests.test_validate import snapshot
+from tests.helpers import snapshot
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
