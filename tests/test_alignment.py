@@ -176,6 +176,7 @@ def real_head_runs(heads):
     return runs
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 @pytest.mark.parametrize("head,yaw,f_mul", CASES)
 def test_auto_recovers_rotation_within_2_degrees(real_head_runs, head, yaw, f_mul):
@@ -185,6 +186,7 @@ def test_auto_recovers_rotation_within_2_degrees(real_head_runs, head, yaw, f_mu
     assert max(run["rms_px"]) < 3 * NOISE_PX
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 @pytest.mark.parametrize("head", ["hrtf_head", "ict_head"])
 def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
@@ -199,6 +201,7 @@ def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
         assert np.median(v["err_mm"]) < 1.0 and np.percentile(v["err_mm"], 95) < 2.0, k
 
 
+@pytest.mark.shared
 def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
     """f = 3W but no EXIF: perspective at the assumed f = W fits worse, auto says so."""
     mesh, names, X, front, up = heads["hrtf_head"]
@@ -210,6 +213,7 @@ def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
     assert set(res.candidates) == {"perspective", "weak_perspective"}
 
 
+@pytest.mark.shared
 @pytest.mark.parametrize("yaw", [20, 35])
 def test_procrustes_does_not_recover_yaw(heads, yaw):
     """The paper's Procrustes (photo padded with z = 0) flattens the face onto the image plane:
@@ -227,6 +231,7 @@ def test_procrustes_does_not_recover_yaw(heads, yaw):
     assert pro.rms_px > 3 * wp.rms_px
 
 
+@pytest.mark.shared
 def test_procrustes_is_fine_on_a_frontal_photo(heads):
     mesh, names, X, front, up = heads["hrtf_head"]
     cam = true_camera(X, front, up, 0, 3)
@@ -237,6 +242,7 @@ def test_procrustes_is_fine_on_a_frontal_photo(heads):
 # -------------------------------------------------------------------------------------- astronaut
 
 
+@pytest.mark.shared
 def test_astronaut_portrait_aligns_to_a_dev_head_and_overlay_is_written(heads, tmp_path):
     import skimage.data
     from PIL import Image
@@ -282,6 +288,7 @@ def _codes(exc):
     return {p.code for p in exc.value.problems}
 
 
+@pytest.mark.shared
 def test_collinear_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     line = photo.copy()
@@ -291,6 +298,7 @@ def test_collinear_landmarks_rejected(heads):
     assert "collinear-landmarks-photo" in _codes(ei) and "one line" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_duplicated_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     dup = photo.copy()
@@ -302,6 +310,7 @@ def test_duplicated_landmarks_rejected(heads):
     assert "cheilion_r and cheilion_l" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_mirrored_landmark_set_rejected(heads):
     names, photo, X = _frontal(heads)
     swapped = [MIRROR[n] for n in names]  # the annotator swapped left and right in the photo
@@ -313,6 +322,7 @@ def test_mirrored_landmark_set_rejected(heads):
         assert "c1/landmarks.json" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_mirrored_scan_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     idx = [names.index(MIRROR[n]) for n in names]
@@ -321,6 +331,7 @@ def test_mirrored_scan_landmarks_rejected(heads):
     assert _codes(ei) & {"mirrored-landmarks-scan", "mirrored-landmarks", "alignment-residual"}
 
 
+@pytest.mark.shared
 def test_bad_landmark_named_in_rejection(heads):
     names, photo, X = _frontal(heads)
     bad = photo.copy()
@@ -332,6 +343,7 @@ def test_bad_landmark_named_in_rejection(heads):
     assert "worst: pogonion" in msg
 
 
+@pytest.mark.shared
 def test_too_few_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     with pytest.raises(InputError) as ei:
@@ -339,6 +351,7 @@ def test_too_few_landmarks_rejected(heads):
     assert _codes(ei) == {"too-few-landmarks"}
 
 
+@pytest.mark.shared
 def test_scan_units_warning(heads):
     names, photo, X = _frontal(heads)
     res = align(photo, X / 10.0, names, (W, W))  # a scan in cm declared as mm
@@ -394,6 +407,7 @@ def _customer(tmp_path, heads, *, strokes=None, yaw=20):
     return d
 
 
+@pytest.mark.shared
 def test_align_customer_writes_outputs(tmp_path, heads):
     from wrinkleproc.cli import main
 
@@ -411,6 +425,7 @@ def test_align_customer_writes_outputs(tmp_path, heads):
     assert not list(out.glob(".tmp-*"))
 
 
+@pytest.mark.shared
 def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, capsys):
     from wrinkleproc.cli import main
 

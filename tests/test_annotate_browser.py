@@ -19,25 +19,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.helpers import need_tool
 from wrinkleproc.camera import Camera
 
-CHROMIUM = Path("/usr/bin/chromium")
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "samples" / "queue" / "alice-frontal"
 ARTIFACTS = REPO / "test-artifacts"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.debian]
 
 
 @pytest.fixture(scope="module")
 def browser():
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+    exe = need_tool("chromium")  # Debian's /usr/bin/chromium
     sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package (pip install playwright)")
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        b = p.chromium.launch(executable_path=exe, args=ARGS)
         yield b
         b.close()
 

@@ -394,13 +394,8 @@ def _front(mesh, y, z):
 
 
 @pytest.fixture(scope="module")
-def carved_head(request):
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "hrtf_head.ply"
-    if not path.exists():
-        pytest.skip(f"needs the team's development data at {path.parent}")
-    head = trimesh.load(path, process=False)
+def carved_head(shared_meshes):
+    head = trimesh.load(shared_meshes / "hrtf_head.ply", process=False)
     lines = {
         "forehead_upper": (_on_surface(head, [_front(head, y, 66) for y in (-25, 0, 25)]), 0.4, 1.2, 20, 80),
         "forehead_lower": (_on_surface(head, [_front(head, y, 56) for y in (-30, -10, 10, 30)]), 0.5, 1.5, 20, 80),

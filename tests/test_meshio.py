@@ -9,6 +9,7 @@ import trimesh
 from wrinkleproc import meshio
 
 
+@pytest.mark.shared
 def test_load_welds_uv_seams(shared_defective):
     path = shared_defective / "trimesh_rabbit.obj"
     plain = trimesh.load(str(path), force="mesh")
@@ -19,6 +20,7 @@ def test_load_welds_uv_seams(shared_defective):
     assert mesh.faces.dtype == np.int64 and mesh.vertices.dtype == np.float64
 
 
+@pytest.mark.shared
 def test_load_keeps_defects_for_repair(shared_defective):
     # duplicate faces stay: cleaning is repair's job, and its report counts them
     mesh = meshio.load_mesh(shared_defective / "trimesh_joined_tetrahedra.obj")

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import need_tool
-from tests.helpers import snapshot
+from tests.helpers import need_tool, snapshot
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -88,6 +87,7 @@ def test_summary_json_fields(batch):
     assert len(s["scan_to_print"]) == 4 and all(len(r) == 4 for r in s["scan_to_print"])
 
 
+@pytest.mark.debian
 def test_stls_slice_in_prusaslicer(batch, tmp_path):
     exe = need_tool("prusa-slicer")
     for c in ("alice-frontal", "bruno-turned", "chen-close"):
