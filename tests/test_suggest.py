@@ -51,14 +51,42 @@ def _schema_ok(doc: dict, size=None) -> ProblemList:
 # --------------------------------------------------------------------------- A and B
 
 
-@pytest.mark.parametrize("A,B", [(20, 80), (0, 30), (30, 70), (0, 100), (50, 50), (70, 100)])
+def method_daf(lp: np.ndarray, L: float, A: float, B: float) -> np.ndarray:
+    """D(l')/d0 written from ../shared/docs/method.md §2 (corrected, Erratum 1), independently of
+    wrinkleproc: arc length l' in [-L/2, L/2] from the midpoint, eta = -L/2 + A% L, xi = -L/2 + B% L,
+    cos(pi (l' - eta) / (L + 2 eta)) before eta, 1 between, cos(pi (l' - xi) / (L - 2 xi)) after xi
+    (each branch only where its interval is non-empty)."""
+    eta, xi = -L / 2 + A / 100 * L, -L / 2 + B / 100 * L
+    D = np.ones_like(lp, dtype=float)
+    lo, hi = lp < eta, lp > xi
+    D[lo] = np.cos(np.pi * (lp[lo] - eta) / (L + 2 * eta))
+    D[hi] = np.cos(np.pi * (lp[hi] - xi) / (L - 2 * xi))
+    return D
+
+
+AB_CASES = [(20, 80), (0, 30), (30, 70), (0, 100), (50, 50), (70, 100), (0, 0), (100, 100), (10, 45)]
+
+
+@pytest.mark.parametrize("A,B", AB_CASES)
+def test_daf_profile_is_the_method_formula(A, B):
+    """suggest.daf_profile(t) (t = normalised arc length from the first point) is method.md's D(l')/d0."""
+    for L in (7.0, 40.0):
+        lp = np.linspace(-L / 2, L / 2, 401)
+        t = (lp + L / 2) / L
+        np.testing.assert_allclose(suggest.daf_profile(t, A, B), method_daf(lp, L, A, B), atol=1e-12)
+
+
+@pytest.mark.parametrize("A,B", [(20, 80), (0, 30), (30, 70), (0, 100), (50, 50), (70, 100), (10, 45)])
 def test_fit_ab_recovers_daf_parameters(A, B):
+    """Contrast profiles made with method.md's formula (not with the code under test) give back A and B."""
     rng = np.random.default_rng(A * 7 + B)
-    t = np.linspace(0, 1, 120)
-    prof = 0.05 * suggest.daf_profile(t, A, B) + rng.normal(0, 0.002, t.shape)
+    L = 30.0
+    lp = np.linspace(-L / 2, L / 2, 120)
+    prof = 0.05 * method_daf(lp, L, A, B) + rng.normal(0, 0.002, lp.shape)
     a, b, rms = suggest.fit_ab(prof)
-    assert abs(a - A) <= 5 and abs(b - B) <= 5
+    assert abs(a - A) <= 5 and abs(b - B) <= 5, (a, b)
     assert 0 <= a <= b <= 100
+    assert rms < 0.1  # the noise is 4 % of the depth: a right-shaped model fits to about that
 
 
 def test_daf_profile_matches_method_limits():
@@ -66,8 +94,14 @@ def test_daf_profile_matches_method_limits():
     d = suggest.daf_profile(t, 20, 80)
     assert d[0] == pytest.approx(0, abs=1e-12) and d[-1] == pytest.approx(0, abs=1e-12)
     assert np.all(d[(t >= 0.2) & (t <= 0.8)] == 1)
+    # method.md: A = B = 0 deepest at the start fading to 0 at the end; A = B = 100 the reverse; A = 0, B = 100 constant
     assert suggest.daf_profile(t, 0, 0)[0] == 1 and suggest.daf_profile(t, 0, 0)[-1] == pytest.approx(0, abs=1e-12)
+    assert np.all(np.diff(suggest.daf_profile(t, 0, 0)) <= 1e-12)
+    assert suggest.daf_profile(t, 100, 100)[-1] == 1 and suggest.daf_profile(t, 100, 100)[0] == pytest.approx(0, abs=1e-12)
     assert np.all(suggest.daf_profile(t, 0, 100) == 1)
+    # Erratum 1: with the default B = 80 the depth reaches 0 at the end (the misprint stops at 92 %) and never
+    # changes sign for B < 50
+    assert np.all(suggest.daf_profile(t, 10, 30) >= -1e-12)
 
 
 # --------------------------------------------------------------------------- regions and priors
@@ -167,6 +201,25 @@ def test_forehead_lines_found_on_carved_render(forehead_render):
 
 # --------------------------------------------------------------------------- customer folder
 
+RETRACE_PX = 3.0  # merge_suggestions' overlap: over half of a stroke within this distance of another retraces it
+
+
+def _retraced_fraction(points, other) -> float:
+    """Fraction of the polyline ``points`` (sampled every 0.25 px) lying within RETRACE_PX of the polyline
+    ``other`` (exact distance to its segments)."""
+    p = np.asarray(points, float)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.r_[0, np.cumsum(seg)]
+    q = np.column_stack([np.interp(np.arange(0, s[-1] + 1e-9, 0.25), s, p[:, j]) for j in range(2)])
+    o = np.asarray(other, float)
+    a, b = o[:-1], o[1:]
+    ab = b - a
+    tt = np.clip(np.einsum("qsj,sj->qs", q[:, None] - a[None], ab) / np.maximum((ab ** 2).sum(1), 1e-12), 0, 1)
+    d = np.linalg.norm(q[:, None] - (a[None] + tt[..., None] * ab[None]), axis=2).min(axis=1)
+    return float(np.mean(d <= RETRACE_PX))
+
+
+
 
 def _args(folder, **kw):
     a = argparse.Namespace(dir=str(folder), write=False, out=None, png=None, min_confidence=None, json=False,
@@ -198,7 +251,7 @@ def test_suggest_writes_only_the_suggestions_file(customer, capsys):
     assert "strokes.json unchanged" in capsys.readouterr().out
 
 
-def test_write_merges_with_backup_and_validates(customer, tmp_path):
+def test_write_merges_with_backup_and_validates(customer, tmp_path, capsys):
     strokes = json.loads((customer / "strokes.json").read_text())
     keep = [w for w in strokes["wrinkles"] if not w["id"].startswith("forehead")]
     (customer / "strokes.json").write_text(json.dumps({"wrinkles": keep}))
@@ -217,7 +270,19 @@ def test_write_merges_with_backup_and_validates(customer, tmp_path):
     added = [w for w in merged["wrinkles"] if w.get("source") == "suggest"]
     assert any(w["region"] == "forehead" for w in added)
     assert all(w["confidence"] >= suggest.suggest_config(None)["accept_confidence"] for w in added)
-    # the strokes retracing existing ones (nasolabial, crow's feet drawn by the operator) were not duplicated
+    # the strokes retracing existing ones (nasolabial, crow's feet drawn by the operator) were not duplicated:
+    # measured here with exact point-to-segment distances, independently of merge_suggestions
+    suggested = json.loads((customer / suggest.SUGGESTED).read_text())["wrinkles"]
+    thr = suggest.suggest_config(None)["accept_confidence"]
+    retracing = [w["id"] for w in suggested if w["confidence"] >= thr
+                 and max(_retraced_fraction(w["points"], k["points"]) for k in keep) > 0.5]
+    assert retracing, "no confident suggestion retraces a kept stroke: the sample no longer tests the de-duplication"
+    for w in added:
+        worst = max(_retraced_fraction(w["points"], k["points"]) for k in keep)
+        assert worst <= 0.5, f"{w['id']} retraces a kept stroke ({worst:.0%} of it within {RETRACE_PX} px)"
+    assert not set(retracing) & {w["id"] for w in added}
+    out = capsys.readouterr().out
+    assert all(f"not added: {i}: retraces a stroke already in strokes.json" in out for i in retracing), out
     from wrinkleproc.validate import check_folder
 
     assert check_folder(customer).valid
@@ -264,7 +329,8 @@ def test_astronaut_portrait(tmp_path):
     img = astronaut()
     lm = json.loads(ASTRONAUT.read_text())["photo"]
     res = suggest.suggest_strokes(img, lm)
-    assert _schema_ok(res.strokes_json(), (512, 512)).errors == [] if res.wrinkles else True
+    assert res.wrinkles
+    assert _schema_ok(res.strokes_json(), (512, 512)).errors == []
     # her smile folds are plain to see: one nasolabial suggestion per side
     sides = {w["id"].split("-")[2] for w in res.wrinkles if w["region"] == "nasolabial"}
     assert sides == {"r", "l"}
