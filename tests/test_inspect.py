@@ -55,12 +55,24 @@ def test_fin_thickness_within_2_percent_and_sla_verdict():
 
 
 def test_shell_thickness_within_2_percent():
-    # 2 mm spherical shell opened at the bottom (so it is not a sealed void)
+    """Every face of a 2 mm spherical shell reads 2 mm within 2 %, except the faces of the cut that opens it."""
+    # 2 mm spherical shell opened at the bottom (so it is not a sealed void) by a cylinder of radius 4
     shell = m3.Manifold.sphere(20, 256) - m3.Manifold.sphere(18, 256) - m3.Manifold.cylinder(30, 4, 4, 64).translate((0, 0, -25))
-    rep = inspect.inspect_mesh(_solid(shell), PRINTERS["sla_resin"], printer="sla_resin")
-    t = rep.thickness[np.isfinite(rep.thickness)]
-    assert len(rep.thickness) == len(_solid(shell).faces)
-    assert np.median(t) == pytest.approx(2.0, rel=0.02)
+    mesh = _solid(shell)
+    rep = inspect.inspect_mesh(mesh, PRINTERS["sla_resin"], printer="sla_resin")
+    t = rep.thickness
+    assert len(t) == len(mesh.faces)
+    c = mesh.triangles_center
+    # the cut's own faces (on the cylinder wall, r_xy = 4) look along the wall, not across it
+    cut = np.hypot(c[:, 0], c[:, 1]) < 4.0 + 0.5
+    spheres = ~cut
+    assert spheres.sum() > 0.9 * len(t)
+    assert np.all(np.isfinite(t[spheres]))
+    err = np.abs(t[spheres] / 2.0 - 1.0)
+    assert err.max() <= 0.02, f"{np.mean(err > 0.02):.1%} of the shell faces are off by more than 2 % (worst {err.max():.1%})"
+    # nowhere (cut included) does the wall read thinner than it is: that would be a false thin-wall failure
+    assert np.nanmin(t) >= 2.0 * 0.98
+    assert rep.check("min_wall_thickness")["value"] == pytest.approx(2.0, rel=0.02)
     assert rep.check("sealed_voids")["status"] == "pass"
 
 
