@@ -384,6 +384,79 @@ def test_exif_focal_from_35mm_equivalent(tmp_path):
     assert exif_focal_px(q) is None
 
 
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+@pytest.mark.parametrize("cid", ["alice-frontal", "bruno-turned", "chen-close"])
+def test_exif_focal_of_the_samples_is_the_true_camera_focal(cid):
+    """The samples' photos carry FocalLength x FocalPlaneXResolution (unit cm), as cameras write them; the
+    focal length read from them is the rendering camera's (samples/truth)."""
+    truth = json.loads((SAMPLES / "truth" / f"{cid}.json").read_text())
+    assert exif_focal_px(SAMPLES / "queue" / cid / "photo.jpg") == pytest.approx(truth["camera"]["K"][0][0], rel=1e-6)
+
+
+def _jpeg_with_focal_plane(path, size, *, focal_mm, pitch_mm, unit, exif_size=None):
+    """A JPEG whose EXIF gives the focal length in mm and the sensor's pixel density in ``unit``
+    (FocalPlaneResolutionUnit 2 inch, 3 cm, 4 mm, 5 um) for pixels ``pitch_mm`` wide."""
+    from fractions import Fraction
+
+    from PIL import Image
+    from PIL.TiffImagePlugin import IFDRational
+
+    per_unit = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}[unit] / pitch_mm  # pixels per unit length
+    fr = Fraction(per_unit).limit_denominator(1_000_000)
+    exif = Image.Exif()
+    ifd = exif.get_ifd(0x8769)
+    ifd[0x920A] = IFDRational(int(focal_mm * 100), 100)  # FocalLength
+    ifd[0xA20E] = ifd[0xA20F] = IFDRational(fr.numerator, fr.denominator)  # FocalPlaneX/YResolution
+    ifd[0xA210] = unit
+    ifd[0xA002], ifd[0xA003] = exif_size or size  # ExifImageWidth/Height: the size at capture
+    Image.new("RGB", size, (128, 128, 128)).save(path, format="JPEG", exif=exif)
+
+
+@pytest.mark.parametrize("unit", [2, 3, 4, 5])
+def test_exif_focal_from_focal_plane_resolution_in_every_unit(tmp_path, unit):
+    """35 mm lens, 4 um pixels: 8750 px, whatever unit the camera states its sensor density in."""
+    p = tmp_path / "photo.jpg"
+    _jpeg_with_focal_plane(p, (1200, 900), focal_mm=35.0, pitch_mm=0.004, unit=unit)
+    assert exif_focal_px(p) == pytest.approx(35.0 / 0.004, rel=1e-6)
+
+
+def test_exif_focal_follows_a_resized_photo(tmp_path):
+    """Taken at 4000 x 3000 (EXIF), delivered at 1000 x 750: the focal length in px is a quarter."""
+    p = tmp_path / "photo.jpg"
+    _jpeg_with_focal_plane(p, (1000, 750), focal_mm=35.0, pitch_mm=0.004, unit=4, exif_size=(4000, 3000))
+    assert exif_focal_px(p) == pytest.approx(35.0 / 0.004 / 4, rel=1e-6)
+    q = tmp_path / "portrait.jpg"  # the same photo delivered upright (EXIF says landscape)
+    _jpeg_with_focal_plane(q, (750, 1000), focal_mm=35.0, pitch_mm=0.004, unit=4, exif_size=(4000, 3000))
+    assert exif_focal_px(q) == pytest.approx(35.0 / 0.004 / 4, rel=1e-6)
+
+
+def test_alignment_uses_the_exif_focal_and_says_so(tmp_path):
+    """README: perspective PnP with the focal length from EXIF. A sample customer (alice's photo and
+    landmarks, a low-resolution scan of the same head): alignment.json says focal_source exif with the true
+    focal; the same photo without EXIF falls back to the default focal and says that instead."""
+    from PIL import Image
+
+    from tests.helpers import small_folder, small_scan_bytes
+    from wrinkleproc.alignment import align_customer
+
+    truth = json.loads((SAMPLES / "truth" / "alice-frontal.json").read_text())
+    f_true = truth["camera"]["K"][0][0]
+    folder = small_folder(tmp_path / "kim-01", small_scan_bytes())
+    align_customer(folder, tmp_path / "exif")
+    al = json.loads((tmp_path / "exif" / "alignment.json").read_text())
+    assert al["focal_source"] == "exif" and al["focal_px"] == pytest.approx(f_true, rel=1e-6)
+    assert al["method"] == "perspective" and "exif" in al["reason"]
+    with Image.open(folder / "photo.jpg") as im:
+        im.convert("RGB").save(folder / "photo.jpg", format="JPEG", quality=95)  # no EXIF
+    align_customer(folder, tmp_path / "plain")
+    al2 = json.loads((tmp_path / "plain" / "alignment.json").read_text())
+    assert al2["focal_source"] != "exif" and "exif" not in str(al2["reason"]).lower()
+    if al2["method"] == "perspective":
+        assert al2["focal_px"] == pytest.approx(1200)  # the default: max(width, height)
+
+
 def _customer(tmp_path, heads, *, strokes=None, yaw=20):
     from PIL import Image
 

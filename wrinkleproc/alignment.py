@@ -366,7 +366,7 @@ def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = N
     unit = num("FocalPlaneResolutionUnit")
     px_w = num("ExifImageWidth")
     if f_mm and xres and unit in (2, 3, 4, 5):
-        per_mm = {2: 1 / 25.4, 3: 0.1, 4: 1.0, 5: 1e-3}[int(unit)]
+        per_mm = {2: 1 / 25.4, 3: 0.1, 4: 1.0, 5: 1e3}[int(unit)]  # pixels per unit -> per mm (5 = um)
         f = f_mm * xres * per_mm
         px_h = num("ExifImageHeight") or num("ExifImageLength")  # exifread's name / PIL's name
         if px_w and px_w > 0:
