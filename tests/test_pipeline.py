@@ -81,3 +81,84 @@ def test_internal_error_is_status_error_not_a_crash(tmp_path, monkeypatch):
     written = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert written["status"] == "error"
     assert (tmp_path / "out" / "alignment.json").exists()
+
+
+# --------------------------------------------------------------------------- exit codes and --printer (README "Commands")
+
+
+def _process(folder, out, *extra, code: str | None = None, timeout=600):
+    """`wrinkleproc process` in a fresh interpreter; ``code`` runs first (to plant a fault)."""
+    argv = ["process", str(folder), "--out", str(out), "--no-report", *extra]
+    prog = f"import sys\n{code or ''}\nfrom wrinkleproc.cli import main\nsys.exit(main({argv!r}))\n"
+    return subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def tall_order(tmp_path_factory):
+    """A small customer ordering a 220 mm figurine in sandstone (build volume 380 x 250 x 200 in any axis
+    order): it fits on that printer, not on sla_resin (200 x 125 x 210)."""
+    from tests.helpers import small_folder, small_scan_bytes
+
+    root = tmp_path_factory.mktemp("tall")
+    folder = small_folder(root / "tall-01", small_scan_bytes())
+    (folder / "order.yaml").write_text("printer: sandstone_color\nheight_mm: 220\nbase: flat\n")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def quick_config(tmp_path_factory):
+    """Coarse carving and no suggestions: the stages that decide the status, in seconds."""
+    cfg = tmp_path_factory.mktemp("cfg") / "quick.yaml"
+    cfg.write_text("carving:\n  k: 2\n  floor_mm: 0.5\nsuggest:\n  in_report: false\n")
+    return cfg
+
+
+@pytest.mark.slow
+def test_process_printer_option_and_unprintable_exit_3(tall_order, quick_config, tmp_path):
+    from wrinkleproc.config import load_printers
+
+    before = snapshot(tall_order)
+    q = ("--config", str(quick_config))
+    ok = _process(tall_order, tmp_path / "as-ordered", *q)
+    s_ok = json.loads((tmp_path / "as-ordered" / "summary.json").read_text())
+    assert ok.returncode == 0 and s_ok["status"] in ("ok", "warn"), ok.stdout + ok.stderr[-2000:]
+    assert s_ok["printer"] == "sandstone_color"
+    # --printer overrides order.yaml: the same figurine on the SLA printer does not fit its build volume
+    r = _process(tall_order, tmp_path / "sla", "--printer", "sla_resin", *q)
+    assert r.returncode == EXIT_CODES["unprintable"] == 3, r.stdout + r.stderr[-2000:]
+    s = json.loads((tmp_path / "sla" / "summary.json").read_text())
+    assert s["status"] == "unprintable" and s["printer"] == "sla_resin"
+    failed = {c["name"] for c in s["checks"] if c["status"] == "fail"}
+    assert "build_volume" in failed
+    assert "UNPRINTABLE" in r.stdout and any(x.startswith("build_volume:") for x in s["reasons"])
+    assert "Traceback" not in r.stdout + r.stderr
+    # the verdict follows the printer's own numbers: the figurine's extents exceed sla_resin's envelope
+    vol = sorted(load_printers()["sla_resin"]["build_volume_mm"])
+    assert any(e > v for e, v in zip(sorted(s["mesh"]["bbox_mm"]), vol)), (s["mesh"]["bbox_mm"], vol)
+    assert (tmp_path / "sla" / "figurine.stl").exists()  # the operator can look at what does not fit
+    bad = _process(tall_order, tmp_path / "nope", "--printer", "laser-cutter", *q)
+    assert bad.returncode == 2 and "printer 'laser-cutter' is not a known printer profile" in bad.stdout
+    assert snapshot(tall_order) == before
+
+
+@pytest.mark.slow
+def test_process_internal_error_exit_1(tmp_path, quick_config):
+    """A bug (not bad input) in a stage: exit 1, status error naming the stage, no traceback on stdout (it goes
+    to the log on stderr), summary.json written."""
+    from tests.helpers import small_folder, small_scan_bytes
+
+    folder = small_folder(tmp_path / "bug-01", small_scan_bytes())
+    plant = ("import wrinkleproc.carving as carving\n"
+             "def boom(*a, **k):\n    raise RuntimeError('simulated bug')\n"
+             "carving.carve_mesh = boom\n")
+    r = _process(folder, tmp_path / "out", "--config", str(quick_config), code=plant)
+    assert r.returncode == EXIT_CODES["error"] == 1, r.stdout + r.stderr[-2000:]
+    assert "ERROR" in r.stdout and "internal error in the carve stage" in r.stdout
+    assert "Traceback" not in r.stdout and "simulated bug" in r.stderr
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["status"] == "error" and s["failed_stage"] == "carve"
+    # a configuration that cannot be read is an internal error too, said in one line
+    cfg = tmp_path / "broken.yaml"
+    cfg.write_text("carving: [unclosed\n")
+    r2 = _process(folder, tmp_path / "out2", "--config", str(cfg))
+    assert r2.returncode == 1 and "configuration error" in r2.stderr and "Traceback" not in r2.stderr
