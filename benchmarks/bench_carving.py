@@ -5,10 +5,14 @@
 
 Real head (../shared/data/meshes/hrtf_head.ply, mm, 65,736 triangles) refined uniformly
 (midpoint 1->4, trimesh.remesh.subdivide) to 263k and 1.05M triangles; 10 wrinkles of
-realistic size (width 1-2 mm, depth 0.2-0.6 mm, 15-70 mm long) on forehead, glabella,
-crow's feet, cheeks.  For each size: median wall time of ``carve`` (arrays in memory, no
-file I/O), peak memory of one run (tracemalloc: Python/numpy allocations; and the process's
-peak RSS), triangles added, and the triangles a global refinement to the same edge length
+realistic size (width 1-2 mm, depth 0.2-0.6 mm, 11-73 mm long: glabella lines ~11 mm, crow's
+feet ~21 mm, cheek folds ~37 mm, forehead lines 40-73 mm; the run prints the measured lengths)
+on forehead, glabella, crow's feet, cheeks.  For each size: median wall time of ``carve``
+(arrays in memory, no file I/O), peak memory of one run (tracemalloc: Python/numpy
+allocations), the peak RSS of a fresh process that builds the refined mesh and carves it
+once, beside that of one that only builds the mesh (each size in its own process, read with
+wait4, so no size inherits another's peak), triangles added, and the triangles a global
+refinement to the same edge length
 (the finest core target, min w0 / k) would add: counted exactly for trimesh's
 ``subdivide_to_size`` rule (each face split 1->4 until its longest edge is <= the target,
 so a face with longest edge e becomes 4^ceil(log2(e / h)) faces) without building it (at
@@ -19,7 +23,9 @@ wrinkles' share of the surface beside the ratio.  Takes 1-3 minutes.
 from __future__ import annotations
 
 import argparse
-import resource
+import json
+import os
+import subprocess
 import sys
 import time
 import tracemalloc
@@ -70,8 +76,7 @@ def wrinkles(head):
     for wid, yz, d, w, a, b in spec:
         pts = _on_surface(head, [_front(head, y, z) for y, z in yz])
         out.append(Wrinkle3D(wid, pts, depth_mm=d, width_mm=w, A=a, B=b))
-    # stretch short ones to the 30 mm minimum by repeating the direction
-    return out
+    return out  # short ones stay short: a glabella frown line is about 1 cm on a real face
 
 
 def refined_head(target: int):
@@ -82,6 +87,31 @@ def refined_head(target: int):
     return trimesh.Trimesh(V, F, process=False)
 
 
+def child_peak_rss_mb(size: int, args, carve_too: bool) -> float:
+    """Peak RSS (MB) of a fresh process that builds the ``size`` mesh (and carves it once when ``carve_too``)."""
+    cmd = [sys.executable, __file__, "--child", str(size), "--k", str(args.k), "--floor-mm", str(args.floor_mm),
+           "--target", args.target] + (["--child-carve"] if carve_too else [])
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE)
+    out = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak (KiB on Linux)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise RuntimeError(f"child for {size} failed (exit {proc.returncode})")
+    json.loads(out)  # the child finished its work
+    return usage.ru_maxrss / 1024
+
+
+def child(args) -> int:
+    mesh = refined_head(args.child)
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    added = 0
+    if args.child_carve:
+        ws = wrinkles(trimesh.load(HEAD, process=False))
+        added = carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target).triangles_added
+    print(json.dumps({"faces": len(F), "added": added}))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[250_000, 1_000_000])
@@ -89,10 +119,14 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=float, default=8.0)
     ap.add_argument("--floor-mm", type=float, default=0.02)
     ap.add_argument("--target", default="graded", choices=["graded", "width", "error"])
+    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)  # internal: one size in a fresh process
+    ap.add_argument("--child-carve", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if not HEAD.exists():
         print(f"needs {HEAD}", file=sys.stderr)
         return 2
+    if args.child:
+        return child(args)
     base = trimesh.load(HEAD, process=False)
     ws = wrinkles(base)
     lengths = [float(np.linalg.norm(np.diff(w.points, axis=0), axis=1).sum()) for w in ws]
@@ -113,23 +147,26 @@ def main(argv=None) -> int:
         carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB -> MiB (Linux)
+        rss_mesh = child_peak_rss_mb(size, args, carve_too=False)
+        rss = child_peak_rss_mb(size, args, carve_too=True)
         # global refinement to the same edge length (trimesh subdivide_to_size rule, counted)
         h = min(w.width_mm for w in ws) / args.k
         tri = V[F]
         emax = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
         levels = np.maximum(0, np.ceil(np.log2(emax / h))).astype(np.int64)
         global_add = int((4 ** levels).sum()) - len(F)
-        rows.append((len(F), float(np.median(times)), min(times), max(times), peak / 2**20, rss,
+        rows.append((len(F), float(np.median(times)), min(times), max(times), peak / 2**20, rss_mesh, rss,
                      res.triangles_added, global_add, res.triangles_added / global_add, res.region_share,
                      res.refine_passes, res.work_faces))
     print()
-    print("| input tris | carve s (median) | min-max s | peak MB (tracemalloc) | peak RSS MB | tris added "
-          "| global refine adds | ratio | region share | passes | work faces |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| input tris | carve s (median) | min-max s | peak MB (tracemalloc) | peak RSS MB, mesh only "
+          "| peak RSS MB, mesh + carve | tris added | global refine adds | ratio | region share | passes | work faces |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.2f}-{r[3]:.2f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:,} | {r[7]:,} "
-              f"| {100 * r[8]:.2f}% | {100 * r[9]:.2f}% | {r[10]} | {r[11]:,} |")
+        print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.2f}-{r[3]:.2f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f} | {r[7]:,} "
+              f"| {r[8]:,} | {100 * r[9]:.2f}% | {100 * r[10]:.2f}% | {r[11]} | {r[12]:,} |")
+    print("\npeak RSS: each size in its own fresh process (wait4); 'mesh + carve' minus 'mesh only' is what carving "
+          "adds on top of holding the input")
     return 0
 
 

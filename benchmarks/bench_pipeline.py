@@ -109,16 +109,21 @@ def run_one(folder: Path, out: Path) -> dict:
 
 def table(rows: list[dict]) -> None:
     stages = ["validate", "align", "repair", "carve", "layout", "inspect", "suggest", "report"]
-    print(f"{'customer':<16}{'status':<12}{'tris in':>10}{'tris out':>10}{'wall s':>8}{'peak MB':>9}  "
+    print(f"{'customer':<16}{'status':<12}{'exit':>5}{'tris in':>10}{'tris out':>10}{'wall s':>8}{'peak MB':>9}  "
           + "  ".join(f"{s:>8}" for s in stages))
     for r in rows:
         tot = sum(r["timings"].values()) or 1.0
         shares = "  ".join(f"{100 * r['timings'].get(s, 0) / tot:7.0f}%" for s in stages)
-        print(f"{r['customer']:<16}{r['status']:<12}{r['triangles_in'] or 0:>10,}{r['triangles_out'] or 0:>10,}"
+        print(f"{r['customer']:<16}{r['status']:<12}{r['exit']:>5}{r['triangles_in'] or 0:>10,}{r['triangles_out'] or 0:>10,}"
               f"{r['wall_s']:>8.1f}{r['peak_mb']:>9.0f}  {shares}")
 
 
-def main() -> None:
+BUILT = ("ok", "warn", "unprintable")  # every stage ran (an STL exists)
+
+
+def main() -> int:
+    from wrinkleproc.pipeline import EXIT_CODES
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--real-triangles", type=int, default=1_000_000)
@@ -141,6 +146,10 @@ def main() -> None:
     print()
     table(rows)
     print("\n(peak MB: the customer process's maximum RSS; stage shares are of the summed stage timings)")
+    problems = [f"{r['customer']}: status {r['status']}, exit {r['exit']}" for r in rows
+                if r["status"] not in BUILT or r["exit"] != EXIT_CODES[r["status"]]]
+    if problems:
+        print("NOT a timing of finished customers: " + "; ".join(problems))
     if args.batch:
         root = tmp / "batch"
         queue = root / "queue"
@@ -148,13 +157,24 @@ def main() -> None:
         cfg = root / "config.yaml"
         cfg.write_text(f"queue: {queue}\nresults: {root / 'results'}\n")
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
-                        "--workdir", str(root)], capture_output=True, text=True)
+        r = subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
+                            "--workdir", str(root)], capture_output=True, text=True)
         dt = time.perf_counter() - t0
-        n = len(list(queue.iterdir()))
-        print(f"\nnightly batch, {n} customers at --cores 2: {dt:.0f} s -> {3600 * n / dt:.0f} customers/hour")
+        batches = sorted((root / "results" / "batches").iterdir()) if (root / "results" / "batches").is_dir() else []
+        data = json.loads((batches[-1] / "summary.json").read_text()) if batches else {"customers": []}
+        status = {c["customer"]: c["status"] for c in data["customers"]}
+        built = [c for c, st in status.items() if st in BUILT and (root / "results" / c / "figurine.stl").exists()]
+        print(f"\nnightly batch at --cores 2: exit {r.returncode}, {dt:.0f} s; statuses: "
+              + ", ".join(f"{c} {st}" for c, st in status.items()))
+        if built:
+            print(f"{len(built)} customers built (every stage ran) -> {3600 * len(built) / dt:.0f} customers/hour")
+        expected_rc = 1 if any(st in ("rejected", "unprintable", "error") for st in status.values()) else 0
+        if r.returncode != expected_rc or len(built) != len(status) or not status:
+            problems.append(f"batch: exit {r.returncode}, built {len(built)} of {len(status)}")
+            print("NOT a timing of a finished batch: " + problems[-1] + "\n" + (r.stdout + r.stderr)[-2000:])
     shutil.rmtree(tmp, ignore_errors=True)
+    return 1 if problems else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -3,10 +3,12 @@
 Usage: python benchmarks/bench_print.py [--sizes 250000 1000000] [--repeat 3] [--mesh PATH]
 
 The head (../shared/data/meshes/hrtf_head.ply, 65,736 triangles) is subdivided 1:4 until
-it reaches each size. Also times repair of the same head cut open at the neck (the full repair path: holes,
-neck cap, flat base by trim_by_plane). Prints, per size and stage, the median wall time and the peak
-resident memory above the stage's starting RSS (sampled every 5 ms; includes native
-memory of manifold3d, pymeshlab and embree). Targets: total ≤ 5 s at 250k, ≤ 15 s at 1M.
+it reaches each size, and also cut open at the neck (lowest 8 % of its height) as real scans are (the
+full repair path: holes, neck cap, flat base by trim_by_plane). Each of the two heads goes through
+repair -> layout -> inspection. Prints, per size and stage, the median wall time and the peak
+resident memory above the stage's starting RSS (sampled every 5 ms; includes native memory of
+manifold3d, pymeshlab and embree), and one total per head (the sum of its three stages' medians).
+Targets: total ≤ 5 s at 250k, ≤ 15 s at 1M, for both heads.
 """
 
 from __future__ import annotations
@@ -79,47 +81,45 @@ def main() -> int:
         return 2
     prof = load_printers()[args.printer]
     rows = []
+    over = False
     for n in args.sizes:
         head = head_at(n, args.mesh)
-        times = {"repair": [], "layout": [], "inspect": []}
-        mems = {"repair": [], "layout": [], "inspect": []}
-        for _ in range(args.repeat):
-            with PeakRSS() as pk:
-                t = time.perf_counter()
-                solid, rep = repair.repair_mesh(head)
-                times["repair"].append(time.perf_counter() - t)
-            mems["repair"].append(pk.peak_mb)
-            with PeakRSS() as pk:
-                t = time.perf_counter()
-                out, res = layout.layout_for_print(solid, height_mm=100.0, base="flat", up=(0, 0, 1))
-                times["layout"].append(time.perf_counter() - t)
-            mems["layout"].append(pk.peak_mb)
-            with PeakRSS() as pk:
-                t = time.perf_counter()
-                ins = inspect.inspect_mesh(out, prof, printer=args.printer)
-                times["inspect"].append(time.perf_counter() - t)
-            mems["inspect"].append(pk.peak_mb)
-        # the same head cut open at the neck (lowest 8% of its height): the full repair path
         z = head.triangles_center[:, 2]
         open_head = trimesh.Trimesh(head.vertices, head.faces[z > z.min() + 0.08 * np.ptp(z)], process=False)
-        times["repair_open"], mems["repair_open"] = [], []
-        for _ in range(args.repeat):
-            with PeakRSS() as pk:
-                t = time.perf_counter()
-                repair.repair_mesh(open_head, up=(0, 0, 1))
-                times["repair_open"].append(time.perf_counter() - t)
-            mems["repair_open"].append(pk.peak_mb)
-        total = sum(statistics.median(times[k]) for k in ("repair", "layout", "inspect"))
-        for k in times:
-            rows.append((len(head.faces), k, statistics.median(times[k]), max(mems[k])))
-        rows.append((len(head.faces), "total", total, float("nan")))  # repair (closed) + layout + inspect
         target = 5.0 if n <= 500_000 else 15.0
-        print(f"# {len(head.faces)} triangles: total {total:.2f} s (target {target:.0f} s) "
-              f"{'OK' if total <= target else 'OVER'}; verdict {ins.verdict}", file=sys.stderr)
-    print(f"{'triangles':>10} {'stage':>12} {'median s':>9} {'peak MB':>8}")
-    for n, k, t, m in rows:
-        print(f"{n:>10} {k:>12} {t:>9.2f} {m:>8.0f}")
-    print("total = repair + layout + inspect of the closed head; repair_open = repair of the head cut open at the neck")
+        for tag, mesh, up in (("closed", head, None), ("open", open_head, (0, 0, 1))):
+            times = {"repair": [], "layout": [], "inspect": []}
+            mems = {"repair": [], "layout": [], "inspect": []}
+            for _ in range(args.repeat):
+                with PeakRSS() as pk:
+                    t = time.perf_counter()
+                    solid, rep = repair.repair_mesh(mesh, up=up)
+                    times["repair"].append(time.perf_counter() - t)
+                mems["repair"].append(pk.peak_mb)
+                with PeakRSS() as pk:
+                    t = time.perf_counter()
+                    out, res = layout.layout_for_print(solid, height_mm=100.0, base="flat", up=(0, 0, 1))
+                    times["layout"].append(time.perf_counter() - t)
+                mems["layout"].append(pk.peak_mb)
+                with PeakRSS() as pk:
+                    t = time.perf_counter()
+                    ins = inspect.inspect_mesh(out, prof, printer=args.printer)
+                    times["inspect"].append(time.perf_counter() - t)
+                mems["inspect"].append(pk.peak_mb)
+            total = sum(statistics.median(times[k]) for k in times)
+            for k in times:
+                rows.append((len(mesh.faces), tag, k, statistics.median(times[k]), max(mems[k])))
+            rows.append((len(mesh.faces), tag, "total", total, float("nan")))
+            over |= total > target
+            print(f"# {len(mesh.faces)} triangles, {tag} head: total {total:.2f} s (target {target:.0f} s) "
+                  f"{'OK' if total <= target else 'OVER'}; verdict {ins.verdict}", file=sys.stderr)
+    print(f"{'triangles':>10} {'head':>7} {'stage':>8} {'median s':>9} {'peak MB':>8}")
+    for n, tag, k, t, m in rows:
+        print(f"{n:>10} {tag:>7} {k:>8} {t:>9.2f} {m:>8.0f}")
+    print("closed: the real head as it is; open: the same head cut open at the neck (the full repair path); "
+          "total = repair + layout + inspect of that head (medians)")
+    if over:
+        print("over target (note the load average: timings on a shared machine)")
     return 0
 
 

@@ -1,17 +1,20 @@
 #!/usr/bin/env python3
-"""Soak benchmark: a queue of N customers (default 50; 10% broken in different ways) processed twice
-with ``wrinkleproc nightly --cores 2``.
+"""Soak benchmark: a queue of N customers (default 50; 10% broken, at least one of each broken kind)
+processed twice with ``wrinkleproc nightly --cores 2``.
 
     python benchmarks/bench_soak.py                      # 50 customers, sample-resolution scans (long)
     python benchmarks/bench_soak.py --scan low --fast    # low-resolution scans, coarse carving (minutes)
 
 The customers are the three sample heads (samples/make_samples.py) with varied orders (printer,
 height or scale, base), varied stroke subsets and wrinkle depths/widths.  The broken ones rotate
-through: truncated photo, zero-byte scan, A > B, NaN landmark literal, a checksum mismatch, a
-symlink leading out of the folder, a folder name with a space.
+through all seven kinds (so a queue has at least seven broken folders): truncated photo, zero-byte
+scan, A > B, NaN landmark literal, a checksum mismatch, a symlink leading out of the folder, a folder
+name with a space.
 
-Prints a table: wall time, throughput, peak memory (whole process tree, sampled; and the largest
-single job), statuses; and checks the second run does no work (phase 1 "Nothing to be done", no
+Prints a table: wall time, throughput of *built* customers (every stage ran: ok, warn or
+unprintable; rejected and skipped folders are not counted), peak memory (whole process tree,
+sampled; and the largest single job), statuses; and checks that every broken folder is rejected
+and no good one is, that the second run does no work (phase 1 "Nothing to be done", no
 summary.json rewritten) and that the queue is byte-identical after both runs.
 """
 
@@ -37,13 +40,13 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "samples"))
 
 from wrinkleproc.fileio import folder_fingerprint as snapshot  # noqa: E402
+from wrinkleproc.fileio import sha256_file  # noqa: E402
 
 SAMPLES = ("alice-frontal", "bruno-turned", "chen-close")
 PRINTERS = ("sandstone_color", "mjf_pa12", "sla_resin")
 BROKEN = ("truncated-photo", "zero-byte-scan", "a-greater-than-b", "nan-landmark", "checksum-mismatch",
           "symlink-outside", "bad name")
-
-
+BUILT = ("ok", "warn", "unprintable")  # every stage ran and an STL exists
 
 
 def low_res_scans(tmp: Path) -> dict[str, Path]:
@@ -62,15 +65,14 @@ def low_res_scans(tmp: Path) -> dict[str, Path]:
 
 
 def manifest(folder: Path) -> None:
-    from wrinkleproc.fileio import sha256_file
-
     files = {p.name: sha256_file(p) for p in sorted(folder.iterdir()) if p.is_file() and p.name != "READY"}
     (folder / "READY").write_text(json.dumps({"files": files}))
 
 
 def make_queue(queue: Path, n: int, broken_frac: float, scans: dict[str, Path] | None, seed: int = 7) -> dict:
     rng = np.random.default_rng(seed)
-    n_broken = int(round(n * broken_frac))
+    # every broken kind at least once (when the queue is long enough), else the fraction asked for
+    n_broken = min(n, max(int(round(n * broken_frac)), len(BROKEN) if broken_frac > 0 else 0))
     broken_at = set(np.linspace(0, n - 1, n_broken).round().astype(int)) if n_broken else set()
     kinds = {}
     for i in range(n):
@@ -213,26 +215,38 @@ def main() -> int:
         if s.stat().st_mtime > t_first_end:
             stamps_ok = False
     counts = first["summary"]["counts"]
-    expected_rejected = len(kinds)
+    rows = {c["customer"]: c for c in first["summary"]["customers"]}
+    built_first = sorted(c for c, r in rows.items() if r["status"] in BUILT and (root / "results" / c / "figurine.stl").exists())
+    broken_ok = {c: rows.get(c, {}).get("status") for c in kinds}
+    broken_missed = {c: st for c, st in broken_ok.items() if st != "rejected"}
+    good_rejected = sorted(c for c, r in rows.items() if c not in kinds and r["status"] not in BUILT)
+    kinds_made = sorted(set(kinds.values()))
     print()
-    print("| run | wall (s) | customers/min | peak memory, process tree (MB) | largest job (MB) | exit |")
-    print("|---|---|---|---|---|---|")
+    print("| run | wall (s) | customers built | built per hour | folders | peak memory, process tree (MB) "
+          "| largest job (MB) | exit |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in runs:
-        built = a.n if r is first else 0
-        thr = f"{60 * built / r['wall_s']:.2f}" if built else "—"
-        print(f"| {r['label']} | {r['wall_s']:.0f} | {thr} | {r['peak_tree_mb']:.0f} | {r['peak_job_mb']:.0f} "
-              f"| {r['rc']} |")
+        built = len(built_first) if r is first else 0  # the second run builds nothing (checked below)
+        thr = f"{3600 * built / r['wall_s']:.0f}" if built else "—"
+        print(f"| {r['label']} | {r['wall_s']:.0f} | {built} | {thr} | {len(r['summary']['customers'])} "
+              f"| {r['peak_tree_mb']:.0f} | {r['peak_job_mb']:.0f} | {r['rc']} |")
     print()
+    print("built per hour counts customers whose every stage ran (ok, warn, unprintable, with an STL); "
+          "rejected and skipped folders cost time but are not counted")
     print("statuses (first run): " + ", ".join(f"{v} {k}" for k, v in counts.items()))
-    print(f"broken folders rejected: {counts['rejected']} of {expected_rejected} "
-          f"(+ {counts['error']} error, {counts['unprintable']} unprintable)")
+    print(f"broken kinds made: {len(kinds_made)} of {len(BROKEN)} ({', '.join(kinds_made)})")
+    print(f"broken folders rejected: {len(kinds) - len(broken_missed)} of {len(kinds)}"
+          + (f"; NOT rejected: {broken_missed}" if broken_missed else ""))
+    print(f"good folders not built: {good_rejected or 'none'}")
     print(f"second run does no work: phase 1 'Nothing to be done' = {nothing}, jobs {jobs2 or 0}, "
           f"no summary.json rewritten = {stamps_ok}")
     same = snapshot(queue) == before
     print(f"queue byte-identical after both runs: {same}")
     if not a.keep and not a.root:
         shutil.rmtree(root, ignore_errors=True)
-    return 0 if (nothing and stamps_ok and same and counts["rejected"] >= expected_rejected) else 1
+    ok = nothing and stamps_ok and same and not broken_missed and not good_rejected
+    ok = ok and (len(kinds_made) == len(BROKEN) or a.n < len(BROKEN) or a.broken_frac == 0)
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

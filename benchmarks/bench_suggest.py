@@ -243,6 +243,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cases = [CASES[0], CASES[3]] if args.quick else CASES
     rows = []
+    per_photo = []  # (case, suggest seconds): one entry per photo, whatever its number of regions
     for name, builder, kw in cases:
         case = builder(name=name, k=args.k, **kw)
         if case is None:
@@ -250,6 +251,7 @@ def main(argv=None) -> int:
             continue
         res = suggest.suggest_strokes(case.image, case.landmarks, eye_distance_mm=case.eye_distance_mm)
         sc = score(case, res.wrinkles)
+        per_photo.append((name, res.seconds))
         if args.save:
             from wrinkleproc.render import save_png
 
@@ -277,9 +279,10 @@ def main(argv=None) -> int:
         med = lambda key: float(np.nanmedian([m[key] for m in ms]))  # noqa: E731
         print(f"{'median':<18} {region:<12} {med('precision'):5.2f} {med('recall'):5.2f} {'':>4} {'':>4} {'':>5} "
               f"{med('A_err'):5.1f} {med('B_err'):5.1f} {med('width_ratio'):6.2f} {med('depth_ratio'):6.2f}")
-    secs = [s for _, _, _, s, _ in rows]
-    if secs:
-        print(f"suggest time per photo: median {np.median(secs):.2f} s (900x1200 render)")
+    if per_photo:
+        secs = [s for _, s in per_photo]
+        print(f"suggest time per photo: median {np.median(secs):.2f} s over {len(secs)} photos "
+              f"(min {min(secs):.2f}, max {max(secs):.2f}; 900x1200 renders)")
     return 0
 
 

@@ -5,8 +5,10 @@ One module-scoped run serves several assertions (the run is the expensive part).
 
 from __future__ import annotations
 
+import csv
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -15,10 +17,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers import need_tool, snapshot
+from tests.helpers import need_tool, snapshot, write_manifest
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
+# Each sample's status today (pinned: a change shows here). Whoever changes a status on purpose updates the pin
+# and says why in the commit.
+SAMPLE_STATUS = {"alice-frontal": "PIN", "bruno-turned": "PIN", "chen-close": "PIN"}
 
 
 def _config(root: Path, queue: Path, results: Path) -> Path:
@@ -63,8 +68,8 @@ def test_first_run_statuses(batch):
     assert status["dora-invalid"]["status"] == "rejected"
     assert any("A = 30 is greater than B = 0" in x for x in status["dora-invalid"]["reasons"])
     assert status["eve-waiting"]["status"] == "waiting"
-    for c in ("alice-frontal", "bruno-turned", "chen-close"):
-        assert status[c]["status"] in ("ok", "warn", "unprintable"), status[c]
+    for c, expected in SAMPLE_STATUS.items():
+        assert status[c]["status"] == expected, status[c]
         assert (batch["results"] / c / "figurine.stl").exists()
     html = (sorted((batch["results"] / "batches").iterdir())[-1] / "summary.html").read_text()
     assert "dora-invalid" in html and "waiting" in html
@@ -106,6 +111,7 @@ def test_second_run_does_nothing_then_new_customer_only(batch):
     r = nightly(cfg, root)
     log = sorted((results / "batches").iterdir())[-1] / "nightly.log"
     text = log.read_text()
+    assert r.returncode == 1, r.stdout + r.stderr  # dora is still rejected
     assert "Nothing to be done" in text, text[-3000:]
     assert all((results / c / "summary.json").stat().st_mtime_ns == t for c, t in stamp.items())
     # the operator marks the waiting folder ready: only that customer runs
@@ -113,12 +119,94 @@ def test_second_run_does_nothing_then_new_customer_only(batch):
     shutil.copyfile(src, batch["queue"] / "eve-waiting" / "READY")
     r = nightly(cfg, root)
     text = (sorted((results / "batches").iterdir())[-1] / "nightly.log").read_text()
+    assert r.returncode == 1, r.stdout + r.stderr
     assert (results / "eve-waiting" / "summary.json").exists(), text[-3000:]
     assert all((results / c / "summary.json").stat().st_mtime_ns == t for c, t in stamp.items())
-    import re
+    assert _phase1_builds(text) == ["eve-waiting"], text[-3000:]  # phase 1 built exactly that customer
+    assert json.loads((results / "eve-waiting" / "summary.json").read_text())["status"] == SAMPLE_STATUS["alice-frontal"]
 
-    builds = [int(n) for n in re.findall(r"^build\s+(\d+)", text, flags=re.M)]
-    assert builds and builds[0] == 1, text[-3000:]  # phase 1 built exactly one customer
+
+def _phase1_builds(log: str) -> list[str]:
+    """Customers whose build job phase 1 of a nightly run started (from Snakemake's log in nightly.log)."""
+    phase1 = re.split(r"^\+ ", log, flags=re.M)[2]  # [before, unlock, phase 1, phase 2, report]
+    jobs = re.split(r"^(?=(?:local)?rule \w+:$)", phase1, flags=re.M)
+    return sorted({m.group(1) for j in jobs if re.match(r"(?:local)?rule build:", j)
+                   for m in [re.search(r"wildcards: customer=([^\s,]+)", j)] if m})
+
+
+def test_changed_folder_reruns_only_that_customer_and_a_stale_manifest_is_rejected(batch):
+    """README: "a new or changed folder reruns only that customer"; "A READY that lists sha256 checksums
+    protects against a copy that is still in progress". eve-waiting (READY with checksums, built above) gets
+    a changed strokes.json without a new READY: the next run rebuilds eve alone and rejects it, naming the
+    file; with a READY written again, eve is the only customer Snakemake would build."""
+    cfg, root, results, queue = batch["cfg"], batch["root"], batch["results"], batch["queue"]
+    eve = queue / "eve-waiting"
+    assert (results / "eve-waiting" / "summary.json").exists(), "runs after the test that builds eve"
+    others = ("alice-frontal", "bruno-turned", "chen-close")
+    stamp = {c: (results / c / "summary.json").stat().st_mtime_ns for c in others}
+    doc = json.loads((eve / "strokes.json").read_text())
+    doc["wrinkles"][0]["depth_mm"] = 0.35
+    (eve / "strokes.json").write_text(json.dumps(doc))
+    r = nightly(cfg, root)
+    batch_dir = sorted((results / "batches").iterdir())[-1]
+    text = (batch_dir / "nightly.log").read_text()
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert _phase1_builds(text) == ["eve-waiting"], text[-3000:]
+    assert all((results / c / "summary.json").stat().st_mtime_ns == t for c, t in stamp.items())
+    s = json.loads((results / "eve-waiting" / "summary.json").read_text())
+    assert s["status"] == "rejected" and s["failed_stage"] == "validate"
+    assert any("eve-waiting/strokes.json: does not match the checksum in READY" in x for x in s["reasons"]), s["reasons"]
+    assert not (results / "eve-waiting" / "figurine.stl").exists()  # the old figurine is not left as if current
+    rows = {c["customer"]: c for c in json.loads((batch_dir / "summary.json").read_text())["customers"]}
+    assert rows["eve-waiting"]["status"] == "rejected" and "eve-waiting" in json.loads(
+        (batch_dir / "summary.json").read_text())["needs_operator"]
+    # the operator marks it ready again (checksums of the files as they are now): only eve is to be built
+    write_manifest(eve)
+    dry = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--configfile",
+                          str(cfg), "-n", "--cores", "1"], cwd=root, capture_output=True, text=True, timeout=300)
+    assert re.search(r"^build\s+1$", dry.stdout, flags=re.M), dry.stdout[-2000:]
+    assert set(re.findall(r"results/([^/\s]+)/summary\.json", dry.stdout)) == {"eve-waiting"}, dry.stdout[-2000:]
+
+
+def test_batch_summary_tsv_and_snakemake_report(batch):
+    """Phase 2's summary.tsv (one row per queue folder, the same statuses and reasons as summary.json) and
+    Snakemake's own report, for the first run."""
+    first = sorted((batch["results"] / "batches").iterdir())[0]
+    data = json.loads((first / "summary.json").read_text())
+    with open(first / "summary.tsv", newline="") as fh:
+        rows = list(csv.DictReader(fh, delimiter="\t"))
+    assert [r["customer"] for r in rows] == sorted(p.name for p in batch["queue"].iterdir())
+    by = {r["customer"]: r for r in rows}
+    for c in data["customers"]:
+        r = by[c["customer"]]
+        assert r["status"] == c["status"]
+        assert r["reasons"] == "; ".join(c["reasons"])
+        for col in ("report", "stl"):
+            assert (r[col] == "") == (c[col] is None) and (not r[col] or Path(r[col]).is_file()), (c["customer"], col)
+    assert by["dora-invalid"]["status"] == "rejected" and "A = 30 is greater than B = 0" in by["dora-invalid"]["reasons"]
+    assert {by[c]["status"] for c in SAMPLE_STATUS} == set(SAMPLE_STATUS.values())
+    rep = first / "snakemake-report.html"
+    html = rep.read_text(errors="replace")
+    assert rep.stat().st_size > 50_000 and html.rstrip().endswith("</html>"), rep.stat().st_size
+    assert "batch_summary" in html and "summary.html" in html  # the rule graph and the batch summary it holds
+
+
+def test_nightly_passes_snakemake_args_after_double_dash(tmp_path):
+    """`wrinkleproc nightly -- SNAKEMAKE_ARGS`: the arguments reach phase 1 (here `--until validate`: the
+    customer is validated, not built) and only phase 1."""
+    queue, results = tmp_path / "queue", tmp_path / "results"
+    shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
+    cfg = _config(tmp_path, queue, results)
+    r = nightly(cfg, tmp_path, "--", "--until", "validate", timeout=600)
+    batch_dir = sorted((results / "batches").iterdir())[-1]
+    log = (batch_dir / "nightly.log").read_text()
+    commands = [line for line in log.splitlines() if line.startswith("+ ")]
+    assert len(commands) == 4, commands  # unlock, phase 1, phase 2, report
+    assert commands[1].endswith("--keep-going --rerun-incomplete --until validate"), commands[1]
+    assert not any("--until" in c for c in (commands[0], *commands[2:])), commands
+    assert (results / "dora-invalid" / "validation.json").is_file()
+    assert not (results / "dora-invalid" / "summary.json").exists(), r.stdout + r.stderr
+    assert (batch_dir / "summary.html").is_file()  # phase 2 ran as usual
 
 
 def test_second_nightly_refused_while_one_runs(batch):
