@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import small_folder, small_scan_bytes, snapshot
+from wrinkleproc.pipeline import OUTPUTS
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -64,7 +65,7 @@ def latest_log(results: Path) -> str:
     return (batches[-1] / "nightly.log").read_text() if batches else ""
 
 
-def wait_for(pred, p: subprocess.Popen, what: str, timeout: float = 600) -> None:
+def wait_for(pred, p: subprocess.Popen, what: str, timeout: float = 600, poll: float = 0.05) -> None:
     t0 = time.time()
     while not pred():
         if p.poll() is not None:
@@ -72,7 +73,7 @@ def wait_for(pred, p: subprocess.Popen, what: str, timeout: float = 600) -> None
         if time.time() - t0 > timeout:
             os.killpg(p.pid, signal.SIGKILL)
             raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
+        time.sleep(poll)
 
 
 def kill(p: subprocess.Popen) -> None:
@@ -155,43 +156,97 @@ def stale_snakemake_lock(root: Path) -> bool:
 
 # --------------------------------------------------------------------------- kill in every stage
 
-def _log_has(results, text):
-    return lambda: text in latest_log(results)
+
+def _fresh(path: Path, t0_ns: int) -> bool:
+    """``path`` exists and was written by the run started at ``t0_ns`` (not left by an earlier one)."""
+    try:
+        return path.stat().st_mtime_ns >= t0_ns
+    except FileNotFoundError:
+        return False
+
+
+def _run_log(results: Path, t0: int) -> Path | None:
+    """This run's nightly.log (its batch folder is new; an earlier run's log is older than ``t0``)."""
+    batches = sorted((results / "batches").iterdir()) if (results / "batches").is_dir() else []
+    return next((b / "nightly.log" for b in reversed(batches) if _fresh(b / "nightly.log", t0)), None)
+
+
+def _log_job(results: Path, t0: int, rule: str, customer: str | None = None) -> bool:
+    """This run's Snakemake log shows ``rule`` started (for ``customer``)."""
+    log = _run_log(results, t0)
+    jobs = re.split(r"^(?=(?:local)?rule \w+:$)", log.read_text(), flags=re.M) if log else []
+    return any(re.match(rf"(?:local)?rule {rule}:", j) and (customer is None or f"customer={customer}\n" in j)
+               for j in jobs)
 
 
 def _exists(path):
     return lambda: path.exists()
 
 
-def _any_png(folder):
-    return lambda: folder.is_dir() and any(p.suffix == ".png" for p in folder.iterdir())
+def _batch_html(results: Path, t0: int) -> bool:
+    log = _run_log(results, t0)
+    return bool(log) and (log.parent / "summary.html").exists()
 
 
-# (stage, condition that means the stage has started, given results and the first customer's result folder)
+# (stage, started, finished): ``started(results, c, t0)`` is true once the stage is running (an output the
+# stage itself writes, or the one the stage before it writes last), ``finished`` once the stage's own last
+# output exists; c is the first customer's result folder, t0 the run's start (files older than it are left
+# from an earlier run). Stages in the order pipeline.py runs them (Timer names); repair has no output of its
+# own, so repair and carve are one window.
 KILL_POINTS = [
-    ("validate", lambda r, c: _log_has(r, "rule validate")),
-    ("align", lambda r, c: _exists(r / "logs" / c.name / "build.log")),
-    ("repair/carve/layout", lambda r, c: _exists(c / "alignment.json")),
-    ("inspect", lambda r, c: _exists(c / "figurine.stl")),
-    ("report", lambda r, c: _any_png(c / "previews")),
-    ("batch summary (phase 2)", lambda r, c: _log_has(r, "rule batch_summary")),
+    ("validate job", lambda r, c, t0: _log_job(r, t0, "validate", c.name), lambda r, c, t0: _fresh(c / "validation.json", t0)),
+    ("align", lambda r, c, t0: _fresh(c / "alignment.json", t0), lambda r, c, t0: _fresh(c / "strokes3d.json", t0)),
+    ("repair + carve", lambda r, c, t0: _fresh(c / "strokes3d.json", t0), lambda r, c, t0: _fresh(c / "carved.ply", t0)),
+    ("layout", lambda r, c, t0: _fresh(c / "carved.ply", t0), lambda r, c, t0: _fresh(c / "figurine.stl", t0)),
+    ("inspect", lambda r, c, t0: _fresh(c / "figurine.stl", t0), lambda r, c, t0: _fresh(c / "thickness.npy", t0)),
+    ("suggest", lambda r, c, t0: _fresh(c / "thickness.npy", t0),
+     lambda r, c, t0: _fresh(c / "previews" / "suggestions.png", t0)),
+    ("report", lambda r, c, t0: _fresh(c / "previews" / "front_before.png", t0),
+     lambda r, c, t0: _fresh(c / "report.pdf", t0)),
+    ("batch summary (phase 2)", lambda r, c, t0: _log_job(r, t0, "batch_summary"),
+     lambda r, c, t0: _batch_html(r, t0)),
 ]
+ATTEMPTS = 4  # a stage can be shorter than one poll under load: try again (the restart rebuilds from scratch)
+#: the final names a temporary file (``.tmp-<stem>-<random><suffix>``, fileio.atomic_path) may stand for
+FINAL_NAMES = {*OUTPUTS, "validation.json", "summary.html", "summary.tsv", "snakemake-report.html"}
+
+
+def kill_inside(env: dict, stage: str, started, finished, first: Path) -> dict:
+    """Start a nightly run, SIGSTOP its process group as soon as ``stage`` has started, look whether the
+    stage is still running (its last output not written), SIGKILL the group."""
+    t0 = time.time_ns()
+    p = start(env, f"kill-{stage.split()[0]}-{t0}")
+    wait_for(lambda: started(env["results"], first, t0), p, f"the {stage} stage", timeout=600, poll=0.01)
+    os.killpg(p.pid, signal.SIGSTOP)
+    time.sleep(0.1)  # every process of the group has stopped: what is on disk now is what the kill leaves
+    inside = not finished(env["results"], first, t0)
+    kill(p)
+    return {"inside": inside, "t0": t0}
+
+
+def _final_name(tmp: Path) -> str:
+    m = re.fullmatch(r"\.tmp-(.+)-[A-Za-z0-9_]{6,}(\.[A-Za-z0-9]+)", tmp.name)
+    return (m.group(1) + m.group(2)) if m else tmp.name
 
 
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory, scan_bytes):
-    """One queue; a nightly run killed at each stage in turn, each kill followed by a restart; then a run to the end."""
+    """One queue; a nightly run killed inside each stage in turn (each kill followed by a restart); then a run
+    to the end."""
     env = make_root(tmp_path_factory.mktemp("kill"), scan_bytes)
     before = snapshot(env["queue"])
     first = env["results"] / CUSTOMERS[0]
     after_kill = []
-    for i, (stage, cond) in enumerate(KILL_POINTS):
-        p = start(env, f"kill-{i}")
-        wait_for(cond(env["results"], first), p, f"the {stage} stage")
-        kill(p)
-        temps = assert_nothing_truncated(env["results"]) if env["results"].exists() else []
-        after_kill.append({"stage": stage, "stale_lock": stale_snakemake_lock(env["root"]), "temps": temps,
-                           "queue_same": snapshot(env["queue"]) == before})
+    for stage, started, finished in KILL_POINTS:
+        for attempt in range(1, ATTEMPTS + 1):
+            k = kill_inside(env, stage, started, finished, first)
+            temps = assert_nothing_truncated(env["results"]) if env["results"].exists() else []
+            after_kill.append({"stage": stage, "attempt": attempt, "inside": k["inside"], "temps": temps,
+                               "stale_lock": stale_snakemake_lock(env["root"]),
+                               "queue_same": snapshot(env["queue"]) == before,
+                               "summary_of_first": (first / "summary.json").exists()})
+            if k["inside"]:
+                break
     # a write cut short by a kill leaves a temporary file: plant two in each result folder, as a kill mid-write
     # would (the kills above may or may not have hit a write)
     for c in CUSTOMERS:
@@ -204,10 +259,32 @@ def killed(tmp_path_factory, scan_bytes):
             "log": latest_log(env["results"])}
 
 
-def test_every_kill_left_no_truncated_output(killed):
-    stages = [k["stage"] for k in killed["after_kill"]]
-    assert stages == [k[0] for k in KILL_POINTS]
+def test_every_kill_landed_inside_its_stage_and_left_no_truncated_output(killed):
+    """Each kill came while its stage was running (its last output not yet written); after each, every
+    final-named file was whole (assert_nothing_truncated, in the fixture) and the queue unchanged."""
+    landed = {}
+    for k in killed["after_kill"]:
+        landed[k["stage"]] = landed.get(k["stage"], False) or k["inside"]
+    assert list(landed) == [k[0] for k in KILL_POINTS]
+    missed = [s for s, ok in landed.items() if not ok]
+    assert not missed, f"no kill landed inside {missed} in {ATTEMPTS} attempts: {killed['after_kill']}"
     assert all(k["queue_same"] for k in killed["after_kill"])
+    # a kill inside any phase-1 stage leaves no summary.json (written last): the build counts as not done
+    for k in killed["after_kill"]:
+        if k["inside"] and k["stage"] not in ("validate job", "batch summary (phase 2)"):
+            assert not k["summary_of_first"], k
+
+
+def test_temporary_files_left_by_the_kills_stand_for_outputs_and_are_cleared(killed):
+    """What a kill mid-write leaves is a ``.tmp-<name>-*`` next to the output it was becoming (never under a
+    final name); the rebuild of that customer clears it."""
+    seen = [t for k in killed["after_kill"] for t in k["temps"]]
+    for t in seen:
+        assert _final_name(t) in FINAL_NAMES or t.parent.name == "previews", t
+    results = killed["results"]
+    in_customers = [t for t in seen if t.parent.name in CUSTOMERS or t.parent.parent.name in CUSTOMERS]
+    assert not [t for t in in_customers if t.exists()], "a customer's rebuild left a killed write's temporary file"
+    assert not list(results.glob("*/.tmp-*")) and not list(results.glob("*/previews/.tmp-*"))
 
 
 def test_kills_left_a_stale_snakemake_lock_that_the_next_run_cleared(killed):
@@ -305,3 +382,94 @@ def test_queue_untouched_by_concurrent_runs(concurrent):
     assert {k: v for k, v in snapshot(queue).items() if k.split("/")[0] == "ann-01"} == concurrent["before"]
     assert snapshot(queue / "new-02") == concurrent["added"]["new-02"]
     assert snapshot(queue / "copying-03") == concurrent["added"]["copying-03"]
+
+
+# --------------------------------------------------------------------------- a write interrupted on purpose
+
+QUICK = {"carving": {"k": 2, "floor_mm": 0.5}, "suggest": {"in_report": False}}
+
+# A build that SIGKILLs itself in the middle of writing one output: when fileio.atomic_path syncs the
+# temporary file of ``target``, half of its bytes are cut off and the process is killed (as a power cut or
+# the OOM killer would, between write and rename).
+KILL_MID_WRITE = r"""
+import json, os, signal, sys
+folder, out, target, quick = sys.argv[1:5]
+stem, suffix = os.path.splitext(target)
+real_fsync = os.fsync
+
+def fsync(fd):
+    name = os.path.basename(os.readlink(f"/proc/self/fd/{fd}"))
+    if name.startswith(f".tmp-{stem}-") and name.endswith(suffix):
+        os.ftruncate(fd, os.fstat(fd).st_size // 2)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real_fsync(fd)
+
+os.fsync = fsync
+from wrinkleproc.config import load_config
+from wrinkleproc.pipeline import process_customer
+process_customer(folder, out, config=load_config(overrides=json.loads(quick)), render_previews=False)
+"""
+
+
+@pytest.fixture(scope="module")
+def quick_folder(tmp_path_factory, scan_bytes):
+    return small_folder(tmp_path_factory.mktemp("midwrite") / "mid-01", scan_bytes)
+
+
+@pytest.mark.parametrize("target", ["carved.ply", "figurine.stl", "summary.json"])
+def test_write_interrupted_on_purpose_leaves_no_truncated_file_under_a_final_name(quick_folder, tmp_path, target):
+    """README: a killed run never leaves a truncated file under a final name; summary.json is written last."""
+    from wrinkleproc.config import load_config
+    from wrinkleproc.pipeline import process_customer
+
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-c", KILL_MID_WRITE, str(quick_folder), str(out), target, json.dumps(QUICK)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == -signal.SIGKILL, f"the planted kill did not fire (exit {r.returncode}): {r.stderr[-2000:]}"
+    stem, suffix = os.path.splitext(target)
+    temps = list(out.glob(f".tmp-{stem}-*{suffix}"))
+    assert len(temps) == 1 and temps[0].stat().st_size > 0, list(out.iterdir())
+    assert not (out / target).exists(), f"{target} exists under its final name after a kill mid-write"
+    with pytest.raises(Exception):  # the temporary file really is cut short (it would not load whole)
+        assert_complete(temps[0])
+    # summary.json is written last: a kill in any write before it, or in its own, leaves none
+    assert not (out / "summary.json").exists()
+    # everything written before the kill is whole; the only temporary file is the one cut short
+    assert assert_nothing_truncated(out) == temps
+    assert len([p for p in out.iterdir() if p.is_file() and not p.name.startswith(".tmp-")]) >= 3
+    if target == "figurine.stl":  # the rebuild (what the next nightly run does) clears what the kill left
+        s = process_customer(quick_folder, out, config=load_config(overrides=QUICK), render_previews=False)
+        assert s["status"] in ("ok", "warn"), s["reasons"]
+        assert not list(out.glob(".tmp-*"))
+        assert_complete(out / "figurine.stl")
+        assert_complete(out / "summary.json")
+
+
+def test_every_output_is_renamed_into_place_and_summary_json_last(quick_folder, tmp_path, monkeypatch):
+    """README: every output is written under a temporary name and renamed; summary.json is written last.
+    Every rename of the build is recorded: each file in the result folder arrived by a rename from a
+    ``.tmp-`` name beside it, and the last rename is summary.json's."""
+    import wrinkleproc.fileio as fileio
+    from wrinkleproc.config import load_config
+    from wrinkleproc.pipeline import process_customer
+
+    renames = []
+    real_replace = os.replace
+
+    def replace(src, dst, *a, **k):
+        renames.append((Path(src), Path(dst)))
+        return real_replace(src, dst, *a, **k)
+
+    monkeypatch.setattr(fileio.os, "replace", replace)
+    out = tmp_path / "out"
+    s = process_customer(quick_folder, out, config=load_config(overrides=QUICK))  # with the report
+    assert s["status"] in ("ok", "warn"), s["reasons"]
+    assert renames and renames[-1][1] == out / "summary.json"
+    assert all(src.name.startswith(".tmp-") and src.parent == dst.parent for src, dst in renames), renames
+    final = {p for p in out.rglob("*") if p.is_file()}
+    assert final <= {dst for _, dst in renames}, sorted(map(str, final - {dst for _, dst in renames}))
+    assert len([d for _, d in renames if d == out / "summary.json"]) == 1
+    assert set(s["outputs"]) == {p.name for p in out.iterdir()}
+    # the report (and its previews) came before the summary
+    assert {out / "report.html", out / "report.pdf", out / "previews" / "front_before.png"} <= final
+    assert not list(out.rglob(".tmp-*"))

@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 # Each sample's status today (pinned: a change shows here). Whoever changes a status on purpose updates the pin
 # and says why in the commit.
-SAMPLE_STATUS = {"alice-frontal": "PIN", "bruno-turned": "PIN", "chen-close": "PIN"}
+SAMPLE_STATUS = {"alice-frontal": "warn", "bruno-turned": "warn", "chen-close": "warn"}
 
 
 def _config(root: Path, queue: Path, results: Path) -> Path:
@@ -126,12 +126,16 @@ def test_second_run_does_nothing_then_new_customer_only(batch):
     assert json.loads((results / "eve-waiting" / "summary.json").read_text())["status"] == SAMPLE_STATUS["alice-frontal"]
 
 
-def _phase1_builds(log: str) -> list[str]:
-    """Customers whose build job phase 1 of a nightly run started (from Snakemake's log in nightly.log)."""
-    phase1 = re.split(r"^\+ ", log, flags=re.M)[2]  # [before, unlock, phase 1, phase 2, report]
-    jobs = re.split(r"^(?=(?:local)?rule \w+:$)", phase1, flags=re.M)
+def build_jobs(text: str) -> list[str]:
+    """Customers of the build jobs in Snakemake's output (a run's log or a dry run's listing)."""
+    jobs = re.split(r"^(?=(?:local)?rule \w+:$)", text, flags=re.M)
     return sorted({m.group(1) for j in jobs if re.match(r"(?:local)?rule build:", j)
                    for m in [re.search(r"wildcards: customer=([^\s,]+)", j)] if m})
+
+
+def _phase1_builds(log: str) -> list[str]:
+    """Customers whose build job phase 1 of a nightly run started (nightly.log holds four Snakemake calls)."""
+    return build_jobs(re.split(r"^\+ ", log, flags=re.M)[2])  # [before, unlock, phase 1, phase 2, report]
 
 
 def test_changed_folder_reruns_only_that_customer_and_a_stale_manifest_is_rejected(batch):
@@ -165,7 +169,7 @@ def test_changed_folder_reruns_only_that_customer_and_a_stale_manifest_is_reject
     dry = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--configfile",
                           str(cfg), "-n", "--cores", "1"], cwd=root, capture_output=True, text=True, timeout=300)
     assert re.search(r"^build\s+1$", dry.stdout, flags=re.M), dry.stdout[-2000:]
-    assert set(re.findall(r"results/([^/\s]+)/summary\.json", dry.stdout)) == {"eve-waiting"}, dry.stdout[-2000:]
+    assert build_jobs(dry.stdout) == ["eve-waiting"], dry.stdout[-2000:]
 
 
 def test_batch_summary_tsv_and_snakemake_report(batch):
