@@ -264,6 +264,8 @@ def test_every_kill_landed_inside_its_stage_and_left_no_truncated_output(killed)
     final-named file was whole (assert_nothing_truncated, in the fixture) and the queue unchanged."""
     landed = {}
     for k in killed["after_kill"]:
+        print(f"{k['stage']:<26} attempt {k['attempt']}: {'inside' if k['inside'] else 'missed'}, "
+              f"{len(k['temps'])} temporary file(s), stale lock {k['stale_lock']}")  # shown with -rP
         landed[k["stage"]] = landed.get(k["stage"], False) or k["inside"]
     assert list(landed) == [k[0] for k in KILL_POINTS]
     missed = [s for s, ok in landed.items() if not ok]
@@ -284,7 +286,8 @@ def test_temporary_files_left_by_the_kills_stand_for_outputs_and_are_cleared(kil
     results = killed["results"]
     in_customers = [t for t in seen if t.parent.name in CUSTOMERS or t.parent.parent.name in CUSTOMERS]
     assert not [t for t in in_customers if t.exists()], "a customer's rebuild left a killed write's temporary file"
-    assert not list(results.glob("*/.tmp-*")) and not list(results.glob("*/previews/.tmp-*"))
+    # and the ones planted in the customer rebuilt by the final run are gone too
+    assert not list((results / CUSTOMERS[1]).glob(".tmp-*")) and not list((results / CUSTOMERS[1]).glob("*/.tmp-*"))
 
 
 def test_kills_left_a_stale_snakemake_lock_that_the_next_run_cleared(killed):
@@ -425,8 +428,10 @@ def test_write_interrupted_on_purpose_leaves_no_truncated_file_under_a_final_nam
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-c", KILL_MID_WRITE, str(quick_folder), str(out), target, json.dumps(QUICK)],
                        capture_output=True, text=True, timeout=600)
-    assert r.returncode == -signal.SIGKILL, f"the planted kill did not fire (exit {r.returncode}): {r.stderr[-2000:]}"
     stem, suffix = os.path.splitext(target)
+    assert r.returncode == -signal.SIGKILL, (
+        f"no temporary file of {target} was synced (exit {r.returncode}): is it written under its final name "
+        f"directly? {sorted(p.name for p in out.iterdir()) if out.is_dir() else []} {r.stderr[-1500:]}")
     temps = list(out.glob(f".tmp-{stem}-*{suffix}"))
     assert len(temps) == 1 and temps[0].stat().st_size > 0, list(out.iterdir())
     assert not (out / target).exists(), f"{target} exists under its final name after a kill mid-write"
@@ -453,18 +458,21 @@ def test_every_output_is_renamed_into_place_and_summary_json_last(quick_folder, 
     from wrinkleproc.config import load_config
     from wrinkleproc.pipeline import process_customer
 
-    renames = []
+    renames, summary_seen_before = [], []
     real_replace = os.replace
+    out = tmp_path / "out"
 
     def replace(src, dst, *a, **k):
         renames.append((Path(src), Path(dst)))
+        if (out / "summary.json").exists():  # a summary.json already there while other outputs still arrive
+            summary_seen_before.append(Path(dst).name)
         return real_replace(src, dst, *a, **k)
 
     monkeypatch.setattr(fileio.os, "replace", replace)
-    out = tmp_path / "out"
     s = process_customer(quick_folder, out, config=load_config(overrides=QUICK))  # with the report
     assert s["status"] in ("ok", "warn"), s["reasons"]
     assert renames and renames[-1][1] == out / "summary.json"
+    assert not summary_seen_before, f"summary.json existed before these outputs were written: {summary_seen_before}"
     assert all(src.name.startswith(".tmp-") and src.parent == dst.parent for src, dst in renames), renames
     final = {p for p in out.rglob("*") if p.is_file()}
     assert final <= {dst for _, dst in renames}, sorted(map(str, final - {dst for _, dst in renames}))
