@@ -10,8 +10,9 @@ feet ~21 mm, cheek folds ~37 mm, forehead lines 40-73 mm; the run prints the mea
 on forehead, glabella, crow's feet, cheeks.  For each size: median wall time of ``carve``
 (arrays in memory, no file I/O), peak memory of one run (tracemalloc: Python/numpy
 allocations), the peak RSS of a fresh process that builds the refined mesh and carves it
-once, beside that of one that only builds the mesh (each size in its own process, read with
-wait4, so no size inherits another's peak), triangles added, and the triangles a global
+once, beside that of one that only builds the mesh (each size in its own process; VmHWM, which
+starts afresh at exec, unlike wait4's ru_maxrss, which keeps the benchmark's own peak from
+before the exec), triangles added, and the triangles a global
 refinement to the same edge length
 (the finest core target, min w0 / k) would add: counted exactly for trimesh's
 ``subdivide_to_size`` rule (each face split 1->4 until its longest edge is <= the target,
@@ -24,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import re
 import subprocess
 import sys
 import time
@@ -91,14 +92,10 @@ def child_peak_rss_mb(size: int, args, carve_too: bool) -> float:
     """Peak RSS (MB) of a fresh process that builds the ``size`` mesh (and carves it once when ``carve_too``)."""
     cmd = [sys.executable, __file__, "--child", str(size), "--k", str(args.k), "--floor-mm", str(args.floor_mm),
            "--target", args.target] + (["--child-carve"] if carve_too else [])
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE)
-    out = proc.stdout.read()
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak (KiB on Linux)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise RuntimeError(f"child for {size} failed (exit {proc.returncode})")
-    json.loads(out)  # the child finished its work
-    return usage.ru_maxrss / 1024
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"child for {size} failed (exit {r.returncode})")
+    return json.loads(r.stdout)["vmhwm_kib"] / 1024
 
 
 def child(args) -> int:
@@ -108,7 +105,8 @@ def child(args) -> int:
     if args.child_carve:
         ws = wrinkles(trimesh.load(HEAD, process=False))
         added = carve(V, F, ws, k=args.k, floor_mm=args.floor_mm, target=args.target).triangles_added
-    print(json.dumps({"faces": len(F), "added": added}))
+    hwm = int(re.search(r"VmHWM:\s+(\d+) kB", Path("/proc/self/status").read_text()).group(1))
+    print(json.dumps({"faces": len(F), "added": added, "vmhwm_kib": hwm}))
     return 0
 
 
@@ -165,7 +163,7 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| {r[0]:,} | {r[1]:.2f} | {r[2]:.2f}-{r[3]:.2f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f} | {r[7]:,} "
               f"| {r[8]:,} | {100 * r[9]:.2f}% | {100 * r[10]:.2f}% | {r[11]} | {r[12]:,} |")
-    print("\npeak RSS: each size in its own fresh process (wait4); 'mesh + carve' minus 'mesh only' is what carving "
+    print("\npeak RSS: each size in its own fresh process (VmHWM); 'mesh + carve' minus 'mesh only' is what carving "
           "adds on top of holding the input")
     return 0
 

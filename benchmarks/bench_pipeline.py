@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -94,15 +93,31 @@ def real_head_customer(root: Path, target_tris: int) -> Path:
     return folder
 
 
+# `wrinkleproc process` in a fresh interpreter that writes its own peak RSS (VmHWM) to a file on exit. VmHWM
+# starts afresh at exec; wait4's ru_maxrss does not (it keeps this benchmark's peak from before the exec, which
+# is over 1 GB once the real head's customer has been built).
+PROCESS_WITH_PEAK = r"""
+import re, sys
+from wrinkleproc.cli import main
+try:
+    rc = main(["process", *sys.argv[2:]])
+finally:
+    hwm = re.search(r"VmHWM:\s+(\d+) kB", open("/proc/self/status").read()).group(1)
+    open(sys.argv[1], "w").write(hwm)
+sys.exit(rc)
+"""
+
+
 def run_one(folder: Path, out: Path) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "wrinkleproc", "process", str(folder), "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak RSS (KiB on Linux)
+    peak = out.parent / f"{out.name}.vmhwm"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rc = subprocess.run([sys.executable, "-c", PROCESS_WITH_PEAK, str(peak), str(folder), "--out", str(out)],
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).returncode
     wall = time.perf_counter() - t0
     s = json.loads((out / "summary.json").read_text())
-    return {"customer": folder.name, "status": s["status"], "exit": os.waitstatus_to_exitcode(status), "wall_s": wall,
-            "peak_mb": usage.ru_maxrss / 1024, "timings": s["timings_s"],
+    return {"customer": folder.name, "status": s["status"], "exit": rc, "wall_s": wall,
+            "peak_mb": int(peak.read_text()) / 1024, "timings": s["timings_s"],
             "triangles_out": (s.get("mesh") or {}).get("triangles"),
             "triangles_in": (s.get("carving") or {}).get("triangles_in")}
 
