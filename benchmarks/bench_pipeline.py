@@ -4,6 +4,7 @@
     python benchmarks/bench_pipeline.py                 # samples + a real head at ~1M triangles
     python benchmarks/bench_pipeline.py --skip-real     # samples only
     python benchmarks/bench_pipeline.py --batch         # also the batch's customers/hour at --cores 2
+    python benchmarks/bench_pipeline.py --skip-real --batch --customers alice-frontal   # a quick check
 
 Each customer runs in its own process (as a Snakemake job does); wall time, peak RSS and the
 share of each stage are printed as a table.  The real head is ../shared/data/meshes/hrtf_head.ply
@@ -144,9 +145,10 @@ def main() -> int:
     ap.add_argument("--real-triangles", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=1, help="runs per customer (median reported)")
     ap.add_argument("--batch", action="store_true", help="also time a nightly run of the sample queue at --cores 2")
+    ap.add_argument("--customers", nargs="+", metavar="NAME", help="only these sample customers (default: all three)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-pipeline-"))
-    folders = sorted((REPO / "samples" / "queue").iterdir())
+    folders = sorted(p for p in (REPO / "samples" / "queue").iterdir() if not args.customers or p.name in args.customers)
     if not args.skip_real:
         if SHARED.is_dir():
             folders.append(real_head_customer(tmp / "real", args.real_triangles))
@@ -168,7 +170,9 @@ def main() -> int:
     if args.batch:
         root = tmp / "batch"
         queue = root / "queue"
-        shutil.copytree(REPO / "samples" / "queue", queue)
+        for f in folders:
+            if f.parent == REPO / "samples" / "queue":
+                shutil.copytree(f, queue / f.name)
         cfg = root / "config.yaml"
         cfg.write_text(f"queue: {queue}\nresults: {root / 'results'}\n")
         t0 = time.perf_counter()
