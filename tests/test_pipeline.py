@@ -66,12 +66,12 @@ def test_rejected_customer_exit_code_report_and_untouched(tmp_path):
 
 
 def test_internal_error_is_status_error_not_a_crash(tmp_path, monkeypatch):
-    import wrinkleproc.carving as carving
+    import wrinkleproc.pipeline as pipeline
 
     def boom(*a, **k):
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setattr(carving, "carve_mesh", boom)
+    monkeypatch.setattr(pipeline, "carve_mesh", boom)  # a bug inside the carve stage
     folder = tmp_path / "alice-frontal"
     shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", folder)
     s = process_customer(folder, tmp_path / "out", render_previews=False)
@@ -148,9 +148,9 @@ def test_process_internal_error_exit_1(tmp_path, quick_config):
     from tests.helpers import small_folder, small_scan_bytes
 
     folder = small_folder(tmp_path / "bug-01", small_scan_bytes())
-    plant = ("import wrinkleproc.carving as carving\n"
+    plant = ("import wrinkleproc.pipeline as pipeline\n"
              "def boom(*a, **k):\n    raise RuntimeError('simulated bug')\n"
-             "carving.carve_mesh = boom\n")
+             "pipeline.carve_mesh = boom\n")  # a bug inside the carve stage
     r = _process(folder, tmp_path / "out", "--config", str(quick_config), code=plant)
     assert r.returncode == EXIT_CODES["error"] == 1, r.stdout + r.stderr[-2000:]
     assert "ERROR" in r.stdout and "internal error in the carve stage" in r.stdout
