@@ -1,0 +1,342 @@
+"""Triangle and file budget: decimation that leaves the carved wrinkles untouched (issue 12).
+
+Print services cap uploads (Shapeways: 1,000,000 triangles, 64 MB); a 1M-triangle scan
+comes out of carving at ~1.1M.  This stage brings the final mesh (print coordinates, after
+layout: plinth and hollowing counted) under ``max_triangles`` and the STL size under
+``max_file_mb`` of the printer profile, with a ``margin`` below both.
+
+* **Protected.**  Every face with a vertex within a wrinkle's influence region (its
+  radius at the carved width, plus a margin of two local edge lengths) is locked: the
+  wrinkles are exactly as carved.
+* **How.**  meshoptimizer's simplifier (``meshopt_simplify``: edge collapse under a
+  quadric error, ``LockBorder`` keeps the edges shared with the protected faces fixed) on
+  the unprotected faces.  It only collapses vertices onto existing ones, so every
+  remaining vertex keeps its exact position, and its error bound is absolute: the
+  deviation is held below ``max_deviation`` (default half the printer's layer height).
+  pymeshlab's quadric edge collapse with "selected faces only" does the same job but took
+  12-19 s for 150k collapses on a 1M head here (meshopt: ~2 s).
+* **Measured.**  The symmetric Hausdorff distance between the surfaces before and after,
+  from samples where they can differ (every removed vertex and old face centroid against
+  the new faces, every new face centroid against the old ones; exact point-triangle
+  distances).  pymeshlab's ``get_hausdorff_distance`` gives the same figure (tests) but
+  took 58 s on the decimated region of a 1M head.  The result must be closed and
+  consistently oriented (every edge twice, once each way), else the undecimated mesh is
+  kept and the result says so; the inspection then proves the final mesh with manifold3d.
+
+Core: :func:`decimate` (arrays) and :func:`decimate_mesh` (trimesh).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import meshoptimizer
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from wrinkleproc import shape
+from wrinkleproc.config import section
+from wrinkleproc.layout import apply_transform
+from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
+
+STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
+
+
+def decimate_settings(cfg: dict | None) -> dict:
+    out = section(cfg, "decimate")
+    out["mode"] = parse_mode(out["mode"])
+    return out
+
+
+def parse_mode(value) -> str:
+    if value is False or value is None:
+        return "off"
+    if value is True:
+        return "auto"
+    v = str(value).strip().lower()
+    if v not in ("auto", "off"):
+        raise ValueError(f"decimate must be auto or off, got {value!r}")
+    return v
+
+
+def triangle_limit(profile: dict) -> int:
+    """The profile's binding triangle limit: ``max_triangles`` or what fits ``max_file_mb``
+    as a binary STL (inspect's file-size rule, 1 MB = 10^6 bytes)."""
+    by_tri = int(profile.get("max_triangles", 1_000_000))
+    by_size = int((float(profile.get("max_file_mb", 64)) * 1e6 - STL_HEADER) // STL_PER_FACE)
+    return min(by_tri, by_size)
+
+
+@dataclass
+class DecimateResult:
+    """What decimation did (print mm)."""
+
+    mode: str
+    limit: int                       # the profile's binding triangle limit
+    budget: int                      # aimed at (limit x (1 - margin))
+    triangles_in: int
+    triangles_out: int
+    protected_faces: int = 0
+    max_deviation_mm: float = 0.0    # the bound given to the simplifier
+    hausdorff_mm: float | None = None       # symmetric Hausdorff distance, before vs after
+    hausdorff_mean_mm: float | None = None
+    changed: bool = False
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        if not self.changed:
+            return ""
+        h = f", deviation {self.hausdorff_mm:.3f} mm" if self.hausdorff_mm is not None else ""
+        return f"{_m(self.triangles_in)} to {_m(self.triangles_out)} triangles{h}"
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _m(n: int) -> str:
+    return f"{n / 1e6:.2f}M" if n >= 100_000 else f"{n:,}"
+
+
+def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[np.ndarray, float]],
+                    edges: float = 2.0) -> np.ndarray:
+    """(m,) bool: faces with a vertex within ``radius`` (+ ``edges`` local edge lengths) of a
+    polyline.  ``lines`` = [(points (k, 3), radius)], same units as the mesh."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    near_v = np.zeros(len(V), dtype=bool)
+    if len(F) == 0:
+        return np.zeros(0, dtype=bool)
+    for pts, radius in lines:  # a few wrinkles, not faces
+        p = np.asarray(pts, dtype=np.float64)
+        if len(p) < 2 or not radius > 0:
+            continue
+        lo, hi = p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius
+        box = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
+        if len(box) == 0:
+            continue
+        fb = F[np.any(np.isin(F, box), axis=1)]
+        e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
+        band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
+        step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
+        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(seg)]
+        ts = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step) + 1))
+        q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
+        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step)
+        near_v[box[np.isfinite(d)]] = True
+    return near_v[F].any(axis=1)
+
+
+def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -> tuple[np.ndarray, bool]:
+    """(n,) distance from points P to the triangles F of V.  Every point gets the exact
+    distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
+    the largest bound down, points are measured exactly against every triangle that can be
+    closer (centroid within bound + the largest centroid-to-corner distance) until the
+    largest exact value exceeds every remaining bound: the maximum is exact, the other
+    values are upper bounds (after 4,096 refined points the maximum is an upper bound too:
+    the flag returned says whether it is exact)."""
+    if len(P) == 0 or len(F) == 0:
+        return np.zeros(len(P)), True
+    cen = V[F].mean(axis=1)
+    reach = float(np.linalg.norm(V[F] - cen[:, None, :], axis=2).max())
+    tree = cKDTree(cen)
+    k = min(k, len(F))
+    _, j = tree.query(P, k=k)
+    j = j.reshape(len(P), k)
+    best = np.full(len(P), np.inf)
+    for c in range(k):  # k candidates, vectorised over the points
+        tri = F[j[:, c]]
+        best = np.minimum(best, point_triangle_distance(P, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    # and every triangle around the nearest vertex (long slivers have far centroids)
+    verts = np.unique(F)
+    _, nv = cKDTree(V[verts]).query(P)
+    nv = verts[nv]
+    flat = F.ravel()
+    srt = np.argsort(flat, kind="stable")
+    start, stop = np.searchsorted(flat[srt], nv), np.searchsorted(flat[srt], nv, side="right")
+    cnt = stop - start
+    pi = np.repeat(np.arange(len(P)), cnt)
+    fi = srt[np.repeat(start, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)] // 3
+    tri = F[fi]
+    np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    order = np.argsort(-best)
+    exact_max = 0.0
+    exact = False
+    for b in range(0, min(len(P), 4096), 64):  # batches of the largest bounds (at most 64)
+        idx = order[b:b + 64]
+        if best[idx[0]] <= exact_max:
+            exact = True
+            break
+        for i in idx:  # 64 points per batch, few batches: not a loop over the mesh
+            cand = tree.query_ball_point(P[i], best[i] + reach)
+            if cand:
+                tri = F[cand]
+                pi = np.repeat(P[i][None], len(cand), axis=0)
+                best[i] = min(best[i], float(point_triangle_distance(pi, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]).min()))
+        exact_max = max(exact_max, float(best[idx].max()))
+    return best, exact or len(P) <= 4096
+
+
+def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float, bool]:
+    """Symmetric Hausdorff (max, mean, exact) between two surfaces on the same vertices V that
+    differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3) faces tiling the
+    same holes.  Old -> new: every removed vertex against the new faces; new -> old: every
+    new face centroid against the old faces (the kept vertices lie on both surfaces, so
+    these samples carry the deviation; a closest point just outside a patch only makes the
+    figure larger)."""
+    if len(old) == 0 or len(new) == 0:
+        return 0.0, 0.0, True
+    d_a, ex_a = _surface_distance(V[gone], V, new)
+    d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old)
+    d = np.concatenate([d_a, d_b])
+    return float(d.max()), float(d.mean()), ex_a and ex_b
+
+
+def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Vertices where the faces ``new``, replacing ``old`` in a closed, consistently oriented
+    mesh, would break it: a directed edge used twice among the new faces, or a patch
+    boundary edge (a directed edge without its reverse) that is not the old one's."""
+    def split(F):
+        d = edges_of(F)
+        k = edge_key(d[:, 0], d[:, 1], directed=True)
+        ks = np.sort(k)
+        dup = ks[1:][ks[1:] == ks[:-1]]
+        r = edge_key(d[:, 1], d[:, 0], directed=True)
+        pos = np.minimum(np.searchsorted(ks, r), len(ks) - 1) if len(ks) else np.zeros(0, np.int64)
+        return dup, np.unique(k[ks[pos] != r]) if len(ks) else ks
+
+    dup, b_new = split(new)
+    _, b_old = split(old)
+    bad = np.concatenate([dup, np.setxor1d(b_new, b_old)])
+    return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect: np.ndarray | None = None,
+             settings: dict | None = None, reserve: int = 0) -> tuple[np.ndarray, np.ndarray, DecimateResult]:
+    """Bring a closed solid (print mm) under the profile's triangle and file-size limits.
+
+    protect : (m,) bool, faces never touched (see :func:`protected_faces`)
+    reserve : triangles a later stage will add (kept free in the budget)
+    Returns (vertices, faces, :class:`DecimateResult`); the input arrays unchanged when
+    nothing is needed (or mode off) and when decimation could not be proven.
+    """
+    t0 = time.perf_counter()
+    st = {**section(None, "decimate"), **(settings or {})}
+    mode = parse_mode(st["mode"])
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    limit = triangle_limit(profile)
+    budget = int(limit * (1.0 - float(st["margin"]))) - int(reserve)
+    tol = float(st["deviation_frac"]) * float(profile.get("layer_mm") or 0.1)
+    res = DecimateResult(mode, limit, budget, len(F), len(F), max_deviation_mm=tol)
+    if mode == "off" or len(F) <= limit - reserve:
+        if mode != "off":
+            res.notes.append("within the limits: nothing to do")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    prot = np.zeros(len(F), dtype=bool) if protect is None else np.asarray(protect, dtype=bool)
+    res.protected_faces = int(prot.sum())
+    free = np.flatnonzero(~prot)
+    remove = len(F) - budget  # triangles to take out
+    if budget - res.protected_faces <= 0:
+        res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    # work on the part of the free surface farthest from the protected faces first (a
+    # patch ~3x the triangles to remove: less work, the face left alone); all of it if needed
+    pos = np.float32(V)
+    if prot.any() and len(free) > 4 * remove:
+        centre = V[F[prot].ravel()].mean(axis=0)
+        far = np.linalg.norm(V[F[free, 0]] - centre, axis=1)
+        tries = [free[np.argsort(-far)[: 3 * remove]], free]
+    else:
+        tries = [free]
+    used_in = _used(F, len(V))
+    excluded = np.zeros(len(F), dtype=bool)
+    for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo
+        for patch in tries:  # at most two
+            patch = patch[~excluded[patch]]
+            sub = np.ascontiguousarray(F[patch].astype(np.uint32).ravel())
+            dest = np.zeros_like(sub)
+            n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, len(patch) - remove),
+                                       target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
+                                       | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
+            if len(F) - len(patch) + n // 3 <= budget:
+                break
+        rest = np.ones(len(F), dtype=bool)
+        rest[patch] = False
+        kept = dest[:n].reshape(-1, 3).astype(np.int64)
+        F1 = np.concatenate([F[rest], kept])
+        in_use = np.zeros(len(V), dtype=bool)
+        in_use[F1.ravel()] = True
+        gone = np.flatnonzero(~in_use & used_in)
+        is_gone = np.zeros(len(V), dtype=bool)
+        is_gone[gone] = True
+        old = np.flatnonzero(is_gone[F].any(axis=1))           # input faces replaced
+        touched = np.zeros(len(V), dtype=bool)
+        touched[F[old].ravel()] = True
+        cand = len(F) - len(patch) + np.flatnonzero(touched[kept].all(axis=1))  # output faces in the patches
+        near = np.flatnonzero(touched[F].all(axis=1))  # input faces there (replaced ones and neighbours)
+        new = cand[~faces_in(F1[cand], F[near], len(V))]
+        # closed and consistently oriented: the new faces tile exactly the holes the old ones
+        # leave (same directed boundary, no directed edge twice); the inspection proves the
+        # final mesh with manifold3d
+        faults = _patch_faults(F[old], F1[new])
+        if len(faults) == 0:
+            break
+        res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier folded the surface: locked")
+        bad = np.zeros(len(V), dtype=bool)
+        bad[faults] = True
+        for _ in range(3):  # three rings around the fault stay as they were
+            ring = bad[F].any(axis=1)
+            bad[F[ring].ravel()] = True
+        excluded |= bad[F].any(axis=1)
+    else:
+        res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    if len(F1) > budget:
+        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
+    res.hausdorff_mm, res.hausdorff_mean_mm, exact = _hausdorff(V, F[old], F1[new], gone)
+    if not exact:
+        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
+    remap = np.cumsum(in_use) - 1
+    V1, F1 = V[in_use], remap[F1]
+    res.triangles_out = len(F1)
+    res.changed = True
+    res.seconds = time.perf_counter() - t0
+    return V1, F1, res
+
+
+def _used(F: np.ndarray, n: int) -> np.ndarray:
+    m = np.zeros(n, dtype=bool)
+    m[F.ravel()] = True
+    return m
+
+
+def decimate_mesh(mesh: trimesh.Trimesh, profile: dict, **kw) -> tuple[trimesh.Trimesh, DecimateResult]:
+    """:func:`decimate` on a trimesh; returns (trimesh built with process=False, result)."""
+    v, f, res = decimate(np.asarray(mesh.vertices), np.asarray(mesh.faces), profile, **kw)
+    if not res.changed:
+        return mesh, res
+    return trimesh.Trimesh(v, f, process=False), res
+
+
+def for_print(printed: trimesh.Trimesh, wrinkles: list, lay, profile: dict,
+              config: dict | None) -> tuple[trimesh.Trimesh, DecimateResult]:
+    """The pipeline's budget step on the laid-out mesh: the carved wrinkles (their
+    polylines taken to print coordinates, their influence radius at the carved width) are
+    protected, then :func:`decimate`."""
+    st = decimate_settings(config)
+    v, f = np.asarray(printed.vertices), np.asarray(printed.faces)
+    prot = None
+    if st["mode"] != "off" and len(f) > triangle_limit(profile):
+        k = float(lay.scale)
+        lines = [(apply_transform(w.points, lay.scan_to_print),
+                  float(shape.influence_radius(w.width_mm * k, w.width_mm * k, w.alpha))) for w in wrinkles]
+        prot = protected_faces(v, f, lines, float(st["protect_edges"]))
+    return decimate_mesh(printed, profile, protect=prot, settings=st)
