@@ -191,13 +191,14 @@ def _batch_html(results: Path, t0: int) -> bool:
 # (stage, started, finished): ``started(results, c, t0)`` is true once the stage is running (an output the
 # stage itself writes, or the one the stage before it writes last), ``finished`` once the stage's own last
 # output exists; c is the first customer's result folder, t0 the run's start (files older than it are left
-# from an earlier run). Stages in the order pipeline.py runs them (Timer names); repair has no output of its
-# own, so repair and carve are one window.
+# from an earlier run). Stages in the order pipeline.py runs them (pipeline.STAGES); repair, thicken and relief
+# write nothing of their own, so they share carve's window, and decimate (which writes the STL) layout's.
 KILL_POINTS = [
     ("validate job", lambda r, c, t0: _log_job(r, t0, "validate", c.name), lambda r, c, t0: _fresh(c / "validation.json", t0)),
     ("align", lambda r, c, t0: _fresh(c / "alignment.json", t0), lambda r, c, t0: _fresh(c / "strokes3d.json", t0)),
-    ("repair + carve", lambda r, c, t0: _fresh(c / "strokes3d.json", t0), lambda r, c, t0: _fresh(c / "carved.ply", t0)),
-    ("layout", lambda r, c, t0: _fresh(c / "carved.ply", t0), lambda r, c, t0: _fresh(c / "figurine.stl", t0)),
+    ("repair + thicken + relief + carve", lambda r, c, t0: _fresh(c / "strokes3d.json", t0),
+     lambda r, c, t0: _fresh(c / "carved.ply", t0)),
+    ("layout + decimate", lambda r, c, t0: _fresh(c / "carved.ply", t0), lambda r, c, t0: _fresh(c / "figurine.stl", t0)),
     ("inspect", lambda r, c, t0: _fresh(c / "figurine.stl", t0), lambda r, c, t0: _fresh(c / "thickness.npy", t0)),
     ("suggest", lambda r, c, t0: _fresh(c / "thickness.npy", t0),
      lambda r, c, t0: _fresh(c / "previews" / "suggestions.png", t0)),
@@ -264,7 +265,7 @@ def test_every_kill_landed_inside_its_stage_and_left_no_truncated_output(killed)
     final-named file was whole (assert_nothing_truncated, in the fixture) and the queue unchanged."""
     landed = {}
     for k in killed["after_kill"]:
-        print(f"{k['stage']:<26} attempt {k['attempt']}: {'inside' if k['inside'] else 'missed'}, "
+        print(f"{k['stage']:<34} attempt {k['attempt']}: {'inside' if k['inside'] else 'missed'}, "
               f"{len(k['temps'])} temporary file(s), stale lock {k['stale_lock']}")  # shown with -rP
         landed[k["stage"]] = landed.get(k["stage"], False) or k["inside"]
     assert list(landed) == [k[0] for k in KILL_POINTS]
