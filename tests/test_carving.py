@@ -346,8 +346,9 @@ def test_mm_per_unit_scales_the_carving():
 
 
 def test_cli_carve_writes_ply_and_stats(tmp_path):
-    from wrinkleproc.carving import add_arguments, run
     import argparse
+
+    from wrinkleproc.carving import add_arguments, run
 
     ico, w = sphere_wrinkle(subdiv=3)
     scan = tmp_path / "cust" / "scan.ply"

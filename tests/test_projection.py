@@ -9,8 +9,14 @@ import trimesh
 from wrinkleproc.alignment import AlignmentResult
 from wrinkleproc.camera import look_at
 from wrinkleproc.errors import InputError
-from wrinkleproc.projection import (PARAMS, front_hits, project_points, project_strokes, resample_by_arclength,
-                                    resample_polyline)
+from wrinkleproc.projection import (
+    PARAMS,
+    front_hits,
+    project_points,
+    project_strokes,
+    resample_by_arclength,
+    resample_polyline,
+)
 
 W = H = 400
 S = 4.0  # px per mm

@@ -12,7 +12,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -22,8 +21,8 @@ from tests.helpers import need_tool, snapshot, write_manifest
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 # Each sample's status today (pinned: a change shows here). Whoever changes a status on purpose updates the pin
-# and says why in the commit.
-SAMPLE_STATUS = {"alice-frontal": "warn", "bruno-turned": "warn", "chen-close": "warn"}
+# and says why in the commit. bruno-turned is ok since print preparation (relief gain makes its wrinkles show).
+SAMPLE_STATUS = {"alice-frontal": "warn", "bruno-turned": "ok", "chen-close": "warn"}
 
 
 def _config(root: Path, queue: Path, results: Path) -> Path:
@@ -38,21 +37,10 @@ def nightly(cfg: Path, root: Path, *extra, timeout=1200, **kw):
 
 
 @pytest.fixture(scope="module")
-def batch(tmp_path_factory):
-    root = tmp_path_factory.mktemp("nightly")
-    queue, results = root / "queue", root / "results"
-    queue.mkdir()
-    for d in sorted((REPO / "samples" / "queue").iterdir()):
-        shutil.copytree(d, queue / d.name)
-    shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
-    shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", queue / "eve-waiting")
-    (queue / "eve-waiting" / "READY").unlink()
-    before = snapshot(queue)
-    cfg = _config(root, queue, results)
-    t0 = time.time()
-    r = nightly(cfg, root)
-    return {"root": root, "queue": queue, "results": results, "cfg": cfg, "run": r, "before": before,
-            "seconds": time.time() - t0}
+def batch(sample_batch):
+    """The local nightly run over the samples + a rejected and a waiting folder (tests/conftest.py: shared
+    with tests/test_slurm.py, which compares the SLURM run with it)."""
+    return sample_batch
 
 
 def _batch_json(results: Path) -> dict:

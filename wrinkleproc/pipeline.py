@@ -54,7 +54,7 @@ __all__ = ["CustomerRun", "EXIT_CODES", "OUTPUTS", "carving_floor_mm", "head_fra
 
 #: files a build writes into the customer's result folder (cleaned before a rebuild)
 OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignment.json", "strokes3d.json",
-           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews")
+           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json")
 
 log = logging.getLogger("wrinkleproc")
 
@@ -179,7 +179,8 @@ def stage_align(run: CustomerRun) -> None:
         run.photo, cust.photo, run.scan_mm, cust.landmarks, cust.wrinkles, mm_per_unit=cust.mm_per_unit,
         config=run.config, customer=run.customer_id, out_dir=run.out_dir)
     run.warnings += [p.line() for p in run.alignment.warnings + run.projection.warnings]
-    lm_mm = {k: np.asarray(v, float) * cust.mm_per_unit for k, v in cust.landmarks["scan"].items()}
+    # the landmarks the alignment used (the operator's or automatic, issue 13), scan in mm
+    lm_mm = dict(zip(run.alignment.names, run.alignment.scan_points))
     frame = head_frame(lm_mm, camera_up=run.alignment.up)
     run.up, run.forward = frame if frame else (run.alignment.up, -run.alignment.view_dir)
 
@@ -249,9 +250,10 @@ def stage_suggest(run: CustomerRun) -> None:
         return
     cust = run.customer
     try:
-        eye_mm = eye_distance(cust.landmarks["scan"])
-        run.suggestions = suggest_strokes(run.photo, cust.landmarks["photo"], config=run.config,
-                                          eye_distance_mm=eye_mm * cust.mm_per_unit if eye_mm else None)
+        al = run.alignment  # the landmarks used (operator or automatic), scan in mm
+        eye_mm = eye_distance(dict(zip(al.names, al.scan_points)))
+        run.suggestions = suggest_strokes(run.photo, {n: p.tolist() for n, p in zip(al.names, al.photo_points)},
+                                          config=run.config, eye_distance_mm=eye_mm)
         (run.out_dir / "previews").mkdir(exist_ok=True)
         suggestions_png(cust.photo, run.suggestions.strokes_json(), run.out_dir / "previews" / "suggestions.png",
                         regions=run.suggestions.regions, existing={"wrinkles": cust.wrinkles})

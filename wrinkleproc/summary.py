@@ -93,7 +93,7 @@ def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
         "order": run.order.to_json() if run.order else {},
         "alignment": None if al is None else {
             "method": al.method, "reason": al.reason, "rms_px": al.rms_px, "rms_pct_eye": al.rms_pct_eye,
-            "worst": al.worst(3)},
+            "worst": al.worst(3), "landmarks": al.landmark_source},
         "wrinkles": _wrinkle_rows(run),
         "mesh": None, "checks": [], "verdict": None, "scan_to_print": None,
         "timings_s": dict(run.timer.timings), "versions": versions(), "outputs": {}, "started": run.started,
