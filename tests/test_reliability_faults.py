@@ -188,39 +188,55 @@ def _batch_html(results: Path, t0: int) -> bool:
     return bool(log) and (log.parent / "summary.html").exists()
 
 
-# (stage, started, finished): ``started(results, c, t0)`` is true once the stage is running (an output the
-# stage itself writes, or the one the stage before it writes last), ``finished`` once the stage's own last
-# output exists; c is the first customer's result folder, t0 the run's start (files older than it are left
-# from an earlier run). Stages in the order pipeline.py runs them (pipeline.STAGES); repair, thicken and relief
+# (stage, trigger, begun, finished), each ``f(results, c, t0)``: ``trigger`` says when to stop the run (the test
+# waits for it), ``begun`` is the evidence, looked at once everything has stopped, that the stage has started,
+# ``finished`` that it has ended (its own last output exists); c is the first customer's result folder, t0 the
+# run's start (files older than it are left from an earlier run).  A kill counts as inside its stage only when
+# ``begun`` holds and ``finished`` does not at the moment of the stop, so a trigger that fires too early (in the
+# stage before) or too late is a miss, not a pass.  ``begun`` is an output the stage itself writes where it
+# writes one before its last (align: alignment.json before strokes3d.json; the report: any preview of its own
+# before report.pdf), else the output the stage before writes as its very last statement (carved.ply is stage_carve's
+# last line, figurine.stl stage_decimate's, thickness.npy stage_inspect's).  Not ``previews/suggestions.png``
+# for the report: suggest writes it, and decide() and the first seconds of rendering come before the report
+# writes anything.  Stages in the order pipeline.py runs them (pipeline.STAGES); repair, thicken and relief
 # write nothing of their own, so they share carve's window, and decimate (which writes the STL) layout's.
+_VALIDATE_JOB = lambda r, c, t0: _log_job(r, t0, "validate", c.name)  # noqa: E731
+_ALIGNMENT = lambda r, c, t0: _fresh(c / "alignment.json", t0)  # noqa: E731
+_STROKES3D = lambda r, c, t0: _fresh(c / "strokes3d.json", t0)  # noqa: E731
+_CARVED = lambda r, c, t0: _fresh(c / "carved.ply", t0)  # noqa: E731
+_STL = lambda r, c, t0: _fresh(c / "figurine.stl", t0)  # noqa: E731
+_THICKNESS = lambda r, c, t0: _fresh(c / "thickness.npy", t0)  # noqa: E731
+_SUGGESTIONS = lambda r, c, t0: _fresh(c / "previews" / "suggestions.png", t0)  # noqa: E731
+_FIRST_PREVIEW = lambda r, c, t0: _fresh(c / "previews" / "front_before.png", t0)  # noqa: E731
+_REPORT_PREVIEW = lambda r, c, t0: any(_fresh(p, t0) for p in (c / "previews").glob("*.png")  # noqa: E731
+                                       if p.name != "suggestions.png")
+_PDF = lambda r, c, t0: _fresh(c / "report.pdf", t0)  # noqa: E731
+_BATCH_JOB = lambda r, c, t0: _log_job(r, t0, "batch_summary")  # noqa: E731
+_BATCH_HTML = lambda r, c, t0: _batch_html(r, t0)  # noqa: E731
 KILL_POINTS = [
-    ("validate job", lambda r, c, t0: _log_job(r, t0, "validate", c.name), lambda r, c, t0: _fresh(c / "validation.json", t0)),
-    ("align", lambda r, c, t0: _fresh(c / "alignment.json", t0), lambda r, c, t0: _fresh(c / "strokes3d.json", t0)),
-    ("repair + thicken + relief + carve", lambda r, c, t0: _fresh(c / "strokes3d.json", t0),
-     lambda r, c, t0: _fresh(c / "carved.ply", t0)),
-    ("layout + decimate", lambda r, c, t0: _fresh(c / "carved.ply", t0), lambda r, c, t0: _fresh(c / "figurine.stl", t0)),
-    ("inspect", lambda r, c, t0: _fresh(c / "figurine.stl", t0), lambda r, c, t0: _fresh(c / "thickness.npy", t0)),
-    ("suggest", lambda r, c, t0: _fresh(c / "thickness.npy", t0),
-     lambda r, c, t0: _fresh(c / "previews" / "suggestions.png", t0)),
-    ("report", lambda r, c, t0: _fresh(c / "previews" / "front_before.png", t0),
-     lambda r, c, t0: _fresh(c / "report.pdf", t0)),
-    ("batch summary (phase 2)", lambda r, c, t0: _log_job(r, t0, "batch_summary"),
-     lambda r, c, t0: _batch_html(r, t0)),
+    ("validate job", _VALIDATE_JOB, _VALIDATE_JOB, lambda r, c, t0: _fresh(c / "validation.json", t0)),
+    ("align", _ALIGNMENT, _ALIGNMENT, _STROKES3D),
+    ("repair + thicken + relief + carve", _STROKES3D, _STROKES3D, _CARVED),
+    ("layout + decimate", _CARVED, _CARVED, _STL),
+    ("inspect", _STL, _STL, _THICKNESS),
+    ("suggest", _THICKNESS, _THICKNESS, _SUGGESTIONS),
+    ("report", _FIRST_PREVIEW, _REPORT_PREVIEW, _PDF),
+    ("batch summary (phase 2)", _BATCH_JOB, _BATCH_JOB, _BATCH_HTML),
 ]
 ATTEMPTS = 4  # a stage can be shorter than one poll under load: try again (the restart rebuilds from scratch)
 #: the final names a temporary file (``.tmp-<stem>-<random><suffix>``, fileio.atomic_path) may stand for
 FINAL_NAMES = {*OUTPUTS, "validation.json", "summary.html", "summary.tsv", "snakemake-report.html"}
 
 
-def kill_inside(env: dict, stage: str, started, finished, first: Path) -> dict:
-    """Start a nightly run, SIGSTOP its process group as soon as ``stage`` has started, look whether the
-    stage is still running (its last output not written), SIGKILL the group."""
+def kill_inside(env: dict, stage: str, trigger, begun, finished, first: Path) -> dict:
+    """Start a nightly run, SIGSTOP its process group as soon as ``trigger`` holds, look whether ``stage`` is
+    running (``begun`` holds, ``finished`` does not), SIGKILL the group."""
     t0 = time.time_ns()
     p = start(env, f"kill-{stage.split()[0]}-{t0}")
-    wait_for(lambda: started(env["results"], first, t0), p, f"the {stage} stage", timeout=600, poll=0.01)
+    wait_for(lambda: trigger(env["results"], first, t0), p, f"the {stage} stage", timeout=600, poll=0.01)
     os.killpg(p.pid, signal.SIGSTOP)
     time.sleep(0.1)  # every process of the group has stopped: what is on disk now is what the kill leaves
-    inside = not finished(env["results"], first, t0)
+    inside = begun(env["results"], first, t0) and not finished(env["results"], first, t0)
     kill(p)
     return {"inside": inside, "t0": t0}
 
@@ -238,9 +254,9 @@ def killed(tmp_path_factory, scan_bytes):
     before = snapshot(env["queue"])
     first = env["results"] / CUSTOMERS[0]
     after_kill = []
-    for stage, started, finished in KILL_POINTS:
+    for stage, trigger, begun, finished in KILL_POINTS:
         for attempt in range(1, ATTEMPTS + 1):
-            k = kill_inside(env, stage, started, finished, first)
+            k = kill_inside(env, stage, trigger, begun, finished, first)
             temps = assert_nothing_truncated(env["results"]) if env["results"].exists() else []
             after_kill.append({"stage": stage, "attempt": attempt, "inside": k["inside"], "temps": temps,
                                "stale_lock": stale_snakemake_lock(env["root"]),
@@ -261,14 +277,13 @@ def killed(tmp_path_factory, scan_bytes):
 
 
 def test_every_kill_landed_inside_its_stage_and_left_no_truncated_output(killed):
-    """Each kill came while its stage was running (its last output not yet written); after each, every
+    """Each kill came while its stage was running (begun, its last output not yet written); after each, every
     final-named file was whole (assert_nothing_truncated, in the fixture) and the queue unchanged."""
     landed = {}
     for k in killed["after_kill"]:
         print(f"{k['stage']:<34} attempt {k['attempt']}: {'inside' if k['inside'] else 'missed'}, "
               f"{len(k['temps'])} temporary file(s), stale lock {k['stale_lock']}")  # shown with -rP
         landed[k["stage"]] = landed.get(k["stage"], False) or k["inside"]
-    assert list(landed) == [k[0] for k in KILL_POINTS]
     missed = [s for s, ok in landed.items() if not ok]
     assert not missed, f"no kill landed inside {missed} in {ATTEMPTS} attempts: {killed['after_kill']}"
     assert all(k["queue_same"] for k in killed["after_kill"])
