@@ -63,8 +63,9 @@ def test_shell_thickness_within_2_percent():
     t = rep.thickness
     assert len(t) == len(mesh.faces)
     c = mesh.triangles_center
-    # the cut's own faces (on the cylinder wall, r_xy = 4) look along the wall, not across it
-    cut = np.hypot(c[:, 0], c[:, 1]) < 4.0 + 0.5
+    # the cut's own faces (on the cylinder wall, r_xy = 4, below the equator) look along the wall, not across it;
+    # the faces around the top pole (same r_xy, z > 0) are ordinary shell faces and are checked
+    cut = (np.hypot(c[:, 0], c[:, 1]) < 4.0 + 0.5) & (c[:, 2] < 0)
     spheres = ~cut
     assert spheres.sum() > 0.9 * len(t)
     assert np.all(np.isfinite(t[spheres]))
