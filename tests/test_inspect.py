@@ -70,7 +70,7 @@ def test_shell_thickness_within_2_percent():
     assert spheres.sum() > 0.9 * len(t)
     assert np.all(np.isfinite(t[spheres]))
     err = np.abs(t[spheres] / 2.0 - 1.0)
-    assert err.max() <= 0.02, f"{np.mean(err > 0.02):.1%} of the shell faces are off by more than 2 % (worst {err.max():.1%})"
+    assert err.max() <= 0.02, f"{np.sum(err > 0.02)} of {len(err)} shell faces are off by more than 2 % (worst {err.max():.1%})"
     # nowhere (cut included) does the wall read thinner than it is: that would be a false thin-wall failure
     assert np.nanmin(t) >= 2.0 * 0.98
     assert rep.check("min_wall_thickness").value == pytest.approx(2.0, rel=0.02)
