@@ -10,7 +10,8 @@ Each customer runs in its own process (as a Snakemake job does); wall time, peak
 share of each stage are printed as a table.  The real head is ../shared/data/meshes/hrtf_head.ply
 (midpoint-subdivided to ~1M triangles) with a photo rendered from a known camera, the
 hand-placed landmarks of tests/fixtures/alignment and forehead, crow's-feet and nasolabial
-strokes placed relative to them.  Targets: <= 30 s per sample customer, <= 60 s at 1M.
+strokes placed relative to them.  Targets (issue 14): a sample customer <= 8 s, the 1M head <= 10x its
+I/O floor (load the scan + write an STL, measured in the same run), peak RSS <= 1.5 GB; quote --repeat 3.
 """
 
 from __future__ import annotations
@@ -109,6 +110,30 @@ sys.exit(rc)
 """
 
 
+# Issue 14's floor: load the customer's scan with trimesh and write it as a binary STL, in a fresh
+# interpreter like the customer's own process (imports counted: the pipeline pays them too).
+IO_FLOOR = r"""
+import sys, time
+t0 = time.perf_counter()
+import trimesh
+m = trimesh.load(sys.argv[1], force="mesh", process=False)
+m.export(sys.argv[2])
+print(time.perf_counter() - t0)
+"""
+
+
+def io_floor(folder: Path, out: Path) -> float:
+    """Wall seconds to load the scan and save an STL (the issue's I/O floor), process start included."""
+    from wrinkleproc.folder import find_inputs
+
+    scan = find_inputs(folder)["scan"]
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", IO_FLOOR, str(scan), str(out / "floor.stl")], check=True,
+                   stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
 def run_one(folder: Path, out: Path) -> dict:
     t0 = time.perf_counter()
     peak = out.parent / f"{out.name}.vmhwm"
@@ -124,14 +149,14 @@ def run_one(folder: Path, out: Path) -> dict:
 
 
 def table(rows: list[dict]) -> None:
-    stages = ["validate", "align", "repair", "carve", "layout", "inspect", "suggest", "report"]
-    print(f"{'customer':<16}{'status':<12}{'exit':>5}{'tris in':>10}{'tris out':>10}{'wall s':>8}{'peak MB':>9}  "
-          + "  ".join(f"{s:>8}" for s in stages))
+    stages = ["validate", "align", "repair", "thicken", "relief", "carve", "layout", "decimate", "inspect", "suggest",
+              "report"]
+    print(f"{'customer':<16}{'status':<8}{'exit':>5}{'tris in':>10}{'tris out':>10}{'floor s':>8}{'wall s':>8}"
+          f"{'ratio':>7}{'peak MB':>9}  " + " ".join(f"{s[:8]:>8}" for s in stages))
     for r in rows:
-        tot = sum(r["timings"].values()) or 1.0
-        shares = "  ".join(f"{100 * r['timings'].get(s, 0) / tot:7.0f}%" for s in stages)
-        print(f"{r['customer']:<16}{r['status']:<12}{r['exit']:>5}{r['triangles_in'] or 0:>10,}{r['triangles_out'] or 0:>10,}"
-              f"{r['wall_s']:>8.1f}{r['peak_mb']:>9.0f}  {shares}")
+        secs = " ".join(f"{r['timings'].get(s, 0):8.1f}" for s in stages)
+        print(f"{r['customer']:<16}{r['status']:<8}{r['exit']:>5}{r['triangles_in'] or 0:>10,}{r['triangles_out'] or 0:>10,}"
+              f"{r['floor_s']:>8.2f}{r['wall_s']:>8.1f}{r['wall_s'] / r['floor_s']:>7.1f}{r['peak_mb']:>9.0f}  {secs}")
 
 
 BUILT = ("ok", "warn", "unprintable")  # every stage ran (an STL exists)
@@ -157,12 +182,16 @@ def main() -> int:
     rows = []
     for folder in folders:
         runs = [run_one(folder, tmp / "out" / f"{folder.name}-{i}") for i in range(args.repeat)]
+        floors = [io_floor(folder, tmp / "floor" / f"{folder.name}-{i}") for i in range(args.repeat)]
         med = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+        med["floor_s"] = float(np.median(floors))
         rows.append(med)
         print(f"  {folder.name}: {med['status']} in {med['wall_s']:.1f} s", flush=True)
     print()
     table(rows)
-    print("\n(peak MB: the customer process's maximum RSS; stage shares are of the summed stage timings)")
+    print(f"\n(medians of {args.repeat} run(s); floor: load the scan and write an STL with trimesh in a fresh process;"
+          " ratio = wall / floor (issue 14: <= 10); peak MB: the customer process's maximum RSS; stage columns:"
+          " seconds from summary.json; `uptime` at the end: " + open("/proc/loadavg").read().split()[0] + ")")
     problems = [f"{r['customer']}: status {r['status']}, exit {r['exit']}" for r in rows
                 if r["status"] not in BUILT or r["exit"] != EXIT_CODES[r["status"]]]
     if problems:

@@ -34,6 +34,18 @@ SHARED_DATA = Path(os.environ.get("WRINKLEPROC_TEST_SHARED_DATA") or SHARED / "d
 SHARED_FIXTURES = frozenset({"shared_data", "shared_meshes", "shared_defective"})
 
 
+# pytest-xdist (`-n 2 --dist loadgroup` in pyproject.toml): each test file runs on one worker, so its
+# module fixtures are built once; files that share a session fixture share a group (sample_batch).
+XDIST_GROUPS = {"test_workflow.py": "nightly-batch", "test_slurm.py": "nightly-batch"}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(XDIST_GROUPS.get(item.path.name, item.path.name)))
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     current["item"] = item  # need_tool() checks it; fixtures (also module-scoped ones) are set up for this item

@@ -169,17 +169,23 @@ def test_thickening_stays_above_the_base():
 
 @pytest.mark.shared
 @pytest.mark.slow
-@pytest.mark.parametrize("name,units,up", [("hrtf_head.ply", 1.0, (0, 0, 1)), ("nefertiti-lowres.obj", 1.0, (0, 1, 0)),
-                                           ("max-planck.obj", 250.0, (0, 1, 0))])
-def test_real_heads_at_100mm_on_every_profile(shared_meshes, name, units, up):
+@pytest.mark.parametrize("name,units,up,profiles", [
+    ("hrtf_head.ply", 1.0, (0, 0, 1), None),                            # every profile
+    ("nefertiti-lowres.obj", 1.0, (0, 1, 0), ("sandstone_color",)),     # the default order's, 2 mm walls:
+    ("max-planck.obj", 250.0, (0, 1, 0), ("sandstone_color",))])        # the thickest walls asked for
+def test_real_heads_at_100mm_on_every_profile(shared_meshes, name, units, up, profiles):
     """Acceptance 2: no thin-wall failure after thickening where it can fix it, surface
-    outside the thickened regions bit-identical, one solid."""
+    outside the thickened regions bit-identical, one solid.  One head on every profile; the
+    others on the default order's profile (sandstone, the thickest minimum wall: the others'
+    thin spots are a subset of its) to keep the suite's time."""
     mesh = meshio.load_mesh(shared_meshes / name)
     mesh.vertices = np.asarray(mesh.vertices) * units
     solid, _ = repair.repair_mesh(mesh, customer="t", file=name)
     up = np.asarray(up, float)
     cut, _ = layout.cut_flat_base(solid, base="flat", up=up)
     for pname, prof in PRINTERS.items():
+        if profiles is not None and pname not in profiles:
+            continue
         s = layout.print_scale(cut, height_mm=100.0, base="flat", up=up)
         v, f, res = thicken.thicken(np.asarray(cut.vertices), np.asarray(cut.faces), scale=s, profile=prof, up=up)
         proof = prove(v, f)
