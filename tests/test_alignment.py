@@ -536,6 +536,7 @@ def test_focal_estimated_when_the_landmarks_determine_it():
 
 
 @pytest.mark.slow
+@pytest.mark.shared
 def test_estimated_focal_improves_stroke_placement_on_a_long_lens(heads):
     """f = 3W, no EXIF, 1.5 px noise on 13 landmarks: with the focal estimated (when well
     conditioned) the strokes land closer to the truth than with today's default focal."""
@@ -556,6 +557,7 @@ def test_estimated_focal_improves_stroke_placement_on_a_long_lens(heads):
     assert np.median(np.concatenate(e_est)) < np.median(np.concatenate(e_def))
 
 
+@pytest.mark.shared
 def test_one_landmark_far_off_is_rejected_although_the_rms_passes(heads):
     """One landmark 17 % of the eye distance off: RMS under the 6 % limit, rejected by the
     per-landmark limit (10 %), naming it."""
@@ -571,6 +573,7 @@ def test_one_landmark_far_off_is_rejected_although_the_rms_passes(heads):
     assert "alare_l" in ei.value.problems[0].message
 
 
+@pytest.mark.shared
 def test_robust_fit_ignores_outlier_correspondences(heads):
     """Dense correspondences (random surface points) with 10 % gross outliers: the robust fit
     recovers the camera within 0.5 degrees; the plain fit does not."""
