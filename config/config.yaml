@@ -127,6 +127,8 @@ annotate:
   front: "+z"                 # scan axis the face looks along (the page lets the operator change it)
   up: "+y"                    # scan axis that is up
   turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left
+  drag_deg_per_px: 0.5        # dragging a scan view turns it by this many degrees per screen pixel (yaw and pitch)
+  check_delay_ms: 250         # the live alignment check and print preview run this long after the last edit
   presets:                    # the stroke form's presets (any wrinkle parameter; label shown in the menu)
     forehead: {label: "forehead line", depth_mm: 0.4, width_mm: 1.2, alpha: 0.5, A: 30, B: 70, bulge: both, profile: paper}
     crows_feet: {label: "crow's foot (start the stroke at the eye)", depth_mm: 0.3, width_mm: 0.8, alpha: 0.5, A: 0, B: 30, bulge: both, profile: paper}

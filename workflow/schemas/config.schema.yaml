@@ -165,6 +165,8 @@ properties:
       front: {enum: ["+x", "-x", "+y", "-y", "+z", "-z"]}
       up: {enum: ["+x", "-x", "+y", "-y", "+z", "-z"]}
       turned_yaw_deg: {type: number}
+      drag_deg_per_px: {type: number, exclusiveMinimum: 0, maximum: 10}
+      check_delay_ms: {type: integer, minimum: 0, maximum: 10000}
       presets:
         type: object
         additionalProperties:

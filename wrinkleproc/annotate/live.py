@@ -1,0 +1,218 @@
+"""What the annotation page checks while the operator works (issue 18), by the nightly run's code.
+
+- :func:`check_alignment`: once ``limits.min_shared_landmarks`` pairs are placed, the
+  alignment the nightly run will compute from them (:func:`wrinkleproc.alignment.align`,
+  same method, same EXIF focal length) and its residual per landmark, in px and in % of
+  the photo's outer-eye distance; the problems are the nightly run's own rejections
+  (``alignment.max_rms_pct_eye``, ``alignment.max_landmark_pct_eye``, a face seen from
+  behind).  The page marks the landmarks over the per-landmark limit; Save warns, Mark
+  ready refuses.
+- :func:`print_target` / :func:`print_preview`: each stroke as it will be printed for the
+  order's printer and size, after the relief gain (:func:`wrinkleproc.relief.plan_relief`,
+  the same rule as the nightly ``relief`` stage) and whether it will show.  The wall limit
+  (30 % of the wall under the wrinkle) needs the wrinkle on the repaired solid and is
+  applied in the nightly run only; the page says so.
+
+Pure functions over the documents the page sends (``landmarks.json`` / ``strokes.json``
+layouts) and arrays; no files, no HTTP.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from wrinkleproc import layout, relief
+from wrinkleproc.alignment import align, alignment_config
+from wrinkleproc.carving import Wrinkle3D
+from wrinkleproc.config import section
+from wrinkleproc.errors import InputError, Problem
+from wrinkleproc.landmarks import NAMES
+
+
+# --------------------------------------------------------------------------- alignment
+
+
+@dataclass
+class AlignmentCheck:
+    """The alignment of the placed pairs, as the nightly run will compute it.
+
+    pairs : names placed on both the photo and the scan (in :data:`NAMES` order)
+    residuals : {name: {"px": reprojection error, "pct": % of the eye distance}}
+    off : names whose residual exceeds ``limit_landmark_pct`` (largest first)
+    problems : the nightly run's rejections of these landmarks (errors); empty = accepted
+    """
+
+    pairs: list[str]
+    min_pairs: int
+    limit_rms_pct: float
+    limit_landmark_pct: float
+    method: str | None = None
+    rms_px: float | None = None
+    rms_pct_eye: float | None = None
+    eye_distance_px: float | None = None
+    residuals: dict[str, dict] = field(default_factory=dict)
+    off: list[str] = field(default_factory=list)
+    problems: list[Problem] = field(default_factory=list)
+
+    @property
+    def ran(self) -> bool:
+        return self.method is not None or bool(self.problems)
+
+    @property
+    def ok(self) -> bool:
+        return not any(p.severity == "error" for p in self.problems)
+
+    def to_json(self) -> dict:
+        return {"pairs": self.pairs, "min_pairs": self.min_pairs, "ran": self.ran, "ok": self.ok,
+                "method": self.method, "rms_px": self.rms_px, "rms_pct_eye": self.rms_pct_eye,
+                "eye_distance_px": self.eye_distance_px, "limit_rms_pct": self.limit_rms_pct,
+                "limit_landmark_pct": self.limit_landmark_pct, "residuals": self.residuals, "off": self.off,
+                "problems": [p.to_json() for p in self.problems]}
+
+
+def _point(v, dim: int) -> np.ndarray | None:
+    try:
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    return a[:dim] if len(a) >= dim and np.isfinite(a[:dim]).all() else None
+
+
+def landmark_pairs(landmarks: dict, mm_per_unit: float = 1.0) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(names, photo (n, 2) px, scan (n, 3) mm) of the names placed on both halves of a
+    landmarks.json document (malformed points are left out: Save reports them)."""
+    photo = (landmarks or {}).get("photo") or {}
+    scan = (landmarks or {}).get("scan") or {}
+    names, P, X = [], [], []
+    extra = [n for n in photo if n not in NAMES and n in scan]
+    for n in list(NAMES) + sorted(extra):
+        p, x = _point(photo.get(n), 2), _point(scan.get(n), 3)
+        if p is not None and x is not None:
+            names.append(n)
+            P.append(p)
+            X.append(x * float(mm_per_unit))
+    return names, np.array(P, float).reshape(-1, 2), np.array(X, float).reshape(-1, 3)
+
+
+def check_alignment(landmarks: dict, photo_size: tuple[int, int], *, mm_per_unit: float = 1.0,
+                    focal_px: float | None = None, config: dict | None = None, customer: str = "") -> AlignmentCheck:
+    """The nightly alignment of the operator's pairs (see the module docstring); nothing is
+    computed below ``limits.min_shared_landmarks`` pairs."""
+    cfg = alignment_config(config)
+    min_pairs = int(section(config, "limits")["min_shared_landmarks"])
+    names, P, X = landmark_pairs(landmarks, mm_per_unit)
+    out = AlignmentCheck(names, min_pairs, float(cfg["max_rms_pct_eye"]), float(cfg["max_landmark_pct_eye"]))
+    if len(names) < min_pairs:
+        return out
+    kw = dict(focal_px=focal_px, focal_source="exif" if focal_px else None, customer=customer, config=config)
+    try:
+        res = align(P, X, names, photo_size, **kw)
+    except InputError as exc:  # the nightly run's rejection: keep its words, then measure anyway
+        out.problems = list(exc.problems)
+        try:
+            res = align(P, X, names, photo_size, check=False, **kw)
+        except InputError:  # duplicated or collinear points: no fit at all
+            return out
+    eye = float(res.eye_distance_px)
+    out.method, out.eye_distance_px = res.method, eye
+    out.rms_px = float(res.rms_px) if math.isfinite(res.rms_px) else None
+    out.rms_pct_eye = float(res.rms_pct_eye) if math.isfinite(res.rms_pct_eye) else None
+    for n, v in res.residuals_px.items():
+        pct = 100.0 * float(v) / eye if eye > 0 else float("inf")
+        out.residuals[n] = {"px": float(v), "pct": pct if math.isfinite(pct) else None}
+    out.off = [n for n, r in sorted(out.residuals.items(), key=lambda kv: -kv[1]["px"])
+               if r["pct"] is None or r["pct"] > out.limit_landmark_pct]
+    return out
+
+
+# --------------------------------------------------------------------------- print preview
+
+
+@dataclass
+class PrintTarget:
+    """The order as it will be printed, for the stroke form's preview.
+
+    scale : print mm per face mm (:func:`wrinkleproc.layout.print_scale` on the scan);
+    height_mm : the figurine's height at that scale; relief : the ``relief`` settings with
+    the order's ``relief:`` over the configuration's.
+    """
+
+    printer: str
+    label: str
+    profile: dict
+    scale: float
+    height_mm: float
+    relief: dict
+    ordered: str
+
+    def to_json(self) -> dict:
+        p = self.profile
+        return {"printer": self.printer, "label": self.label, "scale": self.scale, "height_mm": self.height_mm,
+                "ordered": self.ordered, "min_depth_mm": float(p.get("min_engraved_depth_mm") or 0.0),
+                "min_width_mm": float(p.get("min_engraved_width_mm") or 0.0),
+                "relief_mode": self.relief["mode"], "max_gain": float(self.relief["max_gain"])}
+
+
+def print_target(mesh_mm: trimesh.Trimesh, order: dict, config: dict | None, printers: dict,
+                 up: np.ndarray | None) -> PrintTarget:
+    """The printer, scale and height of an order (order.yaml over the configuration, as the
+    pipeline reads it).  Raises KeyError naming an unknown printer."""
+    pcfg = section(config, "print")
+    name = order.get("printer") or (config or {}).get("printer")
+    if name not in printers:
+        raise KeyError(name)
+    height, scale = order.get("height_mm"), order.get("scale")
+    if height is None and scale is None:
+        height = float(pcfg["height_mm"])
+    base = order.get("base", pcfg["base"])
+    s = layout.print_scale(mesh_mm, height_mm=height, scale=scale, base=base, up=up, settings=pcfg)
+    if height:
+        tall = float(height)
+    else:
+        axis = np.asarray(up, float) if up is not None else np.array([0.0, 0.0, 1.0])
+        tall = float(np.ptp(np.asarray(mesh_mm.vertices) @ (axis / np.linalg.norm(axis)))) * s
+    ordered = f"{float(height):g} mm tall" if height else f"scale {float(scale):g}"
+    profile = printers[name]
+    return PrintTarget(name, str(profile.get("label", name)), profile, float(s), tall,
+                       relief.relief_settings(config, order.get("relief")), ordered)
+
+
+def _positive(v) -> float | None:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) and x > 0 else None
+
+
+def print_preview(strokes: list[dict], target: PrintTarget, defaults: dict) -> list[dict | None]:
+    """Per stroke (same order; None for a stroke without a valid depth and width): depth
+    and width on the face, the relief gains, printed depth and width, whether it shows
+    and, when it does not, the height at which it would.  The gain rule is shared by all
+    the customer's wrinkles (the lift is set by the shallowest), so every stroke is passed."""
+    items, index = [], []
+    for i, st in enumerate(strokes or []):
+        if not isinstance(st, dict):
+            continue
+        d = _positive(st.get("depth_mm", defaults.get("depth_mm")))
+        w = _positive(st.get("width_mm", defaults.get("width_mm")))
+        if d is None or w is None:
+            continue
+        items.append(Wrinkle3D(str(st.get("id", i)), np.zeros((2, 3)), depth_mm=d, width_mm=w))
+        index.append(i)
+    out: list[dict | None] = [None] * len(strokes or [])
+    if not items:
+        return out
+    # no mesh: the wall limit needs the wrinkle on the repaired solid (nightly only)
+    res = relief.plan_relief(items, target.scale, target.profile, target.relief, mesh=None,
+                             print_height_mm=target.height_mm)
+    for i, g in zip(index, res.wrinkles):
+        out[i] = {"depth_mm": g.depth_mm, "width_mm": g.width_mm, "gain": g.gain, "width_gain": g.width_gain,
+                  "printed_depth_before_gain_mm": target.scale * g.depth_mm,
+                  "printed_depth_mm": g.printed_depth_mm, "printed_width_mm": g.printed_width_mm,
+                  "limited_by": g.limited_by, "shows": g.shows, "shows_at_height_mm": g.shows_at_height_mm}
+    return out
