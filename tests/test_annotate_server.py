@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import http.client
 import json
 import os
@@ -10,12 +11,15 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from wrinkleproc.annotate import MAX_BODY, serve
+from wrinkleproc.camera import Camera, orbit_camera
+from wrinkleproc.config import load_config
 from wrinkleproc.fileio import sha256_file
 from wrinkleproc.validate import check_folder
 
@@ -315,3 +319,163 @@ def test_scan_in_centimetres(tmp_path):
     finally:
         srv.shutdown()
         srv.server_close()
+
+
+# ----------------------------------------------------------------------------- live checks (issue 18)
+
+
+def _moved(lm: dict, name: str, by_eye: float) -> dict:
+    """landmarks.json with one photo point moved by ``by_eye`` x the outer-eye distance."""
+    out = json.loads(json.dumps(lm))
+    eye = np.linalg.norm(np.subtract(lm["photo"]["exocanthion_l"], lm["photo"]["exocanthion_r"]))
+    out["photo"][name] = (np.asarray(lm["photo"][name]) + [by_eye * eye, 0.0]).tolist()
+    return out
+
+
+def test_live_check_flags_the_landmark_that_is_off(server, customer):
+    lm, st = sample_docs()
+    limit = load_config()["alignment"]["max_landmark_pct_eye"]
+    few = {"photo": dict(list(lm["photo"].items())[:5]), "scan": dict(list(lm["scan"].items())[:5])}
+    status, body, _ = request(server, "POST", "/api/check", {"landmarks": few})
+    assert status == 200 and not body["ran"] and body["min_pairs"] == 6  # nothing computed below 6 pairs
+    status, good, _ = request(server, "POST", "/api/check", {"landmarks": lm})
+    assert status == 200 and good["ran"] and good["ok"] and good["off"] == []
+    assert set(good["residuals"]) == set(lm["photo"]) & set(lm["scan"])
+    assert max(r["pct"] for r in good["residuals"].values()) < limit
+    # the sample's photo points carry 1.5 px of noise: the residuals are of that size
+    assert 0.2 < good["rms_px"] < 3.0
+    # pronasale dragged by a quarter of the eye distance: flagged, the others stay under the limit
+    bad = _moved(lm, "pronasale", 0.25)
+    status, body, _ = request(server, "POST", "/api/check", {"landmarks": bad})
+    assert status == 422 and body["ran"] and not body["ok"]
+    assert body["off"] == ["pronasale"] and body["residuals"]["pronasale"]["pct"] > limit
+    assert all(r["pct"] < limit for n, r in body["residuals"].items() if n != "pronasale")
+    assert any(p["code"] == "alignment-landmark-residual" and "pronasale" in p["message"] for p in body["problems"])
+    # Save writes it with a warning; Mark ready refuses with the same reason and writes no READY
+    status, saved, _ = request(server, "POST", "/api/save", {"files": {"landmarks.json": bad, "strokes.json": st}})
+    assert status == 200 and saved["written"] == ["landmarks.json", "strokes.json"]
+    warn = [p for p in saved["problems"] if p["code"] == "alignment-landmark-residual"]
+    assert warn and warn[0]["severity"] == "warning" and "nightly run will reject" in warn[0]["message"]
+    status, ready, _ = request(server, "POST", "/api/ready", {})
+    assert status == 422 and not (customer / "READY").exists()
+    assert any(p["code"] == "alignment-landmark-residual" and "pronasale" in p["message"] for p in ready["problems"])
+    assert request(server, "POST", "/api/save", {"files": {"landmarks.json": lm}})[0] == 200
+    assert request(server, "POST", "/api/ready", {})[0] == 200 and (customer / "READY").is_file()
+
+
+def test_live_check_finds_strokes_off_the_scan(server, customer):
+    lm, st = sample_docs()
+    strokes = st["wrinkles"][:3]
+    off = dict(strokes[0], id="in-the-air", points=[[20, 30], [120, 40]])  # the photo's top-left corner: no head
+    twin = dict(strokes[1])  # a duplicated id still gets its own answer
+    status, body, _ = request(server, "POST", "/api/check", {"landmarks": lm, "strokes": strokes + [off, twin],
+                                                           "suggested": [off]})
+    assert status == 200, body
+    assert [r["status"] for r in body["strokes"]] == ["ok", "ok", "ok", "off", "ok"]
+    assert body["strokes"][0]["lost"] < 0.02 and "in-the-air" in body["strokes"][3]["problem"]
+    assert body["suggested"][0]["status"] == "off"
+    # Mark ready refuses a saved stroke the nightly projection would reject
+    assert request(server, "POST", "/api/save", {"files": {"landmarks.json": lm,
+                                                           "strokes.json": {"wrinkles": strokes + [off]}}})[0] == 200
+    status, ready, _ = request(server, "POST", "/api/ready", {})
+    assert status == 422 and not (customer / "READY").exists()
+    assert [p["code"] for p in ready["problems"]] == ["stroke-off-scan"]
+
+
+def test_print_preview_follows_the_relief_rule(tmp_path):
+    """Order: MJF PA12 (0.2 mm minimum depth and width) at scale 0.5.  The relief rule
+    (docs/printing.md): every wrinkle lifted by the same printed amount so that the
+    shallowest one that can reach T = 0.2 x 1.15 within the x5 cap lands on T; one that
+    cannot is capped and does not show until the print is 0.2 / (5 d s) times larger."""
+    dest = tmp_path / "alice-frontal"
+    shutil.copytree(SAMPLE, dest)
+    (dest / "order.yaml").write_text("printer: mjf_pa12\nscale: 0.5\nbase: flat\n")
+    srv = serve(dest, 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        lm, st = sample_docs()
+        pts = st["wrinkles"][0]["points"]
+        strokes = [{"id": "deep", "points": pts, "depth_mm": 0.6, "width_mm": 1.2},
+                   {"id": "shallow", "points": pts, "depth_mm": 0.3, "width_mm": 1.2},
+                   {"id": "faint", "points": pts, "depth_mm": 0.02, "width_mm": 1.2},
+                   {"id": "broken", "points": pts, "depth_mm": -1}]
+        status, body, _ = request(srv, "POST", "/api/print-preview", {"strokes": strokes, "landmarks": lm})
+        assert status == 200, body
+        t = body["target"]
+        assert t["printer"] == "mjf_pa12" and t["scale"] == 0.5 and t["min_depth_mm"] == 0.2
+        deep, shallow, faint, broken = body["strokes"]
+        T = 0.2 * 1.15
+        lift = T - 0.5 * 0.3
+        assert shallow["printed_depth_mm"] == pytest.approx(T)
+        assert deep["printed_depth_mm"] == pytest.approx(0.5 * 0.6 + lift)
+        assert deep["gain"] == pytest.approx(1 + lift / 0.3) and deep["shows"] and shallow["shows"]
+        assert faint["gain"] == pytest.approx(5.0) and faint["printed_depth_mm"] == pytest.approx(5 * 0.5 * 0.02)
+        assert not faint["shows"] and faint["limited_by"] == "max_gain"
+        assert faint["shows_at_height_mm"] == pytest.approx(t["height_mm"] * 0.2 / (5 * 0.02 * 0.5))
+        assert broken is None
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+def test_suggest_needs_the_eye_corners(server):
+    status, body, _ = request(server, "POST", "/api/suggest", {"landmarks": {"photo": {}, "scan": {}}})
+    assert status == 422 and body["problems"][0]["code"] == "suggest-needs-landmarks"
+    assert "Place automatically" in body["problems"][0]["fix"]
+
+
+def test_view_camera_orbits_and_fills_the_view(server, customer):
+    """The view's camera is camera.orbit_camera about the bounding-box centre (the page turns
+    views with the same formula), zoomed so the scan fills 94 % of the view."""
+    import trimesh
+
+    mesh = trimesh.load(customer / "scan.ply", force="mesh", process=False)
+    v = np.asarray(mesh.vertices)
+    for yaw, pitch in [(0, 0), (-40, 20), (170, -60)]:
+        status, body, _ = request(server, "POST", "/api/scan/view", {"view": {"yaw": yaw, "pitch": pitch}})
+        assert status == 200 and body["view"]["yaw"] == yaw and body["view"]["pitch"] == pitch
+        cam = Camera.from_json(body["camera"])
+        o = body["orbit"]
+        assert np.allclose(o["target"], (v.min(0) + v.max(0)) / 2)
+        ref = orbit_camera(o["target"], o["distance"], yaw, pitch, front=o["front"], up=o["up"], focal_px=1.0,
+                           width=cam.width, height=cam.height)
+        assert np.allclose(cam.R, ref.R, atol=1e-9) and np.allclose(cam.t, ref.t, atol=1e-6)
+        uv = cam.project(v)
+        fill = max(np.ptp(uv[:, 0]) / cam.width, np.ptp(uv[:, 1]) / cam.height)
+        assert fill == pytest.approx(0.94, abs=1e-6)
+        assert uv.min() >= 0 and uv[:, 0].max() <= cam.width and uv[:, 1].max() <= cam.height
+    status, cloud, _ = request(server, "GET", "/api/scan/cloud")
+    pts = np.frombuffer(base64.b64decode(cloud["points"]), "<f4").reshape(-1, 3)
+    assert status == 200 and len(pts) == cloud["count"] > 10000
+    # the points lie on the surface
+    d = trimesh.proximity.closest_point(mesh, pts[:: max(1, len(pts) // 300)])[1]
+    assert d.max() < 1e-3 * np.ptp(v, axis=0).max()
+    assert request(server, "POST", "/api/scan/view", {"view": {"yaw": "left"}})[0] == 400
+
+
+def test_a_browser_that_goes_away_leaves_no_traceback(customer, capfd):
+    """Closing a tab while a view renders used to print BrokenPipe tracebacks in the terminal."""
+    config = load_config()
+    config["annotate"] = dict(config["annotate"], view_width=64, view_height=80)
+    srv = serve(customer, 0, config)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    try:
+        port = srv.server_address[1]
+        for k in range(9):
+            body = json.dumps({"view": {"yaw": 3 * k + 1}}).encode()
+            s = socket.create_connection(("127.0.0.1", port), timeout=30)
+            s.sendall(f"POST /api/scan/view HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+                      f"Content-Length: {len(body)}\r\n\r\n".encode() + body)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")  # RST on close
+            s.close()
+        deadline = time.time() + 120
+        while len(srv.annotator._views) < 9 and time.time() < deadline:
+            time.sleep(0.1)
+        assert len(srv.annotator._views) == 9
+        time.sleep(0.5)
+        assert request(srv, "GET", "/api/state")[0] == 200  # still serving
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "BrokenPipe" not in err and "ConnectionReset" not in err, err

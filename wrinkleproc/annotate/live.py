@@ -31,6 +31,7 @@ from wrinkleproc.carving import Wrinkle3D
 from wrinkleproc.config import section
 from wrinkleproc.errors import InputError, Problem
 from wrinkleproc.landmarks import NAMES
+from wrinkleproc.projection import project_strokes
 
 
 # --------------------------------------------------------------------------- alignment
@@ -44,6 +45,7 @@ class AlignmentCheck:
     residuals : {name: {"px": reprojection error, "pct": % of the eye distance}}
     off : names whose residual exceeds ``limit_landmark_pct`` (largest first)
     problems : the nightly run's rejections of these landmarks (errors); empty = accepted
+    result : the :class:`~wrinkleproc.alignment.AlignmentResult` (None below ``min_pairs``)
     """
 
     pairs: list[str]
@@ -57,6 +59,7 @@ class AlignmentCheck:
     residuals: dict[str, dict] = field(default_factory=dict)
     off: list[str] = field(default_factory=list)
     problems: list[Problem] = field(default_factory=list)
+    result: object | None = field(default=None, repr=False)
 
     @property
     def ran(self) -> bool:
@@ -118,7 +121,7 @@ def check_alignment(landmarks: dict, photo_size: tuple[int, int], *, mm_per_unit
         except InputError:  # duplicated or collinear points: no fit at all
             return out
     eye = float(res.eye_distance_px)
-    out.method, out.eye_distance_px = res.method, eye
+    out.method, out.eye_distance_px, out.result = res.method, eye, res
     out.rms_px = float(res.rms_px) if math.isfinite(res.rms_px) else None
     out.rms_pct_eye = float(res.rms_pct_eye) if math.isfinite(res.rms_pct_eye) else None
     for n, v in res.residuals_px.items():
@@ -126,6 +129,59 @@ def check_alignment(landmarks: dict, photo_size: tuple[int, int], *, mm_per_unit
         out.residuals[n] = {"px": float(v), "pct": pct if math.isfinite(pct) else None}
     out.off = [n for n, r in sorted(out.residuals.items(), key=lambda kv: -kv[1]["px"])
                if r["pct"] is None or r["pct"] > out.limit_landmark_pct]
+    return out
+
+
+# --------------------------------------------------------------------------- projection
+
+
+#: the projection's problem codes that name one stroke (``wrinkle <id> ...``)
+_STROKE_CODES = ("stroke-off-scan", "bad-stroke", "bad-width")
+
+
+def check_projection(mesh_mm: trimesh.Trimesh, alignment, strokes: list[dict], *, config: dict | None = None,
+                     customer: str = "") -> list[dict]:
+    """Per stroke (same order): where the nightly projection puts it on the scan, with this
+    alignment: ``{"status": "ok" | "clipped" | "off", "lost": fraction of its length not
+    on the scan (None when off), "problem": the nightly run's words}``.  "off" strokes make
+    the nightly run reject the customer; "clipped" ones make it warn.
+
+    One :func:`~wrinkleproc.projection.project_strokes` call for all strokes; when it
+    rejects some, a second call without them measures the others."""
+    items = [w for w in strokes if isinstance(w, dict)]
+    idx = [i for i, w in enumerate(strokes) if isinstance(w, dict)]
+    seen: dict[str, int] = {}
+    ids = []
+    for w in items:  # ids made unique, so that each answer names one stroke
+        wid = str(w.get("id", "w"))
+        seen[wid] = seen.get(wid, 0) + 1
+        ids.append(wid if seen[wid] == 1 else f"{wid}#{seen[wid]}")
+    docs = [{**w, "id": wid} for w, wid in zip(items, ids)]
+    out: list[dict] = [{"status": "off", "lost": None, "problem": "not a stroke"} for _ in strokes]
+    off: dict[str, Problem] = {}
+    todo = docs
+    for _ in range(3):
+        if not todo:
+            break
+        try:
+            res = project_strokes(mesh_mm, alignment, todo, customer=customer, config=config)
+        except InputError as exc:
+            named = {wid: p for p in exc.problems if p.code in _STROKE_CODES
+                     for wid in ids if p.message.startswith(f"wrinkle {wid} ") or p.message.startswith(f"wrinkle {wid}:")}
+            if not named:  # not about single strokes: nothing to measure
+                return [{"status": "off", "lost": None, "problem": exc.problems[0].message} for _ in strokes]
+            off.update(named)
+            todo = [d for d in todo if d["id"] not in named]
+            continue
+        clipped = {wid for wid in ids for p in res.warnings if p.message.startswith(f"wrinkle {wid}:")}
+        for d in todo:
+            lost = float(res.fraction_lost.get(d["id"], 0.0))
+            warn = next((p.message for p in res.warnings if p.message.startswith(f"wrinkle {d['id']}:")), "")
+            out[idx[ids.index(d["id"])]] = {"status": "clipped" if d["id"] in clipped else "ok", "lost": lost,
+                                            "problem": warn}
+        break
+    for wid, p in off.items():
+        out[idx[ids.index(wid)]] = {"status": "off", "lost": None, "problem": p.message}
     return out
 
 

@@ -40,7 +40,7 @@ POSTS = {
     "/api/preview": ("preview", ()),
     "/api/scan/view": ("scan_view", ("view",)),
     "/api/scan/pick": ("pick", ("view", "x", "y")),
-    "/api/check": ("check_landmarks", ("landmarks",)),
+    "/api/check": ("check_landmarks", ("landmarks", "strokes", "suggested")),
     "/api/print-preview": ("print_preview", ("strokes", "landmarks")),
     "/api/suggest": ("suggest", ("landmarks",)),
     "/api/landmarks/auto": ("place_automatically", ()),

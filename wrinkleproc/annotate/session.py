@@ -117,6 +117,7 @@ class Annotator:
         self._lock = threading.RLock()
         self._heavy = threading.Lock()  # one detector / suggestion run at a time
         self._mesh = None
+        self._mesh_mm = None
         self._rmi = None
         self._views: dict[views.View, dict] = {}
         self._cloud: dict | None = None
@@ -213,6 +214,16 @@ class Annotator:
                 self._rmi = intersector(self._mesh)
             return self._mesh
 
+    def mesh_mm(self):
+        """The scan in millimetres (what the nightly stages see)."""
+        with self._lock:
+            if self._mesh_mm is None:
+                m = self.mesh().copy()
+                if self.mm_per_unit != 1.0:
+                    m.apply_scale(self.mm_per_unit)
+                self._mesh_mm = m
+            return self._mesh_mm
+
     def view(self, params: dict) -> views.View:
         try:
             return views.parse_view(params, self.cfg["front"], self.cfg["up"])
@@ -279,11 +290,22 @@ class Annotator:
         return live.check_alignment(landmarks, self.photo_size, mm_per_unit=self.mm_per_unit, focal_px=self.focal_px,
                                     config=self.config, customer=self.customer)
 
-    def check_landmarks(self, landmarks: Any) -> dict:
-        """The nightly alignment of the page's landmarks (residual per landmark, limits)."""
+    def check_landmarks(self, landmarks: Any, strokes: Any = None, suggested: Any = None) -> dict:
+        """The nightly alignment of the page's landmarks (residual per landmark, limits) and,
+        when it ran, where the nightly projection puts each stroke and each suggestion."""
         if not isinstance(landmarks, dict):
             raise Refused(HTTPStatus.BAD_REQUEST, "landmarks must be {\"photo\": {...}, \"scan\": {...}}.")
-        return self.alignment_check(landmarks).to_json()
+        for what, v in (("strokes", strokes), ("suggested", suggested)):
+            if v is not None and not isinstance(v, list):
+                raise Refused(HTTPStatus.BAD_REQUEST, f"{what} must be a list of strokes.json wrinkles.")
+        chk = self.alignment_check(landmarks)
+        out = chk.to_json()
+        for key, items in (("strokes", strokes), ("suggested", suggested)):
+            out[key] = None
+            if items and chk.result is not None:
+                out[key] = live.check_projection(self.mesh_mm(), chk.result, items, config=self.config,
+                                                 customer=self.customer)
+        return out
 
     def _print_target(self, landmarks: dict | None) -> live.PrintTarget:
         """The order's printer and scale, the head's up from the scan landmarks when the
@@ -295,11 +317,8 @@ class Annotator:
         key = tuple(np.round(up, 2))
         with self._lock:
             if key not in self._scale:
-                mesh_mm = self.mesh().copy()
-                if self.mm_per_unit != 1.0:
-                    mesh_mm.apply_scale(self.mm_per_unit)
                 try:
-                    self._scale[key] = live.print_target(mesh_mm, self.order, self.config, load_printers(), up)
+                    self._scale[key] = live.print_target(self.mesh_mm(), self.order, self.config, load_printers(), up)
                 except KeyError as exc:
                     raise InputError(Problem(self.customer, folder_rules.ORDER, f"printer {exc} is not a known "
                                              "printer profile.", "correct printer in order.yaml.",
@@ -419,17 +438,15 @@ class Annotator:
             return result
 
     def mark_ready(self) -> dict:
-        """Full ``check_folder`` and the nightly alignment of the saved landmarks; when both
-        pass, write READY = {"files": {name: sha256}} for the photo, scan, order.yaml and
+        """Full ``check_folder``, the nightly alignment of the saved landmarks and the
+        projection of the saved strokes; when all pass, write READY = {"files": {name: sha256}} for the photo, scan, order.yaml and
         annotation files, then check again."""
         with self._lock:
             ready = self._entry(READY)
             result = check_folder(self.folder, self.config)
             errors = [p for p in result.problems if p.severity == "error" and p.file != READY]
             if not errors and (self.folder / LANDMARKS).is_file():
-                data, _ = self._read_json(LANDMARKS)
-                chk = self.alignment_check(data or {})
-                errors = [p for p in chk.problems if p.severity == "error"]
+                errors = self._nightly_problems()
             if errors:
                 return {"ok": False, "problems": [p.to_json() for p in errors]
                         + [p.to_json() for p in result.problems if p.severity != "error" and p.file != READY]}
@@ -446,11 +463,25 @@ class Annotator:
             return {"ok": after.valid and after.ready, "manifest": manifest,
                     "problems": [p.to_json() for p in after.problems]}
 
+    def _nightly_problems(self) -> list[Problem]:
+        """What the nightly alignment and projection would reject in the saved files (the
+        operator's landmark pairs; without enough of them the detector decides nightly)."""
+        lm, _ = self._read_json(LANDMARKS)
+        st, _ = self._read_json(STROKES)
+        chk = self.alignment_check(lm or {})
+        problems = [p for p in chk.problems if p.severity == "error"]
+        wrinkles = (st or {}).get("wrinkles") if isinstance(st, dict) else None
+        if not problems and chk.result is not None and wrinkles:
+            for w, r in zip(wrinkles, live.check_projection(self.mesh_mm(), chk.result, wrinkles, config=self.config,
+                                                            customer=self.customer)):
+                if r["status"] == "off":
+                    problems.append(Problem(self.customer, STROKES, r["problem"], "redraw that wrinkle on the face, "
+                                            "delete it, or check the landmarks (alignment)", "stroke-off-scan"))
+        return problems
+
     def preview(self) -> dict:
         """Align the saved landmarks and project the saved strokes (``.preview/``)."""
-        mesh_mm = self.mesh().copy()
-        if self.mm_per_unit != 1.0:
-            mesh_mm.apply_scale(self.mm_per_unit)
+        mesh_mm = self.mesh_mm()
         out = self._entry(PREVIEW_DIR)
         try:
             summary = align_customer(self.folder, out, config=self.config, scan_mesh=mesh_mm,

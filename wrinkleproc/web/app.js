@@ -706,9 +706,10 @@ function finishDrawing() {
 }
 
 function strokeText(st, i) {
-  const pr = S.print && S.print.strokes && S.print.strokes[i];
+  const pr = S.print && S.print.strokes && S.print.strokes[i], on = strokeOnScan(i);
   const show = !pr ? "" : pr.shows ? " · ✓ shows" : " · ✗ will not show";
-  return `${st.id} · ${st.points.length} pts · ${st.region || "custom"}${st.label ? " · " + st.label : ""}${show}`;
+  const where = !on ? "" : on.status === "off" ? " · ✗ off the scan" : on.status === "clipped" ? ` · ${(100 * on.lost).toFixed(0)} % clipped` : "";
+  return `${st.id} · ${st.points.length} pts · ${st.region || "custom"}${st.label ? " · " + st.label : ""}${show}${where}`;
 }
 function refreshStrokeList() {
   const ul = $("stroke-list");
@@ -717,9 +718,10 @@ function refreshStrokeList() {
     const li = document.createElement("li");
     li.dataset.index = i;
     li.textContent = strokeText(st, i);
-    const pr = S.print && S.print.strokes && S.print.strokes[i];
+    const pr = S.print && S.print.strokes && S.print.strokes[i], on = strokeOnScan(i);
     if (i === S.selStroke) li.classList.add("selected");
-    if (pr && !pr.shows) li.classList.add("faint");
+    if ((pr && !pr.shows) || (on && on.status !== "ok")) li.classList.add("faint");
+    if (on && on.problem) li.title = on.problem;
     ul.appendChild(li);
   });
 }
@@ -830,6 +832,8 @@ function showPrint() {
       (pr.shows_at_height_mm ? `; it would at ${pr.shows_at_height_mm.toFixed(0)} mm tall` : "") +
       ": make it deeper, print larger or choose a finer printer.";
   }
+  const on = strokeOnScan(S.selStroke);
+  if (on && on.status !== "ok") { s += ` On the scan: ${on.problem}`; el.classList.remove("good"); el.classList.add("bad"); }
   el.textContent = s + ` (${P.note}.)`;
 }
 
@@ -843,10 +847,13 @@ function refreshSuggested() {
     const li = document.createElement("li");
     li.dataset.index = i;
     const conf = typeof s.w.confidence === "number" ? ` · confidence ${s.w.confidence.toFixed(2)}` : "";
+    const on = suggestionOnScan(i);
+    const where = !on ? "" : on.status === "off" ? " · ✗ off the scan" : on.status === "clipped" ? ` · ${(100 * on.lost).toFixed(0)} % clipped` : "";
+    if (on && on.status !== "ok") { li.classList.add("faint"); li.title = on.problem; }
     li.innerHTML = `<span></span><button data-accept="${i}" title="becomes a stroke">accept</button>` +
       `<button data-edit="${i}" title="accept and move its points">edit</button>` +
       `<button data-reject="${i}" title="hide it">dismiss</button>`;
-    li.firstChild.textContent = `${s.w.id}${conf}`;
+    li.firstChild.textContent = `${s.w.id}${conf}${where}`;
     ul.appendChild(li);
   });
   if (!open.length && S.suggested.length) ul.innerHTML = "<li class=hint>all suggestions handled</li>";
@@ -886,26 +893,38 @@ async function suggest() {
 
 // ----------------------------------------------------------------------------- live checks
 
-let checkTimer = null, lastChecked = { lm: "", strokes: "" };
+let checkTimer = null, checking = Promise.resolve(), lastChecked = { lm: "", strokes: "" };
 function scheduleChecks() {
   clearTimeout(checkTimer);
   S.scheduled = 1;
-  checkTimer = setTimeout(runChecks, S.info.check_delay_ms);
+  checkTimer = setTimeout(() => { checking = runChecks(); }, S.info.check_delay_ms);
 }
+// the checks of what is on the page now (run at once if waiting for their delay)
+async function flushChecks() {
+  if (S.scheduled) { clearTimeout(checkTimer); checking = runChecks(); }
+  await checking;
+}
+// the open suggestions (sent for the projection check), and their indices in S.suggested
+const openSuggested = () => S.suggested.map((s, i) => [s, i]).filter(([s]) => s.status === "open");
 async function runChecks() {
   S.scheduled = 0;
-  const lm = { photo: S.lm.photo, scan: S.lm.scan }, lmKey = JSON.stringify(lm);
+  const lm = { photo: S.lm.photo, scan: S.lm.scan };
+  const open = openSuggested();
+  // alignment + projection: when landmarks or stroke lines change; print preview: when depths or widths do
+  const lmKey = JSON.stringify([lm, S.strokes.map((s) => [s.id, s.points]), open.map(([s]) => s.w.points)]);
   const stKey = JSON.stringify([S.strokes.map((s) => [s.depth_mm, s.width_mm, s.id]), S.lm.scan]);
   const jobs = [];
   if (lmKey !== lastChecked.lm) {
     lastChecked.lm = lmKey;
     if (pairCount() >= S.info.min_shared) {
-      jobs.push(api("POST", "/api/check", { landmarks: lm }).then((r) => {
-        if (lastChecked.lm !== lmKey) return;  // the landmarks changed meanwhile: a newer check follows
+      const index = open.map(([, i]) => i);
+      jobs.push(api("POST", "/api/check", { landmarks: lm, strokes: S.strokes, suggested: open.map(([s]) => s.w) }).then((r) => {
+        if (lastChecked.lm !== lmKey) return;  // changed meanwhile: a newer check follows
         S.check = r.data && r.data.pairs ? r.data : null;
-        refreshLandmarks();
+        if (S.check) S.check.suggestedIndex = index;
+        refreshLandmarks(); refreshStrokeList(); refreshSuggested(); showPrint();
       }));
-    } else { S.check = null; refreshLandmarks(); }
+    } else { S.check = null; refreshLandmarks(); refreshStrokeList(); refreshSuggested(); }
   }
   if (stKey !== lastChecked.strokes) {
     lastChecked.strokes = stKey;
@@ -918,6 +937,13 @@ async function runChecks() {
     } else S.print = null;
   }
   await Promise.all(jobs);
+}
+// where the nightly projection puts stroke i / suggestion i (null: not checked)
+const strokeOnScan = (i) => (S.check && S.check.strokes ? S.check.strokes[i] || null : null);
+function suggestionOnScan(i) {
+  if (!S.check || !S.check.suggested || !S.check.suggestedIndex) return null;
+  const k = S.check.suggestedIndex.indexOf(i);
+  return k >= 0 ? S.check.suggested[k] : null;
 }
 
 // ----------------------------------------------------------------------------- scan views
@@ -1415,9 +1441,20 @@ function wire() {
   $("suggested-list").addEventListener("mouseover", (e) => {
     const li = e.target.closest("li"); S.hoverSuggested = li ? Number(li.dataset.index) : -1; VIEWERS.photo.draw();
   });
-  $("btn-accept-all").addEventListener("click", () => {
-    edit(null, () => S.suggested.forEach((s, i) => s.status === "open" && acceptSuggested(i)));
+  // every open suggestion that the nightly run would keep (one off the scan would reject the customer)
+  $("btn-accept-all").addEventListener("click", async () => {
+    const btn = $("btn-accept-all");
+    btn.disabled = true; btn.textContent = "checking…";
+    await flushChecks();
+    btn.textContent = "accept all shown";
+    const left = [];
+    edit(null, () => S.suggested.forEach((s, i) => {
+      if (s.status !== "open") return;
+      const on = suggestionOnScan(i);
+      if (on && on.status === "off") left.push(s.w.id); else acceptSuggested(i);
+    }));
     refreshStrokes();
+    if (left.length) info(`Not accepted: ${left.join(", ")} — they fall off the scan, and the nightly run would reject the folder. Accept one anyway with its own button, then redraw it.`, "warning");
   });
   document.addEventListener("keydown", (e) => {
     const mod = e.ctrlKey || e.metaKey, key = e.key.toLowerCase();
