@@ -398,8 +398,9 @@ def test_a_landmark_dragged_onto_the_other_eye_is_marked_and_blocks_ready(operat
     summary = op.text("#check-summary")
     assert "Off: exocanthion_r" in summary and "Mark ready refuses" in summary
     assert "bad" in op.page.locator("#lm-table tr[data-name=exocanthion_r]").get_attribute("class")
+    assert op.page.locator("#lm-table tr.bad").count() == 1  # only the one that was moved
     pct = float(op.page.locator("#lm-table tr[data-name=exocanthion_r] td.off").inner_text())
-    assert pct > op.js("window.wp.S.check.limit_landmark_pct")
+    assert 80 < pct < 120  # about one eye distance, against the fit of the other landmarks
     assert "exocanthion_r" in [lab["name"] for lab in op.js("window.wp.labels('photo')")]
     op.shot("landmark-off")
     op.click("#btn-save")

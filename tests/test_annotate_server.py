@@ -361,6 +361,14 @@ def test_live_check_flags_the_landmark_that_is_off(server, customer):
     assert any(p["code"] == "alignment-landmark-residual" and "pronasale" in p["message"] for p in ready["problems"])
     assert request(server, "POST", "/api/save", {"files": {"landmarks.json": lm}})[0] == 200
     assert request(server, "POST", "/api/ready", {})[0] == 200 and (customer / "READY").is_file()
+    # an eye corner dragged onto the other eye spoils the whole fit (and the photo's eye distance):
+    # measured against the fit of the others, it alone is off, by about one eye distance
+    onto = json.loads(json.dumps(lm))
+    onto["photo"]["exocanthion_r"] = (np.asarray(lm["photo"]["exocanthion_l"]) - [10.0, 0.0]).tolist()
+    status, body, _ = request(server, "POST", "/api/check", {"landmarks": onto})
+    assert status == 422 and body["excluded"] == ["exocanthion_r"] and body["off"] == ["exocanthion_r"]
+    assert 80 < body["residuals"]["exocanthion_r"]["pct"] < 120 and body["rest_rms_pct_eye"] < limit
+    assert all(r["pct"] < limit for n, r in body["residuals"].items() if n != "exocanthion_r")
 
 
 def test_live_check_finds_strokes_off_the_scan(server, customer):

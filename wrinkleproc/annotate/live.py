@@ -46,6 +46,10 @@ class AlignmentCheck:
     off : names whose residual exceeds ``limit_landmark_pct`` (largest first)
     problems : the nightly run's rejections of these landmarks (errors); empty = accepted
     result : the :class:`~wrinkleproc.alignment.AlignmentResult` (None below ``min_pairs``)
+    excluded : when the nightly run rejects the pairs, the fewest landmarks without which the
+        others fit (:func:`outliers`); the residuals are then those of the fit without them,
+        in % of the eye distance of that fit (a misplaced eye corner also spoils the photo's
+        eye distance): the landmark that is wrong stands out instead of every one of them
     """
 
     pairs: list[str]
@@ -60,6 +64,8 @@ class AlignmentCheck:
     off: list[str] = field(default_factory=list)
     problems: list[Problem] = field(default_factory=list)
     result: object | None = field(default=None, repr=False)
+    excluded: list[str] = field(default_factory=list)
+    rest_rms_pct_eye: float | None = None
 
     @property
     def ran(self) -> bool:
@@ -74,6 +80,7 @@ class AlignmentCheck:
                 "method": self.method, "rms_px": self.rms_px, "rms_pct_eye": self.rms_pct_eye,
                 "eye_distance_px": self.eye_distance_px, "limit_rms_pct": self.limit_rms_pct,
                 "limit_landmark_pct": self.limit_landmark_pct, "residuals": self.residuals, "off": self.off,
+                "excluded": self.excluded, "rest_rms_pct_eye": self.rest_rms_pct_eye,
                 "problems": [p.to_json() for p in self.problems]}
 
 
@@ -127,9 +134,58 @@ def check_alignment(landmarks: dict, photo_size: tuple[int, int], *, mm_per_unit
     for n, v in res.residuals_px.items():
         pct = 100.0 * float(v) / eye if eye > 0 else float("inf")
         out.residuals[n] = {"px": float(v), "pct": pct if math.isfinite(pct) else None}
+    if out.problems and len(names) > min_pairs:
+        found = outliers(P, X, names, photo_size, kw, out.limit_rms_pct, out.limit_landmark_pct, min_pairs)
+        if found is not None:
+            out.excluded, r_px, eye_rest, out.rest_rms_pct_eye = found
+            out.residuals = {n: {"px": float(v), "pct": float(100.0 * v / eye_rest)} for n, v in zip(names, r_px)}
     out.off = [n for n, r in sorted(out.residuals.items(), key=lambda kv: -kv[1]["px"])
                if r["pct"] is None or r["pct"] > out.limit_landmark_pct]
     return out
+
+
+def _eye_px(res, names: list[str], X: np.ndarray) -> float | None:
+    """The outer-eye distance of a fit, from the scan's eye corners projected (independent of
+    where the photo's eye corners were put)."""
+    if "exocanthion_r" not in names or "exocanthion_l" not in names:
+        return None
+    uv = res.project(X[[names.index("exocanthion_r"), names.index("exocanthion_l")]])
+    d = float(np.linalg.norm(uv[0] - uv[1]))
+    return d if math.isfinite(d) and d > 0 else None
+
+
+def outliers(P: np.ndarray, X: np.ndarray, names: list[str], photo_size: tuple[int, int], kw: dict,
+             limit_rms_pct: float, limit_one_pct: float, min_pairs: int, most: int = 2):
+    """The fewest landmarks (at most ``most``, greedy leave-one-out) without which the other
+    pairs fit within the nightly limits.  Returns (names left out, residual px of every pair
+    under the fit of the others, that fit's eye distance px, its RMS % of it), or None when
+    no such small set exists (the landmarks disagree as a whole: wrong scan axes, a swapped
+    side...)."""
+    keep = list(range(len(names)))
+    out: list[int] = []
+    while len(out) < most and len(keep) - 1 >= min_pairs:
+        best = None
+        for j in keep:
+            rest = [i for i in keep if i != j]
+            try:
+                r = align(P[rest], X[rest], [names[i] for i in rest], photo_size, check=False, **kw)
+            except InputError:
+                continue
+            if math.isfinite(r.rms_px) and (best is None or r.rms_px < best[1].rms_px):
+                best = (j, r)
+        if best is None:
+            return None
+        j, r = best
+        keep.remove(j)
+        out.append(j)
+        eye = _eye_px(r, names, X) or float(r.eye_distance_px)
+        if not (math.isfinite(eye) and eye > 0):
+            return None
+        res_px = np.linalg.norm(r.project(X) - P, axis=1)
+        rest_rms = 100.0 * float(np.sqrt(np.mean(res_px[keep] ** 2))) / eye
+        if rest_rms <= limit_rms_pct and 100.0 * res_px[keep].max() / eye <= limit_one_pct:
+            return [names[i] for i in out], res_px, eye, rest_rms
+    return None
 
 
 # --------------------------------------------------------------------------- projection

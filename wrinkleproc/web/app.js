@@ -590,6 +590,17 @@ function showCheck() {
   const worst = Object.entries(c.residuals).sort((a, b) => b[1].px - a[1].px)[0];
   let s = `Alignment of ${c.pairs.length} pairs (${c.method}): RMS ${c.rms_pct_eye.toFixed(1)} % of the eye distance ` +
     `(limit ${c.limit_rms_pct} %)`;
+  if (c.excluded && c.excluded.length) {
+    // the nightly fit is spoilt by a few landmarks: name them, measured against the fit of the others
+    const rest = c.pairs.length - c.excluded.length;
+    el.classList.add("bad");
+    el.textContent = `${c.excluded.map((n) => `${n} is ${c.residuals[n].pct.toFixed(0)} %`).join(", ")} of the eye distance ` +
+      `away from where the other ${rest} landmarks put it (limit ${c.limit_landmark_pct} %; the other ${rest} fit with RMS ` +
+      `${c.rest_rms_pct_eye.toFixed(1)} %). Off: ${c.excluded.join(", ")} (red): check ${c.excluded.length > 1 ? "them" : "it"} ` +
+      `on the photo and the scan. With ${c.excluded.length > 1 ? "them" : "it"} the nightly fit has RMS ` +
+      `${c.rms_pct_eye.toFixed(0)} %: Mark ready refuses until ${c.excluded.length > 1 ? "they fit" : "it fits"}.`;
+    return;
+  }
   if (worst) s += `, largest ${worst[0]} ${worst[1].pct.toFixed(1)} % (limit ${c.limit_landmark_pct} % per landmark)`;
   if (!c.ok) {
     el.classList.add("bad");
