@@ -20,7 +20,7 @@ this package is its server:
 ``GET  /api/scan/cloud``         surface points + normals drawn while a view is turned
 ``POST /api/scan/view``          ``{"view": {...}}`` -> PNG (base64) of the scan, its camera and orbit
 ``POST /api/scan/pick``          ``{"view": {...}, "x", "y"}`` -> the 3D surface point under a pixel
-``POST /api/check``              ``{"landmarks"}`` -> the nightly alignment's residual per landmark
+``POST /api/check``              ``{"landmarks", "strokes", "suggested"}`` -> residual per landmark, strokes on the scan
 ``POST /api/print-preview``      ``{"strokes", "landmarks"}`` -> printed depth/width, shows or not
 ``POST /api/suggest``            ``{"landmarks"}`` -> suggested strokes (``wrinkleproc suggest``)
 ``POST /api/landmarks/auto``     automatic landmarks on the photo and the scan
