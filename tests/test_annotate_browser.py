@@ -73,7 +73,10 @@ def folder(tmp_path_factory):
 def server(folder):
     from wrinkleproc.annotate import serve
 
-    srv = serve(folder, 0, load_config())
+    config = load_config()
+    # smaller renders (the canvas is 320 x 400 anyway) and a shorter delay before the live checks: a faster test
+    config["annotate"] = dict(config["annotate"], view_width=360, view_height=450, check_delay_ms=60)
+    srv = serve(folder, 0, config)
     t = threading.Thread(target=srv.serve_forever, daemon=True)
     t.start()
     yield srv
@@ -267,7 +270,7 @@ def test_the_ready_folder_processes_to_ok(shortest_session, tmp_path):
 # ----------------------------------------------------------------------------- undo, shortcuts, small items
 
 
-def test_undo_redo_shortcuts_and_the_next_landmark(operator):
+def test_undo_redo_shortcuts_and_the_next_landmark(operator, folder):
     op = operator()
     names = op.js("window.wp.S.info.names")
     assert op.text("#status") == "nothing saved yet"  # not "saved · not ready" before anything is saved
@@ -292,6 +295,11 @@ def test_undo_redo_shortcuts_and_the_next_landmark(operator):
     assert list(op.js("window.wp.S.lm.photo")) == names[:3] and op.text("#next-photo") == names[3]
     op.page.keyboard.press("Control+Shift+z")
     assert list(op.js("window.wp.S.lm.photo")) == names[:4]
+    # an early save is refused (too few landmarks): said in the page, nothing written
+    op.click("#btn-save")
+    op.idle()
+    assert op.page.locator("#messages .msg.error").count() >= 1 and "at least" in op.text("#messages")
+    assert not (folder / "landmarks.json").exists()
     # a drag is one undo step
     a = op.screen("photo", *TRUTH_LM["photo"][names[0]])
     op.drag(a, {"x": a["x"] + 30, "y": a["y"] + 20})
@@ -465,6 +473,56 @@ def test_print_preview_in_the_stroke_form_and_suggestions(operator):
     assert "all suggestions handled" in op.text("#suggested-list")
     op.page.keyboard.press("Control+z")  # the dismissal
     assert op.page.locator("#suggested-list li").count() == 1
+
+
+def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """(n,) distance of each point to the polyline ``line`` (m, 2)."""
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(np.einsum("nmk,mk->nm", points[:, None, :] - a[None], ab) / np.einsum("mk,mk->m", ab, ab), 0, 1)
+    proj = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - proj, axis=2).min(axis=1)
+
+
+def test_freehand_and_preset_strokes_saved_then_previewed(operator, folder):
+    op = operator(landmarks_json=TRUTH_LM)
+    op.click("nav.tabs button[data-mode=strokes]")
+    # a freehand crow's foot: smoothed and simplified, within 1.5 px of the drawn line
+    op.page.check("input[name=tool][value=freehand]")
+    crow = np.asarray(TRUTH_ST["crowsfeet-l-1"]["points"], float)
+    dense = np.concatenate([np.linspace(crow[i], crow[i + 1], 6, endpoint=False) for i in range(len(crow) - 1)]
+                           + [crow[-1:]])
+    start = op.screen("photo", *dense[0])
+    op.page.mouse.move(start["x"], start["y"])
+    op.page.mouse.down()
+    for q in dense[1:]:
+        s = op.screen("photo", *q)
+        op.page.mouse.move(s["x"], s["y"])
+    op.page.mouse.up()
+    op.page.select_option("#f-preset", "crows_feet")
+    # a nasolabial fold with its preset: the bulge goes to the cheek side
+    op.page.check("input[name=tool][value=polyline]")
+    naso = TRUTH_ST["nasolabial-l"]["points"][::4] + [TRUTH_ST["nasolabial-l"]["points"][-1]]
+    for p in naso:
+        op.click_image("photo", *p)
+    op.click("#btn-finish")
+    op.page.select_option("#f-preset", "nasolabial")
+    assert op.js("window.wp.S.strokes[1].bulge") == TRUTH_ST["nasolabial-l"]["bulge"]
+    op.click("#btn-save")
+    op.idle()
+    assert op.page.locator("#messages .msg.error").count() == 0, op.text("#messages")
+    st = json.loads((folder / "strokes.json").read_text())["wrinkles"]
+    assert [w["region"] for w in st] == ["crows_feet", "nasolabial"] and (st[0]["A"], st[0]["B"]) == (0, 30)
+    free = np.asarray(st[0]["points"], float)
+    assert np.linalg.norm(free[0] - crow[0]) < 1.0 and np.linalg.norm(free[-1] - crow[-1]) < 1.0
+    assert _distance_to_polyline(free, crow).max() < 1.5  # smoothing rounds corners by well under a wrinkle width
+    # Preview: the nightly alignment and projection of what was saved, residuals listed
+    op.click("#btn-preview")
+    op.idle()
+    op.page.wait_for_function("document.querySelectorAll('#residuals tbody tr').length > 0", timeout=60000)
+    assert op.page.locator("#residuals tbody tr").count() == len(TRUTH_LM["photo"])
+    assert "2 wrinkle(s) projected" in op.text("#messages")
+    op.shot("preview")
 
 
 # ----------------------------------------------------------------------------- older checks

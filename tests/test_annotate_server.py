@@ -36,9 +36,16 @@ def customer(tmp_path):
     return dest
 
 
+def small_views() -> dict:
+    """The configuration with small scan renders: the camera maths do not depend on the size."""
+    config = load_config()
+    config["annotate"] = dict(config["annotate"], view_width=200, view_height=250)
+    return config
+
+
 @pytest.fixture()
 def server(customer):
-    srv = serve(customer, 0)
+    srv = serve(customer, 0, small_views())
     t = threading.Thread(target=srv.serve_forever, daemon=True)
     t.start()
     yield srv
@@ -298,7 +305,7 @@ def test_scan_in_centimetres(tmp_path):
     dest = tmp_path / "chen-close"
     shutil.copytree(src, dest)
     (dest / "READY").unlink()
-    srv = serve(dest, 0)
+    srv = serve(dest, 0, small_views())
     threading.Thread(target=srv.serve_forever, daemon=True).start()
     try:
         lm = json.loads((src / "landmarks.json").read_text())
