@@ -12,12 +12,14 @@ about a second.
   processes it to ``ok``;
 - undo / redo, the shortcut list, the smaller items (status of a fresh folder, preset menu,
   the next landmark after removals), photo clicks within 1 px when zoomed;
-- a scan view turned by dragging (yaw and pitch), a click places; two clicks 10 ms apart go
-  to two landmarks; readable labels that do not overlap;
+- a scan view turned by dragging (yaw and pitch), a click places; two clicks issued 2 ms
+  apart, before the server answers the first, go to two landmarks; readable labels that do
+  not overlap;
 - the live alignment check: a landmark dragged onto the other eye is marked, Save warns,
   Mark ready refuses with the reason;
 - the print preview in the stroke form, an edited id keeps its label, suggestions accepted,
   edited and dismissed;
+- freehand and preset strokes saved; Preview (slow: the nightly alignment and projection);
 - the page's shape functions against wrinkleproc.shape; unsaved work offered back.
 
 Screenshots go to test-artifacts/ (annotate-*.png).
@@ -484,19 +486,18 @@ def _distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points[:, None, :] - proj, axis=2).min(axis=1)
 
 
-def test_freehand_and_preset_strokes_saved_then_previewed(operator, folder):
+def test_freehand_and_preset_strokes_are_saved(operator, folder):
     op = operator(landmarks_json=TRUTH_LM)
     op.click("nav.tabs button[data-mode=strokes]")
     # a freehand crow's foot: smoothed and simplified, within 1.5 px of the drawn line
     op.page.check("input[name=tool][value=freehand]")
     crow = np.asarray(TRUTH_ST["crowsfeet-l-1"]["points"], float)
-    dense = np.concatenate([np.linspace(crow[i], crow[i + 1], 6, endpoint=False) for i in range(len(crow) - 1)]
+    dense = np.concatenate([np.linspace(crow[i], crow[i + 1], 3, endpoint=False) for i in range(len(crow) - 1)]
                            + [crow[-1:]])
-    start = op.screen("photo", *dense[0])
-    op.page.mouse.move(start["x"], start["y"])
+    trace = op.js("(pts) => pts.map(([x, y]) => window.wp.screenOf('photo', x, y))", dense.tolist())
+    op.page.mouse.move(trace[0]["x"], trace[0]["y"])
     op.page.mouse.down()
-    for q in dense[1:]:
-        s = op.screen("photo", *q)
+    for s in trace[1:]:
         op.page.mouse.move(s["x"], s["y"])
     op.page.mouse.up()
     op.page.select_option("#f-preset", "crows_feet")
@@ -516,7 +517,11 @@ def test_freehand_and_preset_strokes_saved_then_previewed(operator, folder):
     free = np.asarray(st[0]["points"], float)
     assert np.linalg.norm(free[0] - crow[0]) < 1.0 and np.linalg.norm(free[-1] - crow[-1]) < 1.0
     assert _distance_to_polyline(free, crow).max() < 1.5  # smoothing rounds corners by well under a wrinkle width
-    # Preview: the nightly alignment and projection of what was saved, residuals listed
+
+
+@pytest.mark.slow
+def test_preview_shows_the_nightly_alignment_and_projection(operator):
+    op = operator(landmarks_json=TRUTH_LM, strokes_json={"wrinkles": [TRUTH_ST["crowsfeet-l-1"], TRUTH_ST["nasolabial-l"]]})
     op.click("#btn-preview")
     op.idle()
     op.page.wait_for_function("document.querySelectorAll('#residuals tbody tr').length > 0", timeout=60000)
