@@ -1077,6 +1077,10 @@ function drawScanOverlay(which) {
   return (g, v) => {
     const view = S.views[which];
     if (!view) return;
+    const s3 = S.preview && S.preview.strokes3d;  // drawn first: the labels stay readable over them
+    if (s3 && s3.wrinkles) {
+      for (const w of s3.wrinkles) polyline(g, v, w.points3d.map((X) => projectTo(view.camera, X)), "#d81b60", 2);
+    }
     const items = [];
     for (const [name, X] of Object.entries(S.lm.scan)) {
       const p = projectTo(view.camera, X);
@@ -1093,10 +1097,6 @@ function drawScanOverlay(which) {
     }
     if (items.length) placeLabels(g, v, items);
     if (DRAG && DRAG.kind === "scan" && DRAG.view === which && DRAG.at) dot(g, v, DRAG.at[0], DRAG.at[1], 5, null, "#c2185b", 2);
-    const s3 = S.preview && S.preview.strokes3d;
-    if (s3 && s3.wrinkles) {
-      for (const w of s3.wrinkles) polyline(g, v, w.points3d.map((X) => projectTo(view.camera, X)), "#d81b60", 2);
-    }
   };
 }
 
