@@ -33,7 +33,6 @@ from wrinkleproc.errors import InputError, Problem
 from wrinkleproc.landmarks import NAMES
 from wrinkleproc.projection import project_strokes
 
-
 # --------------------------------------------------------------------------- alignment
 
 

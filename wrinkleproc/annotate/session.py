@@ -39,7 +39,8 @@ from PIL import Image
 
 from wrinkleproc import folder as folder_rules
 from wrinkleproc.alignment import align_customer, exif_focal_px
-from wrinkleproc.annotate import live, view as views
+from wrinkleproc.annotate import live
+from wrinkleproc.annotate import view as views
 from wrinkleproc.config import load_config, load_printers, section
 from wrinkleproc.errors import InputError, Problem, ProblemList, WrinkleprocError
 from wrinkleproc.fileio import sha256_file, write_json
@@ -47,7 +48,15 @@ from wrinkleproc.landmarks import NAMES, OPTIONAL, RECOMMENDED, eye_distance
 from wrinkleproc.layout import head_frame
 from wrinkleproc.meshio import MeshFileError
 from wrinkleproc.render import intersector, render
-from wrinkleproc.validate import check_folder, check_landmarks, check_order, check_photo, check_scale, check_strokes, read_json
+from wrinkleproc.validate import (
+    check_folder,
+    check_landmarks,
+    check_order,
+    check_photo,
+    check_scale,
+    check_strokes,
+    read_json,
+)
 
 LANDMARKS, STROKES, READY = folder_rules.LANDMARKS, folder_rules.STROKES, folder_rules.READY
 #: Files the page may write (besides READY, written by "Mark ready" only).
@@ -264,7 +273,7 @@ class Annotator:
         with self._lock:
             if self._cloud is None:
                 pts, nrm, spacing = views.preview_points(self.mesh(), PREVIEW_POINTS)
-                self._cloud = {"count": int(len(pts)), "spacing": spacing,
+                self._cloud = {"count": len(pts), "spacing": spacing,
                                "points": base64.b64encode(pts.astype("<f4").tobytes()).decode("ascii"),
                                "normals": base64.b64encode(nrm.tobytes()).decode("ascii")}
             return self._cloud
