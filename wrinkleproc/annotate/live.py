@@ -5,8 +5,12 @@
   same method, same EXIF focal length) and its residual per landmark, in px and in % of
   the photo's outer-eye distance; the problems are the nightly run's own rejections
   (``alignment.max_rms_pct_eye``, ``alignment.max_landmark_pct_eye``, a face seen from
-  behind).  The page marks the landmarks over the per-landmark limit; Save warns, Mark
-  ready refuses.
+  behind).  When the nightly run rejects the pairs, :func:`outliers` names the fewest
+  landmarks without which the others fit, measured against the fit of the others.  The
+  page marks the landmarks over the per-landmark limit; Save warns, Mark ready refuses.
+- :func:`check_projection`: with that alignment, where the nightly projection
+  (:func:`wrinkleproc.projection.project_strokes`) puts each stroke or suggestion: on the
+  scan, clipped, or off it (which the nightly run rejects).
 - :func:`print_target` / :func:`print_preview`: each stroke as it will be printed for the
   order's printer and size, after the relief gain (:func:`wrinkleproc.relief.plan_relief`,
   the same rule as the nightly ``relief`` stage) and whether it will show.  The wall limit

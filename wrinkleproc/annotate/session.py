@@ -7,16 +7,16 @@ Its operations:
 - reading: :meth:`~Annotator.state`, :meth:`~Annotator.scan_view`,
   :meth:`~Annotator.preview_cloud`, :meth:`~Annotator.pick` (camera maths in
   :mod:`wrinkleproc.annotate.view`);
-- live checks (:mod:`wrinkleproc.annotate.live`): :meth:`~Annotator.check_landmarks`,
-  :meth:`~Annotator.print_preview`;
+- live checks (:mod:`wrinkleproc.annotate.live`): :meth:`~Annotator.check_landmarks`
+  (alignment residuals, strokes on the scan), :meth:`~Annotator.print_preview`;
 - helpers that run a stage for the page: :meth:`~Annotator.suggest`
   (:func:`wrinkleproc.suggest.suggest_strokes`), :meth:`~Annotator.place_automatically`
   (:func:`wrinkleproc.autolandmarks.place_automatically`), :meth:`~Annotator.preview`
   (:func:`wrinkleproc.alignment.align_customer` into ``.preview/``);
 - writing: :meth:`~Annotator.save` (validated by the code of ``wrinkleproc check``; nothing
   written on an error; backups and READY withdrawal by :mod:`wrinkleproc.folder`) and
-  :meth:`~Annotator.mark_ready` (full ``check_folder`` and the landmarks' alignment, then
-  READY with checksums).
+  :meth:`~Annotator.mark_ready` (full ``check_folder``, the landmarks' alignment and the
+  strokes' projection, then READY with checksums).
 
 An operator-facing refusal is :class:`Refused` (HTTP status + reason); a problem with the
 folder's content is a :class:`~wrinkleproc.errors.Problem`.
