@@ -260,9 +260,11 @@ def test_photo_and_scan_to_ready_in_five_clicks(shortest_session):
 
 @pytest.mark.slow
 def test_the_ready_folder_processes_to_ok(shortest_session, tmp_path):
-    out = tmp_path / "out"
+    out, cfg = tmp_path / "out", tmp_path / "config.yaml"
+    cfg.write_text("suggest:\n  in_report: false\n")  # the report's suggestions: advice only, never the status
     proc = subprocess.run([sys.executable, "-m", "wrinkleproc", "process", str(shortest_session["folder"]),
-                           "--out", str(out), "--no-report"], capture_output=True, text=True, cwd=REPO, timeout=900)
+                           "--out", str(out), "--no-report", "--config", str(cfg)], capture_output=True, text=True,
+                          cwd=REPO, timeout=900)
     summary = json.loads((out / "summary.json").read_text())
     assert proc.returncode == 0 and summary["status"] == "ok", (proc.stdout + proc.stderr, summary.get("reasons"),
                                                                   summary.get("warnings"))
