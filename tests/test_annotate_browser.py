@@ -37,10 +37,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.helpers import need_tool
 from wrinkleproc.camera import Camera
 from wrinkleproc.config import load_config
 
-CHROMIUM = Path("/usr/bin/chromium")
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "samples" / "queue" / "bruno-turned"
 ARTIFACTS = REPO / "test-artifacts"
@@ -50,16 +50,15 @@ MADE = ("landmarks.json", "strokes.json", "READY", "strokes.suggested.json", ".b
 TRUTH_LM = json.loads((SAMPLE / "landmarks.json").read_text())
 TRUTH_ST = {w["id"]: w for w in json.loads((SAMPLE / "strokes.json").read_text())["wrinkles"]}
 
-pytestmark = pytest.mark.debian
+pytestmark = [pytest.mark.slow, pytest.mark.debian]  # a browser session: tens of seconds
 
 
 @pytest.fixture(scope="module")
 def browser():
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
+    exe = need_tool("chromium")  # Debian's /usr/bin/chromium
     sync_api = pytest.importorskip("playwright.sync_api", reason="needs the playwright package (pip install playwright)")
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        b = p.chromium.launch(executable_path=exe, args=ARGS)
         yield b
         b.close()
 

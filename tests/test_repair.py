@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import SHARED_DATA, need_tool
 from scipy.spatial import cKDTree
 
-from conftest import SHARED_DATA, need_tool
 from wrinkleproc import layout, meshio, meshops, repair
 from wrinkleproc.errors import MeshRejected
 
