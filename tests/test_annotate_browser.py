@@ -12,7 +12,7 @@ about a second.
   processes it to ``ok``;
 - undo / redo, the shortcut list, the smaller items (status of a fresh folder, preset menu,
   the next landmark after removals), photo clicks within 1 px when zoomed;
-- a scan view turned by dragging (yaw and pitch), a click places; two clicks issued 2 ms
+- a scan view turned by dragging (yaw and pitch), a click places; two clicks started 3 ms
   apart, before the server answers the first, go to two landmarks; readable labels that do
   not overlap;
 - the live alignment check: a landmark dragged onto the other eye is marked, Save warns,
@@ -368,16 +368,17 @@ def test_scan_view_turns_by_dragging_and_quick_clicks_are_not_lost(operator, ser
         const c = document.querySelector('#scan-front-view'), t = [];
         const fire = (type, p) => c.dispatchEvent(new PointerEvent(type, {clientX: p.x, clientY: p.y, button: 0,
             buttons: type === 'pointerdown' ? 1 : 0, bubbles: true, pointerId: 1, isPrimary: true}));
-        fire('pointerdown', pts[0]); fire('pointerup', pts[0]); t.push(performance.now());
-        while (performance.now() - t[0] < 2) { /* 2 ms */ }
+        t.push(performance.now()); fire('pointerdown', pts[0]); fire('pointerup', pts[0]);
+        while (performance.now() - t[0] < 3) { /* 3 ms */ }
         t.push(performance.now()); fire('pointerdown', pts[1]); fire('pointerup', pts[1]);
         done([t, Object.keys(window.wp.S.pending)]);
     })""", screens)
     (t0, t1), pending = stamps
-    # the second click comes 2 ms after the first was handled (a few more if this shared machine
-    # preempts the browser: not a timed assertion); both wait for the server, nothing answered between
-    assert t1 - t0 >= 2 and pending == names[:2], (t1 - t0, pending)
-    assert op.text("#next-scan") == names[2]
+    # the second click starts 3 ms after the first (a few more if this shared machine preempts the
+    # browser: not a timed assertion); both wait for the server: nothing was answered in between
+    assert t1 - t0 >= 3 and pending == names[:2], (t1 - t0, pending)
+    print(f"two scan clicks {t1 - t0:.1f} ms apart")
+    op.page.wait_for_function("(n) => document.querySelector('#next-scan').textContent === n", arg=names[2])
     op.idle()
     got = op.js("window.wp.S.lm.scan")
     assert list(got) == names[:2]

@@ -1231,8 +1231,12 @@ function queuePick(which, name, p, moving) {
   const job = { which, name, p, params: { ...view.params }, moving, turn: VIEW_TURN[which] };
   S.pending[name] = job;
   if (!moving) S.targetScan = nextMissing("scan", name);
-  refreshLandmarks();
   pickChain = pickChain.then(() => runPick(job));
+  refreshSoon();  // the table and views at the next frame: a burst of clicks is taken at once
+}
+let refreshFrame = null;
+function refreshSoon() {
+  if (refreshFrame === null) refreshFrame = requestAnimationFrame(() => { refreshFrame = null; refreshLandmarks(); });
 }
 async function runPick(job) {
   const r = await api("POST", "/api/scan/pick", { view: job.params, x: job.p[0], y: job.p[1] });
