@@ -63,10 +63,10 @@ from skimage.measure import points_in_poly
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from wrinkleproc import carving, suggest  # noqa: E402
-from wrinkleproc.camera import orbit_camera  # noqa: E402
-from wrinkleproc.render import first_hits, intersector, render, save_png  # noqa: E402
-from wrinkleproc.synthetic import default_strokes, densify  # noqa: E402
+from wrinkleproc import carving, suggest
+from wrinkleproc.camera import orbit_camera
+from wrinkleproc.render import first_hits, intersector, render
+from wrinkleproc.synthetic import default_strokes, densify
 
 SHARED = ROOT.parent / "shared" / "data"
 if not SHARED.exists():

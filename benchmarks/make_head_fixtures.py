@@ -38,9 +38,9 @@ from PIL import Image, ImageDraw
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from wrinkleproc.camera import look_at  # noqa: E402
-from wrinkleproc.projection import front_hits  # noqa: E402
-from wrinkleproc.render import render  # noqa: E402
+from wrinkleproc.camera import look_at
+from wrinkleproc.projection import front_hits
+from wrinkleproc.render import render
 
 SHARED = ROOT.parent / "shared" / "data" / "meshes"
 if not SHARED.exists():
@@ -87,7 +87,9 @@ def main(argv=None) -> int:
         mod = importlib.util.module_from_spec(spec)
         sys.modules["wrinkleproc.facemesh"] = mod
         spec.loader.exec_module(mod)
-    from wrinkleproc.facemesh import FaceMesh  # local import: the face model is only needed here (issue 13)
+    from wrinkleproc.facemesh import (
+        FaceMesh,  # local import: the face model is only needed here (issue 13)
+    )
 
     fm = FaceMesh(fetch=False)
     out = {"description": __doc__.split("\n\n")[1].replace("\n", " "), "heads": {}}

@@ -1,0 +1,177 @@
+"""``suggest_strokes``: the passes in order, from a photo and its face outline to strokes.
+
+regions (face points) -> skin and hairline -> valley filter -> candidate lines per region
+-> hair / texture cues -> one line per groove -> parameters -> strokes.json wrinkles.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from wrinkleproc.config import section
+from wrinkleproc.suggest.candidates import Candidate, noise_floor, trace_region
+from wrinkleproc.suggest.face import FaceOutline, as_outline
+from wrinkleproc.suggest.lines import resample
+from wrinkleproc.suggest.merge import center_on_pair, suppress_duplicates
+from wrinkleproc.suggest.params import estimate
+from wrinkleproc.suggest.regions import Region, face_regions, prior_weight, region_masks
+from wrinkleproc.suggest.skin import skin_mask
+from wrinkleproc.suggest.valley import to_gray, valley_response
+
+
+@dataclass
+class SuggestResult:
+    """wrinkles : list of strokes.json wrinkle dicts (+ confidence, source, region, label)
+    regions : the regions used; mm_per_px : scale used; notes : what was skipped and why;
+    seconds : wall time; stats : per-region noise floors and what the cues dropped."""
+
+    wrinkles: list[dict]
+    regions: list[Region]
+    mm_per_px: float
+    eye_distance_mm: float
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    stats: dict = field(default_factory=dict)
+
+    def strokes_json(self) -> dict:
+        """The strokes.suggested.json document (strokes.json format)."""
+        return {"wrinkles": [dict(w) for w in self.wrinkles]}
+
+    def to_json(self) -> dict:
+        return {"wrinkles": self.wrinkles, "regions": [r.to_json() for r in self.regions],
+                "mm_per_px": self.mm_per_px, "eye_distance_mm": self.eye_distance_mm, "notes": self.notes,
+                "seconds": round(self.seconds, 3), "stats": self.stats}
+
+
+def suggest_config(config: dict | None) -> dict:
+    """The ``suggest`` section (defaults from config/config.yaml); ``config`` is the whole
+    configuration or only its suggest section."""
+    if isinstance(config, dict) and "suggest" not in config and any(k in config for k in ("widths_mm", "regions",
+                                                                                          "high", "method")):
+        config = {"suggest": config}
+    return section(config, "suggest")
+
+
+def _crop_box(regions: list[Region], shape: tuple[int, int], margin: int) -> tuple[int, int, int, int]:
+    h, w = shape
+    allp = np.vstack([r.polygon for r in regions])
+    x0 = int(max(0, math.floor(allp[:, 0].min()) - margin))
+    x1 = int(min(w, math.ceil(allp[:, 0].max()) + margin + 1))
+    y0 = int(max(0, math.floor(allp[:, 1].min()) - margin))
+    y1 = int(min(h, math.ceil(allp[:, 1].max()) + margin + 1))
+    return x0, x1, y0, y1
+
+
+def to_wrinkle(c: Candidate, region: Region, n: int, off: np.ndarray, shape: tuple[int, int], mm_per_px: float,
+               rc: dict, step_px: float) -> dict:
+    """One strokes.json wrinkle from a candidate (crop px + ``off`` = photo px)."""
+    h, w = shape
+    est = c.estimate
+    pts = resample(c.centre, step_px) + off
+    pts[:, 0] = np.clip(pts[:, 0], 0, w)
+    pts[:, 1] = np.clip(pts[:, 1], 0, h)
+    bulge = rc.get("bulge", "both")
+    if bulge == "lateral":
+        # side of the lateral direction seen walking from the first to the last point
+        d = pts[-1] - pts[0]
+        right = np.array([-d[1], d[0]])  # viewer's right of the walking direction (y down)
+        bulge = "right" if right @ region.lateral > 0 else "left"
+    side_name = {"r": "subject's right", "l": "subject's left"}.get(region.side, "")
+    return {
+        "id": f"s-{region.key}-{n}",
+        "points": np.round(pts, 1).tolist(),
+        "depth_mm": round(float(np.clip(est.depth_mm, 0.05, 3.0)), 3),
+        "width_mm": round(float(np.clip(est.width_mm, 0.3, 8.0)), 3),
+        "alpha": float(rc.get("alpha", 0.5)),
+        "A": float(est.A), "B": float(est.B),
+        "bulge": bulge,
+        "profile": "paper",
+        "label": f"suggested {region.name}" + (f" ({side_name})" if side_name else "")
+                 + f", {c.length_px * mm_per_px:.0f} mm, fit rms {est.rms:.2f}",
+        "region": region.name,
+        "confidence": round(est.confidence, 3),
+        "source": "suggest",
+    }
+
+
+def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | None = None,
+                    eye_distance_mm: float | None = None) -> SuggestResult:
+    """Suggest wrinkle strokes on a photo.
+
+    photo_rgb : (h, w, 3) uint8; landmarks_photo : name -> [x, y] photo px (the ``photo``
+    half of landmarks.json) or a :class:`~wrinkleproc.suggest.face.FaceOutline` (e.g. from
+    the face mesh); config : the configuration (its ``suggest`` section is used) or the
+    section itself; eye_distance_mm : the subject's outer eye corner distance (from the
+    scan) to convert px to mm, else ``suggest.eye_distance_mm``.
+    Raises ValueError when the landmarks cannot define the face frame.
+    """
+    t0 = time.perf_counter()
+    cfg = suggest_config(config)
+    img = np.asarray(photo_rgb)
+    if img.ndim != 3 or img.shape[2] < 3:
+        raise ValueError("photo_rgb must be (h, w, 3)")
+    h, w = img.shape[:2]
+    outline: FaceOutline = as_outline(landmarks_photo)
+    e = outline.frame().e
+    eye_mm = float(eye_distance_mm or cfg["eye_distance_mm"])
+    mm_per_px = eye_mm / e
+    px_per_mm = 1.0 / mm_per_px
+    regions = face_regions(outline)
+    notes = []
+    have = {r.key for r in regions}
+    for side in ("r", "l"):
+        if f"nasolabial-{side}" not in have:
+            notes.append(f"nasolabial-{side}: skipped (needs alare_{side} and cheilion_{side}).")
+    sig = [max(0.7, float(wd) * px_per_mm * float(cfg["sigma_per_width"])) for wd in cfg["widths_mm"]]
+    x0, x1, y0, y1 = _crop_box(regions, (h, w), int(math.ceil(4 * max(sig) + 3)))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return SuggestResult([], regions, mm_per_px, eye_mm, notes + ["the face regions lie outside the photo."],
+                             time.perf_counter() - t0)
+    off = np.array([x0, y0], float)
+    crop = img[y0:y1, x0:x1]
+    maps = valley_response(to_gray(crop), sig, beta=float(cfg["beta"]),
+                           flatten_px=float(cfg["flatten_mm"]) * px_per_mm, method=str(cfg["method"]))
+    local = [r.shifted(off) for r in regions]
+    lab = region_masks(local, maps.R.shape)
+    stats: dict = {}
+    if cfg["skin_mask"]:
+        skin, stats["skin_reference_lab"] = skin_mask(crop, outline.shifted(off), e,
+                                                      chroma_tol=float(cfg["skin_chroma_tol"]),
+                                                      dark_tol=float(cfg["skin_dark_tol"]))
+        masked = [i for i, r in enumerate(regions) if r.name in set(cfg["skin_mask_regions"])]
+        lab = np.where(np.isin(lab, masked) & ~skin, -1, lab).astype(np.int16)
+    if px_per_mm < 2.0:
+        notes.append(f"the face is small in the photo ({px_per_mm:.2f} px per mm): wrinkles narrower than "
+                     f"{0.7 / float(cfg['sigma_per_width']) * mm_per_px:.1f} mm are not resolved and "
+                     "widths are upper bounds.")
+    ys, xs = np.mgrid[0:maps.R.shape[0], 0:maps.R.shape[1]].astype(float)
+    wrinkles: list[dict] = []
+    for ri, (r, rl) in enumerate(zip(regions, local)):
+        rc = cfg["regions"].get(r.name, {})
+        inside = lab == ri
+        if inside.sum() < 20:
+            notes.append(f"{r.key}: region lies outside the photo.")
+            continue
+        Rr = np.where(inside, maps.R * prior_weight(rl, xs, ys, maps.theta, float(rc.get("tol_deg", 30.0))), 0.0)
+        noise = noise_floor(maps.R, inside, cfg)
+        stats[r.key] = noise.to_json()
+        cands = trace_region(Rr, inside, rl, noise, px_per_mm=px_per_mm, rc=rc, cfg=cfg)
+        min_len = float(rc.get("min_length_mm", 8.0)) * px_per_mm
+        done = []
+        for c in cands:
+            est = estimate(maps, c.line, mm_per_px=mm_per_px, length_px=c.length_px, min_len_px=min_len,
+                           orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg)
+            centre = center_on_pair(maps.R, maps.bright, c.line, max_px=4.0 * max(sig)) if cfg["center_pairs"] \
+                else c.line
+            done.append(replace(c, centre=centre, estimate=est))
+        # parallel duplicates (a groove under raking light shows a dark wall and a dark
+        # bulge flank): keep the more confident line
+        for n, c in enumerate(suppress_duplicates(done, float(cfg["duplicate_widths"])), start=1):
+            wrinkles.append(to_wrinkle(c, r, n, off, (h, w), mm_per_px, rc, float(cfg["step_px"])))
+    wrinkles.sort(key=lambda d: (-d["confidence"]))
+    stats.setdefault("skin_reference_lab", {})
+    return SuggestResult(wrinkles, regions, mm_per_px, eye_mm, notes, time.perf_counter() - t0, stats)

@@ -1,0 +1,60 @@
+"""The suggestions drawn over the photo (report image and ``--png``)."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from wrinkleproc.fileio import write_bytes
+from wrinkleproc.suggest.regions import Region
+
+
+def _conf_color(c: float) -> tuple[int, int, int]:
+    """Red (low) -> yellow -> green (high) for confidence c in [0, 1]."""
+    c = float(np.clip(c, 0, 1))
+    return (int(255 * min(1, 2 * (1 - c))), int(255 * min(1, 2 * c)), 40)
+
+
+def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | None = None,
+                    existing: dict | None = None) -> Path:
+    """Draw ``suggested`` (a strokes.suggested.json dict) over the photo into ``out_png``.
+
+    Strokes are coloured by confidence (red low, green high) with their id; a dot marks
+    each stroke's first point.  ``regions`` (list of :class:`Region` or their to_json())
+    are outlined in light blue; ``existing`` strokes (strokes.json) are drawn in thin white.
+    Small photos are enlarged so lines stay readable.  Written atomically.
+    """
+
+    im = Image.open(photo_path).convert("RGB") if not isinstance(photo_path, np.ndarray) \
+        else Image.fromarray(np.asarray(photo_path)[..., :3])
+    s = 1.0
+    if max(im.size) < 1000:
+        s = float(math.ceil(1000 / max(im.size)))
+        im = im.resize((int(im.width * s), int(im.height * s)), Image.LANCZOS)
+    draw = ImageDraw.Draw(im)
+    lw = max(2, int(round(max(im.size) / 500)))
+    for r in regions or []:
+        poly = r.polygon if isinstance(r, Region) else np.asarray(r["polygon"], float)
+        pts = [tuple(map(float, q * s)) for q in poly]
+        draw.line(pts + [pts[0]], fill=(120, 190, 255), width=max(1, lw // 2))
+    for wr in (existing or {}).get("wrinkles", []):
+        pts = [tuple(map(float, np.asarray(q, float) * s)) for q in wr.get("points", [])]
+        if len(pts) >= 2:
+            draw.line(pts, fill=(255, 255, 255), width=max(1, lw // 2))
+    for wr in suggested.get("wrinkles", []):
+        pts = [tuple(map(float, np.asarray(q, float) * s)) for q in wr.get("points", [])]
+        if len(pts) < 2:
+            continue
+        col = _conf_color(wr.get("confidence", 0.5))
+        draw.line(pts, fill=col, width=lw)
+        x, y = pts[0]
+        draw.ellipse([x - 2 * lw, y - 2 * lw, x + 2 * lw, y + 2 * lw], outline=col, width=max(1, lw // 2))
+        draw.text((x + 3 * lw, y - 6 * lw), f"{wr['id']} {wr.get('confidence', 0):.2f}", fill=col)
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", optimize=True)
+    write_bytes(out_png, buf.getvalue())
+    return Path(out_png)
