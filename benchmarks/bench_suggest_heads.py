@@ -33,8 +33,8 @@ Scoring per region, on line samples 0.5 px apart, tolerance max(3 px, 1 mm):
 * recall: true samples with a suggestion within the tolerance;
 * precision: suggested samples within the tolerance of a true line, over suggested samples
   not lying on a **native furrow** of the uncarved head (a groove the statue or the person
-  already has: surface more than 0.25 mm below its 3 mm Gaussian-smoothed self, dilated by
-  the tolerance).  Those samples are neither right nor wrong, unless they lie on hair;
+  already has: surface more than 0.25 mm below its 3 mm Gaussian-smoothed self, or 0.5 mm
+  below its 6 mm smoothed self, dilated by the tolerance).  Those samples are neither right nor wrong, unless they lie on hair;
 * **hair**: the head's hair from the geometry: high-frequency relief (RMS of the surface
   about its 3 mm smoothed self > 0.35 mm over 6 mm) outside the face mesh's face oval;
   Nefertiti's crown (smooth) counts as hair above the face oval's top arc.  Demosthenes'
@@ -173,7 +173,8 @@ def load_head(name: str, spec: dict) -> Head:
     v = np.asarray(mesh.vertices)
     n = mesh.vertex_normals
     hgt = np.einsum("ij,ij->i", v - _smoothed(v, 3.0), n)  # < 0: below the smoothed surface
-    head.furrow = hgt < -0.25
+    broad = np.einsum("ij,ij->i", v - _smoothed(v, 6.0), n)  # broad folds (a nasolabial fold)
+    head.furrow = (hgt < -0.25) | (broad < -0.5)
     rms = np.sqrt(np.maximum(_smoothed(np.column_stack([hgt ** 2] * 3), 6.0)[:, 0], 0))
     xy = head.local(v)
     inside_oval = _inside(head.local(cont["face_oval"]), xy) & ((v - eyes) @ ez > -0.6 * eye)

@@ -105,7 +105,8 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   link_angle_deg: 30.0        # ... and whose end directions differ by less than this
   track_low: 0.35             # end tracking continues while the response > this x the line's median
   step_px: 4.0                # suggested stroke points every this many px
-  duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate
+  merge_widths: 0.75          # a weaker line whose centre runs within this many groove widths of a stronger one is the same groove: merged
+  duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate (a shoulder): dropped
   center_pairs: true          # centre a dark line on the dark/bright pair of a lit furrow wall
   max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
   width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)

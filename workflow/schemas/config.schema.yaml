@@ -150,6 +150,7 @@ properties:
       step_px: {$ref: "#/$defs/pos"}
       width_per_sigma: {$ref: "#/$defs/pos"}
       depth_gain: {$ref: "#/$defs/pos"}
+      merge_widths: {$ref: "#/$defs/nonneg"}
       duplicate_widths: {$ref: "#/$defs/nonneg"}
       center_pairs: {type: boolean}
       skin_mask: {type: boolean}

@@ -25,6 +25,7 @@ from wrinkleproc.suggest.lines import (
     track_end,
 )
 from wrinkleproc.suggest.params import Estimate
+from wrinkleproc.suggest.profile import CrossProfile
 from wrinkleproc.suggest.regions import Region, prior_weight
 
 
@@ -49,7 +50,9 @@ class Candidate:
     centre : (k, 2) the line reported (the groove's centre, :mod:`~wrinkleproc.suggest.merge`);
     length_px : arc length; orient : mean agreement with the orientation prior (0..1);
     estimate : the parameters (:mod:`~wrinkleproc.suggest.params`), set after tracing;
-    cues : the hair / texture cue values (:mod:`~wrinkleproc.suggest.cues`).
+    profile : the cross-profile fit (:mod:`~wrinkleproc.suggest.profile`);
+    cues : the hair / texture cue values (:mod:`~wrinkleproc.suggest.cues`);
+    merged : how many other traces of the same groove were merged into this one.
     """
 
     region: Region
@@ -58,7 +61,9 @@ class Candidate:
     length_px: float
     orient: float
     estimate: Estimate | None = None
+    profile: CrossProfile | None = None
     cues: dict = field(default_factory=dict)
+    merged: int = 0
 
 
 def noise_floor(R: np.ndarray, inside: np.ndarray, cfg: dict) -> Noise:

@@ -16,8 +16,9 @@ from wrinkleproc.config import section
 from wrinkleproc.suggest.candidates import Candidate, noise_floor, trace_region
 from wrinkleproc.suggest.face import FaceOutline, as_outline
 from wrinkleproc.suggest.lines import resample
-from wrinkleproc.suggest.merge import center_on_pair, suppress_duplicates
-from wrinkleproc.suggest.params import estimate
+from wrinkleproc.suggest.merge import merge_parallel, suppress_duplicates
+from wrinkleproc.suggest.params import best_sigma, estimate
+from wrinkleproc.suggest.profile import fit_cross_profile
 from wrinkleproc.suggest.regions import Region, face_regions, prior_weight, region_masks
 from wrinkleproc.suggest.skin import skin_mask
 from wrinkleproc.suggest.valley import to_gray, valley_response
@@ -36,6 +37,8 @@ class SuggestResult:
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
     stats: dict = field(default_factory=dict)
+    candidates: list = field(default_factory=list, repr=False)  # every traced line (crop px) with its fate
+    offset: tuple = (0.0, 0.0)  # photo px of the crop's origin
 
     def strokes_json(self) -> dict:
         """The strokes.suggested.json document (strokes.json format)."""
@@ -150,6 +153,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
                      "widths are upper bounds.")
     ys, xs = np.mgrid[0:maps.R.shape[0], 0:maps.R.shape[1]].astype(float)
     wrinkles: list[dict] = []
+    all_cands: list[Candidate] = []
     for ri, (r, rl) in enumerate(zip(regions, local)):
         rc = cfg["regions"].get(r.name, {})
         inside = lab == ri
@@ -163,15 +167,21 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         min_len = float(rc.get("min_length_mm", 8.0)) * px_per_mm
         done = []
         for c in cands:
+            sigma_px = best_sigma(maps, c.line)
+            prof = fit_cross_profile(maps.rel, c.line, float(cfg["width_per_sigma"]) * sigma_px)
             est = estimate(maps, c.line, mm_per_px=mm_per_px, length_px=c.length_px, min_len_px=min_len,
-                           orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg)
-            centre = center_on_pair(maps.R, maps.bright, c.line, max_px=4.0 * max(sig)) if cfg["center_pairs"] \
-                else c.line
-            done.append(replace(c, centre=centre, estimate=est))
-        # parallel duplicates (a groove under raking light shows a dark wall and a dark
-        # bulge flank): keep the more confident line
-        for n, c in enumerate(suppress_duplicates(done, float(cfg["duplicate_widths"])), start=1):
+                           orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg,
+                           furrow=prof.quality)
+            centre = prof.centre(c.line) if cfg["center_pairs"] else c.line
+            done.append(replace(c, centre=centre, estimate=est, profile=prof))
+        # one groove, one line: traces of its two walls (flat light) or of a wall and a
+        # shoulder (side light) now run on its centre
+        all_cands.extend(done)
+        merged = merge_parallel(done, widths=float(cfg["merge_widths"]))
+        kept = suppress_duplicates(merged, float(cfg["duplicate_widths"]))
+        for n, c in enumerate(kept, start=1):
             wrinkles.append(to_wrinkle(c, r, n, off, (h, w), mm_per_px, rc, float(cfg["step_px"])))
     wrinkles.sort(key=lambda d: (-d["confidence"]))
     stats.setdefault("skin_reference_lab", {})
-    return SuggestResult(wrinkles, regions, mm_per_px, eye_mm, notes, time.perf_counter() - t0, stats)
+    return SuggestResult(wrinkles, regions, mm_per_px, eye_mm, notes, time.perf_counter() - t0, stats, all_cands,
+                         (float(x0), float(y0)))

@@ -6,7 +6,7 @@
 * A and B by a least-squares grid fit of the corrected depth-attenuation function
   (method.md §2, Erratum 1) to the contrast profile along the line;
 * confidence in [0, 1]: response above the region's noise floor x length x agreement
-  with the orientation prior.
+  with the orientation prior x how well the cross-profile fits one furrow.
 """
 
 from __future__ import annotations
@@ -22,11 +22,12 @@ from wrinkleproc.suggest.valley import ValleyMaps
 
 @dataclass(frozen=True)
 class Estimate:
-    """What a line says about its wrinkle: sigma_px (best Hessian scale), width_mm,
+    """What a line says about its wrinkle: sigma_px (best Hessian scale), width_px and width_mm,
     depth_mm, A, B (percent of L), rms (relative rms of the A/B fit), contrast (0.8
     quantile of the response along the line), confidence (0..1)."""
 
     sigma_px: float
+    width_px: float
     width_mm: float
     depth_mm: float
     A: float
@@ -102,16 +103,20 @@ def best_sigma(maps: ValleyMaps, p: np.ndarray) -> float:
 
 
 def estimate(maps: ValleyMaps, p: np.ndarray, *, mm_per_px: float, length_px: float, min_len_px: float,
-             orient: float, noise_median: float, high: float, cfg: dict) -> Estimate:
-    """Parameters of the wrinkle on the dark line ``p`` (crop px, drawing order)."""
+             orient: float, noise_median: float, high: float, cfg: dict, furrow: float = 1.0) -> Estimate:
+    """Parameters of the wrinkle on the dark line ``p`` (crop px, drawing order);
+    ``furrow`` in [0, 1]: how well its cross-profile fits one furrow (R^2 x the fraction
+    of physical fits, :class:`~wrinkleproc.suggest.profile.CrossProfile.quality`)."""
     prof = sample(maps.R, p)
     sigma_px = best_sigma(maps, p)
-    width_mm = float(cfg["width_per_sigma"]) * sigma_px * mm_per_px
+    width_px = float(cfg["width_per_sigma"]) * sigma_px
+    width_mm = width_px * mm_per_px
     contrast = float(np.quantile(prof, 0.8))
     depth_mm = float(cfg["depth_gain"]) * contrast * width_mm
     A, B, rms = fit_ab(np.convolve(prof, np.ones(5) / 5, mode="same"))
     snr = (contrast - noise_median) / max(high - noise_median, 1e-9)
     c_resp = 1.0 - math.exp(-max(snr, 0.0) / 1.5)
     c_len = 1.0 - math.exp(-length_px / (2.0 * min_len_px))
-    conf = float(np.clip(c_resp * (0.5 + 0.5 * c_len) * (0.4 + 0.6 * orient), 0.0, 1.0))
-    return Estimate(sigma_px, width_mm, depth_mm, A, B, rms, contrast, conf)
+    c_fit = 0.4 + 0.6 * float(np.clip(furrow, 0.0, 1.0))
+    conf = float(np.clip(c_resp * (0.5 + 0.5 * c_len) * (0.4 + 0.6 * orient) * c_fit, 0.0, 1.0))
+    return Estimate(sigma_px, width_px, width_mm, depth_mm, A, B, rms, contrast, conf)

@@ -1,0 +1,125 @@
+"""The groove's cross-profile (pass 5): where its centre is, under any light.
+
+A furrow z(x) across the line, lit by a distant light l and seen by a camera, shades as
+(Lambert, small slopes) ``I(x) ~ rho (l_z - l_x z'(x) - l_z z'(x)^2 / 2)``: a term linear
+in the slope (a directional light: one wall dark, the other lit) and one in its square
+(a frontal flash: both walls dark, the floor and the shoulders lit).  So the relative
+contrast across a line is fitted, chunk by chunk, by
+
+    y(x) = c0 + a f(x - c) + b f(x - c)^2,   b <= 0,
+
+with f the slope of a valley of scale s centred at c: a Gaussian valley
+(``f = u exp(-u^2/2)``, u = (x - c)/s) or a valley with shoulders (the second derivative
+of a Gaussian, as the paper's cross-section with its bulges).  Grid search over the shape,
+s and c; c0, a, b by weighted linear least squares.  The fitted c is the groove's centre
+(the darkest line is a wall, up to half a width off under side light); the fit's R^2 says
+whether the line's neighbourhood looks like one furrow at all (hair and skin texture do
+not); a / b says which light it saw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import map_coordinates, median_filter
+
+SHAPES = ("valley", "shoulders")
+
+
+@dataclass(frozen=True)
+class CrossProfile:
+    """Per point of the line (k,): offset (px, along the line's left normal (-t_y, t_x))
+    of the groove's centre; per line: the median fit R^2, the median scale s (px), the
+    median |a| / (|a| + |b|) (1 = directional light, 0 = frontal), the fraction of chunks
+    whose best fit was physical (b <= 0) and the normals (k, 2)."""
+
+    offset: np.ndarray
+    r2: float
+    scale_px: float
+    directional: float
+    physical: float
+    normals: np.ndarray
+
+    @property
+    def quality(self) -> float:
+        """R^2 x the fraction of physical fits, in [0, 1]: one furrow across the line (1) or
+        not (a shoulder beside a groove, an edge, texture: near 0)."""
+        return float(np.clip(self.r2, 0.0, 1.0) * self.physical)
+
+    def centre(self, p: np.ndarray) -> np.ndarray:
+        return p + self.offset[:, None] * self.normals
+
+
+def normals_of(p: np.ndarray) -> np.ndarray:
+    """(k, 2) unit left normals (-t_y, t_x) of a polyline (k, 2)."""
+    t = np.gradient(p, axis=0) if len(p) > 1 else np.array([[1.0, 0.0]])
+    t = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+    return np.column_stack([-t[:, 1], t[:, 0]])
+
+
+def _slope(u: np.ndarray, shape: str) -> np.ndarray:
+    g = np.exp(-0.5 * u * u)
+    if shape == "valley":
+        return u * g                    # z' of z = -exp(-u^2/2)
+    return 0.5 * u * (3.0 - u * u) * g  # z' of z = -(1 - u^2) exp(-u^2/2)
+
+
+def fit_cross_profile(rel: np.ndarray, p: np.ndarray, width_px: float, *, chunk_px: float | None = None,
+                      max_shift: float = 0.75) -> CrossProfile:
+    """Fit the furrow model (module doc) across the line ``p`` ((k, 2) px, ~1 px apart) on
+    the relative-contrast image ``rel``.  ``width_px`` is the groove width guessed from the
+    filter scale; centres are searched within ``max_shift`` x that width of the line."""
+    k = len(p)
+    nrm = normals_of(p)
+    W = max(float(width_px), 3.0)
+    half = max(2.0 * W, 6.0)
+    x = np.arange(-half, half + 1e-9, 0.5)
+    pts = p[:, None, :] + x[None, :, None] * nrm[:, None, :]
+    prof = map_coordinates(rel, [pts[..., 1].ravel(), pts[..., 0].ravel()], order=1,
+                           mode="nearest").reshape(k, len(x))
+    step = max(int(round(chunk_px or max(8.0, W))), 1)
+    n_chunks = max(1, k // step)
+    edges = np.linspace(0, k, n_chunks + 1).astype(int)
+    Y = np.array([prof[a:b].mean(axis=0) for a, b in zip(edges[:-1], edges[1:])])  # (nc, m)
+    wgt = np.exp(-0.5 * (x / (1.25 * W)) ** 2)
+    sw = np.sqrt(wgt)
+    Yw = Y * sw[None, :]
+    ss = ((Y - (Y * wgt).sum(1, keepdims=True) / wgt.sum()) ** 2 * wgt).sum(1)
+    cs = np.arange(-max_shift * W, max_shift * W + 1e-9, 0.25)
+    scales = W * np.array([0.3, 0.4, 0.5, 0.65, 0.8])
+    best_r = np.full(n_chunks, np.inf)
+    best = np.zeros((n_chunks, 5))  # c, s, a, b, physical
+    for shape in SHAPES:
+        for s in scales:
+            for c in cs:
+                f = _slope((x - c) / s, shape)
+                M = np.column_stack([np.ones_like(x), f, f * f]) * sw[:, None]  # (m, 3)
+                G = M.T @ M
+                rhs = Yw @ M  # (nc, 3)
+                try:
+                    coef = np.linalg.solve(G, rhs.T).T  # (nc, 3)
+                except np.linalg.LinAlgError:
+                    continue
+                res = (Yw ** 2).sum(1) - (coef * rhs).sum(1)
+                phys = coef[:, 2] <= 0
+                # b > 0 (walls brighter than the floor) is no furrow: refit without the f^2 term
+                if not phys.all():
+                    M2 = M[:, :2]
+                    rhs2 = Yw @ M2
+                    coef2 = np.linalg.solve(M2.T @ M2, rhs2.T).T
+                    res2 = (Yw ** 2).sum(1) - (coef2 * rhs2).sum(1)
+                    res = np.where(phys, res, res2)
+                    coef = np.where(phys[:, None], coef, np.column_stack([coef2, np.zeros(n_chunks)]))
+                better = res < best_r
+                best_r = np.where(better, res, best_r)
+                best[better] = np.column_stack([np.full(n_chunks, c), np.full(n_chunks, s), coef[:, 1], coef[:, 2],
+                                                phys.astype(float)])[better]
+    r2 = 1.0 - best_r / np.maximum(ss, 1e-12)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    off = np.interp(np.arange(k), centres, best[:, 0])
+    if k >= 5:
+        off = median_filter(off, size=min(k // 2 * 2 - 1, 2 * step + 1), mode="nearest")
+    a, b = np.abs(best[:, 2]), np.abs(best[:, 3])
+    return CrossProfile(off, float(np.median(r2)), float(np.median(best[:, 1])),
+                        float(np.median(a / np.maximum(a + b, 1e-12))), float(best[:, 4].mean()), nrm)
