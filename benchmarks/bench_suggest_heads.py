@@ -16,15 +16,19 @@ Per head, known strokes are placed **on the skin** of that head and carved with
   -4 mm) or 50 mm above the brows: 3, 2 or 1 lines as the band
   allows, 1.0 / 0.8 / 0.7 mm deep and 2.5 / 2.2 / 2.0 mm wide, each shortened until none of
   it lies on hair;
-* crow's feet (0.5 mm deep, 1.5 mm wide, A = 0, B = 30) and nasolabial folds (1.2 mm deep,
-  3 mm wide, the cheek side bulging) at the shop's default face positions scaled by the
-  eye distance; a stroke with any sample on hair is left out (said in the output).
+* crow's feet (0.5 mm deep, 1.5 mm wide, A = 0, B = 30) at the shop's default face
+  positions scaled by the eye distance, and nasolabial folds (1.2 mm deep, 3 mm wide, the
+  cheek side bulging) drawn as an operator would, from beside the nose wing down past the
+  mouth corner, bowed towards the cheek; a stroke with any sample on hair is left out
+  (said in the output).
 
 Each carved head is rendered (grey shaded geometry, no albedo: there is no colour cue,
 so the skin-colour mask is inert on these images) frontally at 2, 4 and 6 px/mm on the
-face with three lights (:data:`LIGHTS`): ``flash`` (on the camera axis: flat, grooves show
-only by their walls turning away), ``side`` (70 degrees from the side, horizontal) and
-``key`` (an ordinary key light from the upper left, no raking fill).  ``suggest_strokes`` runs on
+face with three lights (:func:`light`): ``flash`` (on the camera axis: flat, grooves show
+only by their walls turning away), ``side`` (70 degrees from the side, horizontal, with a
+weak fill from the camera as a reflector gives: without any fill the far half of the face
+is black and nothing can be seen there) and ``key`` (an ordinary key light from the upper
+left, no fill).  ``suggest_strokes`` runs on
 the render with the operator's landmarks (the fixture's points projected, including one
 point on the top of each brow, ``superciliare_r/l``).
 
@@ -88,7 +92,7 @@ def light(name: str, cam) -> dict:
         return {"key": to_cam, "raking": 0.0}
     if name == "side":
         a = math.radians(70)
-        return {"key": to_cam * math.cos(a) - right * math.sin(a), "raking": 0.0}
+        return {"key": to_cam * math.cos(a) - right * math.sin(a), "rake": to_cam, "raking": 0.5}
     if name == "key":
         return {"key": to_cam * 0.8 + up * 0.45 - right * 0.35, "raking": 0.0}
     raise ValueError(name)
@@ -228,7 +232,7 @@ def head_strokes(head: Head) -> tuple[list[dict], list[str]]:
                     "alpha": 0.5, "bulge": "both", "profile": "paper"})
     s = head.eye_mm / 92.0
     for spec in default_strokes():
-        if spec.id.startswith("forehead"):
+        if not spec.id.startswith("crowsfeet"):
             continue
         xy = np.asarray(spec.xy, float) * s
         xy[:, 1] -= 0.5 * s  # default strokes: eyes at y = 0.5
@@ -236,12 +240,26 @@ def head_strokes(head: Head) -> tuple[list[dict], list[str]]:
         if hair_frac(p3) > 0:
             notes.append(f"{spec.id}: left out ({hair_frac(p3):.0%} on hair)")
             continue
-        prm = dict(spec.params)
-        if spec.id.startswith("crowsfeet"):
-            prm.update(depth_mm=0.5, width_mm=1.5, A=0, B=30)
-        else:
-            prm.update(depth_mm=1.2, width_mm=3.0, A=10, B=70)
-        out.append({"id": spec.id, "points3d": p3, **prm})
+        out.append({"id": spec.id, "points3d": p3, **{**spec.params, "depth_mm": 0.5, "width_mm": 1.5, "A": 0,
+                                                      "B": 30}})
+    for side, sgn in (("r", -1.0), ("l", 1.0)):
+        # as an operator draws it: from beside the nose wing down past the mouth corner,
+        # bowed towards the cheek
+        al = head.local(head.landmarks[f"alare_{side}"][None])[0]
+        ch = head.local(head.landmarks[f"cheilion_{side}"][None])[0]
+        a = al + [sgn * 4.0 * s, 1.0 * s]
+        b = ch + [sgn * 5.0 * s, -6.0 * s]
+        t = np.linspace(0, 1, 9)[:, None]
+        d = b - a
+        n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        n *= np.sign(n[0] * sgn)
+        xy = a + t * d + (4.0 * s * 4 * t * (1 - t)) * n
+        p3 = head.on_surface(densify(xy, 0.5))
+        if hair_frac(p3) > 0:
+            notes.append(f"nasolabial-{side}: left out ({hair_frac(p3):.0%} on hair)")
+            continue
+        out.append({"id": f"nasolabial-{side}", "points3d": p3, "depth_mm": 1.2, "width_mm": 3.0, "alpha": 0.4,
+                    "A": 10, "B": 70, "profile": "paper", "bulge": "right" if side == "r" else "left"})
     return out, notes
 
 

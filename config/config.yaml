@@ -115,6 +115,13 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   skin_mask_regions: [forehead]  # ... in these regions (hair meets skin there; eye sockets are too shaded)
   skin_chroma_tol: 14.0       # a*b* distance to the cheeks' median colour
   skin_dark_tol: 22.0         # L* darker than the cheeks by more than this is not skin
+  cues:                       # hair and skin texture are not wrinkles (docs/suggest.md); a line is dropped when
+    max_bend_deg_per_10mm: 1000.0 #   it turns more than this (degrees per 10 mm, on the line smoothed over 2 mm)
+    max_clutter: 1000.0         #   the response around it is more than this x its own ...
+    min_coherence: 0.0          #   ... and less aligned than this (hair, texture)
+    max_parallel: 1000          #   this many parallel dark lines within four widths (strands, texture)
+    max_colour_off: 1.0         #   more than this fraction of its flanks is not skin-coloured
+    min_furrow: 0.0             #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both}

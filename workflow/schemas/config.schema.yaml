@@ -18,6 +18,16 @@ $defs:
     maxItems: 2
   bulge: {enum: [both, left, right]}
   profile: {enum: [paper, balanced]}
+  suggest_cues:
+    type: object
+    additionalProperties: false
+    properties:
+      max_bend_deg_per_10mm: {$ref: "#/$defs/pos"}
+      max_clutter: {$ref: "#/$defs/pos"}
+      min_coherence: {$ref: "#/$defs/frac"}
+      max_parallel: {$ref: "#/$defs/pos"}
+      max_colour_off: {$ref: "#/$defs/frac"}
+      min_furrow: {$ref: "#/$defs/frac"}
   wrinkle_params:
     type: object
     properties:
@@ -157,6 +167,7 @@ properties:
       skin_mask_regions: {type: array, items: {enum: [forehead, periorbital, nasolabial]}}
       skin_chroma_tol: {$ref: "#/$defs/pos"}
       skin_dark_tol: {$ref: "#/$defs/pos"}
+      cues: {$ref: "#/$defs/suggest_cues"}
       accept_confidence: {$ref: "#/$defs/frac"}
       regions:
         type: object
@@ -164,6 +175,7 @@ properties:
           type: object
           additionalProperties: false
           properties:
+            cues: {$ref: "#/$defs/suggest_cues"}
             tol_deg: {$ref: "#/$defs/pos"}
             min_length_mm: {$ref: "#/$defs/nonneg"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}

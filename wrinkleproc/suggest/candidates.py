@@ -52,7 +52,8 @@ class Candidate:
     estimate : the parameters (:mod:`~wrinkleproc.suggest.params`), set after tracing;
     profile : the cross-profile fit (:mod:`~wrinkleproc.suggest.profile`);
     cues : the hair / texture cue values (:mod:`~wrinkleproc.suggest.cues`);
-    merged : how many other traces of the same groove were merged into this one.
+    merged : how many other traces of the same groove were merged into this one;
+    fate : what became of it: "kept", "merged", "duplicate" or "cue:<name>" (rejected).
     """
 
     region: Region
@@ -64,6 +65,7 @@ class Candidate:
     profile: CrossProfile | None = None
     cues: dict = field(default_factory=dict)
     merged: int = 0
+    fate: str = ""
 
 
 def noise_floor(R: np.ndarray, inside: np.ndarray, cfg: dict) -> Noise:

@@ -11,9 +11,11 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from skimage.color import rgb2lab
 
 from wrinkleproc.config import section
 from wrinkleproc.suggest.candidates import Candidate, noise_floor, trace_region
+from wrinkleproc.suggest.cues import measure, reject
 from wrinkleproc.suggest.face import FaceOutline, as_outline
 from wrinkleproc.suggest.lines import resample
 from wrinkleproc.suggest.merge import merge_parallel, suppress_duplicates
@@ -141,10 +143,12 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     local = [r.shifted(off) for r in regions]
     lab = region_masks(local, maps.R.shape)
     stats: dict = {}
+    lab_img = rgb2lab(crop[..., :3])
+    skin_ref: dict = {}
     if cfg["skin_mask"]:
-        skin, stats["skin_reference_lab"] = skin_mask(crop, outline.shifted(off), e,
-                                                      chroma_tol=float(cfg["skin_chroma_tol"]),
-                                                      dark_tol=float(cfg["skin_dark_tol"]))
+        skin, skin_ref = skin_mask(crop, outline.shifted(off), e, chroma_tol=float(cfg["skin_chroma_tol"]),
+                                   dark_tol=float(cfg["skin_dark_tol"]), lab=lab_img)
+        stats["skin_reference_lab"] = skin_ref
         masked = [i for i, r in enumerate(regions) if r.name in set(cfg["skin_mask_regions"])]
         lab = np.where(np.isin(lab, masked) & ~skin, -1, lab).astype(np.int16)
     if px_per_mm < 2.0:
@@ -154,6 +158,8 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     ys, xs = np.mgrid[0:maps.R.shape[0], 0:maps.R.shape[1]].astype(float)
     wrinkles: list[dict] = []
     all_cands: list[Candidate] = []
+    dropped: dict[str, int] = {}
+    has_colour = bool(np.ptp(lab_img[..., 1]) > 2.0 or np.ptp(lab_img[..., 2]) > 2.0)
     for ri, (r, rl) in enumerate(zip(regions, local)):
         rc = cfg["regions"].get(r.name, {})
         inside = lab == ri
@@ -173,15 +179,26 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
                            orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg,
                            furrow=prof.quality)
             centre = prof.centre(c.line) if cfg["center_pairs"] else c.line
-            done.append(replace(c, centre=centre, estimate=est, profile=prof))
+            cue = measure(c.line, prof, maps.R, maps.theta, est.width_px, px_per_mm, lab_img if has_colour else None,
+                          skin_ref, float(cfg["skin_chroma_tol"]))
+            why = reject(cue, {**cfg["cues"], **rc.get("cues", {})})
+            c = replace(c, centre=centre, estimate=est, profile=prof, cues=cue, fate=f"cue:{why}" if why else "")
+            all_cands.append(c)
+            if why:
+                dropped[why] = dropped.get(why, 0) + 1
+            else:
+                done.append(c)
         # one groove, one line: traces of its two walls (flat light) or of a wall and a
         # shoulder (side light) now run on its centre
-        all_cands.extend(done)
         merged = merge_parallel(done, widths=float(cfg["merge_widths"]))
         kept = suppress_duplicates(merged, float(cfg["duplicate_widths"]))
+        for c in done:
+            c.fate = "kept" if any(c is k for k in kept) else \
+                "merged" if not any(c is m for m in merged) else "duplicate"
         for n, c in enumerate(kept, start=1):
             wrinkles.append(to_wrinkle(c, r, n, off, (h, w), mm_per_px, rc, float(cfg["step_px"])))
     wrinkles.sort(key=lambda d: (-d["confidence"]))
     stats.setdefault("skin_reference_lab", {})
+    stats["dropped_by_cue"] = dropped
     return SuggestResult(wrinkles, regions, mm_per_px, eye_mm, notes, time.perf_counter() - t0, stats, all_cands,
                          (float(x0), float(y0)))

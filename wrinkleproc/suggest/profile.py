@@ -6,12 +6,15 @@ in the slope (a directional light: one wall dark, the other lit) and one in its 
 (a frontal flash: both walls dark, the floor and the shoulders lit).  So the relative
 contrast across a line is fitted, chunk by chunk, by
 
-    y(x) = c0 + a f(x - c) + b f(x - c)^2,   b <= 0,
+    y(x) = c0 + a f(x - c) + b f(x - c)^2 - d g(x - c),   b <= 0, d >= 0,
 
 with f the slope of a valley of scale s centred at c: a Gaussian valley
 (``f = u exp(-u^2/2)``, u = (x - c)/s) or a valley with shoulders (the second derivative
-of a Gaussian, as the paper's cross-section with its bulges).  Grid search over the shape,
-s and c; c0, a, b by weighted linear least squares.  The fitted c is the groove's centre
+of a Gaussian, as the paper's cross-section with its bulges), and g = exp(-u^2/2) a dark
+line on the centre: a groove the photo does not resolve (its two dark walls blur into
+one line) and the groove's own shadow (occlusion).  Without the g term an unresolved
+groove under flat light is fitted by one lobe of f^2, a width off its centre.  Grid
+search over the shape, s and c; c0, a, b, d by weighted linear least squares.  The fitted c is the groove's centre
 (the darkest line is a wall, up to half a width off under side light); the fit's R^2 says
 whether the line's neighbourhood looks like one furrow at all (hair and skin texture do
 not); a / b says which light it saw.
@@ -65,6 +68,35 @@ def _slope(u: np.ndarray, shape: str) -> np.ndarray:
     return 0.5 * u * (3.0 - u * u) * g  # z' of z = -(1 - u^2) exp(-u^2/2)
 
 
+def _fit_signed(M: np.ndarray, Yw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted least squares of every chunk (rows of ``Yw``) on the columns of ``M``
+    (1, f, f^2, -g) with the darkening terms signed: b (f^2) <= 0 and d (-g) >= 0.
+    Returns (residual (nc,), coefficients (nc, 4), physical (nc,) bool: the unconstrained
+    fit already had both signs right).  A chunk whose fit breaks a sign is refitted
+    without the offending terms (the best of the admissible subsets)."""
+    nc = len(Yw)
+    best_r = np.full(nc, np.inf)
+    best_c = np.zeros((nc, 4))
+    physical = np.zeros(nc, bool)
+    for cols in ((0, 1, 2, 3), (0, 1, 2), (0, 1, 3), (0, 1)):
+        Ms = M[:, cols]
+        rhs = Yw @ Ms
+        try:
+            cf = np.linalg.solve(Ms.T @ Ms, rhs.T).T
+        except np.linalg.LinAlgError:
+            continue
+        res = (Yw ** 2).sum(1) - (cf * rhs).sum(1)
+        full = np.zeros((nc, 4))
+        full[:, cols] = cf
+        ok = (full[:, 2] <= 0) & (full[:, 3] >= 0)
+        if cols == (0, 1, 2, 3):
+            physical = ok
+        take = ok & (res < best_r)
+        best_r = np.where(take, res, best_r)
+        best_c[take] = full[take]
+    return best_r, best_c, physical
+
+
 def fit_cross_profile(rel: np.ndarray, p: np.ndarray, width_px: float, *, chunk_px: float | None = None,
                       max_shift: float = 0.75) -> CrossProfile:
     """Fit the furrow model (module doc) across the line ``p`` ((k, 2) px, ~1 px apart) on
@@ -93,24 +125,10 @@ def fit_cross_profile(rel: np.ndarray, p: np.ndarray, width_px: float, *, chunk_
     for shape in SHAPES:
         for s in scales:
             for c in cs:
-                f = _slope((x - c) / s, shape)
-                M = np.column_stack([np.ones_like(x), f, f * f]) * sw[:, None]  # (m, 3)
-                G = M.T @ M
-                rhs = Yw @ M  # (nc, 3)
-                try:
-                    coef = np.linalg.solve(G, rhs.T).T  # (nc, 3)
-                except np.linalg.LinAlgError:
-                    continue
-                res = (Yw ** 2).sum(1) - (coef * rhs).sum(1)
-                phys = coef[:, 2] <= 0
-                # b > 0 (walls brighter than the floor) is no furrow: refit without the f^2 term
-                if not phys.all():
-                    M2 = M[:, :2]
-                    rhs2 = Yw @ M2
-                    coef2 = np.linalg.solve(M2.T @ M2, rhs2.T).T
-                    res2 = (Yw ** 2).sum(1) - (coef2 * rhs2).sum(1)
-                    res = np.where(phys, res, res2)
-                    coef = np.where(phys[:, None], coef, np.column_stack([coef2, np.zeros(n_chunks)]))
+                u = (x - c) / s
+                f = _slope(u, shape)
+                M = np.column_stack([np.ones_like(x), f, f * f, -np.exp(-0.5 * u * u)]) * sw[:, None]  # (m, 4)
+                res, coef, phys = _fit_signed(M, Yw)
                 better = res < best_r
                 best_r = np.where(better, res, best_r)
                 best[better] = np.column_stack([np.full(n_chunks, c), np.full(n_chunks, s), coef[:, 1], coef[:, 2],

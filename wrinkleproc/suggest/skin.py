@@ -28,7 +28,7 @@ def cheek_discs(outline: FaceOutline, shape: tuple[int, int], e: float) -> np.nd
 
 
 def skin_mask(photo_rgb: np.ndarray, outline: FaceOutline, e: float, *, chroma_tol: float = 14.0,
-              dark_tol: float = 22.0) -> tuple[np.ndarray, dict]:
+              dark_tol: float = 22.0, lab: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """(h, w) bool: pixels whose colour is like the cheeks' (CIE Lab).
 
     The skin reference is the median Lab colour of :func:`cheek_discs` (outline in the
@@ -37,10 +37,11 @@ def skin_mask(photo_rgb: np.ndarray, outline: FaceOutline, e: float, *, chroma_t
     ``dark_tol`` (hair, brows, background), both on colours smoothed over 0.01 e (~1 mm).
     Applied where hair meets skin (``suggest.skin_mask_regions``, the forehead): eye
     sockets and folds are too shaded for a lightness test.  Returns (mask, {"L", "a", "b"}
-    reference); an all-True mask when no cheek can be sampled.
+    reference); an all-True mask when no cheek can be sampled.  ``lab``: the photo already
+    converted to CIE Lab.
     """
     h, w = photo_rgb.shape[:2]
-    lab = rgb2lab(photo_rgb[..., :3])
+    lab = rgb2lab(photo_rgb[..., :3]) if lab is None else lab
     sel = cheek_discs(outline, (h, w), e)
     if sel.sum() < 5:
         return np.ones((h, w), bool), {}
