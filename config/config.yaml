@@ -41,6 +41,27 @@ alignment:
   duplicate_mm: 1.0           # two scan landmarks closer than this are the same spot (rejected)
   min_spread_ratio: 0.05      # 2nd/1st singular value of the centred landmarks below this = collinear
   units_tolerance: 1.4        # warn on scan units when the scan eye distance is outside limits.eye_distance_mm widened by this factor
+  max_landmark_pct_eye: 10.0  # reject when one landmark's residual exceeds this % of the eye distance
+  estimate_focal: true        # no EXIF focal: estimate it from the landmarks when they determine it
+  focal_max_ratio: 3.0        # ... i.e. its 1-sigma interval is bounded and hi/lo <= this
+  focal_range: [0.25, 8.0]    # focal lengths searched, x max(width, height)
+  robust_k: 3.0               # dense automatic correspondences: outliers beyond k x 1.4826 x median residual
+  robust_floor_pct_eye: 1.0   # ... but never below this % of the eye distance
+  robust_iterations: 5
+
+# Automatic landmarks (docs/landmarks.md): used when landmarks.json is absent or incomplete.
+autolandmarks:
+  min_face_score: 0.5         # BlazeFace score below which no face is found
+  min_presence: 0.5           # face-mesh presence below which the face is doubted (untrusted)
+  photo_max_uncertainty_pct_eye: 5.0  # a photo landmark moving more than this between crops is untrusted
+  views_yaw_deg: [0.0, -15.0, 15.0]   # scan views, turned about the face's up axis
+  view_px: 192                # scan view size (the face-mesh crop is 192 px)
+  search_px: 128              # views used to find the front of the scan
+  max_view_disagreement_mm: 3.0  # a scan landmark on which no two views agree within this is untrusted
+  frame_rounds: 2             # view rounds (the 2nd aimed with the 1st round's face frame)
+  max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
+  synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
+  refine: [pronasale, subnasale]  # landmarks refined from the scan's geometry (also: pogonion)
 
 projection:
   max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting
@@ -76,6 +97,28 @@ print:
     self_intersection_rounds: 3
     min_shell_volume_frac: 0.001  # after the union, closed shells below this fraction of the main volume are dropped
     check_self_intersections: true
+
+# Print preparation (issue 12, docs/printing.md): each stage on by default; order.yaml's
+# `relief:` / `thicken:` switch the first two per customer.
+relief:                       # wrinkles deepened and widened so they show at print scale
+  mode: auto                  # auto | off | a number >= 1 (the same fixed gain for every wrinkle)
+  max_gain: 5.0               # cap of the automatic gain (why 5: docs/printing.md "Relief gain")
+  margin: 0.15                # aim this fraction above the printer's engraved minimum depth / width
+  wall_share: 0.30            # never carve deeper than this share of the wall under the wrinkle
+  clear_ratio: 1.5            # printed width >= this x printed depth (powder / resin clears the groove)
+thicken:                      # walls thinner than the printer's minimum grown locally, the rest untouched
+  mode: auto                  # auto | off
+  margin: 0.15                # thicken to min_wall_mm x (1 + margin)
+  pitch_frac: 0.125           # voxel size of the added slabs = this x the target thickness
+  max_voxels: 6000000         # per region grid; a larger region gets a coarser grid
+  probe_area_mm2: 0.25        # meshes above probe_above faces: one probe ray per this much print surface first
+  probe_above: 300000
+  passes: 8                   # later rounds fix slivers where a slab meets the old surface
+decimate:                     # the final mesh brought under the profile's triangle / file-size limits
+  mode: auto                  # auto | off
+  margin: 0.05                # aim this fraction below the binding limit
+  deviation_frac: 0.5         # surface deviation held below this x the printer's layer height
+  protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
 
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)

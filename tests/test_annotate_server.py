@@ -207,7 +207,8 @@ def test_mark_ready_writes_checksums_that_check_accepts(server, customer):
     lm, st = sample_docs()
     status, body, _ = request(server, "POST", "/api/ready", {})
     assert status == 422 and not body["ok"] and not (customer / "READY").exists()
-    assert any(p["code"] == "missing-landmarks" for p in body["problems"])
+    codes = {p["code"] for p in body["problems"]}
+    assert "missing-strokes" in codes and "landmarks-automatic" in codes  # landmarks.json is optional (issue 13)
     assert request(server, "POST", "/api/save", {"files": {"landmarks.json": lm, "strokes.json": st}})[0] == 200
     status, body, _ = request(server, "POST", "/api/ready", {})
     assert status == 200 and body["ok"], body
@@ -282,7 +283,8 @@ def test_cli_rejects_a_folder_without_photo(tmp_path):
 def test_preview_without_landmarks_shows_the_problem(server, customer):
     status, body, _ = request(server, "POST", "/api/preview", {})
     assert status == 422 and not body["ok"]
-    assert body["problems"] and body["problems"][0]["file"] == "landmarks.json"
+    # landmarks.json is optional (issue 13): the missing strokes are the problem shown
+    assert body["problems"] and body["problems"][0]["file"] == "strokes.json"
     assert "Traceback" not in json.dumps(body)
 
 

@@ -214,3 +214,95 @@ def prove(vertices, faces: np.ndarray | None = None) -> dict:
     status = man.status()
     shells = len(man.decompose()) if status == m3.Error.NoError and not man.is_empty() else 0
     return {"status": status.name, "volume": float(man.volume()), "shells": shells}
+
+
+def to_manifold64(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
+    """manifold3d solid from arrays in double precision (``Mesh64``): vertices that a boolean
+    leaves alone come back bit-exact (thickening relies on it)."""
+    # nanobind refuses read-only arrays (e.g. views of another manifold's mesh): require writeable
+    mesh = m3.Mesh64(vert_properties=np.require(vertices, np.float64, ["C", "W"]),
+                     tri_verts=np.require(faces, np.uint64, ["C", "W"]))
+    return m3.Manifold(mesh)
+
+
+def from_manifold64(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
+    """Arrays (vertices (n, 3) float64, faces (m, 3) int64) of a solid, in double precision."""
+    mesh = man.to_mesh64()
+    v = np.array(np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3], order="C")
+    f = np.array(mesh.tri_verts, dtype=np.int64)
+    return v, f
+
+
+def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(m,) bool: rows of ``faces`` whose vertex set is a row of ``other`` (indices into the
+    same vertex array of ``n_vertices``; rows with a negative index never match)."""
+    def key(a):
+        a = np.sort(np.asarray(a, dtype=np.int64).reshape(-1, 3), axis=1)
+        if n_vertices < 2**21:  # three 21-bit indices in one int64
+            return (a[:, 0] * n_vertices + a[:, 1]) * n_vertices + a[:, 2]
+        return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
+
+    other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
+    other = other[(other >= 0).all(axis=1)]
+    return np.isin(key(faces), key(other))
+
+
+def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row."""
+    return np.linalg.norm(p - closest_on_triangles(p, a, b, c), axis=1)
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k, 3) closest points to p ((k, 3), or (3,) for all rows) on triangles (a, b, c)
+    (k, 3 each), by Voronoi regions of the triangle (Ericson, Real-Time Collision
+    Detection §5.1.5; degenerate triangles fall back to their nearest corner or edge)."""
+    p = np.broadcast_to(np.asarray(p, dtype=np.float64), a.shape)
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        q = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edges
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    q = np.where(e_bc[:, None], b + (c - b) * t_bc[:, None], q)
+    q = np.where(e_ac[:, None], a + ac * t_ac[:, None], q)
+    q = np.where(e_ab[:, None], a + ab * t_ab[:, None], q)
+    # corners
+    q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
+    q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
+    q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
+    return q
+
+
+def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray,
+                       radius: float) -> tuple[np.ndarray, int] | None:
+    """The closest point on the surface to ``point`` (3,) and its face, searched among the
+    faces with a vertex within ``radius`` (a box) of it, the search box doubled up to 8x
+    until faces are found; None when none are.  A box test over the vertices costs
+    milliseconds at 1M triangles, where an R-tree over all faces costs seconds to build:
+    for a handful of queries near the surface (a wrinkle's centre) this is the cheap way."""
+    p = np.asarray(point, dtype=np.float64)
+    for r in radius * 2.0 ** np.arange(4):
+        near = np.all(np.abs(vertices - p) <= r, axis=1)
+        cand = np.flatnonzero(near[faces].any(axis=1))
+        if len(cand):
+            a, b, c = (vertices[faces[cand, i]] for i in range(3))
+            cp = closest_on_triangles(p, a, b, c)
+            i = int(np.argmin(np.linalg.norm(cp - p, axis=1)))
+            return cp[i], int(cand[i])
+    return None
+

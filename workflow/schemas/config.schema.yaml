@@ -73,6 +73,28 @@ properties:
       min_spread_ratio: {$ref: "#/$defs/frac"}
       units_tolerance: {type: number, minimum: 1}
       eye_distance_mm: {$ref: "#/$defs/range2"}
+      max_landmark_pct_eye: {$ref: "#/$defs/pos"}
+      estimate_focal: {type: boolean}
+      focal_max_ratio: {type: number, minimum: 1}
+      focal_range: {type: array, items: {$ref: "#/$defs/pos"}, minItems: 2, maxItems: 2}
+      robust_k: {$ref: "#/$defs/pos"}
+      robust_floor_pct_eye: {$ref: "#/$defs/nonneg"}
+      robust_iterations: {type: integer, minimum: 1}
+  autolandmarks:
+    type: object
+    additionalProperties: false
+    properties:
+      min_face_score: {$ref: "#/$defs/frac"}
+      min_presence: {$ref: "#/$defs/frac"}
+      photo_max_uncertainty_pct_eye: {$ref: "#/$defs/pos"}
+      views_yaw_deg: {type: array, items: {type: number, minimum: -60, maximum: 60}, minItems: 2}
+      view_px: {type: integer, minimum: 96}
+      search_px: {type: integer, minimum: 96}
+      max_view_disagreement_mm: {$ref: "#/$defs/pos"}
+      frame_rounds: {type: integer, minimum: 1}
+      max_incidence_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
+      synthesis_iterations: {type: integer, minimum: 0}
+      refine: {type: array, items: {enum: [pronasale, subnasale, pogonion]}}
   projection:
     type: object
     additionalProperties: false
@@ -115,6 +137,34 @@ properties:
           self_intersection_rounds: {type: integer, minimum: 0}
           min_shell_volume_frac: {$ref: "#/$defs/frac"}
           check_self_intersections: {type: boolean}
+  relief:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {anyOf: [{enum: [auto, "off", false]}, {type: number, minimum: 1}]}
+      max_gain: {type: number, minimum: 1}
+      margin: {$ref: "#/$defs/frac"}
+      wall_share: {type: number, exclusiveMinimum: 0, maximum: 1}
+      clear_ratio: {$ref: "#/$defs/nonneg"}
+  thicken:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {$ref: "#/$defs/frac"}
+      pitch_frac: {type: number, exclusiveMinimum: 0, maximum: 0.5}
+      max_voxels: {type: integer, minimum: 1000}
+      probe_area_mm2: {$ref: "#/$defs/pos"}
+      probe_above: {type: integer, minimum: 0}
+      passes: {type: integer, minimum: 1, maximum: 10}
+  decimate:
+    type: object
+    additionalProperties: false
+    properties:
+      mode: {enum: [auto, "off", false]}
+      margin: {type: number, minimum: 0, maximum: 0.5}
+      deviation_frac: {$ref: "#/$defs/pos"}
+      protect_edges: {$ref: "#/$defs/nonneg"}
   annotate:
     type: object
     additionalProperties: false
