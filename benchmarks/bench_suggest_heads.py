@@ -30,7 +30,8 @@ weak fill from the camera as a reflector gives: without any fill the far half of
 is black and nothing can be seen there) and ``key`` (an ordinary key light from the upper
 left, no fill).  ``suggest_strokes`` runs on
 the render with the operator's landmarks (the fixture's points projected, including one
-point on the top of each brow, ``superciliare_r/l``).
+point on the top of each brow, ``superciliare_r/l``), or with ``--outline mesh`` with what
+the face mesh gives (the same named points, each brow's upper edge as five points).
 
 Scoring per region, on line samples 0.5 px apart, tolerance max(3 px, 1 mm):
 
@@ -293,6 +294,7 @@ class Case:
     neutral: np.ndarray    # (h, w) bool, native furrows (dilated)
     px_per_mm: float
     eye_distance_mm: float
+    outline: object = None  # the face mesh's outline (FaceOutline) of this render
 
 
 def _region(stroke_id: str) -> str:
@@ -349,7 +351,12 @@ def make_case(head: Head, carved: trimesh.Trimesh, strokes: list[dict], px_per_m
     tol = tolerance(px_per_mm)
     neutral = binary_dilation(furrow, iterations=int(math.ceil(tol)))
     name = f"{head.name}-{light_name}-{px_per_mm:g}"
-    return Case(name, ren.image, lm, truth, hair, neutral, px_per_mm, e)
+    # what the face mesh gives on this render: the named points, each brow's upper edge
+    # (5 points) and the face oval's top arc (fixture points found by the face mesh)
+    mesh_outline = suggest.FaceOutline({n: np.asarray(v, float) for n, v in lm.items() if not n.startswith("superc")},
+                                       {s: cam.project(head.contours[f"brow_{s}"]) for s in ("r", "l")}, None,
+                                       cam.project(head.contours["face_top"]), "face mesh")
+    return Case(name, ren.image, lm, truth, hair, neutral, px_per_mm, e, mesh_outline)
 
 
 def tolerance(px_per_mm: float) -> float:
@@ -417,6 +424,9 @@ def main(argv=None) -> int:
     ap.add_argument("--k", type=float, default=3.0, help="carving refinement (W/k edges)")
     ap.add_argument("--save", default=None, help="write each case's render and overlay PNG here")
     ap.add_argument("--cache", default=None, help="keep carved heads in this folder between runs")
+    ap.add_argument("--outline", choices=("operator", "mesh"), default="operator",
+                    help="regions from the operator's points (with one point on each brow) or the face mesh's "
+                         "points and brow contours")
     args = ap.parse_args(argv)
     if not FIXTURE.exists() or not (SHARED / "meshes").exists():
         print("skipped: ../shared/data or the head fixture not found")
@@ -438,7 +448,8 @@ def main(argv=None) -> int:
         for ppm in res:
             for li in lights:
                 case = make_case(head, carved, strokes, ppm, li)
-                r = suggest.suggest_strokes(case.image, case.landmarks, eye_distance_mm=case.eye_distance_mm)
+                pts = case.landmarks if args.outline == "operator" else case.outline
+                r = suggest.suggest_strokes(case.image, pts, eye_distance_mm=case.eye_distance_mm)
                 sc = score(case, r.wrinkles)
                 rows.append((hname, li, ppm, sc, r.seconds))
                 print(f"  {case.name}: " + ", ".join(f"{k} {m['precision']:.2f}/{m['recall']:.2f}/{m['on_hair']}"

@@ -161,12 +161,15 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   cues:                       # hair and skin texture are not wrinkles (docs/suggest.md); a line is dropped when
     max_bend_deg_per_10mm: 1000.0 #   it turns more than this (degrees per 10 mm, on the line smoothed over 2 mm)
     max_clutter: 1000.0         #   the response around it is more than this x its own ...
-    min_coherence: 0.0          #   ... and less aligned than this (hair, texture)
+    min_coherence: 1.0          #   ... and less aligned than this (1: clutter alone decides)
     max_parallel: 1000          #   this many parallel dark lines within four widths (strands, texture)
     max_colour_off: 1.0         #   more than this fraction of its flanks is not skin-coloured
+    max_step: 3.0               #   its two flanks differ by more than this x its depth (an edge, not a furrow)
     min_furrow: 0.0             #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
-    forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both}
+    forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
+               cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
+                      max_colour_off: 0.5}}
     periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both}
     nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}

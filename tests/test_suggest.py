@@ -140,6 +140,49 @@ def test_missing_eye_corner_is_an_error():
         suggest.suggest_strokes(np.zeros((100, 100, 3), np.uint8), {"exocanthion_r": [10, 10]})
 
 
+def test_face_mesh_brows_bound_the_forehead_and_operator_points_win():
+    from wrinkleproc.suggest.face import MESH_BROWS, MESH_POINTS
+
+    fm = np.full((468, 2), 450.0)
+    for n, i in MESH_POINTS.items():
+        fm[i] = LM.get(n, [450.0, 560.0])
+    for side, x in (("r", np.linspace(290, 430, 5)), ("l", np.linspace(610, 470, 5))):
+        fm[list(MESH_BROWS[side])] = np.column_stack([x, np.full(5, 400.0)])  # brows' upper edges at y = 400
+    fm[MESH_POINTS["exocanthion_r"]] = [310, 505]  # the operator's corner must win over the mesh's
+    ol = suggest.outline_from_points(LM, fm)
+    assert np.allclose(ol.get("exocanthion_r"), LM["exocanthion_r"])
+    low = {r.key: r for r in suggest.face_regions(ol)}["forehead"].polygon[:, 1].max()
+    assert 390 < low < 400  # just above the mesh's brows, not at the proportions' 0.24 e (y = 428)
+    with_top = suggest.outline_from_points({**LM, "superciliare_r": [400, 380], "superciliare_l": [500, 380]}, fm)
+    assert {r.key: r for r in suggest.face_regions(with_top)}["forehead"].polygon[:, 1].max() < 380
+    assert suggest.outline_from_points(LM, None).brows == {}
+
+
+def test_bend_of_an_arc_is_its_curvature():
+    from wrinkleproc.suggest.cues import bend
+
+    ppm = 4.0
+    for r_mm in (10.0, 40.0):
+        t = np.linspace(0, 1.5, 400)
+        p = ppm * r_mm * np.column_stack([np.cos(t), np.sin(t)])
+        assert bend(p, ppm) == pytest.approx(10.0 * np.degrees(1.0 / r_mm), rel=0.05)
+    assert bend(np.column_stack([np.arange(200.0), np.zeros(200)]), ppm) < 1e-6
+
+
+def test_an_edge_is_not_a_furrow():
+    """A headdress or hairline edge above the forehead (a step in brightness) gives a dark
+    line at its foot; a cue drops it (its cross-profile is no furrow), the furrow below is kept."""
+    img = _line_image([[[340, 360], [560, 360]]]).astype(float)
+    img[:270] *= 0.75  # darker above y = 270
+    res = suggest.suggest_strokes(np.clip(img, 0, 255).astype(np.uint8), LM, config={})
+    fh = [np.asarray(w["points"]) for w in res.wrinkles if w["region"] == "forehead"]
+    assert any(np.abs(p[:, 1] - 360).max() < 4 for p in fh)
+    assert not any(np.abs(np.median(p[:, 1]) - 270) < 15 for p in fh), [np.median(p[:, 1]) for p in fh]
+    edge = [c for c in res.candidates if c.region.name == "forehead" and abs(np.median(c.line[:, 1]) + res.offset[1]
+                                                                            - 270) < 15]
+    assert edge and all(c.fate in ("cue:step", "cue:furrow") for c in edge), [(c.fate, c.cues) for c in edge]
+
+
 # --------------------------------------------------------------------------- renders of carved heads
 
 

@@ -111,6 +111,7 @@ class AlignmentResult:
     focal_estimate: dict | None = None
     dense: dict | None = None
     landmark_source: dict | None = None
+    photo_face_mesh: np.ndarray | None = None  # (468, 2) px when the trusted face mesh ran on the photo (not saved)
 
     # -- the camera model, the same calls for every method --------------------------
     @property
@@ -806,6 +807,8 @@ def align_and_project(image: np.ndarray, photo_path: Path | None, scan_mm: trime
         res = align(ls.photo, ls.scan, ls.names, (w, h), method=method, **kw,
                     source=folder.LANDMARKS if ls.mode == "operator" else "landmarks.json / landmarks.auto.json")
     res.landmark_source = ls.to_json()
+    if ls.photo_auto is not None and ls.photo_auto.trusted:
+        res.photo_face_mesh = np.asarray(ls.photo_auto.dense, float)[:, :2]  # suggest bounds its regions by it
     res.warnings[:0] = ls.warnings
     if out_dir is not None:
         write_json(Path(out_dir) / "alignment.json", res.to_json())

@@ -46,7 +46,7 @@ from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_
 from wrinkleproc.projection import ProjectionResult
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
 from wrinkleproc.report import ReportImages, write_documents, write_previews
-from wrinkleproc.suggest import SuggestResult, suggest_strokes, suggestions_png
+from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png
 from wrinkleproc.summary import build_summary
 from wrinkleproc.validate import Customer, load_customer
 
@@ -252,8 +252,10 @@ def stage_suggest(run: CustomerRun) -> None:
     try:
         al = run.alignment  # the landmarks used (operator or automatic), scan in mm
         eye_mm = eye_distance(dict(zip(al.names, al.scan_points)))
-        run.suggestions = suggest_strokes(run.photo, {n: p.tolist() for n, p in zip(al.names, al.photo_points)},
-                                          config=run.config, eye_distance_mm=eye_mm)
+        # regions bounded by the named points and, when it ran, the face mesh's brows (issue 20)
+        outline = outline_from_points({n: p.tolist() for n, p in zip(al.names, al.photo_points)},
+                                      al.photo_face_mesh)
+        run.suggestions = suggest_strokes(run.photo, outline, config=run.config, eye_distance_mm=eye_mm)
         (run.out_dir / "previews").mkdir(exist_ok=True)
         suggestions_png(cust.photo, run.suggestions.strokes_json(), run.out_dir / "previews" / "suggestions.png",
                         regions=run.suggestions.regions, existing={"wrinkles": cust.wrinkles})

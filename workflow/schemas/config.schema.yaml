@@ -27,6 +27,7 @@ $defs:
       min_coherence: {$ref: "#/$defs/frac"}
       max_parallel: {$ref: "#/$defs/pos"}
       max_colour_off: {$ref: "#/$defs/frac"}
+      max_step: {$ref: "#/$defs/pos"}
       min_furrow: {$ref: "#/$defs/frac"}
   wrinkle_params:
     type: object

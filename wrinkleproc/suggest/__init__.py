@@ -9,7 +9,7 @@ Passes, in the order data flows (small pure functions over arrays; typed records
 
 1. :mod:`.face` — the face's points and contours (:class:`FaceOutline`) from the operator's
    landmarks or the 468-point face mesh; :mod:`.regions` — regions bounded by them;
-2. :mod:`.skin` — the cheeks' colour, the hair map and the hairline that cuts the forehead;
+2. :mod:`.skin` — the cheeks' colour: off-colour pixels (hair, brows) leave the forehead;
 3. :mod:`.valley` — the multi-scale valley filter (:class:`ValleyMaps`);
 4. :mod:`.candidates` — candidate lines per region (:class:`Candidate`);
 5. :mod:`.cues` — hair and skin texture are not wrinkles;
@@ -34,6 +34,7 @@ from wrinkleproc.suggest.face import (
                                           FaceOutline,
                                           outline_from_face_mesh,
                                           outline_from_landmarks,
+                                          outline_from_points,
 )
 from wrinkleproc.suggest.params import daf_profile, fit_ab
 from wrinkleproc.suggest.regions import Region, face_regions
@@ -54,6 +55,7 @@ __all__ = [
                                           "merge_suggestions",
                                           "outline_from_face_mesh",
                                           "outline_from_landmarks",
+                                          "outline_from_points",
                                           "run",
                                           "suggest_config",
                                           "suggest_customer",

@@ -18,6 +18,10 @@ if any, rules a line out (``suggest.cues`` in the configuration):
   repeat at a short spacing, wrinkles do not.
 * ``colour`` — the fraction of the line's flanks whose colour is off the cheeks' (a*b*
   distance, CIE Lab): hair, brows and beard are not skin-coloured.  Inert on a grey image.
+* ``step`` — the difference between the two flanks (2-4 widths to each side) of the
+  relative contrast, over the line's own depth below them: a furrow has the same skin on
+  both sides; the edge of a headdress, a hairline or a shadow's border is a step with a
+  dark seam along it.
 * ``furrow`` — the cross-profile fit's quality (:mod:`~wrinkleproc.suggest.profile`):
   one furrow across the line, or not (it also weighs the confidence).
 """
@@ -32,19 +36,20 @@ from scipy.ndimage import map_coordinates
 from wrinkleproc.suggest.lines import resample
 from wrinkleproc.suggest.profile import CrossProfile, normals_of
 
-CUES = ("bend", "clutter", "periodic", "colour", "furrow")
+CUES = ("bend", "clutter", "periodic", "colour", "step", "furrow")
 
 
 def bend(p: np.ndarray, px_per_mm: float) -> float:
     """Total absolute turning of ``p`` (degrees per 10 mm), on the line resampled every
-    2 mm (so pixel zig-zags do not count)."""
+    2 mm (so pixel zig-zags do not count); an arc of radius r mm gives 573 / r."""
     q = resample(p, 2.0 * px_per_mm)
     if len(q) < 3:
         return 0.0
     seg = np.diff(q, axis=0)
     ang = np.arctan2(seg[:, 1], seg[:, 0])
     turn = np.abs((np.diff(ang) + np.pi) % (2 * np.pi) - np.pi).sum()
-    L = float(np.linalg.norm(seg, axis=1).sum()) / px_per_mm
+    sl = np.linalg.norm(seg, axis=1)
+    L = float(sl.sum() - 0.5 * (sl[0] + sl[-1])) / px_per_mm  # between the first and last segments' midpoints
     return float(np.degrees(turn) / max(L, 1e-9) * 10.0)
 
 
@@ -90,13 +95,26 @@ def colour_off(lab: np.ndarray | None, ref: dict, p: np.ndarray, width_px: float
     return float(np.mean(np.hypot(a - ref["a"], b - ref["b"]) > chroma_tol))
 
 
-def measure(p: np.ndarray, prof: CrossProfile, R: np.ndarray, theta: np.ndarray, width_px: float,
+def step(rel: np.ndarray, p: np.ndarray, width_px: float) -> float:
+    """|left flank - right flank| / (mean flank - the line's floor), relative contrast; the
+    flanks are 2-4 widths to each side of ``p`` (medians along the line)."""
+    W = max(float(width_px), 2.0)
+    nrm = normals_of(p)
+    offs = np.arange(2.0 * W, 4.0 * W + 1e-9, 0.5)
+    left = float(np.median(_across(rel, p, nrm, offs)))
+    right = float(np.median(_across(rel, p, nrm, -offs)))
+    floor = float(np.median(_across(rel, p, nrm, np.array([-0.25 * W, 0.0, 0.25 * W])).min(axis=1)))
+    depth = 0.5 * (left + right) - floor
+    return float(abs(left - right) / max(depth, 1e-4))
+
+
+def measure(p: np.ndarray, prof: CrossProfile, R: np.ndarray, theta: np.ndarray, rel: np.ndarray, width_px: float,
             px_per_mm: float, lab: np.ndarray | None, skin_ref: dict, chroma_tol: float) -> dict:
-    """Every cue of one line (crop px) as a dict."""
+    """Every cue of one line (crop px) as a dict (``rel``: the relative-contrast image)."""
     clutter, coherence, periodic = neighbourhood(R, theta, p, width_px)
     return {"bend": round(bend(p, px_per_mm), 2), "clutter": round(clutter, 3), "coherence": round(coherence, 3),
             "periodic": periodic, "colour": round(colour_off(lab, skin_ref, p, width_px, chroma_tol), 3),
-            "furrow": round(prof.quality, 3)}
+            "step": round(step(rel, p, width_px), 3), "furrow": round(prof.quality, 3)}
 
 
 def reject(cues: dict, limits: dict) -> str | None:
@@ -110,6 +128,8 @@ def reject(cues: dict, limits: dict) -> str | None:
         return "periodic"
     if cues["colour"] > float(limits["max_colour_off"]):
         return "colour"
+    if cues["step"] > float(limits["max_step"]):
+        return "step"
     if cues["furrow"] < float(limits["min_furrow"]):
         return "furrow"
     return None

@@ -151,6 +151,9 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         stats["skin_reference_lab"] = skin_ref
         masked = [i for i, r in enumerate(regions) if r.name in set(cfg["skin_mask_regions"])]
         lab = np.where(np.isin(lab, masked) & ~skin, -1, lab).astype(np.int16)
+    # the narrowest width the filter resolves at this scale (its smallest sigma is 0.7 px)
+    stats["resolved_width_mm"] = round(max(min(float(wd) for wd in cfg["widths_mm"]),
+                                           0.7 / float(cfg["sigma_per_width"]) * mm_per_px), 2)
     if px_per_mm < 2.0:
         notes.append(f"the face is small in the photo ({px_per_mm:.2f} px per mm): wrinkles narrower than "
                      f"{0.7 / float(cfg['sigma_per_width']) * mm_per_px:.1f} mm are not resolved and "
@@ -179,8 +182,8 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
                            orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg,
                            furrow=prof.quality)
             centre = prof.centre(c.line) if cfg["center_pairs"] else c.line
-            cue = measure(c.line, prof, maps.R, maps.theta, est.width_px, px_per_mm, lab_img if has_colour else None,
-                          skin_ref, float(cfg["skin_chroma_tol"]))
+            cue = measure(centre, prof, maps.R, maps.theta, maps.rel, est.width_px, px_per_mm,
+                          lab_img if has_colour else None, skin_ref, float(cfg["skin_chroma_tol"]))
             why = reject(cue, {**cfg["cues"], **rc.get("cues", {})})
             c = replace(c, centre=centre, estimate=est, profile=prof, cues=cue, fate=f"cue:{why}" if why else "")
             all_cands.append(c)

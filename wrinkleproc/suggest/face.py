@@ -9,7 +9,11 @@
   automatic landmarks): the same points plus each brow's whole upper edge and the face
   oval's top arc.
 
-Either way the photo supplies the hairline (:mod:`wrinkleproc.suggest.hair`).
+or both (:func:`outline_from_points`: the operator's names win, the face mesh adds the
+brows' upper edges).  The face oval's top is not the hairline (on a bald head it lies
+mid-forehead, about 30 mm above the brows): the hairline comes from the photo (the skin
+colour, :mod:`wrinkleproc.suggest.skin`) and hair is told from furrows line by line
+(:mod:`wrinkleproc.suggest.cues`).
 """
 
 from __future__ import annotations
@@ -138,6 +142,22 @@ def outline_from_face_mesh(xy: np.ndarray) -> FaceOutline:
     pts = {n: xy[i].copy() for n, i in MESH_POINTS.items()}
     brows = {s: xy[list(idx)].copy() for s, idx in MESH_BROWS.items()}
     return FaceOutline(pts, brows, None, xy[list(MESH_FACE_TOP)].copy(), "face mesh")
+
+
+def outline_from_points(landmarks_photo: dict, face_mesh: np.ndarray | None = None) -> FaceOutline:
+    """Named photo points (the operator's or automatic, name -> [x, y]) and, when the face
+    mesh ran on this photo, its 468 points ((468, 2+) px): the named points win, the mesh
+    fills in missing names and gives each brow's upper edge unless the operator placed
+    ``superciliare_*`` for that side.  Without ``face_mesh``: :func:`outline_from_landmarks`."""
+    op = outline_from_landmarks(landmarks_photo)
+    if face_mesh is None:
+        return op
+    fm = np.asarray(face_mesh, float)
+    if fm.ndim != 2 or fm.shape[0] < 468 or not np.all(np.isfinite(fm[:468, :2])):
+        return op
+    mesh = outline_from_face_mesh(fm)
+    brows = {**mesh.brows, **op.brows}
+    return FaceOutline({**mesh.points, **op.points}, brows, op.hairline, mesh.face_top, "operator + face mesh")
 
 
 def as_outline(landmarks) -> FaceOutline:

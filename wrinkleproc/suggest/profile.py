@@ -71,9 +71,10 @@ def _slope(u: np.ndarray, shape: str) -> np.ndarray:
 def _fit_signed(M: np.ndarray, Yw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weighted least squares of every chunk (rows of ``Yw``) on the columns of ``M``
     (1, f, f^2, -g) with the darkening terms signed: b (f^2) <= 0 and d (-g) >= 0.
-    Returns (residual (nc,), coefficients (nc, 4), physical (nc,) bool: the unconstrained
-    fit already had both signs right).  A chunk whose fit breaks a sign is refitted
-    without the offending terms (the best of the admissible subsets)."""
+    A chunk whose fit breaks a sign is refitted without the offending terms (the best of
+    the admissible subsets).  Returns (residual (nc,), coefficients (nc, 4), physical
+    (nc,) bool: either darkening term alone, with the slope term, has its sign right:
+    the line is darker than its flanks as a furrow is)."""
     nc = len(Yw)
     best_r = np.full(nc, np.inf)
     best_c = np.zeros((nc, 4))
@@ -89,8 +90,8 @@ def _fit_signed(M: np.ndarray, Yw: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
         full = np.zeros((nc, 4))
         full[:, cols] = cf
         ok = (full[:, 2] <= 0) & (full[:, 3] >= 0)
-        if cols == (0, 1, 2, 3):
-            physical = ok
+        if len(cols) == 3:
+            physical |= ok
         take = ok & (res < best_r)
         best_r = np.where(take, res, best_r)
         best_c[take] = full[take]

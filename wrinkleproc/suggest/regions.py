@@ -5,8 +5,9 @@ Each region is a polygon in photo px with an orientation prior:
 * ``forehead``: from just above the brows (each brow's upper edge, from the operator's
   ``superciliare_*`` point or the face mesh's brow contour; without brows, a typical
   brow height above the eye line, or above the glabella) up to a cap of one eye distance
-  above the eyes (or just below an operator's ``trichion``).  The hairline found on the
-  photo (:mod:`~wrinkleproc.suggest.hair`) then cuts it; prior: along the eye line.
+  above the eyes (or just below an operator's ``trichion``).  Pixels not coloured like the
+  cheeks then leave it (:mod:`~wrinkleproc.suggest.skin`), and lines that look like hair
+  are dropped (:mod:`~wrinkleproc.suggest.cues`); prior: along the eye line.
 * ``periorbital`` (crow's feet): a fan lateral of each outer eye corner; prior: radial.
 * ``nasolabial``: a band from the nose wing to beyond the mouth corner; prior: along it.
 
