@@ -170,6 +170,6 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   regions:
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
                cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
-                      max_colour_off: 0.5}}
+                      max_colour_off: 0.5, min_furrow: 0.4}}
     periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both}
     nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}
