@@ -164,7 +164,8 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
     min_coherence: 1.0          #   ... and less aligned than this (1: clutter alone decides)
     max_parallel: 1000          #   this many parallel dark lines within four widths (strands, texture)
     max_colour_off: 1.0         #   more than this fraction of its flanks is not skin-coloured
-    max_step: 3.0               #   its two flanks differ by more than this x its depth (an edge, not a furrow)
+    max_step: 1000.0            #   its two flanks differ by more than this x its depth (an edge, not a furrow;
+                                #   forehead only: a nasolabial fold is one-sided by nature, the cheek bulges)
     min_furrow: 0.0             #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
