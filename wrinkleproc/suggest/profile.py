@@ -69,27 +69,30 @@ def _slope(u: np.ndarray, shape: str) -> np.ndarray:
 
 
 def _fit_signed(M: np.ndarray, Yw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted least squares of every chunk (rows of ``Yw``) on the columns of ``M``
-    (1, f, f^2, -g) with the darkening terms signed: b (f^2) <= 0 and d (-g) >= 0.
-    A chunk whose fit breaks a sign is refitted without the offending terms (the best of
-    the admissible subsets).  Returns (residual (nc,), coefficients (nc, 4), physical
-    (nc,) bool: either darkening term alone, with the slope term, has its sign right:
-    the line is darker than its flanks as a furrow is)."""
-    nc = len(Yw)
-    best_r = np.full(nc, np.inf)
-    best_c = np.zeros((nc, 4))
-    physical = np.zeros(nc, bool)
+    """Weighted least squares of every chunk (rows of ``Yw``, (nc, m)) on the columns of
+    each design ``M`` ((K, m, 4): 1, f, f^2, -g per grid point) with the darkening terms
+    signed: b (f^2) <= 0 and d (-g) >= 0.  A chunk whose fit breaks a sign is refitted
+    without the offending terms (the best of the admissible subsets).  Returns residual
+    (K, nc), coefficients (K, nc, 4) and physical (K, nc) bool: either darkening term
+    alone, with the slope term, has its sign right (the line is darker than its flanks, as
+    a furrow is).  All grid points at once (batched 4x4 solves)."""
+    K, nc = M.shape[0], len(Yw)
+    yy = (Yw ** 2).sum(1)[None, :]
+    G = np.einsum("kmi,kmj->kij", M, M)          # (K, 4, 4)
+    rhs = np.einsum("nm,kmi->kni", Yw, M)         # (K, nc, 4)
+    best_r = np.full((K, nc), np.inf)
+    best_c = np.zeros((K, nc, 4))
+    physical = np.zeros((K, nc), bool)
     for cols in ((0, 1, 2, 3), (0, 1, 2), (0, 1, 3), (0, 1)):
-        Ms = M[:, cols]
-        rhs = Yw @ Ms
-        try:
-            cf = np.linalg.solve(Ms.T @ Ms, rhs.T).T
-        except np.linalg.LinAlgError:
-            continue
-        res = (Yw ** 2).sum(1) - (cf * rhs).sum(1)
-        full = np.zeros((nc, 4))
-        full[:, cols] = cf
-        ok = (full[:, 2] <= 0) & (full[:, 3] >= 0)
+        ix = np.array(cols)
+        Gs = G[:, ix[:, None], ix[None, :]] + 1e-12 * np.eye(len(ix))  # (K, q, q)
+        rs = rhs[:, :, ix]                                           # (K, nc, q)
+        cf = np.linalg.solve(Gs, np.swapaxes(rs, 1, 2))                # (K, q, nc)
+        cf = np.swapaxes(cf, 1, 2)                                   # (K, nc, q)
+        res = yy - (cf * rs).sum(2)
+        full = np.zeros((K, nc, 4))
+        full[:, :, ix] = cf
+        ok = (full[:, :, 2] <= 0) & (full[:, :, 3] >= 0)
         if len(cols) == 3:
             physical |= ok
         take = ok & (res < best_r)
@@ -121,19 +124,19 @@ def fit_cross_profile(rel: np.ndarray, p: np.ndarray, width_px: float, *, chunk_
     ss = ((Y - (Y * wgt).sum(1, keepdims=True) / wgt.sum()) ** 2 * wgt).sum(1)
     cs = np.arange(-max_shift * W, max_shift * W + 1e-9, 0.25)
     scales = W * np.array([0.3, 0.4, 0.5, 0.65, 0.8])
-    best_r = np.full(n_chunks, np.inf)
-    best = np.zeros((n_chunks, 5))  # c, s, a, b, physical
+    grid = [(shape, sc, c) for shape in SHAPES for sc in scales for c in cs]  # the search order
+    U = (x[None, :] - np.array([g[2] for g in grid])[:, None]) / np.array([g[1] for g in grid])[:, None]  # (K, m)
+    F = np.empty_like(U)
     for shape in SHAPES:
-        for s in scales:
-            for c in cs:
-                u = (x - c) / s
-                f = _slope(u, shape)
-                M = np.column_stack([np.ones_like(x), f, f * f, -np.exp(-0.5 * u * u)]) * sw[:, None]  # (m, 4)
-                res, coef, phys = _fit_signed(M, Yw)
-                better = res < best_r
-                best_r = np.where(better, res, best_r)
-                best[better] = np.column_stack([np.full(n_chunks, c), np.full(n_chunks, s), coef[:, 1], coef[:, 2],
-                                                phys.astype(float)])[better]
+        rows = np.array([g[0] == shape for g in grid])
+        F[rows] = _slope(U[rows], shape)
+    M = np.stack([np.ones_like(U), F, F * F, -np.exp(-0.5 * U * U)], axis=2) * sw[None, :, None]  # (K, m, 4)
+    res, coef, phys = _fit_signed(M, Yw)
+    kbest = np.argmin(res, axis=0)  # first minimum: the search order decides ties
+    j = np.arange(n_chunks)
+    best_r = res[kbest, j]
+    best = np.column_stack([np.array([grid[i][2] for i in kbest]), np.array([grid[i][1] for i in kbest]),
+                            coef[kbest, j, 1], coef[kbest, j, 2], phys[kbest, j].astype(float)])  # c, s, a, b, phys
     r2 = 1.0 - best_r / np.maximum(ss, 1e-12)
     centres = 0.5 * (edges[:-1] + edges[1:])
     off = np.interp(np.arange(k), centres, best[:, 0])
