@@ -4,7 +4,6 @@ faces and heads with independent truth, dense alignment, and what happens on bad
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import zipfile
 from pathlib import Path
