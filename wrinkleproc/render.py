@@ -73,7 +73,9 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
 
     key, rake : (3,) world directions *towards* the lights; default: key from the camera's
         upper left, rake grazing from the camera's side at 75 degrees from the view axis.
-    colors : optional (n_faces, 3) float RGB in [0, 1] per face (e.g. a heat map); grey otherwise.
+    colors : optional (n_faces, 3) float RGB in [0, 1] per face (e.g. a heat map), or a function
+        ``colors(face, points) -> (k, 3)`` giving the colour at hit points (textures, vertex
+        colours: :func:`vertex_colour_fn`); grey otherwise.
     supersample : render at s x s rays per pixel and average (anti-aliasing).
     """
     s = int(max(1, supersample))
@@ -101,7 +103,12 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
         lam = 0.18 + 0.62 * np.clip(n @ key, 0, None) + raking * 0.55 * np.clip(n @ rake, 0, None) ** 1.5
         half = (key + to_cam) / np.linalg.norm(key + to_cam)
         spec = 0.12 * np.clip(n @ half, 0, None) ** 40
-        base = np.full((hit.sum(), 3), (0.86, 0.80, 0.74)) if colors is None else np.asarray(colors)[face[hit]]
+        if colors is None:
+            base = np.full((hit.sum(), 3), (0.86, 0.80, 0.74))
+        elif callable(colors):
+            base = np.asarray(colors(face[hit], pts[hit]), float)
+        else:
+            base = np.asarray(colors)[face[hit]]
         img[hit] = np.clip(base * lam[:, None] + spec[:, None], 0, 1)
     img = img.reshape(h * s, w * s, 3)
     if s > 1:
@@ -111,6 +118,18 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
         pts = pts.reshape(h * s, w * s, 3)[s // 2::s, s // 2::s]
     return Render((img * 255 + 0.5).astype(np.uint8).reshape(h, w, 3), face.reshape(h, w),
                   t.reshape(h, w), pts.reshape(h, w, 3))
+
+
+def vertex_colour_fn(mesh: trimesh.Trimesh, vertex_colors: np.ndarray):
+    """A ``colors`` function for :func:`render`: (n_vertices, 3) float colours in [0, 1]
+    interpolated barycentrically at the hit points."""
+    vc = np.asarray(vertex_colors, float)[:, :3]
+
+    def colour(face: np.ndarray, points: np.ndarray) -> np.ndarray:
+        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
+        return np.einsum("ij,ijk->ik", bary, vc[mesh.faces[face]])
+
+    return colour
 
 
 def save_png(path, image: np.ndarray) -> None:
