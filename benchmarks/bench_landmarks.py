@@ -73,7 +73,7 @@ def samples() -> dict:
     for t in sorted((ROOT / "samples" / "truth").glob("*.json")):
         doc = json.loads(t.read_text())
         folder = ROOT / "samples" / "queue" / doc["customer"]
-        scan = next(folder.glob("scan.*"))
+        scan = next(f for f in sorted(folder.glob("scan.*")) if f.suffix in (".ply", ".obj", ".stl", ".glb"))
         out[f"sample {doc['customer']}"] = (load(scan, doc["mm_per_unit"]),
                                             {n: np.array(v) for n, v in doc["landmarks_mm"].items()
                                              if n in al.PHOTO_INDEX}, (0, 0, 1), (0, 1, 0))
@@ -97,12 +97,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the ICT head and one sample only, fewer cases")
     ap.add_argument("--repeat", type=int, default=3, help="timing repeats (median)")
+    ap.add_argument("--samples", action="store_true", help="the sample heads only (tables 1 and 2)")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} on {os.cpu_count()} cores")
     t = time.perf_counter()
     fm = facemesh.FaceMesh()
     t_load = time.perf_counter() - t
-    cases = {**heads(), **samples()}
+    cases = samples() if args.samples else {**heads(), **samples()}
     if args.quick:
         cases = {k: v for i, (k, v) in enumerate(cases.items()) if k.startswith("ict") or k == "sample alice-frontal"}
 

@@ -49,14 +49,13 @@ BROKEN = ("truncated-photo", "zero-byte-scan", "a-greater-than-b", "nan-landmark
 def low_res_scans(tmp: Path) -> dict[str, Path]:
     """The sample heads at low resolution (same shape, same units and format as the sample)."""
     import make_samples
-    from wrinkleproc.synthetic import head_mesh
 
     out = {}
     for spec in make_samples.CUSTOMERS:
         p = dataclasses.replace(spec["head"], n_theta=96, n_face_rows=80, n_dome_rows=24)
         path = tmp / spec["id"] / spec["scan"]
         path.parent.mkdir(parents=True)
-        make_samples.write_scan(head_mesh(p), path, spec["units"])
+        make_samples.write_scan(p, path, spec["units"])  # geometry only: the low-res scan replaces the sample's
         out[spec["id"]] = path
     return out
 

@@ -4,10 +4,13 @@
     python samples/make_samples.py            # writes samples/queue, samples/bad, samples/truth
 
 Each ready customer gets a synthetic head scan (millimetres, open at the neck), a photo
-rendered from it with a known perspective camera (wrinkles darkened along the strokes),
-landmarks (exact 3D points; their projections with 1.5 px noise), strokes with shop
-parameters, an order.yaml and a READY manifest with checksums.  Ground truth (cameras,
-exact landmark projections, 3D stroke points) goes to samples/truth/<id>.json.
+rendered from it with a known perspective camera (the head's own skin texture, wrinkles
+darkened along the strokes), landmarks (exact 3D points; their projections with 1.5 px
+noise), strokes with shop parameters, an order.yaml and a READY manifest with checksums.
+The scans store colour three ways: alice-frontal as PLY with vertex colours, chen-close as
+OBJ + MTL + texture PNG (centimetres), bruno-turned without colour (its colour can only come
+from the photo).  Ground truth (cameras, exact landmark projections, 3D stroke points) goes to
+samples/truth/<id>.json.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -28,19 +32,26 @@ from wrinkleproc.camera import orbit_camera  # noqa: E402
 from wrinkleproc.fileio import sha256_file  # noqa: E402
 from wrinkleproc.render import first_hits, render  # noqa: E402
 from wrinkleproc.synthetic import (  # noqa: E402
-    LANDMARKS_XY, HeadParams, default_strokes, densify, head_mesh, surface_points,
+    LANDMARKS_XY, HeadParams, default_strokes, densify, head_mesh, surface_points, textured_head, vertex_colours,
 )
+from wrinkleproc.render import texture_colour_fn  # noqa: E402
 
 CUSTOMERS = [
-    # id, head, camera (yaw, pitch, distance, focal, w, h), scan file, scan units, order, seed
-    dict(id="alice-frontal", head=HeadParams(), cam=(0.0, 3.0, 700.0, 2200.0, 900, 1200),
-         scan="scan.ply", units="mm", order={"printer": "sandstone_color", "height_mm": 100, "base": "flat",
-                                            "reference": "SO-1001"}, seed=1),
-    dict(id="bruno-turned", head=HeadParams(scale=1.03, nose=1.15, width=1.04, n_theta=240),
-         cam=(25.0, 2.0, 700.0, 2150.0, 900, 1200), scan="scan.ply", units="mm",
-         order={"printer": "mjf_pa12", "height_mm": 180, "base": "plinth", "reference": "SO-1002"}, seed=2),
-    dict(id="chen-close", head=HeadParams(scale=0.95, nose=0.9, width=0.97, n_theta=232, n_face_rows=180),
-         cam=(-12.0, 7.0, 450.0, 1400.0, 960, 1200), scan="scan.obj", units="cm",
+    # id, head, camera (yaw, pitch, distance, focal, w, h), scan file, scan units, scan colour, order, seed
+    dict(id="alice-frontal",
+         head=HeadParams(skin=(0.84, 0.64, 0.55), iris=(0.30, 0.40, 0.50), hair=(0.40, 0.29, 0.18),
+                         lips=(0.76, 0.42, 0.43), seed=11),
+         cam=(0.0, 3.0, 700.0, 2200.0, 900, 1200), scan="scan.ply", units="mm", colour="vertex",
+         order={"printer": "sandstone_color", "height_mm": 100, "base": "flat", "reference": "SO-1001"}, seed=1),
+    dict(id="bruno-turned",
+         head=HeadParams(scale=1.03, nose=1.15, width=1.04, n_theta=248, n_face_rows=186, skin=(0.68, 0.48, 0.36),
+                         iris=(0.30, 0.19, 0.10), hair=(0.12, 0.09, 0.07), lips=(0.60, 0.33, 0.31), seed=12),
+         cam=(25.0, 2.0, 700.0, 2150.0, 900, 1200), scan="scan.ply", units="mm", colour=None,
+         order={"printer": "polyjet_color", "height_mm": 180, "base": "plinth", "reference": "SO-1002"}, seed=2),
+    dict(id="chen-close",
+         head=HeadParams(scale=0.95, nose=0.9, width=0.97, n_theta=232, n_face_rows=176, skin=(0.80, 0.62, 0.47),
+                         iris=(0.20, 0.13, 0.08), hair=(0.07, 0.06, 0.06), lips=(0.68, 0.37, 0.37), seed=13),
+         cam=(-12.0, 7.0, 450.0, 1400.0, 960, 1200), scan="scan.obj", units="cm", colour="texture",
          order={"printer": "sla_resin", "scale": 0.3, "base": "flat", "scan_units": "cm",
                 "notes": "scan exported in centimetres by the booth scanner"}, seed=3),
 ]
@@ -72,17 +83,16 @@ def camera_exif(cam, focal_mm: float = 50.0):
     return exif
 
 
-def photo_from(mesh, cam, strokes2d, widths_px, rng) -> bytes:
-    """Render, darken skin along the wrinkle strokes (as a real photo shows them), add noise, JPEG
-    with the camera's focal length in EXIF."""
+def photo_from(textured, cam, strokes2d, widths_px, rng) -> bytes:
+    """Render the textured head, darken skin along the wrinkle strokes (as a real photo shows
+    them), add noise, JPEG with the camera's focal length in EXIF."""
     import cv2
     from PIL import Image
 
-    r = render(mesh, cam, raking=0.35, background=(214, 219, 226), supersample=2)
+    r = render(textured, cam, raking=0.35, background=(214, 219, 226), supersample=2,
+               colors=texture_colour_fn(textured))
     img = r.image.astype(np.float32) / 255.0
-    skin = np.array([1.0, 0.86, 0.76], np.float32)  # warm skin tint over the grey render
     mask = r.mask[..., None].astype(np.float32)
-    img = img * (mask * skin + (1 - mask))
     lines = np.zeros(img.shape[:2], np.float32)
     for pts, w in zip(strokes2d, widths_px):
         cv2.polylines(lines, [np.round(pts * 4).astype(np.int32)], False, 1.0, max(1, int(round(w * 0.6))),
@@ -102,14 +112,23 @@ def visible(mesh, cam, pts3d, tol=0.5):
     return (face >= 0) & (np.linalg.norm(hit - pts3d, axis=1) < tol)
 
 
-def write_scan(mesh, path: Path, units: str) -> None:
+def write_scan(p: HeadParams, path: Path, units: str, colour: str | None = None) -> None:
+    """The head of ``p`` in ``units``: ``colour`` None (geometry only), "vertex" (vertex colours,
+    PLY) or "texture" (OBJ + MTL + PNG beside it, seam behind the head)."""
+    from trimesh.exchange.obj import export_obj
+
     scale = {"mm": 1.0, "cm": 0.1, "m": 0.001}[units]
-    m = mesh.copy()
+    m = textured_head(p) if colour == "texture" else head_mesh(p)
+    if colour == "vertex":
+        rgb = (vertex_colours(p) * 255 + 0.5).astype(np.uint8)
+        m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.column_stack([rgb, np.full(len(rgb), 255, np.uint8)]))
     m.vertices = m.vertices * scale
     if path.suffix == ".obj":
-        from trimesh.exchange.obj import export_obj
-
-        path.write_text(export_obj(m, include_normals=False, include_texture=False, digits=5))
+        text, extra = export_obj(m, include_normals=False, include_texture=colour == "texture", return_texture=True,
+                                 mtl_name=path.with_suffix(".mtl").name, digits=5)
+        path.write_text(text)
+        for name, data in extra.items():
+            (path.parent / name).write_bytes(data)
     else:
         m.export(path, encoding="binary")
 
@@ -118,6 +137,7 @@ def make_customer(spec: dict, queue: Path, truth_dir: Path) -> None:
     rng = np.random.default_rng(spec["seed"])
     p = spec["head"]
     mesh = head_mesh(p)
+    textured = textured_head(p)
     yaw, pitch, dist, f, w, h = spec["cam"]
     cam = orbit_camera(np.array([0.0, -28.0, 0.0]) * p.scale, dist, yaw, pitch, focal_px=f, width=w, height=h)
     folder = queue / spec["id"]
@@ -149,9 +169,9 @@ def make_customer(spec: dict, queue: Path, truth_dir: Path) -> None:
         truth_strokes.append({"id": s.id, "points3d": np.round(p3, 4).tolist(), "points2d": np.round(p2, 3).tolist()})
 
     files = {}
-    files["photo.jpg"] = photo_from(mesh, cam, strokes2d, widths_px, rng)
+    files["photo.jpg"] = photo_from(textured, cam, strokes2d, widths_px, rng)
     (folder / "photo.jpg").write_bytes(files["photo.jpg"])
-    write_scan(mesh, folder / spec["scan"], spec["units"])
+    write_scan(p, folder / spec["scan"], spec["units"], spec["colour"])
     unit = {"mm": 1.0, "cm": 0.1, "m": 0.001}[spec["units"]]
     landmarks = {
         "photo": {n: np.round(xy, 2).tolist() for n, xy in zip(names, noisy2d)},
@@ -170,7 +190,7 @@ def make_customer(spec: dict, queue: Path, truth_dir: Path) -> None:
         "scan_units": spec["units"], "mm_per_unit": 1.0 / unit,
         "landmarks_exact_px": {n: np.round(xy, 4).tolist() for n, xy in zip(names, exact2d)},
         "landmarks_mm": {n: np.round(xyz, 4).tolist() for n, xyz in zip(names, lm3d)},
-        "strokes": truth_strokes, "triangles": int(len(mesh.faces)),
+        "strokes": truth_strokes, "triangles": int(len(mesh.faces)), "scan_colour": spec["colour"],
         "face_forward": [0, 0, 1], "up": [0, 1, 0],
     }
     truth_dir.mkdir(parents=True, exist_ok=True)

@@ -135,6 +135,21 @@ def vertex_colour_fn(mesh: trimesh.Trimesh, vertex_colors: np.ndarray):
     return colour
 
 
+def texture_colour_fn(mesh: trimesh.Trimesh):
+    """A ``colors`` function for :func:`render` from a textured mesh (trimesh
+    ``TextureVisuals`` with per-vertex uv and an image): uv interpolated at the hit points,
+    the image sampled bilinearly (trimesh's ``uv_to_interpolated_color``)."""
+    uv = np.asarray(mesh.visual.uv, float)
+    image = mesh.visual.material.image
+
+    def colour(face: np.ndarray, points: np.ndarray) -> np.ndarray:
+        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
+        at = np.einsum("ij,ijk->ik", bary, uv[mesh.faces[face]])
+        return trimesh.visual.color.uv_to_interpolated_color(at, image)[:, :3] / 255.0
+
+    return colour
+
+
 def save_png(path, image: np.ndarray) -> None:
     """Write an (h, w, 3) uint8 RGB image atomically as PNG."""
 

@@ -31,24 +31,24 @@ from wrinkleproc.render import first_hits
 
 #: Landmark positions in face coordinates (x, y) before they are put on the surface.
 LANDMARKS_XY: dict[str, tuple[float, float]] = {
-    "exocanthion_r": (-45.5, 1.5), "exocanthion_l": (45.5, 1.5),
-    "endocanthion_r": (-16.0, -0.5), "endocanthion_l": (16.0, -0.5),
-    "pronasale": (0.0, -38.0), "alare_r": (-17.5, -45.0), "alare_l": (17.5, -45.0),
-    "subnasale": (0.0, -50.5), "cheilion_r": (-24.0, -67.5), "cheilion_l": (24.0, -67.5),
-    "labrale_superius": (0.0, -60.2), "labrale_inferius": (0.0, -76.6), "pogonion": (0.0, -103.0),
+    "exocanthion_r": (-45.5, 0.0), "exocanthion_l": (45.5, 0.0),
+    "endocanthion_r": (-16.0, -2.0), "endocanthion_l": (16.0, -2.0),
+    "pronasale": (0.0, -38.0), "alare_r": (-17.7, -44.0), "alare_l": (17.7, -44.0),
+    "subnasale": (0.0, -50.5), "cheilion_r": (-25.5, -72.5), "cheilion_l": (25.5, -72.5),
+    "labrale_superius": (0.0, -65.0), "labrale_inferius": (0.0, -81.9), "pogonion": (0.0, -107.0),
     "glabella": (0.0, 16.0), "nasion": (0.0, 8.0),
 }
 
 # the eye: fissure from the inner (endocanthion) to the outer corner (exocanthion), lateral u
-_EYE_IN, _EYE_OUT = (16.0, -0.5), (45.5, 1.5)
-_EYE_UP, _EYE_LOW = 5.2, 3.9          # fissure half-heights above / below the canthal line, mm
-_GLOBE = (30.5, 0.6, 12.5)            # globe centre (u, y) and radius, mm
+_EYE_IN, _EYE_OUT = (16.0, -2.0), (45.5, 0.0)
+_EYE_UP, _EYE_LOW = 5.2, 4.4          # fissure half-heights above / below the canthal line, mm
+_GLOBE = (30.5, -0.5, 12.5)            # globe centre (u, y) and radius, mm
 _IRIS_R, _PUPIL_R = 5.9, 2.1
 # the mouth: fissure (stomion) from corner to corner, vermilion heights at the midline
-_MOUTH_U, _MOUTH_Y = 24.0, -67.5
-_UPPER_LIP, _LOWER_LIP = 7.3, 9.1
+_MOUTH_U, _MOUTH_Y = 25.5, -72.5
+_UPPER_LIP, _LOWER_LIP = 7.6, 9.5
 # the ala: lobe centre (u, y) and semi-axes, mm
-_ALA = (12.2, -45.2, 5.3, 4.6)
+_ALA = (12.8, -44.2, 4.9, 5.4)
 
 
 @dataclass
@@ -132,8 +132,8 @@ def face_relief(x: np.ndarray, y: np.ndarray, p: HeadParams) -> np.ndarray:
     gu, gy, gr = _GLOBE
     r2 = ((u - gu) ** 2 + (y - gy) ** 2) / gr ** 2
     h += -9.5 * _g(u, y, 31, 1, 17, 11)                                   # orbit
-    globe = 6.6 * np.sqrt(np.clip(1.0 - r2, 0.0, 1.0))
-    globe += 0.9 * np.sqrt(np.clip(1.0 - ((u - gu) ** 2 + (y - gy - 0.3) ** 2) / 6.3 ** 2, 0, 1))  # cornea
+    globe = 6.6 * np.clip(1.0 - r2, 0.0, 1.0) ** 1.6                      # smooth at its rim
+    globe += 0.9 * np.clip(1.0 - ((u - gu) ** 2 + (y - gy - 0.3) ** 2) / 6.3 ** 2, 0, 1) ** 1.5  # cornea
     h += globe
     open_ = _step(inside, 0.35)                                           # 1 in the fissure
     lids = 1.6 * np.exp(-0.5 * (np.clip(-inside, 0, None) / 5.0) ** 2) * _g(u, y, 31, 1, 18, 12)
@@ -141,10 +141,10 @@ def face_relief(x: np.ndarray, y: np.ndarray, p: HeadParams) -> np.ndarray:
     ext = np.clip((u - 13.5) / 35.0, 0.0, 1.0)                            # crease spans a bit wider
     crease_y = line + 0.6 + (_EYE_UP + 3.6) * np.sin(np.pi * ext ** 0.85) ** 0.75
     cw = _window(u - 30.0, 17.0, 1.6)
-    h += (-1.0 * np.exp(-0.5 * ((y - crease_y) / 0.9) ** 2)
-          + 0.5 * np.exp(-0.5 * ((y - crease_y - 2.6) / 1.8) ** 2)) * cw    # upper-lid crease and fold
-    h += (-0.45 * np.exp(-0.5 * ((y - (low - 5.5)) / 1.6) ** 2)
-          + 0.35 * np.exp(-0.5 * ((y - (low - 2.0)) / 1.3) ** 2)) * _window(u - 31.0, 13.0, 2.0)  # lower lid
+    h += (-0.9 * np.exp(-0.5 * ((y - crease_y) / 0.8) ** 2)
+          + 0.3 * np.exp(-0.5 * ((y - crease_y - 2.4) / 1.8) ** 2)) * cw    # upper-lid crease and fold
+    h += (-0.25 * np.exp(-0.5 * ((y - (low - 5.0)) / 1.8) ** 2)
+          + 0.25 * np.exp(-0.5 * ((y - (low - 1.8)) / 1.3) ** 2)) * _window(u - 31.0, 13.0, 2.0)  # lower lid
     h += -1.2 * _g(u, y, _EYE_IN[0] + 0.8, _EYE_IN[1], 1.4, 1.1)            # medial canthus
     # ---- brows, temples, cheeks
     h += 5.0 * np.exp(-0.5 * ((y - 15) / 6) ** 2) * _window(x, 46, 5)       # brow ridge
@@ -161,15 +161,15 @@ def face_relief(x: np.ndarray, y: np.ndarray, p: HeadParams) -> np.ndarray:
     h += ridge * np.exp(-0.5 * (x / width) ** 2)
     h += 1.6 * p.nose * _g(x, y, 0, -38.5, 6.0, 3.8)                        # tip lobule
     rho, ang = _ala(u, y)
-    h += 6.5 * p.nose * np.clip(1.0 - rho ** 2, 0, None) ** 0.55            # alar lobe
+    h += 3.6 * p.nose * np.clip(1.0 - rho ** 2, 0, None) ** 1.5             # alar lobe
     side = _step(np.sin(ang) + 0.55, 0.25) * _step(np.cos(ang) + 0.2, 0.2)  # above and lateral of the lobe
-    h += -2.0 * p.nose * np.exp(-0.5 * ((rho - 1.04) / 0.13) ** 2) * side   # alar crease
+    h += -1.8 * p.nose * np.exp(-0.5 * ((rho - 1.02) / 0.12) ** 2) * side   # alar crease
     h += -3.2 * p.nose * _g(u, y, 6.3, -47.6, 2.6, 1.6)                     # nostrils
     # ---- mouth: muzzle, philtrum, lips, fissure, corners
     st, top, bottom, lip = _mouth(x, y)
-    h += 8.0 * _g(x, y, 0, -66, 30, 16)                                   # muzzle over the teeth
-    phil = _window(y + 55.0, 4.5, 1.0)
-    h += (0.8 * np.exp(-0.5 * ((u - 5.0) / 1.5) ** 2) - 0.4 * np.exp(-0.5 * (x / 2.0) ** 2)) * phil
+    h += 10.0 * _g(x, y, 0, -70, 30, 17)                                  # muzzle over the teeth
+    phil = _window(y + 58.0, 6.5, 1.0)
+    h += (0.5 * np.exp(-0.5 * ((u - 4.5) / 2.0) ** 2) - 0.35 * np.exp(-0.5 * (x / 2.2) ** 2)) * phil
     a = np.clip(u / _MOUTH_U, 0, 1)
     upper = np.clip((y - st) / np.maximum(top - st, 0.5), 0, 1)
     lower = np.clip((st - y) / np.maximum(st - bottom, 0.5), 0, 1)
@@ -178,11 +178,11 @@ def face_relief(x: np.ndarray, y: np.ndarray, p: HeadParams) -> np.ndarray:
     h += 0.35 * np.exp(-0.5 * ((y - top) / 0.45) ** 2) * _window(x, _MOUTH_U - 2, 1.5)  # white roll
     h += -2.4 * np.exp(-0.5 * ((y - st) / 0.6) ** 2) * _window(x, _MOUTH_U, 0.8)      # mouth fissure
     h += -1.3 * _g(u, y, _MOUTH_U + 0.8, _MOUTH_Y, 1.6, 1.6)               # corners
-    h += 2.0 * _g(u, y, _MOUTH_U + 6, _MOUTH_Y + 1, 5, 6)                 # modiolus
+    h += 1.5 * _g(u, y, _MOUTH_U + 6, _MOUTH_Y + 1, 5, 6)                 # modiolus
     # ---- chin and jaw
-    h += -2.2 * _g(x, y, 0, -87, 15, 3)                                   # mentolabial sulcus
-    chin_sy = np.where(y > -103, 10.0, 6.5)
-    h += 9.5 * np.exp(-0.5 * ((x / 17.0) ** 2 + ((y + 103) / chin_sy) ** 2))  # chin, short below
+    h += -2.2 * _g(x, y, 0, -92, 15, 3)                                   # mentolabial sulcus
+    chin_sy = np.where(y > -107, 9.0, 6.0)
+    h += 9.5 * np.exp(-0.5 * ((x / 17.0) ** 2 + ((y + 107) / chin_sy) ** 2))  # chin, short below
     return h
 
 
@@ -200,9 +200,9 @@ def _rows(p: HeadParams) -> tuple[np.ndarray, np.ndarray]:
 
 def _outline(y, p: HeadParams):
     """Semi-axes (ax, az) and forward offset zc of the cross-section at height y."""
-    cy = [-185, -140, -126, -113, -100, -70, -30, 0, 28, 40]
+    cy = [-185, -142, -130, -118, -104, -70, -30, 0, 28, 40]
     ax = _smooth(y, cy, [50, 50, 53, 58, 62, 68, 72, 74, 75.7, 76]) * p.width
-    az = _smooth(y, cy, [52, 54, 60, 74, 84, 92, 96, 97, 95.3, 95])
+    az = _smooth(y, cy, [52, 54, 60, 73, 84, 92, 96, 97, 95.3, 95])
     zc = _smooth(y, cy, [-18, -15, -11, -6, -4, -2, 0, 0, -1.7, -2])
     return ax, az, zc
 
@@ -325,14 +325,14 @@ def skin_colour(X, Y, Z, xf, th, p: HeadParams) -> np.ndarray:
     col = np.broadcast_to(base, P.shape).copy()
     col *= (1.0 + 0.035 * n1 + 0.02 * n2)[..., None]
     red = (0.55 * _g(u, y, 44, -24, 13, 10) + 0.45 * _g(x, y, 0, -36, 9, 7)
-           + 0.25 * _g(x, y, 0, 45, 35, 18) + 0.2 * _g(x, y, 0, -100, 14, 8)) * face
+           + 0.25 * _g(x, y, 0, 45, 35, 18) + 0.2 * _g(x, y, 0, -105, 14, 8)) * face
     col = _mix(col, base * [1.02, 0.82, 0.80], np.clip(red, 0, 1) * 0.6)
     col = _mix(col, base * [0.88, 0.82, 0.84], 0.35 * _g(u, y, 29, -7, 10, 3.2) * face)   # under the eyes
     # brows: a tapering band of hair strokes
     bu = np.clip((u - 12.0) / 40.0, 0, 1)
     brow_y = 13.0 + 4.0 * np.sin(np.pi * bu) ** 1.3
     thick = 3.6 * (1 - bu) + 1.4
-    strands = 0.75 + 0.25 * np.sin(2 * np.pi * (u * 0.8 + (y - brow_y) * 1.3))
+    strands = 0.7 + 0.3 * np.sin(2 * np.pi * (u * 0.9 + (y - brow_y) * 0.9 * (1.2 - bu)) + 2.5 * n2)
     brow = _step(thick - np.abs(y - brow_y), 0.7) * _step(u - 12.5, 0.8) * _step(52 - u, 1.2) * face
     col = _mix(col, p.hair, np.clip(brow * strands * 0.85, 0, 1))
     # eyes: sclera, iris, pupil; lash lines at the margins
@@ -361,7 +361,7 @@ def skin_colour(X, Y, Z, xf, th, p: HeadParams) -> np.ndarray:
     hairline = _smooth(a, [0.0, 0.55, 0.95, 1.25, 1.6, 2.2, np.pi], [80.0, 74.0, 45.0, 30.0, 28.0, -60.0, -80.0])
     hairline = hairline + 2.5 * n1
     hair_w = _step(y - hairline, 1.8)
-    strands = 0.8 + 0.2 * np.sin(2 * np.pi * (0.9 * X / p.scale + 0.25 * Y / p.scale) / 1.3 + 3 * n1)
+    strands = 0.82 + 0.18 * np.sin(2 * np.pi * (0.9 * X / p.scale + 0.25 * Y / p.scale) / 1.3 + 3 * n1 + 2 * n2)
     col = _mix(col, np.asarray(p.hair) * (strands * (1 + 0.15 * n2))[..., None], hair_w)
     return np.clip(col, 0.0, 1.0)
 
@@ -410,7 +410,7 @@ def textured_head(p: HeadParams | None = None, size: tuple[int, int] = (1024, 10
     if trimesh.Trimesh(verts, faces, process=False).volume < 0:
         mesh.invert()
     material = trimesh.visual.material.SimpleMaterial(image=Image.fromarray(albedo(p, size)),
-                                                       diffuse=[255, 255, 255, 255])
+                                                       diffuse=[255, 255, 255, 255], name="scan_texture")
     mesh.visual = trimesh.visual.TextureVisuals(uv=uv, material=material)
     return mesh
 

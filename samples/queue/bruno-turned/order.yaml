@@ -1,4 +1,4 @@
-printer: mjf_pa12
+printer: polyjet_color
 height_mm: 180
 base: plinth
 reference: SO-1002
