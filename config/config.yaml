@@ -119,6 +119,14 @@ decimate:                     # the final mesh brought under the profile's trian
   margin: 0.05                # aim this fraction below the binding limit
   deviation_frac: 0.5         # surface deviation held below this x the printer's layer height
   protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
+colour:                       # colour figurines (issue 19, docs/colour.md): profiles with colour_format only
+  grazing_deg: [10.0, 35.0]   # photo weight 0 at this angle above the surface's tangent plane, 1 from the second
+  visibility_tol_mm: 1.5      # a vertex is seen when the camera's ray hits the scan within this of it (scan mm)
+  smooth_iterations: 6        # one-ring erosion + smoothing rounds of the photo weight (the seam to the fill)
+  far_mm: 6.0                 # vertices farther than this from the scan (scan mm: the plinth) get base_rgb
+  base_rgb: [0.62, 0.60, 0.57]  # plinth colour (sRGB 0..1)
+  shade_wrinkles: false       # default of order.yaml shade_wrinkles (wrinkles too fine to carve, shaded)
+  shade_strength: 0.35        # darkening at a shaded wrinkle's centre line (0..1)
 
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)

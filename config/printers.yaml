@@ -13,6 +13,10 @@
 #   max_overhang_deg        overhangs steeper than this (from vertical) get a warning (processes with supports)
 #   layer_mm                typical layer height
 #   source                  where the numbers come from (see docs/printing.md)
+#   colour_format           colour processes only: the colour file written beside figurine.stl
+#                           (3mf: figurine.3mf with a Materials-extension colour group; ply: figurine_colour.ply)
+#   colour_gamut            colour processes only: the printed-preview transform (saturation about the
+#                           luma, gamma, then the tone range between black and white, sRGB 0..1); unverified
 # Numbers marked "unverified" in ../shared/docs/printing.md are starting points, not vendor-confirmed.
 
 printers:
@@ -29,6 +33,8 @@ printers:
     hollow: {allowed: true, recommended: true, wall_mm: 3.0, escape_holes: 2, escape_hole_mm: 5.0, sealed_voids_ok: false}
     max_overhang_deg: null       # powder-supported: no overhang limit
     layer_mm: 0.1
+    colour_format: 3mf
+    colour_gamut: {saturation: 0.80, gamma: 1.10, black: [0.16, 0.15, 0.15], white: [0.90, 0.89, 0.86]}   # unverified: binder-jet colour is dull and dark-limited
     source: "Shapeways full-colour sandstone design guide (walls, 2 escape holes, upload limits); detail and build volume unverified (shared/docs/printing.md §1)"
 
   mjf_pa12:
@@ -74,6 +80,8 @@ printers:
     hollow: {allowed: false, recommended: false, wall_mm: 2.0, escape_holes: 0, escape_hole_mm: 0.0, sealed_voids_ok: false}
     max_overhang_deg: null       # gel support everywhere
     layer_mm: 0.027
+    colour_format: 3mf
+    colour_gamut: {saturation: 0.95, gamma: 1.0, black: [0.06, 0.06, 0.07], white: [0.95, 0.95, 0.94]}   # unverified
     source: "Stratasys Direct PolyJet design guideline (features >= 0.6 mm, no sealed hollows, J-series tray)"
 
   fdm_pla:

@@ -112,13 +112,14 @@ def visible(mesh, cam, pts3d, tol=0.5):
     return (face >= 0) & (np.linalg.norm(hit - pts3d, axis=1) < tol)
 
 
-def write_scan(p: HeadParams, path: Path, units: str, colour: str | None = None) -> None:
+def write_scan(p: HeadParams, path: Path, units: str, colour: str | None = None,
+               texture_size: tuple[int, int] = (1024, 1024)) -> None:
     """The head of ``p`` in ``units``: ``colour`` None (geometry only), "vertex" (vertex colours,
-    PLY) or "texture" (OBJ + MTL + PNG beside it, seam behind the head)."""
+    PLY) or "texture" (OBJ + MTL + PNG of ``texture_size`` beside it, seam behind the head)."""
     from trimesh.exchange.obj import export_obj
 
     scale = {"mm": 1.0, "cm": 0.1, "m": 0.001}[units]
-    m = textured_head(p) if colour == "texture" else head_mesh(p)
+    m = textured_head(p, texture_size) if colour == "texture" else head_mesh(p)
     if colour == "vertex":
         rgb = (vertex_colours(p) * 255 + 0.5).astype(np.uint8)
         m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.column_stack([rgb, np.full(len(rgb), 255, np.uint8)]))

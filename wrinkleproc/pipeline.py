@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from wrinkleproc import decimate, folder, meshio, relief, thicken
+from wrinkleproc import colour, decimate, folder, meshio, relief, thicken
 from wrinkleproc.alignment import AlignmentResult, align_and_project
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
 from wrinkleproc.config import ConfigError, load_config, load_printers, section
@@ -54,7 +54,8 @@ __all__ = ["CustomerRun", "EXIT_CODES", "OUTPUTS", "carving_floor_mm", "head_fra
 
 #: files a build writes into the customer's result folder (cleaned before a rebuild)
 OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignment.json", "strokes3d.json",
-           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json")
+           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json",
+           "figurine.3mf", "figurine_colour.ply")
 
 log = logging.getLogger("wrinkleproc")
 
@@ -89,11 +90,12 @@ class Order:
     reference: str | None
     relief: Any = None    # order.yaml relief: auto / off / a gain (None: the configuration's)
     thicken: Any = None   # order.yaml thicken: auto / off (None: the configuration's)
+    shade_wrinkles: bool = False  # order.yaml: shade wrinkles too fine to print into the colour (issue 19)
 
     def to_json(self) -> dict:  # summary.json "order" (the printer has its own key)
         return {"height_mm": self.height_mm, "scale": self.scale, "base": self.base, "hollow": self.hollow,
                 "scan_units": self.scan_units, "reference": self.reference, "relief": self.relief,
-                "thicken": self.thicken}
+                "thicken": self.thicken, "shade_wrinkles": self.shade_wrinkles}
 
     def get(self, key, default=None):  # the print-preparation stages read an order like a mapping
         return getattr(self, key, default)
@@ -137,6 +139,7 @@ class CustomerRun:
     layout: LayoutResult | None = None
     stl_path: Path | None = None
     inspection: InspectionReport | None = None
+    colour: colour.ColourResult | None = None      # colour profiles only (printers.yaml colour_format)
     suggestions: SuggestResult | None = None
     images: ReportImages | None = None
 
@@ -164,7 +167,8 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
         height = float(pcfg["height_mm"])
     run.order = Order(printer=name, height_mm=height, scale=scale, base=o.get("base", pcfg["base"]),
                       hollow=bool(o.get("hollow", pcfg["hollow"])), scan_units=o.get("scan_units", "mm"),
-                      reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"))
+                      reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"),
+                      shade_wrinkles=bool(o.get("shade_wrinkles", section(run.config, "colour")["shade_wrinkles"])))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
     mesh = cust.mesh.copy()
@@ -241,6 +245,27 @@ def stage_inspect(run: CustomerRun) -> None:
         np.save(tmp, run.inspection.thickness.astype(np.float32))
 
 
+def stage_colour(run: CustomerRun) -> None:
+    """Colour profiles only (``colour_format`` in printers.yaml): a colour per vertex of the
+    final mesh (scan colour, else the photo, else a skin tone; wrinkles the printer cannot
+    carve shaded in when the order asks) and ``figurine.3mf`` beside the STL."""
+    fmt = run.profile.get("colour_format")
+    if not fmt:
+        return
+    cust, k = run.customer, run.layout.scale
+    invisible = [w for w in run.inspection.wrinkles if not w.get("visible", True)] if run.order.shade_wrinkles else []
+    by_id = {w.id: w for w in run.wrinkles3d}
+    shade = [{"id": w["id"], "width_mm": by_id[w["id"]].width_mm * k,
+              "points3d": apply_transform(by_id[w["id"]].points, run.layout.scan_to_print)}
+             for w in invisible if w.get("id") in by_id]
+    run.colour = colour.colour_mesh(
+        run.printed, run.layout.scan_to_print, scan_colour=colour.read_scan_colour(cust.scan, cust.mm_per_unit),
+        photo=run.photo, alignment=run.alignment, occluder=run.solid_repaired if run.solid_repaired is not None else run.solid,
+        settings=section(run.config, "colour"), wrinkles=shade)
+    run.colour.format = fmt
+    run.colour.path = colour.write_colour(run.printed, run.colour.colors, run.out_dir, fmt)
+
+
 def stage_suggest(run: CustomerRun) -> None:
     """Suggested strokes for the report (issue 8): detected on the photo, drawn into
     previews/suggestions.png; never written to the customer folder (that is
@@ -288,7 +313,7 @@ def decide(run: CustomerRun) -> None:
 
 STAGES = (("align", stage_align), ("repair", stage_repair), ("thicken", stage_thicken), ("relief", stage_relief),
           ("carve", stage_carve), ("layout", stage_layout), ("decimate", stage_decimate), ("inspect", stage_inspect),
-          ("suggest", stage_suggest))
+          ("colour", stage_colour), ("suggest", stage_suggest))
 
 
 def carving_floor_mm(solid, up, order: Order | dict, profile: dict, floor_cfg: float) -> float:

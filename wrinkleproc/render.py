@@ -71,7 +71,7 @@ def smooth_normals_at(mesh: trimesh.Trimesh, face: np.ndarray, points: np.ndarra
 
 def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=None, rake=None,
            colors: np.ndarray | None = None, background=(255, 255, 255), rmi=None,
-           supersample: int = 1) -> Render:
+           supersample: int = 1, flat: bool = False) -> Render:
     """Render ``mesh`` seen by ``camera``.
 
     key, rake : (3,) world directions *towards* the lights; default: key from the camera's
@@ -80,6 +80,7 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
         ``colors(face, points) -> (k, 3)`` giving the colour at hit points (textures, vertex
         colours: :func:`vertex_colour_fn`); grey otherwise.
     supersample : render at s x s rays per pixel and average (anti-aliasing).
+    flat : no lighting: the colours as they are (an albedo photo, to check colour projection).
     """
     s = int(max(1, supersample))
     w, h = camera.width, camera.height
@@ -112,7 +113,7 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
             base = np.asarray(colors(face[hit], pts[hit]), float)
         else:
             base = np.asarray(colors)[face[hit]]
-        img[hit] = np.clip(base * lam[:, None] + spec[:, None], 0, 1)
+        img[hit] = np.clip(base, 0, 1) if flat else np.clip(base * lam[:, None] + spec[:, None], 0, 1)
     img = img.reshape(h * s, w * s, 3)
     if s > 1:
         img = img.reshape(h, s, w, s, 3).mean(axis=(1, 3))

@@ -31,11 +31,12 @@ from reportlab.lib.units import mm
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from wrinkleproc.camera import look_at
+from wrinkleproc.colour import apply_gamut
 from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import closest_point_near
-from wrinkleproc.render import first_hits, intersector, render, save_png
+from wrinkleproc.render import first_hits, intersector, render, save_png, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -210,6 +211,15 @@ def write_previews(out_dir: Path, run) -> ReportImages:
             rmi_b = intersector(before)
             for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
                 job(tag, before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b, rmi=rmi_b)
+    col = getattr(run, "colour", None)  # issue 19: the colour figurine, as designed and as the profile prints it
+    if col is not None:
+        rgb = col.colors.astype(float) / 255.0
+        printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
+        for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
+            job(f"colour_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
+                colors=vertex_colour_fn(printed, rgb), rmi=rmi_p, supersample=2)
+            job(f"colour_printed_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
+                colors=vertex_colour_fn(printed, printed_rgb), rmi=rmi_p, supersample=2)
     faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
     fig = plt.figure(figsize=(4.2, 2.4))
     sections = []
@@ -313,6 +323,13 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
             f"<figure><img src='{v}' alt='{k}'><figcaption>{_e(k.replace('_', ' '))}</figcaption></figure>"
             for k, v in sorted(views, key=lambda kv: (not kv[0].startswith("front"), kv[0].endswith("after"))))
             + "</div>")
+    col = summary.get("colour")
+    if col:
+        parts.append(f"<h2>Colour ({_e(col.get('file'))})</h2><p>{_e(colour_sentence(col))}</p><div class='grid'>" + "".join(
+            f"<figure><img src='{images[k]}' alt='{k}'><figcaption>{_e(cap)}</figcaption></figure>"
+            for k, cap in (("colour_front", "colour, front"), ("colour_three_quarter", "colour, three-quarter"),
+                           ("colour_printed_front", f"as {summary.get('printer')} prints it (gamut), front"),
+                           ("colour_printed_three_quarter", "as printed, three-quarter")) if k in images) + "</div>")
     if summary.get("wrinkles"):
         rows = "".join(
             f"<tr><td>{_e(w['id'])}</td><td>{_num(w['length_mm'])}</td><td>{_num(w['depth_mm'])}</td>"
@@ -433,6 +450,13 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
            if x]
     if row:
         story.append(Table([row]))
+    col = summary.get("colour")
+    if col:
+        story += [Paragraph(f"<b>Colour</b> ({_e(col.get('file'))})", ss["Heading3"]), Paragraph(_e(colour_sentence(col)), small)]
+        crow = [x for x in (img("colour_front", 42), img("colour_three_quarter", 42), img("colour_printed_front", 42),
+                            img("colour_printed_three_quarter", 42)) if x]
+        if crow:
+            story.append(Table([crow]))
     if summary.get("wrinkles"):
         story.append(Paragraph("<b>Wrinkles</b>", ss["Heading3"]))
         data = [["id", "length", "depth", "width", "gain", "printed depth", "printed width", "measured (STL)", "visible"]]
@@ -484,6 +508,22 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                            small))
     doc.build(story)
     return buf.getvalue()
+
+
+def colour_sentence(col: dict) -> str:
+    """One line on where the colour came from (summary["colour"])."""
+    sh = col.get("shares") or {}
+    parts = [f"{100 * sh.get(k, 0):.0f} % {name}" for k, name in (
+        ("scan", f"from the scan's {col.get('scan_colour') or 'colour'}"), ("photo", "from the photo"),
+        ("fill", "skin-tone fill"), ("base", "plinth")) if sh.get(k)]
+    text = "Surface coloured " + ", ".join(parts) + "."
+    de = col.get("photo_vs_scan_delta_e")
+    if de:
+        text += (f" The photo agrees with the scan's colour to a median ΔE00 of {de['median_balanced']:.1f} after "
+                 f"its exposure / white balance ({de['median_raw']:.1f} raw).")
+    if col.get("shaded_wrinkles"):
+        text += " Shaded into the colour (too fine to carve): " + ", ".join(col["shaded_wrinkles"]) + "."
+    return text
 
 
 def write_documents(out_dir: Path, summary: dict) -> None:

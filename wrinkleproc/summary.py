@@ -115,6 +115,8 @@ def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
         s["mesh"] = {"triangles": int(len(run.printed.faces)), "watertight": insp.check("watertight").status == "pass",
                      "volume_mm3": float(lay.volume_mm3), "bbox_mm": [float(x) for x in lay.extents_mm],
                      "stl_bytes": run.stl_path.stat().st_size}
+    if getattr(run, "colour", None) is not None:  # issue 19: colour profiles only
+        s["colour"] = run.colour.to_json()
     if run.suggestions is not None:
         s["suggestions"] = [{"id": w["id"], "region": w.get("region"), "confidence": w.get("confidence"),
                              "depth_mm": w.get("depth_mm"), "width_mm": w.get("width_mm"), "A": w.get("A"),

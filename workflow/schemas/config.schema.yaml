@@ -155,6 +155,17 @@ properties:
       margin: {type: number, minimum: 0, maximum: 0.5}
       deviation_frac: {$ref: "#/$defs/pos"}
       protect_edges: {$ref: "#/$defs/nonneg"}
+  colour:
+    type: object
+    additionalProperties: false
+    properties:
+      grazing_deg: {$ref: "#/$defs/range2"}
+      visibility_tol_mm: {$ref: "#/$defs/nonneg"}
+      smooth_iterations: {type: integer, minimum: 0, maximum: 50}
+      far_mm: {$ref: "#/$defs/pos"}
+      base_rgb: {type: array, items: {$ref: "#/$defs/frac"}, minItems: 3, maxItems: 3}
+      shade_wrinkles: {type: boolean}
+      shade_strength: {$ref: "#/$defs/frac"}
   annotate:
     type: object
     additionalProperties: false

@@ -1,0 +1,184 @@
+"""Colour figurines (issue 19): colour sources, occlusion, shading, gamut, the 3MF writer.
+
+Small synthetic heads (about 20k triangles) so every test runs in seconds; the scan files
+are written by samples/make_samples.py's writer (OBJ + MTL + PNG, PLY vertex colours).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from tests.conftest import need_tool
+from wrinkleproc import colour
+from wrinkleproc.camera import orbit_camera
+from wrinkleproc.config import load_config, section
+from wrinkleproc.render import render, texture_colour_fn
+from wrinkleproc.synthetic import HeadParams, head_mesh, textured_head, vertex_colours
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "samples"))
+import make_samples  # noqa: E402  (the samples' scan writer)
+
+SMALL = HeadParams(n_theta=120, n_face_rows=80, n_dome_rows=20, skin=(0.80, 0.60, 0.48), seed=5)
+SETTINGS = section(load_config(), "colour")
+
+
+def _alignment(cam, names=(), points=((0.0, 0.0),)):
+    """The alignment's camera interface colour_mesh uses (project, rays, image size, landmarks)."""
+    return types.SimpleNamespace(project=cam.project, rays=cam.rays, image_size=(cam.width, cam.height),
+                                 names=list(names), photo_points=np.asarray(points, float)[:len(names)])
+
+
+@pytest.fixture(scope="module")
+def head():
+    return head_mesh(SMALL)
+
+
+@pytest.fixture(scope="module")
+def photo():
+    """Photos of the textured head from a known camera: lit (as the samples' photos) and
+    flat (the albedo itself: what projecting back must give)."""
+    cam = orbit_camera(np.array([0.0, -28.0, 0.0]), 700.0, 0.0, 3.0, focal_px=1100.0, width=450, height=600)
+    tex = textured_head(SMALL, size=(384, 384))
+    lit = render(tex, cam, raking=0.35, colors=texture_colour_fn(tex)).image
+    return cam, lit, render(tex, cam, colors=texture_colour_fn(tex), flat=True).image
+
+
+def test_scan_colour_read_from_ply_vertex_colours_and_obj_texture(tmp_path, head):
+    ply, obj = tmp_path / "scan.ply", tmp_path / "scan.obj"
+    make_samples.write_scan(SMALL, ply, "mm", "vertex")
+    make_samples.write_scan(SMALL, obj, "cm", "texture", texture_size=(384, 384))
+    assert (tmp_path / "scan.mtl").exists() and (tmp_path / "scan_texture.png").exists()
+    _, rgb, kind = colour.read_scan_colour(ply, 1.0)
+    assert kind == "vertex"
+    truth = vertex_colours(SMALL)
+    assert np.abs(rgb - truth).max() <= 1 / 255 + 1e-9
+    pts_t, rgb_t, kind_t = colour.read_scan_colour(obj, 10.0)
+    assert kind_t == "texture"
+    assert np.allclose(np.ptp(pts_t, axis=0), np.ptp(head.vertices, axis=0), atol=0.01)  # cm read back in mm
+    # the texture sampled at the (unwelded) vertices is the albedo there
+    _, i = trimesh.proximity.ProximityQuery(head).vertex(pts_t)
+    de = colour.delta_e(rgb_t, truth[i])
+    assert np.median(de) < 2.0, np.median(de)
+    plain = tmp_path / "plain.ply"
+    make_samples.write_scan(SMALL, plain, "mm", None)
+    assert colour.read_scan_colour(plain) is None
+
+
+def test_photo_projected_back_agrees_with_the_texture_and_occlusion_holds(tmp_path, head, photo):
+    cam, image, flat = photo
+    make_samples.write_scan(SMALL, tmp_path / "scan.ply", "mm", "vertex")
+    sc = colour.read_scan_colour(tmp_path / "scan.ply")
+    res = colour.colour_mesh(head, np.eye(4), scan_colour=sc, photo=flat, alignment=_alignment(cam),
+                             occluder=head, settings=SETTINGS)
+    assert res.shares["scan"] == pytest.approx(1.0)
+    de = res.photo_delta_e
+    assert de["vertices"] > 1000
+    assert de["median_raw"] < 2.0, de             # the albedo photo projected back is the albedo
+    lit = colour.colour_mesh(head, np.eye(4), scan_colour=sc, photo=image, alignment=_alignment(cam),
+                             occluder=head, settings=SETTINGS).photo_delta_e
+    assert lit["median_balanced"] < lit["median_raw"]  # the lit photo: its exposure balanced, shading remains
+    # without scan colour: the camera's side from the photo, the back of the head filled
+    res2 = colour.colour_mesh(head, np.eye(4), photo=image, alignment=_alignment(cam), occluder=head,
+                              settings=SETTINGS)
+    src = np.asarray(colour.SOURCES)[res2.source]
+    facing = (head.vertex_normals @ -cam.view_dir) > 0.5
+    behind = (head.vertex_normals @ -cam.view_dir) < -0.2
+    assert (src[facing] == "photo").mean() > 0.9
+    assert (src[behind] == "fill").all()
+    assert 0.1 < res2.shares["photo"] < 0.6 and res2.shares["scan"] == 0
+    # occlusion: a ball between the camera and the face hides a patch of it from the photo
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=15.0)
+    ball.apply_translation(cam.center + 0.55 * (np.array([0.0, -38.0, 95.0]) - cam.center))
+    both = trimesh.util.concatenate([head, ball])
+    px, w = colour.photo_weights(np.asarray(head.vertices), head.vertex_normals, _alignment(cam), both,
+                                 grazing_deg=(10, 35), tol_mm=1.5)
+    shadow = np.linalg.norm(px - cam.project(ball.centroid[None])[0], axis=1) < 10
+    assert (shadow & facing).sum() > 20 and (w[shadow & facing] == 0).all()
+
+
+def test_far_vertices_are_base_and_carved_vertices_keep_their_surface_colour(head):
+    """Final vertices map back to the scan through scan_to_print; a vertex carved 0.5 mm below
+    the surface takes the colour there, a plinth far below takes the base colour."""
+    rgb = vertex_colours(SMALL)
+    sc = (np.asarray(head.vertices), rgb, "vertex")
+    M = np.diag([0.4, 0.4, 0.4, 1.0])
+    M[:3, 3] = [10.0, -5.0, 80.0]
+    V = np.asarray(head.vertices) - 0.5 * head.vertex_normals       # carved inward by 0.5 mm
+    final = trimesh.Trimesh(V @ M[:3, :3].T + M[:3, 3], head.faces, process=False)
+    plinth = trimesh.creation.box((60, 60, 10))
+    plinth.apply_translation(np.array([0.0, -230.0, 0.0]) * 0.4 + M[:3, 3])
+    both = trimesh.util.concatenate([final, plinth])
+    res = colour.colour_mesh(both, M, scan_colour=sc, settings=SETTINGS)
+    n = len(V)
+    de = colour.delta_e(res.colors[:n] / 255.0, rgb)
+    assert np.median(de) < 1.0 and np.percentile(de, 95) < 6.0
+    assert (np.asarray(colour.SOURCES)[res.source[n:]] == "base").all()
+    assert res.shares["base"] > 0 and abs(sum(res.shares.values()) - 1) < 1e-3
+
+
+def test_shaded_wrinkle_is_a_dark_line_of_its_width():
+    V = np.column_stack([np.random.default_rng(0).uniform(-10, 10, (20000, 2)), np.zeros(20000)])
+    C = np.full((len(V), 3), 0.8)
+    line = {"id": "w", "points3d": [[-8, 0, 0], [8, 0, 0]], "width_mm": 1.0}
+    assert colour.shade_wrinkle(C, V, line, 0.4)
+    d = np.abs(V[:, 1])
+    inside = (np.abs(V[:, 0]) < 7.5) & (d < 0.45)
+    assert (C[inside, 0] < 0.8).all() and (C[d > 0.5, 0] == 0.8).all()
+    assert C[inside & (d < 0.05), 0].max() < 0.8 * (1 - 0.4 * 0.95)
+
+
+def test_gamut_dulls_and_bounds_the_colours():
+    rng = np.random.default_rng(1)
+    rgb = rng.uniform(0, 1, (500, 3))
+    g = {"saturation": 0.8, "gamma": 1.1, "black": [0.16, 0.15, 0.15], "white": [0.9, 0.89, 0.86]}
+    out = colour.apply_gamut(rgb, g)
+    assert (out >= np.array(g["black"]) - 1e-9).all() and (out <= np.array(g["white"]) + 1e-9).all()
+    spread = lambda c: np.ptp(c, axis=1).mean()  # noqa: E731 - saturation proxy
+    assert spread(out) < spread(rgb)
+    assert np.array_equal(colour.apply_gamut(rgb, None), rgb)
+
+
+@pytest.mark.debian
+def test_3mf_has_the_stl_vertices_and_the_colours_in_trimesh_prusaslicer_and_a_spec_reader(tmp_path):
+    exe = need_tool("prusa-slicer")
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=23.456789)
+    mesh.apply_translation([101.1, 52.3, 30.7])
+    rng = np.random.default_rng(2)
+    rgb = rng.integers(0, 256, (len(mesh.vertices), 3), dtype=np.uint8)
+    path = colour.write_colour(mesh, rgb, tmp_path, "3mf")
+    stl = tmp_path / "figurine.stl"
+    stl.write_bytes(trimesh.exchange.stl.export_stl(mesh))
+    stl_v = np.asarray(trimesh.load(stl, process=False).vertices, np.float32)
+    # our spec reader (lxml over the 3MF core + Materials XML)
+    V, F, C = colour.read_3mf_colours(path)
+    assert np.array_equal(V, np.asarray(mesh.vertices, np.float32)) and np.array_equal(F, mesh.faces)
+    assert np.array_equal(C, rgb)
+    # the STL's triangles are the 3MF's, float for float
+    assert np.array_equal(V[F].reshape(-1, 3), stl_v)
+    # trimesh reads the geometry
+    tm = trimesh.load(path, force="mesh", process=False)
+    assert len(tm.faces) == len(F)
+    assert np.array_equal(np.sort(np.asarray(tm.vertices, np.float32), axis=0), np.sort(V, axis=0))
+    # PrusaSlicer reads it as the same solid
+    info = subprocess.run([exe, "--info", str(path)], capture_output=True, text=True, timeout=120).stdout
+    assert "manifold = yes" in info and f"number_of_facets = {len(F)}" in info, info
+    vol = float(info.split("volume = ")[1].split()[0])
+    assert vol == pytest.approx(mesh.volume, rel=1e-4)
+
+
+def test_ply_colour_format_round_trips(tmp_path):
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    rgb = np.random.default_rng(3).integers(0, 256, (len(mesh.vertices), 3), dtype=np.uint8)
+    p = colour.write_colour(mesh, rgb, tmp_path, "ply")
+    back = trimesh.load(p, process=False)
+    assert np.array_equal(np.asarray(back.visual.vertex_colors)[:, :3], rgb)
+    with pytest.raises(ValueError, match="colour_format"):
+        colour.write_colour(mesh, rgb, tmp_path, "vrml")

@@ -1,0 +1,405 @@
+"""Colour of the figurine (issue 19): a colour per vertex of the final mesh, its writer, the
+printed (gamut) preview colours.
+
+Sources, in order of trust (``SOURCES``):
+
+1. **scan** — the scan's own colour when the file has one: texture (OBJ + MTL + image, GLB)
+   or vertex colours (PLY), read with trimesh (``visual.to_color()`` samples a texture at the
+   vertices) and carried onto the final mesh by position: the final vertices are taken back
+   to scan coordinates (``layout.scan_to_print`` inverted), so carved and thickened vertices
+   take the colour of the scan surface they came from.
+2. **photo** — the portrait projected by the alignment's camera onto the surface it sees:
+   a vertex is seen when the first hit of the ray from the camera (Embree, against the
+   repaired scan) is the vertex's own surface; the weight falls to 0 at grazing angles
+   (``colour.grazing_deg``) and is smoothed over the mesh so the seam to the fill is a blend.
+3. **fill** — a skin tone sampled from the photo (the cheeks, between the eye corners and
+   the mouth corners) for what neither covers (the back of the head).
+
+Vertices far from any scan surface (the plinth) get ``colour.base_rgb`` ("base").
+
+Wrinkles below the printer's limit (``inspect``: not visible) can be shaded into the
+colour (order ``shade_wrinkles: true``): a darkened line of the wrinkle's printed width.
+
+Output: ``figurine.3mf`` (``colour_format: 3mf`` in config/printers.yaml), the 3MF core
+mesh with the Materials and Properties extension's ``m:colorgroup`` (one colour per vertex,
+triangles' ``pid/p1/p2/p3``), written with lxml; its vertices are the STL's float32
+values written exactly (``repr`` of float32), so both files have the same geometry.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from lxml import etree
+from scipy.spatial import cKDTree
+from skimage.color import deltaE_ciede2000, rgb2lab
+
+from wrinkleproc import meshops
+from wrinkleproc.fileio import write_bytes
+from wrinkleproc.render import first_hits, intersector
+
+SOURCES = ("scan", "photo", "fill", "base")
+FORMATS = ("3mf", "ply")
+
+NS_CORE = "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"
+NS_MAT = "http://schemas.microsoft.com/3dmanufacturing/material/2015/02"
+CONTENT_TYPES = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+                 '<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">'
+                 '<Default Extension="rels" ContentType="application/vnd.openxmlformats-package.relationships+xml"/>'
+                 '<Default Extension="model" ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>'
+                 '</Types>')
+RELS = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">'
+        '<Relationship Target="/3D/3dmodel.model" Id="rel0" '
+        'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/></Relationships>')
+
+
+@dataclass
+class ColourResult:
+    """colors : (n, 3) uint8 sRGB per vertex of the final mesh; source : (n,) int8 index into
+    SOURCES; shares : surface share per source (sums to 1); skin_rgb : the fill tone;
+    photo_delta_e : median CIEDE2000 between the photo and the scan colour where both exist
+    (raw and after one per-channel gain, the photo's exposure / white balance), None
+    without scan colour; shaded : ids of wrinkles shaded into the colour."""
+
+    colors: np.ndarray
+    source: np.ndarray
+    shares: dict
+    skin_rgb: list
+    scan_colour: str | None             # "texture" | "vertex" | None
+    photo_delta_e: dict | None = None
+    shaded: list = field(default_factory=list)
+    path: Path | None = None
+    format: str | None = None
+    timings_s: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"format": self.format, "file": self.path.name if self.path else None,
+                "scan_colour": self.scan_colour, "shares": self.shares, "skin_rgb": self.skin_rgb,
+                "photo_vs_scan_delta_e": self.photo_delta_e, "shaded_wrinkles": self.shaded,
+                "timings_s": self.timings_s}
+
+
+# --------------------------------------------------------------------------- sources
+
+
+def read_scan_colour(path: Path, mm_per_unit: float = 1.0) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """The scan file's own colour: (points (k, 3) mm, rgb (k, 3) float in [0, 1], kind) or
+    None when the file has none.  meshio.load_mesh welds vertices and drops uv (repair
+    needs that), so the colour is read here, unwelded, and matched by position later."""
+    path = Path(path)
+    try:
+        m = trimesh.load(path, force="mesh", process=False)
+    except Exception:  # noqa: BLE001 - the geometry was loaded already; no colour is not an error
+        return None
+    kind = getattr(m.visual, "kind", None)
+    if kind == "texture":
+        if getattr(m.visual.material, "image", None) is None and getattr(m.visual.material, "baseColorTexture", None) is None:
+            return None
+        rgb = np.asarray(m.visual.to_color().vertex_colors)[:, :3]
+    elif kind in ("vertex", "face"):
+        rgb = np.asarray(m.visual.vertex_colors)[:, :3]
+    else:
+        return None
+    return np.asarray(m.vertices, float) * mm_per_unit, rgb.astype(float) / 255.0, \
+        "texture" if kind == "texture" else "vertex"
+
+
+def sample_image(image: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear samples (k, 3) float in [0, 1] of an (h, w, 3) uint8 image at pixel centres
+    ``px`` (k, 2) (x, y); and the mask of samples inside the image."""
+    h, w = image.shape[:2]
+    x, y = px[:, 0], px[:, 1]
+    inside = (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
+    x = np.clip(x, 0, w - 1.001)
+    y = np.clip(y, 0, h - 1.001)
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    im = image.astype(np.float32) / 255.0
+    c = (im[y0, x0] * (1 - fx) * (1 - fy) + im[y0, x0 + 1] * fx * (1 - fy)
+         + im[y0 + 1, x0] * (1 - fx) * fy + im[y0 + 1, x0 + 1] * fx * fy)
+    return c.astype(float), inside
+
+
+def skin_tone(photo: np.ndarray, names: list[str], photo_points: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Median colour of two cheek patches of the photo (half way from each outer eye corner to
+    the mouth corner, radius 8 % of the eye distance); ``fallback`` (k, 3) when the
+    landmarks are missing or the patches fall off the photo."""
+    P = dict(zip(names, np.asarray(photo_points, float)))
+    patches = []
+    if all(n in P for n in ("exocanthion_r", "exocanthion_l", "cheilion_r", "cheilion_l")):
+        eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+        r = max(2, int(0.08 * eye))
+        h, w = photo.shape[:2]
+        for side in ("r", "l"):
+            c = 0.5 * (P[f"exocanthion_{side}"] + P[f"cheilion_{side}"])
+            x, y = int(round(c[0])), int(round(c[1]))
+            if r <= x < w - r and r <= y < h - r:
+                patches.append(photo[y - r:y + r + 1, x - r:x + r + 1].reshape(-1, 3).astype(float) / 255.0)
+    pix = np.vstack(patches) if patches else np.asarray(fallback, float).reshape(-1, 3)
+    if len(pix) == 0:
+        return np.array([0.78, 0.62, 0.52])
+    return np.median(pix, axis=0)
+
+
+def vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    """Row-normalised vertex adjacency (the mean over the one-ring, itself included)."""
+    e = meshops.edges_of(faces)
+    i = np.concatenate([e[:, 0], e[:, 1], np.arange(n)])
+    j = np.concatenate([e[:, 1], e[:, 0], np.arange(n)])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A.data[:] = 1.0  # duplicate edges (two faces per edge) count once
+    d = np.asarray(A.sum(axis=1)).ravel()
+    return sp.diags(1.0 / np.maximum(d, 1)) @ A
+
+
+def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    a = meshops.face_areas(vertices, faces) / 3.0
+    return np.bincount(faces.ravel(), np.repeat(a, 3), minlength=len(vertices))
+
+
+def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: trimesh.Trimesh, *,
+                  grazing_deg: tuple[float, float], tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel (k, 2) of each point in the photo and its weight in [0, 1]: 0 where the camera
+    does not see it (occluded: the first hit of its ray is nearer than the point by more than
+    ``tol_mm``, or outside the photo), ramping from 0 at ``grazing_deg[0]`` to 1 at
+    ``grazing_deg[1]`` degrees above the surface's tangent plane."""
+    px = alignment.project(points)
+    o, d = alignment.rays(px)
+    expected = np.einsum("ij,ij->i", points - o, d)
+    face, _, t = first_hits(occluder, o, d, intersector(occluder))
+    seen = (face >= 0) & (t >= expected - tol_mm)
+    seen |= face < 0  # the ray missed the scan: the point is outside it (plinth, thickened shell)
+    cos = -np.einsum("ij,ij->i", normals, d)
+    lo, hi = np.sin(np.radians(grazing_deg[0])), np.sin(np.radians(grazing_deg[1]))
+    s = np.clip((cos - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+    w = s * s * (3 - 2 * s) * seen
+    W, H = alignment.image_size
+    w *= (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] <= H - 1)
+    return px, w
+
+
+def delta_e(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """CIEDE2000 between (k, 3) sRGB colours in [0, 1]."""
+    return deltaE_ciede2000(rgb2lab(a.reshape(-1, 1, 3)), rgb2lab(b.reshape(-1, 1, 3))).ravel()
+
+
+def apply_gamut(rgb: np.ndarray, gamut: dict | None) -> np.ndarray:
+    """The colours as the printer prints them (a simple per-profile transform, printers.yaml
+    ``colour_gamut``): saturation scaled about the luma, then the tone range mapped between
+    the process's darkest and lightest printable colours."""
+    if not gamut:
+        return rgb
+    c = np.asarray(rgb, float)
+    luma = (c @ [0.2126, 0.7152, 0.0722])[..., None]
+    c = np.clip(luma + float(gamut.get("saturation", 1.0)) * (c - luma), 0, 1)
+    lo = np.asarray(gamut.get("black", [0, 0, 0]), float)
+    hi = np.asarray(gamut.get("white", [1, 1, 1]), float)
+    return lo + (hi - lo) * c ** float(gamut.get("gamma", 1.0))
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, photo: np.ndarray | None = None,
+                alignment=None, occluder: trimesh.Trimesh | None = None, settings: dict,
+                wrinkles: list[dict] | None = None) -> ColourResult:
+    """Colour per vertex of ``final`` (print coordinates).  ``scan_colour``: the output of
+    :func:`read_scan_colour` (scan mm); ``alignment`` / ``photo``: the photo source;
+    ``occluder``: the surface that hides parts from the camera (scan mm); ``wrinkles``:
+    to shade, dicts with ``points3d`` (print coordinates) and ``width_mm`` (printed)."""
+    t0 = time.perf_counter()
+    timings = {}
+    V = np.asarray(final.vertices, float)
+    F = np.asarray(final.faces, np.int64)
+    n = len(V)
+    M = np.asarray(scan_to_print, float)
+    A = M[:3, :3]
+    P = (V - M[:3, 3]) @ np.linalg.inv(A).T          # back to scan coordinates (mm)
+    R = A / np.cbrt(np.linalg.det(A))                 # rotation part (uniform scale)
+    N = meshops.vertex_normals(V, F, n) @ R           # normals in scan coordinates
+    base_rgb = np.asarray(settings["base_rgb"], float)
+    far = float(settings["far_mm"])
+    colors = np.zeros((n, 3))
+    source = np.full(n, SOURCES.index("fill"), np.int8)
+
+    # distance to the scan surface (nearest scan point), scan mm: the plinth is "base"
+    ref_pts = scan_colour[0] if scan_colour is not None else (
+        np.asarray(occluder.vertices) if occluder is not None else P)
+    tree = cKDTree(ref_pts)
+    k = 4 if len(ref_pts) >= 4 else 1
+    dist, idx = tree.query(P, k=k, workers=-1)
+    dist, idx = dist.reshape(n, k), idx.reshape(n, k)
+    based = dist[:, 0] > far
+    timings["nearest"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    photo_rgb = w = None
+    if alignment is not None and photo is not None and occluder is not None:
+        px, w = photo_weights(P, N, alignment, occluder, grazing_deg=tuple(settings["grazing_deg"]),
+                              tol_mm=float(settings["visibility_tol_mm"]))
+        photo_rgb, _ = sample_image(photo, px)
+        S = vertex_adjacency(F, n)
+        for _ in range(int(settings["smooth_iterations"])):  # the seam to the fill is a blend, not an edge
+            w = np.minimum(w, S @ w)  # eroded first: the blend stays inside what the camera saw
+        for _ in range(int(settings["smooth_iterations"])):
+            w = S @ w
+    timings["photo"] = time.perf_counter() - t
+
+    fallback = photo_rgb[w > 0.9] if photo_rgb is not None else np.zeros((0, 3))
+    skin = (skin_tone(photo, alignment.names, alignment.photo_points, fallback)
+            if photo is not None and alignment is not None else np.array([0.78, 0.62, 0.52]))
+    delta = None
+    if scan_colour is not None:
+        wt = 1.0 / np.maximum(dist, 1e-6)
+        wt /= wt.sum(axis=1, keepdims=True)
+        colors = np.einsum("ij,ijk->ik", wt, scan_colour[1][idx])
+        source[:] = SOURCES.index("scan")
+        if photo_rgb is not None:
+            both = (w > 0.9) & ~based
+            if both.sum() >= 100:
+                gain = np.median(colors[both], axis=0) / np.maximum(np.median(photo_rgb[both], axis=0), 1e-6)
+                raw = delta_e(photo_rgb[both], colors[both])
+                bal = delta_e(np.clip(photo_rgb[both] * gain, 0, 1), colors[both])
+                # the photo's shading is in its lightness: the colour alone (L* of the scan's)
+                lab_p, lab_s = rgb2lab(photo_rgb[both].reshape(-1, 1, 3)), rgb2lab(colors[both].reshape(-1, 1, 3))
+                lab_p[..., 0] = lab_s[..., 0]
+                chroma = deltaE_ciede2000(lab_p, lab_s).ravel()
+                delta = {"median_raw": float(np.median(raw)), "median_balanced": float(np.median(bal)),
+                         "p90_balanced": float(np.percentile(bal, 90)), "median_chroma": float(np.median(chroma)),
+                         "vertices": int(both.sum()), "gain_rgb": np.round(gain, 4).tolist()}
+    elif photo_rgb is not None:
+        colors = w[:, None] * photo_rgb + (1 - w[:, None]) * skin
+        source[:] = np.where(w >= 0.5, SOURCES.index("photo"), SOURCES.index("fill"))
+    else:
+        colors[:] = skin
+    colors[based] = base_rgb
+    source[based] = SOURCES.index("base")
+
+    t = time.perf_counter()
+    shaded = []
+    for wr in wrinkles or []:
+        if shade_wrinkle(colors, V, wr, float(settings["shade_strength"])):
+            shaded.append(wr["id"])
+    timings["shade"] = time.perf_counter() - t
+
+    area = vertex_areas(V, F)
+    total = max(float(area.sum()), 1e-12)
+    shares = {s: round(float(area[source == i].sum()) / total, 4) for i, s in enumerate(SOURCES)}
+    timings["total"] = time.perf_counter() - t0
+    return ColourResult(colors=(np.clip(colors, 0, 1) * 255 + 0.5).astype(np.uint8), source=source, shares=shares,
+                        skin_rgb=np.round(skin, 4).tolist(), scan_colour=scan_colour[2] if scan_colour else None,
+                        photo_delta_e=delta, shaded=shaded, timings_s={k: round(v, 3) for k, v in timings.items()})
+
+
+def shade_wrinkle(colors: np.ndarray, V: np.ndarray, wrinkle: dict, strength: float) -> bool:
+    """Darken ``colors`` in place along a wrinkle: within half its printed width of its
+    polyline, by ``strength`` at the centre line falling to 0 at the edge."""
+    pts = np.asarray(wrinkle["points3d"], float)
+    half = 0.5 * float(wrinkle["width_mm"])
+    if len(pts) < 2 or half <= 0:
+        return False
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    dense = np.column_stack([np.interp(np.arange(0, s[-1] + 1e-9, half / 4), s, pts[:, i]) for i in range(3)])
+    d, _ = cKDTree(dense).query(V, distance_upper_bound=half, workers=-1)
+    near = np.isfinite(d)
+    if not near.any():
+        return False
+    colors[near] *= (1.0 - strength * (1.0 - (d[near] / half) ** 2))[:, None]
+    return True
+
+
+# --------------------------------------------------------------------------- writers
+
+
+def _rows(out: io.StringIO, fmt: str, a: np.ndarray, chunk: int = 65536) -> None:
+    """Write each row of ``a`` formatted by ``fmt``: one %-format call per chunk of rows (C
+    speed; numpy.savetxt formats row by row in Python, 25 s for 1M triangles)."""
+    for i in range(0, len(a), chunk):
+        part = a[i:i + chunk]
+        out.write((fmt * len(part)) % tuple(part.ravel().tolist()))
+
+
+def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
+    """A 3MF package (millimetres) of ``mesh`` with one colour per vertex: the core
+    ``mesh`` and a Materials extension ``m:colorgroup`` of the distinct colours, each
+    triangle's ``pid/p1/p2/p3`` naming its corners' colours (3MF core spec 1.3 §4,
+    Materials and Properties extension 1.2 §3).  Vertices are the mesh's values rounded to
+    float32, as in the binary STL, printed with 9 significant digits (they read back to
+    the same float32).  The elements are numbers only, so the XML is written as text
+    (lxml element by element took 35 s for 112k triangles under load); :func:`read_3mf_colours`
+    parses it back with lxml."""
+    V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
+    F = np.asarray(mesh.faces, np.int64)
+    rgb = np.asarray(colors, np.uint8)[:, :3]
+    uniq, inv = np.unique(rgb, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    out = io.StringIO()
+    out.write('<?xml version="1.0" encoding="UTF-8"?>\n'
+              f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
+              '<m:colorgroup id="1">\n')
+    out.write("".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist()))
+    out.write(f'</m:colorgroup>\n<object id="2" type="model" pid="1" pindex="{int(inv[0]) if len(inv) else 0}">'
+              '\n<mesh>\n<vertices>\n')
+    _rows(out, '<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', V)
+    out.write("</vertices>\n<triangles>\n")
+    _rows(out, '<triangle v1="%d" v2="%d" v3="%d" pid="1" p1="%d" p2="%d" p3="%d"/>\n', np.column_stack([F, inv[F]]))
+    out.write('</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n')
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:  # level 5: 5x the time, 20 % smaller
+        for name, data in (("[Content_Types].xml", CONTENT_TYPES), ("_rels/.rels", RELS),
+                           ("3D/3dmodel.model", out.getvalue())):
+            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, data, compresslevel=1)
+    return buf.getvalue()
+
+
+def read_3mf_colours(path_or_bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An independent reader of a 3MF file's first object, following the 3MF core and
+    Materials specifications (lxml, not trimesh, not our writer's layout): vertices (n, 3)
+    float32, triangles (m, 3) and per-vertex colours (n, 3) uint8 from the triangles'
+    colour-group indices (``p1`` alone, or the object's ``pindex``, colour a whole triangle)."""
+    data = path_or_bytes if isinstance(path_or_bytes, bytes) else Path(path_or_bytes).read_bytes()
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        root = etree.fromstring(z.read("3D/3dmodel.model"), etree.XMLParser(huge_tree=True))
+    ns = {"c": NS_CORE, "m": NS_MAT}
+    groups = {g.get("id"): np.array([[int(c.get("color")[i:i + 2], 16) for i in (1, 3, 5)]
+                                     for c in g.findall("m:color", ns)], np.uint8)
+              for g in root.iterfind(".//m:colorgroup", ns)}
+    obj = root.find(".//c:object", ns)
+    V = np.array([[v.get("x"), v.get("y"), v.get("z")] for v in obj.iterfind(".//c:vertex", ns)], np.float32)
+    tris = obj.findall(".//c:triangle", ns)
+    F = np.array([[t.get("v1"), t.get("v2"), t.get("v3")] for t in tris], np.int64)
+    pid = obj.get("pid")
+    default = obj.get("pindex", "0")
+    P = np.array([[t.get("p1", default), t.get("p2", t.get("p1", default)), t.get("p3", t.get("p1", default))]
+                  for t in tris], np.int64)
+    g = groups[{t.get("pid", pid) for t in tris[:1]}.pop()] if tris else np.zeros((1, 3), np.uint8)
+    C = np.zeros((len(V), 3), np.uint8)
+    C[F.ravel()] = g[P.ravel()]
+    return V, F, C
+
+
+def write_colour(mesh: trimesh.Trimesh, colors: np.ndarray, out_dir: Path, fmt: str) -> Path:
+    """``figurine.<fmt>`` in ``out_dir``, atomically: 3MF (colour group) or PLY (vertex colours)."""
+    if fmt == "3mf":
+        path = Path(out_dir) / "figurine.3mf"
+        write_bytes(path, export_3mf(mesh, colors))
+    elif fmt == "ply":
+        path = Path(out_dir) / "figurine_colour.ply"
+        m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float32).astype(float), mesh.faces, process=False)
+        m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.column_stack(
+            [colors, np.full(len(colors), 255, np.uint8)]))
+        write_bytes(path, trimesh.exchange.ply.export_ply(m, encoding="binary"))
+    else:
+        raise ValueError(f"unknown colour_format {fmt!r} (one of {', '.join(FORMATS)})")
+    return path
