@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc.alignment import (align, exif_focal_px, perspective_fit, procrustes_fit, umeyama,
-                                   weak_perspective_fit)
+from wrinkleproc.alignment import align, exif_focal_px, perspective_fit, procrustes_fit, umeyama, weak_perspective_fit
 from wrinkleproc.camera import Camera, intrinsics, orbit_camera, rotation_angle_deg
 from wrinkleproc.errors import InputError
 from wrinkleproc.landmarks import MIRROR, MULTIPIE68, NAMES, pairs
@@ -176,6 +175,7 @@ def real_head_runs(heads):
     return runs
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 @pytest.mark.parametrize("head,yaw,f_mul", CASES)
 def test_auto_recovers_rotation_within_2_degrees(real_head_runs, head, yaw, f_mul):
@@ -185,6 +185,7 @@ def test_auto_recovers_rotation_within_2_degrees(real_head_runs, head, yaw, f_mu
     assert max(run["rms_px"]) < 3 * NOISE_PX
 
 
+@pytest.mark.shared
 @pytest.mark.slow
 @pytest.mark.parametrize("head", ["hrtf_head", "ict_head"])
 def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
@@ -199,6 +200,7 @@ def test_strokes_land_on_their_true_surface_points(real_head_runs, head):
         assert np.median(v["err_mm"]) < 1.0 and np.percentile(v["err_mm"], 95) < 2.0, k
 
 
+@pytest.mark.shared
 def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
     """f = 3W but no EXIF and no focal estimate (the fallback when the landmarks do not
     determine the focal): perspective at the assumed f = W fits worse, auto says so."""
@@ -211,6 +213,7 @@ def test_auto_without_exif_on_a_long_lens_picks_weak_perspective(heads):
     assert set(res.candidates) == {"perspective", "weak_perspective"}
 
 
+@pytest.mark.shared
 @pytest.mark.parametrize("yaw", [20, 35])
 def test_procrustes_does_not_recover_yaw(heads, yaw):
     """The paper's Procrustes (photo padded with z = 0) flattens the face onto the image plane:
@@ -228,6 +231,7 @@ def test_procrustes_does_not_recover_yaw(heads, yaw):
     assert pro.rms_px > 3 * wp.rms_px
 
 
+@pytest.mark.shared
 def test_procrustes_is_fine_on_a_frontal_photo(heads):
     mesh, names, X, front, up = heads["hrtf_head"]
     cam = true_camera(X, front, up, 0, 3)
@@ -238,6 +242,7 @@ def test_procrustes_is_fine_on_a_frontal_photo(heads):
 # -------------------------------------------------------------------------------------- astronaut
 
 
+@pytest.mark.shared
 def test_astronaut_portrait_aligns_to_a_dev_head_and_overlay_is_written(heads, tmp_path):
     import skimage.data
     from PIL import Image
@@ -285,6 +290,7 @@ def _codes(exc):
     return {p.code for p in exc.value.problems}
 
 
+@pytest.mark.shared
 def test_collinear_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     line = photo.copy()
@@ -294,6 +300,7 @@ def test_collinear_landmarks_rejected(heads):
     assert "collinear-landmarks-photo" in _codes(ei) and "one line" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_duplicated_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     dup = photo.copy()
@@ -305,6 +312,7 @@ def test_duplicated_landmarks_rejected(heads):
     assert "cheilion_r and cheilion_l" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_mirrored_landmark_set_rejected(heads):
     names, photo, X = _frontal(heads)
     swapped = [MIRROR[n] for n in names]  # the annotator swapped left and right in the photo
@@ -316,6 +324,7 @@ def test_mirrored_landmark_set_rejected(heads):
         assert "c1/landmarks.json" in str(ei.value)
 
 
+@pytest.mark.shared
 def test_mirrored_scan_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     idx = [names.index(MIRROR[n]) for n in names]
@@ -324,6 +333,7 @@ def test_mirrored_scan_landmarks_rejected(heads):
     assert _codes(ei) & {"mirrored-landmarks-scan", "mirrored-landmarks", "alignment-residual"}
 
 
+@pytest.mark.shared
 def test_bad_landmark_named_in_rejection(heads):
     names, photo, X = _frontal(heads)
     bad = photo.copy()
@@ -335,6 +345,7 @@ def test_bad_landmark_named_in_rejection(heads):
     assert "worst: pogonion" in msg
 
 
+@pytest.mark.shared
 def test_too_few_landmarks_rejected(heads):
     names, photo, X = _frontal(heads)
     with pytest.raises(InputError) as ei:
@@ -342,6 +353,7 @@ def test_too_few_landmarks_rejected(heads):
     assert _codes(ei) == {"too-few-landmarks"}
 
 
+@pytest.mark.shared
 def test_scan_units_warning(heads):
     names, photo, X = _frontal(heads)
     res = align(photo, X / 10.0, names, (W, W))  # a scan in cm declared as mm
@@ -374,6 +386,79 @@ def test_exif_focal_from_35mm_equivalent(tmp_path):
     assert exif_focal_px(q) is None
 
 
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+@pytest.mark.parametrize("cid", ["alice-frontal", "bruno-turned", "chen-close"])
+def test_exif_focal_of_the_samples_is_the_true_camera_focal(cid):
+    """The samples' photos carry FocalLength x FocalPlaneXResolution (unit cm), as cameras write them; the
+    focal length read from them is the rendering camera's (samples/truth)."""
+    truth = json.loads((SAMPLES / "truth" / f"{cid}.json").read_text())
+    assert exif_focal_px(SAMPLES / "queue" / cid / "photo.jpg") == pytest.approx(truth["camera"]["K"][0][0], rel=1e-6)
+
+
+def _jpeg_with_focal_plane(path, size, *, focal_mm, pitch_mm, unit, exif_size=None):
+    """A JPEG whose EXIF gives the focal length in mm and the sensor's pixel density in ``unit``
+    (FocalPlaneResolutionUnit 2 inch, 3 cm, 4 mm, 5 um) for pixels ``pitch_mm`` wide."""
+    from fractions import Fraction
+
+    from PIL import Image
+    from PIL.TiffImagePlugin import IFDRational
+
+    per_unit = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}[unit] / pitch_mm  # pixels per unit length
+    fr = Fraction(per_unit).limit_denominator(1_000_000)
+    exif = Image.Exif()
+    ifd = exif.get_ifd(0x8769)
+    ifd[0x920A] = IFDRational(int(focal_mm * 100), 100)  # FocalLength
+    ifd[0xA20E] = ifd[0xA20F] = IFDRational(fr.numerator, fr.denominator)  # FocalPlaneX/YResolution
+    ifd[0xA210] = unit
+    ifd[0xA002], ifd[0xA003] = exif_size or size  # ExifImageWidth/Height: the size at capture
+    Image.new("RGB", size, (128, 128, 128)).save(path, format="JPEG", exif=exif)
+
+
+@pytest.mark.parametrize("unit", [2, 3, 4, 5])
+def test_exif_focal_from_focal_plane_resolution_in_every_unit(tmp_path, unit):
+    """35 mm lens, 4 um pixels: 8750 px, whatever unit the camera states its sensor density in."""
+    p = tmp_path / "photo.jpg"
+    _jpeg_with_focal_plane(p, (1200, 900), focal_mm=35.0, pitch_mm=0.004, unit=unit)
+    assert exif_focal_px(p) == pytest.approx(35.0 / 0.004, rel=1e-6)
+
+
+def test_exif_focal_follows_a_resized_photo(tmp_path):
+    """Taken at 4000 x 3000 (EXIF), delivered at 1000 x 750: the focal length in px is a quarter."""
+    p = tmp_path / "photo.jpg"
+    _jpeg_with_focal_plane(p, (1000, 750), focal_mm=35.0, pitch_mm=0.004, unit=4, exif_size=(4000, 3000))
+    assert exif_focal_px(p) == pytest.approx(35.0 / 0.004 / 4, rel=1e-6)
+    q = tmp_path / "portrait.jpg"  # the same photo delivered upright (EXIF says landscape)
+    _jpeg_with_focal_plane(q, (750, 1000), focal_mm=35.0, pitch_mm=0.004, unit=4, exif_size=(4000, 3000))
+    assert exif_focal_px(q) == pytest.approx(35.0 / 0.004 / 4, rel=1e-6)
+
+
+def test_alignment_uses_the_exif_focal_and_says_so(tmp_path):
+    """README: perspective PnP with the focal length from EXIF. A sample customer (alice's photo and
+    landmarks, a low-resolution scan of the same head): alignment.json says focal_source exif with the true
+    focal; the same photo without EXIF falls back to the default focal and says that instead."""
+    from PIL import Image
+
+    from tests.helpers import small_folder, small_scan_bytes
+    from wrinkleproc.alignment import align_customer
+
+    truth = json.loads((SAMPLES / "truth" / "alice-frontal.json").read_text())
+    f_true = truth["camera"]["K"][0][0]
+    folder = small_folder(tmp_path / "kim-01", small_scan_bytes())
+    align_customer(folder, tmp_path / "exif")
+    al = json.loads((tmp_path / "exif" / "alignment.json").read_text())
+    assert al["focal_source"] == "exif" and al["focal_px"] == pytest.approx(f_true, rel=1e-6)
+    assert al["method"] == "perspective" and "exif" in al["reason"]
+    with Image.open(folder / "photo.jpg") as im:
+        im.convert("RGB").save(folder / "photo.jpg", format="JPEG", quality=95)  # no EXIF
+    align_customer(folder, tmp_path / "plain")
+    al2 = json.loads((tmp_path / "plain" / "alignment.json").read_text())
+    assert al2["focal_source"] != "exif" and "exif" not in str(al2["reason"]).lower()
+    if al2["method"] == "perspective":
+        assert al2["focal_px"] == pytest.approx(1200)  # the default: max(width, height)
+
+
 def _customer(tmp_path, heads, *, strokes=None, yaw=20):
     from PIL import Image
 
@@ -397,6 +482,7 @@ def _customer(tmp_path, heads, *, strokes=None, yaw=20):
     return d
 
 
+@pytest.mark.shared
 def test_align_customer_writes_outputs(tmp_path, heads):
     from wrinkleproc.cli import main
 
@@ -414,6 +500,7 @@ def test_align_customer_writes_outputs(tmp_path, heads):
     assert not list(out.glob(".tmp-*"))
 
 
+@pytest.mark.shared
 def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, capsys):
     from wrinkleproc.cli import main
 
