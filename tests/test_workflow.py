@@ -21,8 +21,11 @@ from tests.helpers import need_tool, snapshot, write_manifest
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 # Each sample's status today (pinned: a change shows here). Whoever changes a status on purpose updates the pin
-# and says why in the commit. bruno-turned is ok since print preparation (relief gain makes its wrinkles show).
-SAMPLE_STATUS = {"alice-frontal": "warn", "bruno-turned": "ok", "chen-close": "warn"}
+# and says why in the commit. bruno-turned was ok since print preparation (relief gain makes its wrinkles show);
+# since the lifelike sample heads (issue 13) it is warn, for two true input warnings: its right nose wing (alare_r)
+# is hidden behind the nose at 25 degrees (not in landmarks.json: automatic), and crowsfeet-r-1, drawn near the
+# silhouette of the turned head, is partly off the scan under the fitted camera (clipped); every wrinkle shows.
+SAMPLE_STATUS = {"alice-frontal": "warn", "bruno-turned": "warn", "chen-close": "warn"}
 
 
 def _config(root: Path, queue: Path, results: Path) -> Path:
