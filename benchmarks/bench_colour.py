@@ -54,7 +54,7 @@ def main() -> None:
     final = trimesh.Trimesh(np.asarray(scan.vertices) @ M[:3, :3].T + M[:3, 3], scan.faces, process=False)
     cam = orbit_camera(np.array([0.0, -28.0, 0.0]), 700.0, 10.0, 3.0, focal_px=2200.0, width=900, height=1200)
     photo = render(scan, cam, raking=0.35, colors=vertex_colour_fn(scan, rgb)).image
-    al = types.SimpleNamespace(project=cam.project, rays=cam.rays, image_size=(cam.width, cam.height), names=[],
+    al = types.SimpleNamespace(camera=cam, project=cam.project, rays=cam.rays, image_size=(cam.width, cam.height), names=[],
                                photo_points=np.zeros((0, 2)))
     settings = section(load_config(), "colour")
     scan.ray  # noqa: B018 - the Embree scene is built once per mesh in the pipeline too (shared with inspect)

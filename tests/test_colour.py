@@ -20,7 +20,7 @@ from wrinkleproc import colour
 from wrinkleproc.camera import orbit_camera
 from wrinkleproc.config import load_config, section
 from wrinkleproc.render import render, texture_colour_fn
-from wrinkleproc.synthetic import HeadParams, head_mesh, textured_head, vertex_colours
+from wrinkleproc.synthetic import HeadParams, head_mesh, surface_points, textured_head, vertex_colours
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "samples"))
@@ -32,7 +32,7 @@ SETTINGS = section(load_config(), "colour")
 
 def _alignment(cam, names=(), points=((0.0, 0.0),)):
     """The alignment's camera interface colour_mesh uses (project, rays, image size, landmarks)."""
-    return types.SimpleNamespace(project=cam.project, rays=cam.rays, image_size=(cam.width, cam.height),
+    return types.SimpleNamespace(camera=cam, project=cam.project, rays=cam.rays, image_size=(cam.width, cam.height),
                                  names=list(names), photo_points=np.asarray(points, float)[:len(names)])
 
 
@@ -182,3 +182,35 @@ def test_ply_colour_format_round_trips(tmp_path):
     assert np.array_equal(np.asarray(back.visual.vertex_colors)[:, :3], rgb)
     with pytest.raises(ValueError, match="colour_format"):
         colour.write_colour(mesh, rgb, tmp_path, "vrml")
+
+
+def test_colour_stage_shades_the_invisible_wrinkle_and_writes_the_3mf(tmp_path, head, photo):
+    """stage_colour on a run's parts: a colour profile gets figurine.3mf; with shade_wrinkles the
+    wrinkle the inspection found invisible is darkened along its line, the visible one is not."""
+    from wrinkleproc.carving import Wrinkle3D
+    from wrinkleproc.pipeline import stage_colour
+
+    cam, image, _ = photo
+    make_samples.write_scan(SMALL, tmp_path / "scan.ply", "mm", "vertex")
+    M = np.eye(4)
+    pts = {i: colour_line(head, y) for i, y in (("fine", 24.0), ("deep", 34.0))}
+    wr = [Wrinkle3D(id=i, points=p, depth_mm=0.3, width_mm=4.0) for i, p in pts.items()]
+    run = types.SimpleNamespace(
+        profile={"colour_format": "3mf"}, customer=types.SimpleNamespace(scan=tmp_path / "scan.ply", mm_per_unit=1.0),
+        layout=types.SimpleNamespace(scale=1.0, scan_to_print=M.tolist()), order=types.SimpleNamespace(shade_wrinkles=True),
+        inspection=types.SimpleNamespace(wrinkles=[{"id": "fine", "visible": False}, {"id": "deep", "visible": True}]),
+        wrinkles3d=wr, printed=head, photo=image, alignment=_alignment(cam), solid_repaired=head, solid=head,
+        config=load_config(), out_dir=tmp_path, colour=None)
+    stage_colour(run)
+    assert run.colour.shaded == ["fine"] and (tmp_path / "figurine.3mf").exists()
+    V, _, C = colour.read_3mf_colours(tmp_path / "figurine.3mf")
+    truth = (vertex_colours(SMALL) * 255 + 0.5).astype(int)
+    for i, p in pts.items():
+        near = np.linalg.norm(np.asarray(head.vertices)[:, None] - p[None], axis=2).min(axis=1) < 1.0
+        darker = (C[near].astype(int).sum(1) < truth[near].sum(1) - 20).mean()
+        assert (darker > 0.8) if i == "fine" else (darker < 0.05), (i, darker)
+
+
+def colour_line(mesh, y: float) -> np.ndarray:
+    """Points on the forehead at height y (face coordinates), x from -20 to 20 mm, 0.25 mm apart."""
+    return surface_points(mesh, np.column_stack([np.linspace(-20, 20, 161), np.full(161, y)]))

@@ -150,19 +150,24 @@ def skin_tone(photo: np.ndarray, names: list[str], photo_points: np.ndarray, fal
 
 
 def vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
-    """Row-normalised vertex adjacency (the mean over the one-ring, itself included)."""
-    e = meshops.edges_of(faces)
-    i = np.concatenate([e[:, 0], e[:, 1], np.arange(n)])
-    j = np.concatenate([e[:, 1], e[:, 0], np.arange(n)])
-    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
-    A.data[:] = 1.0  # duplicate edges (two faces per edge) count once
+    """Row-normalised vertex adjacency: the mean over the one-ring (each neighbour weighted by
+    its faces in common, i.e. 2 inside the surface), itself included."""
+    i = np.concatenate([faces[:, [0, 0, 1, 1, 2, 2]].ravel(), np.arange(n)])
+    j = np.concatenate([faces[:, [1, 2, 0, 2, 0, 1]].ravel(), np.arange(n)])
+    A = sp.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))  # duplicates summed
     d = np.asarray(A.sum(axis=1)).ravel()
-    return sp.diags(1.0 / np.maximum(d, 1)) @ A
+    return sp.diags(1.0 / np.maximum(d, 1)).tocsr() @ A
 
 
-def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    a = meshops.face_areas(vertices, faces) / 3.0
-    return np.bincount(faces.ravel(), np.repeat(a, 3), minlength=len(vertices))
+def normals_and_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted unit vertex normals (n, 3) and vertex areas (a third of each incident
+    face's), from one pass of face cross products (meshops.face_cross)."""
+    fc = meshops.face_cross(vertices, faces)
+    n = len(vertices)
+    fi = faces.ravel()
+    vn = np.column_stack([np.bincount(fi, np.repeat(fc[:, k], 3), minlength=n) for k in range(3)])
+    area = np.bincount(fi, np.repeat(np.linalg.norm(fc, axis=1) / 6.0, 3), minlength=n)
+    return meshops.unit(vn), area
 
 
 def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: trimesh.Trimesh, *,
@@ -172,8 +177,15 @@ def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: 
     ``tol_mm``, or outside the photo), ramping from 0 at ``grazing_deg[0]`` to 1 at
     ``grazing_deg[1]`` degrees above the surface's tangent plane."""
     px = alignment.project(points)
-    o, d = alignment.rays(px)
-    expected = np.einsum("ij,ij->i", points - o, d)
+    cam = getattr(alignment, "camera", None)
+    if cam is not None:  # perspective: the ray from the camera centre through the point (no unprojection)
+        o = np.broadcast_to(cam.center, points.shape)
+        d = points - o
+        expected = np.linalg.norm(d, axis=1)
+        d = d / np.maximum(expected, 1e-12)[:, None]
+    else:
+        o, d = alignment.rays(px)
+        expected = np.einsum("ij,ij->i", points - o, d)
     face, _, t = first_hits(occluder, o, d, intersector(occluder))
     seen = (face >= 0) & (t >= expected - tol_mm)
     seen |= face < 0  # the ray missed the scan: the point is outside it (plinth, thickened shell)
@@ -224,7 +236,8 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     A = M[:3, :3]
     P = (V - M[:3, 3]) @ np.linalg.inv(A).T          # back to scan coordinates (mm)
     R = A / np.cbrt(np.linalg.det(A))                 # rotation part (uniform scale)
-    N = meshops.vertex_normals(V, F, n) @ R           # normals in scan coordinates
+    Np, area = normals_and_areas(V, F)
+    N = Np @ R                                        # normals in scan coordinates
     base_rgb = np.asarray(settings["base_rgb"], float)
     far = float(settings["far_mm"])
     colors = np.zeros((n, 3))
@@ -234,7 +247,7 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     ref_pts = scan_colour[0] if scan_colour is not None else (
         np.asarray(occluder.vertices) if occluder is not None else P)
     tree = cKDTree(ref_pts)
-    k = 4 if len(ref_pts) >= 4 else 1
+    k = 4 if scan_colour is not None and len(ref_pts) >= 4 else 1  # 4 to interpolate colours, else a distance
     dist, idx = tree.query(P, k=k, workers=-1)
     dist, idx = dist.reshape(n, k), idx.reshape(n, k)
     based = dist[:, 0] > far
@@ -242,10 +255,13 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
 
     t = time.perf_counter()
     photo_rgb = w = None
+    # with scan colour the photo is only compared with it: a spread subsample of vertices is enough
+    sub = np.arange(0, n, max(1, int(np.ceil(n / 40000)))) if scan_colour is not None else slice(None)
     if alignment is not None and photo is not None and occluder is not None:
-        px, w = photo_weights(P, N, alignment, occluder, grazing_deg=tuple(settings["grazing_deg"]),
+        px, w = photo_weights(P[sub], N[sub], alignment, occluder, grazing_deg=tuple(settings["grazing_deg"]),
                               tol_mm=float(settings["visibility_tol_mm"]))
         photo_rgb, _ = sample_image(photo, px)
+    if w is not None and scan_colour is None:  # the photo colours the mesh: blend its seam
         S = vertex_adjacency(F, n)
         for _ in range(int(settings["smooth_iterations"])):  # the seam to the fill is a blend, not an edge
             w = np.minimum(w, S @ w)  # eroded first: the blend stays inside what the camera saw
@@ -263,13 +279,14 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
         colors = np.einsum("ij,ijk->ik", wt, scan_colour[1][idx])
         source[:] = SOURCES.index("scan")
         if photo_rgb is not None:
-            both = (w > 0.9) & ~based
+            both = (w > 0.9) & ~based[sub]
             if both.sum() >= 100:
-                gain = np.median(colors[both], axis=0) / np.maximum(np.median(photo_rgb[both], axis=0), 1e-6)
-                raw = delta_e(photo_rgb[both], colors[both])
-                bal = delta_e(np.clip(photo_rgb[both] * gain, 0, 1), colors[both])
+                ph, sc_rgb = photo_rgb[both], colors[sub][both]
+                gain = np.median(sc_rgb, axis=0) / np.maximum(np.median(ph, axis=0), 1e-6)
+                raw = delta_e(ph, sc_rgb)
+                bal = delta_e(np.clip(ph * gain, 0, 1), sc_rgb)
                 # the photo's shading is in its lightness: the colour alone (L* of the scan's)
-                lab_p, lab_s = rgb2lab(photo_rgb[both].reshape(-1, 1, 3)), rgb2lab(colors[both].reshape(-1, 1, 3))
+                lab_p, lab_s = rgb2lab(ph.reshape(-1, 1, 3)), rgb2lab(sc_rgb.reshape(-1, 1, 3))
                 lab_p[..., 0] = lab_s[..., 0]
                 chroma = deltaE_ciede2000(lab_p, lab_s).ravel()
                 delta = {"median_raw": float(np.median(raw)), "median_balanced": float(np.median(bal)),
@@ -290,7 +307,6 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
             shaded.append(wr["id"])
     timings["shade"] = time.perf_counter() - t
 
-    area = vertex_areas(V, F)
     total = max(float(area.sum()), 1e-12)
     shares = {s: round(float(area[source == i].sum()) / total, 4) for i, s in enumerate(SOURCES)}
     timings["total"] = time.perf_counter() - t0
