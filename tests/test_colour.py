@@ -81,7 +81,7 @@ def test_photo_projected_back_agrees_with_the_texture_and_occlusion_holds(tmp_pa
     assert res.shares["scan"] == pytest.approx(1.0)
     de = res.photo_delta_e
     assert de["vertices"] > 1000
-    assert de["median_raw"] < 2.0, de             # the albedo photo projected back is the albedo
+    assert de["median_raw"] < 1.0, de             # the albedo photo projected back is the albedo (0.25 measured)
     lit = colour.colour_mesh(head, np.eye(4), scan_colour=sc, photo=image, alignment=_alignment(cam),
                              occluder=head, settings=SETTINGS).photo_delta_e
     assert lit["median_balanced"] < lit["median_raw"]  # the lit photo: its exposure balanced, shading remains

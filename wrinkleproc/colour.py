@@ -244,8 +244,11 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     source = np.full(n, SOURCES.index("fill"), np.int8)
 
     # distance to the scan surface (nearest scan point), scan mm: the plinth is "base"
-    ref_pts = scan_colour[0] if scan_colour is not None else (
-        np.asarray(occluder.vertices) if occluder is not None else P)
+    if scan_colour is not None:
+        ref_pts = scan_colour[0]
+    else:  # only "farther than far_mm" is asked: ~200k scan vertices are dense enough (scans: 0.2-2 mm apart)
+        ref_pts = np.asarray(occluder.vertices) if occluder is not None else P
+        ref_pts = ref_pts[::max(1, len(ref_pts) // 200000)]
     tree = cKDTree(ref_pts)
     k = 4 if scan_colour is not None and len(ref_pts) >= 4 else 1  # 4 to interpolate colours, else a distance
     dist, idx = tree.query(P, k=k, workers=-1)
