@@ -122,10 +122,10 @@ def sample_image(image: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndar
     y = np.clip(y, 0, h - 1.001)
     x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    im = image.astype(np.float32) / 255.0
-    c = (im[y0, x0] * (1 - fx) * (1 - fy) + im[y0, x0 + 1] * fx * (1 - fy)
-         + im[y0 + 1, x0] * (1 - fx) * fy + im[y0 + 1, x0 + 1] * fx * fy)
-    return c.astype(float), inside
+    im = image  # the four neighbours converted, not the whole image
+    c = (im[y0, x0] * ((1 - fx) * (1 - fy)) + im[y0, x0 + 1] * (fx * (1 - fy))
+         + im[y0 + 1, x0] * ((1 - fx) * fy) + im[y0 + 1, x0 + 1] * (fx * fy))
+    return c / 255.0, inside
 
 
 def skin_tone(photo: np.ndarray, names: list[str], photo_points: np.ndarray, fallback: np.ndarray) -> np.ndarray:
