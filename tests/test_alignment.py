@@ -455,8 +455,11 @@ def test_alignment_uses_the_exif_focal_and_says_so(tmp_path):
     align_customer(folder, tmp_path / "plain")
     al2 = json.loads((tmp_path / "plain" / "alignment.json").read_text())
     assert al2["focal_source"] != "exif" and "exif" not in str(al2["reason"]).lower()
-    if al2["method"] == "perspective":
+    if al2["focal_source"].startswith("default"):
         assert al2["focal_px"] == pytest.approx(1200)  # the default: max(width, height)
+    else:  # estimated from the landmarks (when well conditioned): nearer the truth than the default
+        assert al2["focal_source"] == "estimated from the landmarks", al2["focal_source"]
+        assert abs(al2["focal_px"] - f_true) < abs(1200 - f_true), (al2["focal_px"], f_true)
 
 
 def _customer(tmp_path, heads, *, strokes=None, yaw=20):
