@@ -18,6 +18,17 @@ $defs:
     maxItems: 2
   bulge: {enum: [both, left, right]}
   profile: {enum: [paper, balanced]}
+  suggest_cues:
+    type: object
+    additionalProperties: false
+    properties:
+      max_bend_deg_per_10mm: {$ref: "#/$defs/pos"}
+      max_clutter: {$ref: "#/$defs/pos"}
+      min_coherence: {$ref: "#/$defs/frac"}
+      max_parallel: {$ref: "#/$defs/pos"}
+      max_colour_off: {$ref: "#/$defs/frac"}
+      max_step: {$ref: "#/$defs/pos"}
+      min_furrow: {$ref: "#/$defs/frac"}
   wrinkle_params:
     type: object
     properties:
@@ -155,6 +166,17 @@ properties:
       margin: {type: number, minimum: 0, maximum: 0.5}
       deviation_frac: {$ref: "#/$defs/pos"}
       protect_edges: {$ref: "#/$defs/nonneg"}
+  colour:
+    type: object
+    additionalProperties: false
+    properties:
+      grazing_deg: {$ref: "#/$defs/range2"}
+      visibility_tol_mm: {$ref: "#/$defs/nonneg"}
+      smooth_iterations: {type: integer, minimum: 0, maximum: 50}
+      far_mm: {$ref: "#/$defs/pos"}
+      base_rgb: {type: array, items: {$ref: "#/$defs/frac"}, minItems: 3, maxItems: 3}
+      shade_wrinkles: {type: boolean}
+      shade_strength: {$ref: "#/$defs/frac"}
   annotate:
     type: object
     additionalProperties: false
@@ -202,12 +224,14 @@ properties:
       step_px: {$ref: "#/$defs/pos"}
       width_per_sigma: {$ref: "#/$defs/pos"}
       depth_gain: {$ref: "#/$defs/pos"}
+      merge_widths: {$ref: "#/$defs/nonneg"}
       duplicate_widths: {$ref: "#/$defs/nonneg"}
       center_pairs: {type: boolean}
       skin_mask: {type: boolean}
       skin_mask_regions: {type: array, items: {enum: [forehead, periorbital, nasolabial]}}
       skin_chroma_tol: {$ref: "#/$defs/pos"}
       skin_dark_tol: {$ref: "#/$defs/pos"}
+      cues: {$ref: "#/$defs/suggest_cues"}
       accept_confidence: {$ref: "#/$defs/frac"}
       regions:
         type: object
@@ -215,6 +239,7 @@ properties:
           type: object
           additionalProperties: false
           properties:
+            cues: {$ref: "#/$defs/suggest_cues"}
             tol_deg: {$ref: "#/$defs/pos"}
             min_length_mm: {$ref: "#/$defs/nonneg"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
