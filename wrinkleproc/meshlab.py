@@ -3,6 +3,17 @@
 pymeshlab renames filters between releases, so the version is pinned
 (``PYMESHLAB_VERSION``) and every filter name used appears only in this module.
 Functions take and return plain arrays: vertices (n, 3) float64, faces (m, 3) int64.
+
+Preconditions: every function accepts any triangle array (duplicates, degenerate and
+non-manifold faces included) and establishes what its filters need itself —
+``meshing_close_holes`` needs manifold edges, so :func:`close_holes` and
+:func:`remove_faces_and_close` repair non-manifold edges first in the same mesh set.  A
+filter that still refuses raises :class:`MeshLabError` naming the filter and its reason
+(never ``pymeshlab.PyMeshLabException``), which repair turns into a refusal the operator
+can act on.  Cost: ``compute_selection_by_self_intersections_per_face`` and the
+self-intersection test of ``meshing_close_holes`` use a uniform grid over the bounding
+box, quadratic when a few far-away or huge faces stretch it (wrinkleproc.repair guards
+the first; repair removes such faces before closing holes).
 """
 
 from __future__ import annotations
@@ -11,6 +22,23 @@ import numpy as np
 import pymeshlab
 
 PYMESHLAB_VERSION = "2025.7.post1"
+
+
+class MeshLabError(RuntimeError):
+    """A pymeshlab filter refused the mesh: ``filter`` is its name, ``reason`` its message."""
+
+    def __init__(self, filter_name: str, reason: str):
+        self.filter = filter_name
+        self.reason = " ".join(str(reason).split())
+        super().__init__(f"pymeshlab {filter_name}: {self.reason}")
+
+
+def _apply(ms: pymeshlab.MeshSet, name: str, **kw):
+    """``ms.<name>(**kw)`` with pymeshlab's exception turned into :class:`MeshLabError`."""
+    try:
+        return getattr(ms, name)(**kw)
+    except pymeshlab.PyMeshLabException as exc:
+        raise MeshLabError(name, str(exc).replace("Failed to apply filter: " + name, "")) from None
 
 
 def _meshset(vertices: np.ndarray, faces: np.ndarray) -> pymeshlab.MeshSet:
@@ -44,17 +72,17 @@ def clean(vertices: np.ndarray, faces: np.ndarray, *, non_manifold_edges: bool =
     if len(faces) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
     ms = _meshset(vertices, faces)
-    ms.meshing_remove_duplicate_vertices()
-    ms.meshing_remove_duplicate_faces()
-    ms.meshing_remove_null_faces()
-    ms.meshing_remove_unreferenced_vertices()
+    _apply(ms, "meshing_remove_duplicate_vertices")
+    _apply(ms, "meshing_remove_duplicate_faces")
+    _apply(ms, "meshing_remove_null_faces")
+    _apply(ms, "meshing_remove_unreferenced_vertices")
     # Non-manifold edges: method 0 removes the smallest faces until the edge is manifold.
     if non_manifold_edges:
-        ms.meshing_repair_non_manifold_edges(method=0)
-    ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
-    ms.meshing_remove_unreferenced_vertices()
+        _apply(ms, "meshing_repair_non_manifold_edges", method=0)
+    _apply(ms, "meshing_repair_non_manifold_vertices", vertdispratio=0.0)
+    _apply(ms, "meshing_remove_unreferenced_vertices")
     if reorient and ms.current_mesh().face_number() > 0:
-        ms.meshing_re_orient_faces_coherently()
+        _apply(ms, "meshing_re_orient_faces_coherently")
     return _arrays(ms)
 
 
@@ -63,7 +91,7 @@ def reorient(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
     if len(faces) == 0:
         return vertices, faces
     ms = _meshset(vertices, faces)
-    ms.meshing_re_orient_faces_coherently()
+    _apply(ms, "meshing_re_orient_faces_coherently")
     return _arrays(ms)
 
 
@@ -72,7 +100,7 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     if len(faces) == 0:
         return np.zeros(0, dtype=bool)
     ms = _meshset(vertices, faces)
-    ms.compute_selection_by_self_intersections_per_face()
+    _apply(ms, "compute_selection_by_self_intersections_per_face")
     return np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
 
 
@@ -84,8 +112,22 @@ def close_holes(vertices: np.ndarray, faces: np.ndarray, max_edges: int) -> tupl
     (those holes stay open; the caller re-checks). Returns (vertices, faces).
     """
     ms = _meshset(vertices, faces)
-    ms.meshing_close_holes(maxholesize=int(max_edges), selfintersection=True, refinehole=False)
+    _close_holes(ms, max_edges)
     return _arrays(ms)
+
+
+def _close_holes(ms: pymeshlab.MeshSet, max_edges: int) -> None:
+    """``meshing_close_holes`` with its precondition established: it refuses meshes with
+    non-manifold edges ("filter requires edge manifoldness"), so those are repaired first
+    (faces removed) and non-manifold vertices split."""
+    _apply(ms, "meshing_remove_duplicate_faces")
+    _apply(ms, "meshing_remove_null_faces")
+    _apply(ms, "meshing_repair_non_manifold_edges", method=0)
+    _apply(ms, "meshing_repair_non_manifold_vertices", vertdispratio=0.0)
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    if ms.current_mesh().face_number() == 0:
+        return
+    _apply(ms, "meshing_close_holes", maxholesize=int(max_edges), selfintersection=True, refinehole=False)
 
 
 def remove_faces_and_close(
@@ -103,20 +145,17 @@ def remove_faces_and_close(
         return _arrays(ms)
     # pymeshlab has no setter for selection arrays in every release: use a face quality
     # scalar and select by it.
-    ms.set_selection_none()
+    _apply(ms, "set_selection_none")
     q = sel.astype(np.float64)
     m_new = pymeshlab.Mesh(
         vertex_matrix=m.vertex_matrix(), face_matrix=m.face_matrix(), f_scalar_array=q
     )
     ms = pymeshlab.MeshSet()
     ms.add_mesh(m_new)
-    ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
+    _apply(ms, "compute_selection_by_condition_per_face", condselect="fq > 0.5")
     for _ in range(int(dilate)):
-        ms.apply_selection_dilatation()
-    ms.meshing_remove_selected_faces()
-    ms.meshing_remove_unreferenced_vertices()
-    ms.meshing_repair_non_manifold_edges(method=0)
-    ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
-    ms.meshing_remove_unreferenced_vertices()
-    ms.meshing_close_holes(maxholesize=int(max_edges), selfintersection=True, refinehole=False)
+        _apply(ms, "apply_selection_dilatation")
+    _apply(ms, "meshing_remove_selected_faces")
+    _apply(ms, "meshing_remove_unreferenced_vertices")
+    _close_holes(ms, max_edges)
     return _arrays(ms)

@@ -135,41 +135,133 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.ndarray]:
-    """Ordered boundary loops: list of vertex index arrays, each walked in the direction of
-    its faces' edges (so a cap face (b, a, centre) on edge a→b matches the orientation).
+    """Boundary loops: the simple cycles of :func:`boundary_cycles`, then its unwalkable
+    vertex sets (unordered).  ``_counts`` is :func:`edge_counts` of ``faces`` when the
+    caller has it already."""
+    cycles, unwalkable = boundary_cycles(faces, _counts)
+    return cycles + unwalkable
 
-    Loops that cannot be walked cleanly (a vertex with several outgoing boundary edges)
-    are returned as the vertex set of their connected boundary component, unordered.
-    ``_counts`` is :func:`edge_counts` of ``faces`` when the caller has it already.
+
+def boundary_cycles(faces: np.ndarray, _counts: tuple | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Ordered boundary loops as simple cycles, and the boundary parts that cannot be walked.
+
+    Returns ``(cycles, unwalkable)``: each cycle is a vertex index array walked in the
+    direction of its faces' edges (a cap face (b, a, centre) on edge a→b matches the
+    orientation) with no vertex twice; where two holes touch at a vertex ("pinch"), the
+    walk is split there into simple cycles.  Boundary components whose edges disagree in
+    direction (a vertex with more outgoing than incoming boundary edges: inconsistent
+    winding) cannot be walked; they are returned as unordered vertex sets.
+
+    Vectorised: O(k log k) in the number of boundary edges k (list ranking by pointer
+    jumping); only cycles through a pinch vertex are split in a Python loop over their
+    own vertices.
     """
     if len(faces) == 0:
-        return []
+        return [], []
     d = edges_of(faces)
     _, counts, inv = _counts if _counts is not None else edge_counts(faces)
     bd = d[counts[inv] == 1]
     if len(bd) == 0:
-        return []
+        return [], []
     verts, local = np.unique(bd, return_inverse=True)
     local = local.reshape(-1, 2)
-    n = len(verts)
-    g = sp.coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(n, n))
+    n, k = len(verts), len(local)
+    g = sp.coo_matrix((np.ones(k), (local[:, 0], local[:, 1])), shape=(n, n))
     ncomp, lab = connected_components(g, directed=False)
     out_deg = np.bincount(local[:, 0], minlength=n)
-    nxt = np.full(n, -1, dtype=np.int64)
-    nxt[local[:, 0]] = local[:, 1]
-    loops = []
-    for k in range(ncomp):
-        members = np.flatnonzero(lab == k)
-        if (out_deg[members] != 1).any():
-            loops.append(verts[members])
-            continue
-        order = np.empty(len(members), dtype=np.int64)
-        cur = members[0]
-        for i in range(len(members)):  # loop over the rim's vertices only (hundreds), not the mesh
-            order[i] = cur
-            cur = nxt[cur]
-        loops.append(verts[order])
-    return loops
+    in_deg = np.bincount(local[:, 1], minlength=n)
+    bad_comp = np.zeros(ncomp, dtype=bool)
+    bad_comp[lab[out_deg != in_deg]] = True
+    unwalkable = _groups(np.flatnonzero(bad_comp[lab]), lab)
+    good = np.flatnonzero(~bad_comp[lab[local[:, 0]]])
+    if len(good) == 0:
+        return [], [verts[u] for u in unwalkable]
+    e = local[good]
+    m = len(e)
+    # successor of edge (a -> b): pair the i-th incoming edge of b with its i-th outgoing edge
+    by_src = np.argsort(e[:, 0], kind="stable")
+    by_dst = np.argsort(e[:, 1], kind="stable")
+    succ = np.empty(m, dtype=np.int64)
+    succ[by_dst] = by_src
+    # cycles of the permutation ``succ``; rank within each cycle from its smallest edge
+    cg = sp.coo_matrix((np.ones(m), (np.arange(m), succ)), shape=(m, m))
+    _, cyc = connected_components(cg, directed=True, connection="weak")
+    root = np.full(cyc.max() + 1, m, dtype=np.int64)
+    np.minimum.at(root, cyc, np.arange(m))
+    is_root = root[cyc] == np.arange(m)
+    # break each cycle before its root; rank = steps from the root (pointer jumping)
+    nxt = np.where(is_root[succ], -1, succ)
+    dist = (nxt >= 0).astype(np.int64)  # steps to the end of the chain, accumulated
+    jump = nxt.copy()
+    while (jump >= 0).any():
+        ok = jump >= 0
+        dist[ok] += dist[jump[ok]]
+        jump = np.where(ok, jump[np.maximum(jump, 0)], -1)
+        jump[~ok] = -1
+    length = np.bincount(cyc, minlength=cyc.max() + 1)
+    rank = length[cyc] - 1 - dist  # 0 at the root, increasing along succ
+    order = np.lexsort((rank, cyc))
+    starts = np.flatnonzero(np.r_[True, cyc[order][1:] != cyc[order][:-1]])
+    walks = np.split(e[order, 0], starts[1:])
+    cycles = []
+    for w in walks:  # one entry per loop (hundreds), not per vertex
+        if len(np.unique(w)) == len(w):
+            cycles.append(verts[w])
+        else:
+            cycles.extend(verts[c] for c in _split_pinched(w))
+    return [c for c in cycles if len(c) >= 3], [verts[u] for u in unwalkable]
+
+
+def _groups(idx: np.ndarray, lab: np.ndarray) -> list[np.ndarray]:
+    """``idx`` grouped by ``lab[idx]`` (one sort, no per-group scan)."""
+    if len(idx) == 0:
+        return []
+    o = idx[np.argsort(lab[idx], kind="stable")]
+    cut = np.flatnonzero(np.diff(lab[o])) + 1
+    return np.split(o, cut)
+
+
+def _split_pinched(walk: np.ndarray) -> list[np.ndarray]:
+    """Split a closed walk that passes a vertex more than once into simple cycles."""
+    out, stack, pos = [], [], {}
+    for x in walk.tolist():  # a loop over one pinched rim's vertices
+        if x in pos:
+            i = pos[x]
+            out.append(np.array(stack[i:], dtype=np.int64))
+            for y in stack[i + 1:]:
+                del pos[y]
+            del stack[i + 1:]
+        else:
+            pos[x] = len(stack)
+            stack.append(x)
+    if len(stack) >= 1:
+        out.append(np.array(stack, dtype=np.int64))
+    return out
+
+
+def loops_geometry(vertices: np.ndarray, loops: list[np.ndarray]) -> dict[str, np.ndarray]:
+    """:func:`loop_geometry` of many ordered loops at once, as arrays (one row per loop):
+    diameter, size, perimeter, centre (k, 3), normal (k, 3), edges."""
+    if not loops:
+        z = np.zeros(0)
+        return {"diameter": z, "size": z, "perimeter": z, "centre": np.zeros((0, 3)), "normal": np.zeros((0, 3)),
+                "edges": np.zeros(0, dtype=np.int64)}
+    lens = np.array([len(lp) for lp in loops], dtype=np.int64)
+    idx = np.concatenate(loops)
+    start = np.r_[0, np.cumsum(lens)[:-1]]
+    nxt = np.arange(len(idx)) + 1
+    nxt[start + lens - 1] = start  # wrap each loop
+    p = vertices[idx]
+    q = p[nxt]
+    centre = np.add.reduceat(p, start, axis=0) / lens[:, None]
+    hi = np.maximum.reduceat(p, start, axis=0)
+    lo = np.minimum.reduceat(p, start, axis=0)
+    perim = np.add.reduceat(np.linalg.norm(q - p, axis=1), start)
+    c = np.repeat(centre, lens, axis=0)
+    area_vec = 0.5 * np.add.reduceat(np.cross(p - c, q - c), start, axis=0)
+    norm = np.linalg.norm(area_vec, axis=1)
+    return {"diameter": np.linalg.norm(hi - lo, axis=1), "size": 2.0 * np.sqrt(norm / np.pi), "perimeter": perim,
+            "centre": centre, "normal": unit(area_vec), "edges": lens}
 
 
 def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:

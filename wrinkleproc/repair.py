@@ -35,11 +35,12 @@ from pathlib import Path
 import manifold3d as m3
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from wrinkleproc import meshlab
-from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, duplicate_face_count, edge_counts, edges_of,
-                                 face_areas, face_components, from_manifold, loop_geometry, prove, signed_volumes,
-                                 surface_area, to_manifold)
+from wrinkleproc.meshops import (boundary_cycles, boundary_loops, directed_edge_counts, duplicate_face_count,
+                                 edge_counts, face_areas, face_components, from_manifold, loops_geometry, prove,
+                                 signed_volumes, surface_area, to_manifold)
 from wrinkleproc.errors import MeshRejected, Problem
 
 #: defaults; the ``print.repair`` section of config/config.yaml overrides them
@@ -51,23 +52,30 @@ DEFAULTS: dict = {
     "min_shell_volume_frac": 0.001,  # after union, shells below this fraction of the main volume are dropped
     "self_intersection_rounds": 3,   # cut-and-refill rounds for self-intersecting patches
     "check_self_intersections": True,
+    # never return less than given (compare_to_input): a result keeping less is refused
+    "min_area_kept": 0.9,       # share of the input's surface within keep_tol_frac of the result
+    "min_vertices_kept": 0.9,   # share of the input's vertices within keep_tol_frac of the result
+    "min_bbox_kept": 0.9,       # smallest result/input extent ratio over the input's main axes
+    "keep_tol_frac": 0.01,      # distance counted as kept, as a fraction of the input's diagonal
+    "max_extent": 1.0e6,        # a scan larger than this (mm: 1 km) is refused as a unit or export error
+    # face-only scans (face_only_rim) and reliefs
+    "face_rim_min_mm": 130.0,   # a boundary loop at least this wide (equal-area diameter) may be a face rim
+    "face_rim_max_mm": 400.0,   # ... and at most this wide (wider is not a face)
+    "face_rim_depth_ratio": 1.0,  # ... when the scan reaches less than this x its size behind it
+    "relief_depth_mm": 60.0,    # base: relief: flat back this far behind the frontmost point (scan mm)
 }
 
 
 # --------------------------------------------------------------------------- geometry
 
 
-def fan_cap(vertices: np.ndarray, faces: np.ndarray, loop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Close an ordered boundary loop with a fan around its centroid (one new vertex)."""
-    c = len(vertices)
-    new_v = np.vstack([vertices, vertices[loop].mean(axis=0)])
-    a = loop
-    b = np.roll(loop, -1)
-    cap = np.column_stack([b, a, np.full(len(loop), c)])
-    return new_v, np.vstack([faces, cap])
-
-
 _SI_PAIR_BUDGET = 2_000_000
+#: pymeshlab's uniform grid is left at most this many cells per face covered by face
+#: bounding boxes; the largest faces beyond are tested by :func:`_special_crossings`
+#: (each is tested against every face in every cell it covers)
+_GRID_CELLS_PER_FACE = 16
+#: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
+_BOX_TESTS = 50_000_000
 
 
 def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -77,42 +85,194 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     neighbours of finely subdivided regions: 2,284 false hits on a 1M-triangle subdivision
     of a clean head); pymeshlab flags both faces of a crossing pair, so each candidate is
     re-tested exactly against the non-adjacent candidates near it with edge–triangle tests
-    (Möller–Trumbore). Touching or coplanar contacts do
-    not count. When the candidate neighbourhoods exceed ``_SI_PAIR_BUDGET`` pairs, the
-    pymeshlab candidates are returned unverified."""
-    cand = np.flatnonzero(meshlab.self_intersecting_faces(vertices, faces))
-    out = np.zeros(len(faces), dtype=bool)
+    (Möller–Trumbore). Touching or coplanar contacts do not count. When the candidate
+    neighbourhoods exceed ``_SI_PAIR_BUDGET`` pairs, the pymeshlab candidates are returned
+    unverified.
+
+    pymeshlab's test uses a uniform grid over the bounding box: a few faces far away
+    (stray data 10⁶ sizes off) or spanning the whole mesh make it quadratic (8.7 s for 18k
+    triangles with far debris; minutes at 100k).  Those faces (outside a robust box around
+    the face centres, or the largest faces when together they cover too many grid cells)
+    are left out of pymeshlab's test and checked exactly against every face near them
+    (:func:`_special_crossings`)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    out = np.zeros(len(f), dtype=bool)
+    if len(f) == 0:
+        return out
+    special = _grid_unfriendly(v, f)
+    core = np.flatnonzero(~special)
+    if len(core):
+        sv, sf = _subset(v, f, ~special)
+        cand = core[np.flatnonzero(meshlab.self_intersecting_faces(sv, sf))]
+        out |= _verify_candidates(v, f, cand)
+    if special.any():
+        out |= _special_crossings(v, f, special)
+    return out
+
+
+def _grid_unfriendly(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Mask (m,) of faces that would make a uniform grid over the bounding box degenerate:
+    a corner outside the robust box of the face centres (median ± twice the largest
+    interquartile range, which holds a whole head and leaves stray far-away data out),
+    or, when the faces' bounding boxes cover more than ``_GRID_CELLS_PER_FACE`` cells per
+    face of a grid with one cell per face over that box, the largest faces until the rest
+    do not."""
+    tri = v[f]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    c = tri.mean(axis=1)
+    q1, med, q3 = np.quantile(c, [0.25, 0.5, 0.75], axis=0)
+    half = 2.0 * float((q3 - q1).max()) + 1e-300  # the middle half of the faces, grown 4x: outliers stay out
+    box_lo, box_hi = np.maximum(med - half, lo.min(axis=0)), np.minimum(med + half, hi.max(axis=0))
+    outside = (lo < box_lo).any(axis=1) | (hi > box_hi).any(axis=1)
+    ext = np.maximum(box_hi - box_lo, 1e-3 * float((box_hi - box_lo).max()) + 1e-300)
+    cell = float(np.prod(ext) / len(f)) ** (1.0 / 3.0)
+    cells = np.where(outside, 0.0, np.prod(np.floor((hi - lo) / cell) + 1.0, axis=1))
+    big = np.zeros(len(f), dtype=bool)
+    if cells.sum() > _GRID_CELLS_PER_FACE * len(f):
+        # the largest faces go, until the rest cover at most that many cells in all
+        order = np.argsort(-cells)
+        rest = cells.sum() - np.cumsum(cells[order])
+        big[order[: int(np.searchsorted(-rest, -_GRID_CELLS_PER_FACE * len(f))) + 1]] = True
+    return outside | big
+
+
+def _verify_candidates(v: np.ndarray, f: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    """Mask (m,) of the candidate faces that really cross another candidate (float64)."""
+    out = np.zeros(len(f), dtype=bool)
     if len(cand) == 0:
         return out
     # pymeshlab flags both faces of every crossing pair, so the partners of a true crossing
     # are candidates too: only candidate-candidate pairs need testing
-    tri = vertices[faces[cand]]
+    if len(cand) ** 2 // 2 <= _BOX_TESTS:
+        a, b = _box_pairs(v, f, cand, cand)
+    else:
+        tri = v[f[cand]]
+        centre = tri.mean(axis=1)
+        rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+        tree = cKDTree(centre)
+        radius = rad + float(rad.max())
+        n_pairs = int(tree.query_ball_point(centre, radius, return_length=True).sum())
+        if n_pairs > _SI_PAIR_BUDGET:
+            out[cand] = True  # unverifiable within budget: trust pymeshlab
+            return out
+        lists = tree.query_ball_point(centre, radius)
+        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        a = np.repeat(np.arange(len(cand)), lens)
+        b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+        keep = a < b  # each unordered pair once, no self pairs
+        a, b = cand[a[keep]], cand[b[keep]]
+    hit_a, hit_b = _crossing_pairs(v, f, a, b)
+    out[hit_a] = True
+    out[hit_b] = True
+    return out
+
+
+def _box_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs (a in A, b in B, a != b, each unordered pair once) whose bounding boxes
+    overlap, by brute force in chunks of ``_BOX_TESTS // 20`` box tests."""
+    tri = v[f]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    in_a = np.zeros(len(f), dtype=bool)
+    in_a[A] = True
+    step = max(1, (_BOX_TESTS // 20) // max(len(B), 1))
+    pa, pb = [], []
+    for i in range(0, len(A), step):  # |A| / step chunks, each a vectorised (step, |B|) test
+        ai = A[i:i + step]
+        ok = np.ones((len(ai), len(B)), dtype=bool)
+        for k in range(3):
+            ok &= (lo[ai, k][:, None] <= hi[B, k][None, :]) & (lo[B, k][None, :] <= hi[ai, k][:, None])
+        r, c = np.nonzero(ok)
+        x, y = ai[r], B[c]
+        keep = (x != y) & ~(in_a[y] & (y < x))  # a pair inside A once
+        pa.append(x[keep])
+        pb.append(y[keep])
+    return np.concatenate(pa), np.concatenate(pb)
+
+
+def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
+                    chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Of the face pairs (a[i], b[i]), those that cross: overlapping bounding boxes, no
+    shared vertex, each straddling the other's plane, an edge of one piercing the other's
+    interior (float64).  Cheap rejections first; the edge tests run on the few left."""
+    tri = v[f]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    ha, hb = [], []
+    for i in range(0, len(a), chunk):  # chunks bound the memory
+        pa, pb = a[i:i + chunk], b[i:i + chunk]
+        keep = np.ones(len(pa), dtype=bool)
+        for k in range(3):
+            keep &= (lo[pa, k] <= hi[pb, k]) & (lo[pb, k] <= hi[pa, k])
+        pa, pb = pa[keep], pb[keep]
+        fa, fb = f[pa], f[pb]
+        shared = np.zeros(len(pa), dtype=bool)
+        for x in range(3):
+            for y in range(3):
+                shared |= fa[:, x] == fb[:, y]
+        pa, pb = pa[~shared], pb[~shared]
+        ta, tb = tri[pa], tri[pb]
+        keep = _straddles(ta, tb) & _straddles(tb, ta)
+        pa, pb, ta, tb = pa[keep], pb[keep], ta[keep], tb[keep]
+        if len(pa) == 0:
+            continue
+        hit = _edges_cross(ta, tb) | _edges_cross(tb, ta)
+        ha.append(pa[hit])
+        hb.append(pb[hit])
+    if not ha:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return np.concatenate(ha), np.concatenate(hb)
+
+
+def _straddles(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
+    """(p,) bool: do the corners of t2[i] lie on both sides of (or on) t1[i]'s plane?"""
+    n = np.cross(t1[:, 1] - t1[:, 0], t1[:, 2] - t1[:, 0])
+    d = np.einsum("pkj,pj->pk", t2 - t1[:, :1, :], n)
+    return (d.min(axis=1) <= 0) & (d.max(axis=1) >= 0)
+
+
+def _special_crossings(v: np.ndarray, f: np.ndarray, special: np.ndarray) -> np.ndarray:
+    """Mask (m,) of faces crossing one of the ``special`` faces (far away or huge), found
+    without a grid.  When few enough, every special face's bounding box is tested against
+    every face's; otherwise, against the ordinary faces (bounding radius up to R, the 99.9th
+    percentile): a KD-tree of their centres, queried within (the special face's radius + R)
+    of each special face.  Against the few longer ordinary faces (thin slivers) and each
+    other: every pair of bounding boxes.  Beyond ``_SI_PAIR_BUDGET`` × 10 pairs or
+    ``_BOX_TESTS`` box tests the special faces are reported as intersecting, unverified,
+    rather than spend minutes (repair then cuts them out and refills the hole)."""
+    out = np.zeros(len(f), dtype=bool)
+    S = np.flatnonzero(special)
+    C = np.flatnonzero(~special)
+    if len(S) * len(f) <= _BOX_TESTS:  # few enough: every box against every box, vectorised
+        ha, hb = _crossing_pairs(v, f, *_box_pairs(v, f, S, np.arange(len(f))))
+        out[ha] = True
+        out[hb] = True
+        return out
+    tri = v[f]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(centre)
-    radius = rad + float(rad.max())
-    n_pairs = int(tree.query_ball_point(centre, radius, return_length=True).sum())
-    if n_pairs > _SI_PAIR_BUDGET:
-        out[cand] = True  # unverifiable within budget: trust pymeshlab
+    R = float(np.quantile(rad[C], 0.999)) if len(C) else 0.0
+    short, long_ = C[rad[C] <= R], C[rad[C] > R]
+    a_parts, b_parts = [], []
+    if len(short):
+        tree = cKDTree(centre[short])
+        lens = tree.query_ball_point(centre[S], rad[S] + R, return_length=True)
+        if int(lens.sum()) > 10 * _SI_PAIR_BUDGET:
+            out[S] = True
+            return out
+        if lens.sum():
+            lists = tree.query_ball_point(centre[S], rad[S] + R)
+            a_parts.append(np.repeat(S, lens))
+            b_parts.append(short[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])])
+    B = np.concatenate([S, long_])
+    if len(S) * len(B) > _BOX_TESTS:
+        out[S] = True
         return out
-    lists = tree.query_ball_point(centre, radius)
-    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    a = np.repeat(np.arange(len(cand)), lens)
-    b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
-    keep = a < b  # each unordered pair once, no self pairs
-    a, b = a[keep], b[keep]
-    fc = faces[cand]
-    near = np.linalg.norm(centre[a] - centre[b], axis=1) <= rad[a] + rad[b]
-    shared = (fc[a][:, :, None] == fc[b][:, None, :]).any(axis=(1, 2))
-    keep = near & ~shared
-    a, b = a[keep], b[keep]
-    if len(a) == 0:
-        return out
-    hit = _edges_cross(tri[a], tri[b]) | _edges_cross(tri[b], tri[a])
-    out[cand[a[hit]]] = True
-    out[cand[b[hit]]] = True
+    pa, pb = _box_pairs(v, f, S, B)
+    a_parts.append(pa)
+    b_parts.append(pb)
+    ha, hb = _crossing_pairs(v, f, np.concatenate(a_parts), np.concatenate(b_parts))
+    out[ha] = True
+    out[hb] = True
     return out
 
 
@@ -180,7 +340,9 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
 @dataclass
 class RepairReport:
     """What repair found and did. ``before``/``after`` are :func:`diagnose` dicts;
-    ``proof`` is manifold3d's verdict on the output; ``actions`` in order of execution."""
+    ``proof`` is manifold3d's verdict on the output; ``actions`` in order of execution;
+    ``kept`` is the comparison with the input (:class:`Kept`); ``relief`` the back
+    surface of a relief (``base: relief``)."""
 
     customer: str
     file: str
@@ -195,16 +357,246 @@ class RepairReport:
     self_intersections_removed: int = 0
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    kept: dict = field(default_factory=dict)
+    relief: dict | None = None
 
     def to_json(self) -> dict:
         d = asdict(self)
-        if d["neck"] is not None:
-            d["neck"] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d["neck"].items()}
+        for key in ("neck", "relief"):
+            if d[key] is not None:
+                d[key] = {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v) for k, v in d[key].items()}
         return d
 
 
 def _reject(customer: str, file: str, message: str, fix: str, code: str) -> MeshRejected:
     return MeshRejected(Problem(customer, file, message, fix, code))
+
+
+# --------------------------------------------------------------------------- never less than given
+
+
+@dataclass
+class Kept:
+    """How much of its input a repair result keeps (:func:`compare_to_input`).
+
+    area, vertices : share of the input's surface (area-weighted samples, duplicate faces
+                     once) and of its vertices lying within ``tolerance`` of the result or
+                     inside it (enclosed inner shells such as eyeballs are not lost)
+    bbox           : smallest ratio of the result's extent to the input's (central 99 % of
+                     its area) over the input's main axes (those > 5 % of the largest)
+    hausdorff      : largest distance from an input sample to the result (one-sided,
+                     scan units); ``hausdorff_p99`` the 99th percentile
+    tolerance      : the distance that counts as kept, ``keep_tol_frac`` × the input's
+                     diagonal (relative, so it holds in any units)
+    """
+
+    area: float
+    vertices: float
+    bbox: float
+    hausdorff: float
+    hausdorff_p99: float
+    tolerance: float
+    samples: int
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def shortfalls(self, s: dict) -> list[str]:
+        """What falls short of the configured shares, in words (empty: the result keeps enough)."""
+        out = []
+        if self.area < s["min_area_kept"]:
+            out.append(f"{100 * self.area:.0f} % of the scan's surface (at least {100 * s['min_area_kept']:.0f} % required)")
+        if self.vertices < s["min_vertices_kept"]:
+            out.append(f"{100 * self.vertices:.0f} % of its points (at least {100 * s['min_vertices_kept']:.0f} %)")
+        if self.bbox < s["min_bbox_kept"]:
+            out.append(f"{100 * self.bbox:.0f} % of its size along one axis (at least {100 * s['min_bbox_kept']:.0f} %)")
+        return out
+
+
+def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_out: np.ndarray, *,
+                     tol_frac: float = 0.005, samples: int = 20_000, keep_side: list | None = None,
+                     seed: int = 0) -> Kept:
+    """Compare a repair result with its input: how much of the input's surface, vertices and
+    size the result keeps, and the one-sided Hausdorff distance input → result.
+
+    The input is sampled (``samples`` area-weighted points, duplicate faces counted once,
+    plus up to ``samples`` of its vertices); the result is covered by a point cloud (its
+    vertices and random points on faces larger than (tolerance/2)²) and a KD-tree gives
+    each input sample's distance to it (an upper bound of the distance to the surface, by
+    at most the cloud spacing); samples farther away count as kept when they lie inside
+    the result (embree ray test), since a solid that encloses them has lost nothing
+    visible.  The result must be a closed solid.  ``keep_side`` = [(normal (3,), offset), ...] restricts the
+    comparison to the input on the kept side (p·normal ≥ offset) of deliberate planar cuts
+    (the neck's flat base, a relief's back).  pymeshlab's Hausdorff filter is not used: it
+    took 80 s on a 1.3M-triangle sphere with half its surface missing (its grid search
+    widens around every far sample), exactly the case this must catch.
+    """
+    v_in = np.asarray(v_in, dtype=np.float64)
+    fi = _unique_faces(np.asarray(f_in, dtype=np.int64))
+    area = face_areas(v_in, fi)
+    good = np.isfinite(area) & (area > 0)
+    if not good.any() or len(f_out) == 0:
+        lost = 0.0 if good.any() else 1.0
+        return Kept(lost, lost, lost, float("inf") if good.any() else 0.0, 0.0, 0.0, 0)
+    rng = np.random.default_rng(seed)
+    idx = np.flatnonzero(good)
+    pick = idx[rng.choice(len(idx), size=samples, p=area[idx] / area[idx].sum())]
+    r1, r2 = rng.random((2, samples))
+    over = r1 + r2 > 1
+    r1[over], r2[over] = 1 - r1[over], 1 - r2[over]
+    tri = v_in[fi[pick]]
+    pts = tri[:, 0] + r1[:, None] * (tri[:, 1] - tri[:, 0]) + r2[:, None] * (tri[:, 2] - tri[:, 0])
+    verts = v_in[np.unique(fi[good])]
+    if len(verts) > samples:
+        verts = verts[rng.choice(len(verts), samples, replace=False)]
+    for normal, offset in keep_side or []:
+        n = np.asarray(normal, dtype=np.float64)
+        pts = pts[pts @ n >= offset]
+        verts = verts[verts @ n >= offset]
+    if len(pts) == 0:
+        return Kept(1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0)
+    lo, hi = np.quantile(pts, [0.005, 0.995], axis=0)
+    ext_in = hi - lo
+    tol = tol_frac * float(np.linalg.norm(ext_in))
+    v_out = np.asarray(v_out, dtype=np.float64)
+    tree = cKDTree(_surface_cloud(v_out, np.asarray(f_out, dtype=np.int64), tol / 2, rng))
+    d_pts = tree.query(pts)[0]
+    d_v = tree.query(verts)[0] if len(verts) else np.zeros(0)
+    # input inside the result is kept too (eyeballs, inner shells, a second layer: the
+    # union encloses them); a fragment does not enclose what it lost
+    out_mesh = trimesh.Trimesh(v_out, f_out, process=False)
+    kept_p = d_pts <= tol
+    kept_v = d_v <= tol
+    if (~kept_p).any():
+        kept_p[~kept_p] = out_mesh.contains(pts[~kept_p])
+    if (~kept_v).any():
+        kept_v[~kept_v] = out_mesh.contains(verts[~kept_v])
+    ext_out = np.ptp(v_out, axis=0)
+    main = ext_in > 0.05 * ext_in.max()
+    bbox = float(np.min(np.minimum(ext_out[main] / ext_in[main], 1.0))) if main.any() else 1.0
+    return Kept(area=float(kept_p.mean()), vertices=float(kept_v.mean()) if len(kept_v) else 1.0,
+                bbox=bbox, hausdorff=float(d_pts.max()), hausdorff_p99=float(np.quantile(d_pts, 0.99)),
+                tolerance=tol, samples=int(len(pts)))
+
+
+def _unique_faces(f: np.ndarray) -> np.ndarray:
+    """Faces with duplicates (same vertex set, any winding) removed."""
+    if len(f) < 2:
+        return f
+    srt = np.sort(f, axis=1)
+    order = np.lexsort((srt[:, 2], srt[:, 1], srt[:, 0]))
+    s = srt[order]
+    first = np.r_[True, (s[1:] != s[:-1]).any(axis=1)]
+    return f[order[first]]
+
+
+def _surface_cloud(v: np.ndarray, f: np.ndarray, spacing: float, rng: np.random.Generator,
+                   max_points: int = 500_000) -> np.ndarray:
+    """Points covering a surface: its vertices, plus ⌈area / spacing²⌉ random points on
+    every face larger than spacing² (spacing grown until at most ``max_points``)."""
+    area = face_areas(v, f)
+    area = np.where(np.isfinite(area), area, 0.0)
+    spacing = max(spacing, 1e-300)
+    while True:
+        k = np.where(area > spacing ** 2, np.ceil(area / spacing ** 2), 0).astype(np.int64)
+        if k.sum() <= max_points:
+            break
+        spacing *= 1.5
+    if k.sum() == 0:
+        return v
+    fid = np.repeat(np.arange(len(f)), k)
+    r1, r2 = rng.random((2, len(fid)))
+    over = r1 + r2 > 1
+    r1[over], r2[over] = 1 - r1[over], 1 - r2[over]
+    tri = v[f[fid]]
+    pts = tri[:, 0] + r1[:, None] * (tri[:, 1] - tri[:, 0]) + r2[:, None] * (tri[:, 2] - tri[:, 0])
+    return np.vstack([v, pts])
+
+
+# --------------------------------------------------------------------------- face-only scans
+
+
+def face_only_rim(vertices: np.ndarray, faces: np.ndarray, up: np.ndarray | None = None,
+                  settings: dict | None = None) -> dict | None:
+    """The open rim of a face-only scan (open behind the ears), or None.
+
+    A scan is face-only when its widest boundary loop is ``face_rim_min_mm`` to
+    ``face_rim_max_mm`` across (equal-area diameter; a neck is 90–130 mm) and the scan reaches less than
+    ``face_rim_depth_ratio`` × that size behind it along the loop's normal (a head or a
+    bust cut at the neck or shoulders extends 1.5–3 times its opening along it).  With
+    ``up``, the rim must not face up or down (that is a neck).  Vertices in mm.
+    Returns {size, diameter, centre, normal, edges, depth, loop} or None.
+    """
+    s = {**DEFAULTS, **(settings or {})}
+    v = np.asarray(vertices, dtype=np.float64)
+    cycles, _ = boundary_cycles(np.asarray(faces, dtype=np.int64))
+    if not cycles:
+        return None
+    g = loops_geometry(v, cycles)
+    i = _face_rim_index(v, cycles, g, None if up is None else _unit_vec(up), s)
+    if i is None:
+        return None
+    return {"size": float(g["size"][i]), "diameter": float(g["diameter"][i]), "centre": g["centre"][i],
+            "normal": g["normal"][i], "edges": int(g["edges"][i]),
+            "depth": float(np.ptp(v @ g["normal"][i])), "loop": cycles[i]}
+
+
+def _face_rim_index(v: np.ndarray, cycles: list, g: dict, up: np.ndarray | None, s: dict) -> int | None:
+    if not cycles:
+        return None
+    i = int(np.argmax(g["size"]))
+    n = g["normal"][i]
+    if not s["face_rim_min_mm"] <= g["size"][i] <= s["face_rim_max_mm"] or not np.any(n):
+        return None
+    if up is not None and abs(float(np.dot(n, up))) > 0.7:
+        return None  # a loop facing up or down is a neck (or the top of the head)
+    depth = float(np.ptp(v @ n))
+    return i if depth <= s["face_rim_depth_ratio"] * g["size"][i] else None
+
+
+def _unit_vec(x) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    n = np.linalg.norm(x)
+    return x / n if n > 0 and np.isfinite(n) else np.array([0.0, 0.0, 1.0])
+
+
+def _relief_skirt(v: np.ndarray, f: np.ndarray, rim: np.ndarray, fwd: np.ndarray,
+                  depth: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Close a face-only scan behind its rim: walls straight back (along −fwd) from the rim
+    to a plane behind everything, capped there; the caller cuts the flat back with
+    ``trim_by_plane`` at ``back`` (``depth`` behind the frontmost point), so the cap and
+    the walls' far ends are cut away and the back is one exact plane."""
+    h = v @ fwd
+    front = float(h.max())
+    back = front - depth
+    beyond = min(back, float(h[rim].min())) - max(1.0, 0.05 * depth)
+    n = len(v)
+    proj = v[rim] + (beyond - h[rim])[:, None] * fwd[None, :]
+    a = rim
+    b = np.roll(rim, -1)
+    a2 = n + np.arange(len(rim))
+    b2 = np.roll(a2, -1)
+    walls = np.vstack([np.column_stack([b, a, a2]), np.column_stack([b, a2, b2])])
+    v2 = np.vstack([v, proj])
+    f2 = np.vstack([f, walls])
+    v2, f2 = fan_caps(v2, f2, [a2])
+    return v2, f2, {"front": front, "back_offset": back, "depth_mm": float(depth), "normal": fwd}
+
+
+def fan_caps(vertices: np.ndarray, faces: np.ndarray, loops: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Close ordered boundary loops with fans around their centroids (one new vertex each),
+    all at once (one array copy, not one per loop)."""
+    if not loops:
+        return vertices, faces
+    lens = np.array([len(lp) for lp in loops])
+    a = np.concatenate(loops)
+    start = np.r_[0, np.cumsum(lens)[:-1]]
+    nxt = np.arange(len(a)) + 1
+    nxt[start + lens - 1] = start
+    centres = np.add.reduceat(vertices[a], start, axis=0) / lens[:, None]
+    c = len(vertices) + np.repeat(np.arange(len(loops)), lens)
+    cap = np.column_stack([a[nxt], a, c])
+    return np.vstack([vertices, centres]), np.vstack([faces, cap])
 
 
 # --------------------------------------------------------------------------- repair
@@ -216,6 +608,8 @@ def repair_mesh(
     customer: str = "",
     file: str = "scan",
     up: np.ndarray | None = None,
+    forward: np.ndarray | None = None,
+    relief_depth_mm: float | None = None,
     settings: dict | None = None,
 ) -> tuple[trimesh.Trimesh, RepairReport]:
     """Repair a scan (mm) into one closed, outward-oriented solid with a flat base at the neck.
@@ -223,30 +617,87 @@ def repair_mesh(
     mesh : the scan, vertices welded by position (see :func:`wrinkleproc.meshio.load_mesh`)
     up   : optional (3,) unit vector of the head's up direction in scan coordinates; without
            it the neck is the largest boundary loop and "up" points from it into the body.
+    relief_depth_mm : make a relief (``base: relief``): a face-only scan is closed behind
+           its rim and every scan is cut flat ``relief_depth_mm`` behind its frontmost
+           point along ``forward`` (the direction the face looks; without it, the rim's
+           normal towards the face).  None: a face-only scan is refused.
     Returns (solid as ``trimesh.Trimesh(process=False)``, :class:`RepairReport`).
+    The result is compared with the input (:func:`compare_to_input`): a result keeping less
+    than the configured shares of the input's surface, points or size is refused
+    (``lost-surface``), never returned.
     Raises :class:`MeshRejected` naming what is wrong in shop language.
     """
     t0 = time.perf_counter()
     s = {**DEFAULTS, **(settings or {})}
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
-    if len(f) == 0 or len(v) < 4:
+    if len(f) == 0 or len(v) < 3:
         raise _reject(customer, file, "the scan holds no surface (no triangles).", "rescan or re-export the scan.", "empty-mesh")
     if not np.isfinite(v).all():
         raise _reject(customer, file, "the scan has vertices with invalid (NaN/infinite) coordinates.",
                       "re-export the scan from the scanner software.", "bad-coordinates")
-    rep = RepairReport(customer, file, before=diagnose(v, f, self_intersections=s["check_self_intersections"]))
+    if f.min() < 0 or f.max() >= len(v):
+        raise _reject(customer, file, "the scan's triangles refer to points that do not exist.",
+                      "re-export the scan from the scanner software.", "bad-coordinates")
+    used = v[np.unique(f)]
+    extent = float(np.ptp(used, axis=0).max())
+    if not extent > 0:
+        raise _reject(customer, file, "all points of the scan lie on one spot: it has no size.",
+                      "re-export the scan from the scanner software.", "no-surface")
+    body = _robust_extent(used)  # stray far-away pieces are debris, removed below
+    if body > s["max_extent"] or float(np.abs(used).max()) > 1e6 * s["max_extent"]:
+        raise _reject(customer, file, f"the scan is {body:.3g} units across (points up to {np.abs(used).max():.3g} "
+                      "units from the origin): far beyond any scanned person in millimetres.",
+                      "re-export the scan in millimetres (check the scanner software's unit and scale).", "bad-coordinates")
+    try:
+        solid, rep, keep_side = _repair(v, f, customer, file, up, forward, relief_depth_mm, s)
+    except meshlab.MeshLabError as exc:
+        raise _reject(customer, file, f"the scan's surface is too broken to repair: pymeshlab's {exc.filter} refused it "
+                      f"({exc.reason}).", "rescan the person, or export the scanner's closed ('watertight') model.",
+                      "repair-failed") from None
+    kept = compare_to_input(v, f, solid.vertices, solid.faces, tol_frac=s["keep_tol_frac"], keep_side=keep_side)
+    rep.kept = kept.to_json()
+    short = kept.shortfalls(s)
+    if short:
+        hint = ""
+        if extent < 50.0:
+            hint = (f" The scan is only {extent:.3g} units across: if it is not in millimetres, give its units "
+                    "(order.yaml `scan_units`, or `wrinkleproc repair --units`).")
+        raise _reject(customer, file, "repair would return only a fragment of the scan: the result keeps "
+                      + "; ".join(short) + "." + hint,
+                      "check the scan's units, or rescan the person as one closed surface.", "lost-surface")
+    rep.seconds = time.perf_counter() - t0
+    return solid, rep
+
+
+def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward, relief_depth_mm,
+            s: dict) -> tuple[trimesh.Trimesh, RepairReport, list]:
+    """The repair steps; returns (solid, report, the planar cuts made on purpose)."""
+    t0 = time.perf_counter()
+    before = diagnose(v, f, self_intersections=False)
+    topo_clean = (before["watertight"] and before["winding_consistent"] and before["shells"] == 1
+                  and not before["duplicate_faces"] and not before["degenerate_faces"]
+                  and (before["signed_volume"] or 0) > 0)
+    if topo_clean and s["check_self_intersections"]:  # only a clean solid can skip repair
+        before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
+    rep = RepairReport(customer, file, before=before)
     b = rep.before
-    if (b["watertight"] and b["winding_consistent"] and b["shells"] == 1 and not b["duplicate_faces"]
-            and not b["degenerate_faces"] and (b["signed_volume"] or 0) > 0 and not b["self_intersecting_faces"]):
+    relief = relief_depth_mm is not None
+    keep_side: list = []
+    if topo_clean and not b["self_intersecting_faces"] and not relief:
         man = to_manifold(v, f)
         if man.status() == m3.Error.NoError and len(man.decompose()) == 1:
             rep.actions.append("already a closed, outward-oriented solid: nothing to repair")
             v, f = from_manifold(man)
-            return _finish(man, v, f, rep, s, t0, b["self_intersecting_faces"], after=dict(b))
+            return (*_finish(man, v, f, rep, s, t0, b["self_intersecting_faces"], after=dict(b)), keep_side)
 
-    # 2. clean
-    v, f = meshlab.clean(v, f, non_manifold_edges=b["non_manifold_edges"] > 0, reorient=not b["winding_consistent"])
+    # 2. clean: dangling faces at non-manifold edges first (fins, faces spanning the scan),
+    # then pymeshlab (duplicates, null faces, the remaining non-manifold edges and vertices)
+    v, f, n_dangling = _drop_dangling_faces(v, f)
+    if n_dangling:
+        rep.actions.append(f"removed {n_dangling} stray triangle(s) hanging off non-manifold edges")
+    nm = int((edge_counts(f)[1] > 2).sum()) if len(f) else 0
+    v, f = meshlab.clean(v, f, non_manifold_edges=nm > 0, reorient=not b["winding_consistent"] or n_dangling > 0)
     rep.actions.append("cleaned (duplicates, null faces, non-manifold edges/vertices, coherent winding)")
     if len(f) == 0:
         raise _reject(customer, file, "nothing is left of the scan after removing broken triangles.",
@@ -257,16 +708,31 @@ def repair_mesh(
     rep.debris_removed = n_debris
     if n_debris:
         rep.actions.append(f"removed {n_debris} small loose part(s) (debris)")
+    extent = float(np.ptp(v, axis=0).max())
+    if extent > s["max_extent"]:
+        raise _reject(customer, file, f"the scan is {extent:.3g} units across: it holds parts far away from the person "
+                      "(stray data or a unit error in the export).",
+                      "re-export the scan in millimetres and remove stray parts in the scanner software.",
+                      "bad-coordinates")
 
-    # 4. holes and neck
-    up_vec = None if up is None else np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    loops = boundary_loops(f)
-    geoms = [loop_geometry(v, lp) for lp in loops]
-    neck_i = _pick_neck(v, loops, geoms, up_vec, s)
-    others = [i for i in range(len(loops)) if i != neck_i]
-    large = [i for i in others if geoms[i]["size"] > s["hole_max_mm"]]
+    # 4. holes, neck, face-only rim
+    up_vec = None if up is None else _unit_vec(up)
+    cycles, unwalkable = boundary_cycles(f)
+    g = loops_geometry(v, cycles)
+    rim_i = _face_rim_index(v, cycles, g, up_vec, s)
+    if rim_i is not None and not relief:
+        raise _reject(customer, file,
+                      f"the scan is a face only: it is open behind (one opening {g['size'][rim_i]:.0f} mm across, "
+                      f"the scan {np.ptp(v @ g['normal'][rim_i]):.0f} mm deep behind it), so it cannot be closed "
+                      "into a bust.",
+                      "set `base: relief` in order.yaml to print a relief, or rescan the whole head.", "face-only")
+    skip = {rim_i} if rim_i is not None else set()
+    neck_i = _pick_neck(v, cycles, g, up_vec, s, skip)
+    others = [i for i in range(len(cycles)) if i != neck_i and i not in skip]
+    large = [i for i in others if g["size"][i] > s["hole_max_mm"]]
     if large:
-        sizes = ", ".join(f"{geoms[i]['size']:.0f}" for i in sorted(large, key=lambda i: -geoms[i]["size"])[:5])
+        order = sorted(large, key=lambda i: -g["size"][i])
+        sizes = ", ".join(f"{g['size'][i]:.0f}" for i in order[:5])
         raise _reject(
             customer, file,
             f"scan has {len(large)} hole(s) larger than {s['hole_max_mm']:.0f} mm (across: {sizes} mm)"
@@ -275,35 +741,46 @@ def repair_mesh(
             "large-holes",
         )
     neck = None
+    caps = []
     if neck_i is not None:
-        neck_loop = loops[neck_i]
-        neck = geoms[neck_i]
+        neck_loop = cycles[neck_i]
+        neck = {k: (g[k][neck_i] if k in ("centre", "normal") else float(g[k][neck_i]))
+                for k in ("diameter", "size", "perimeter", "centre", "normal")}
+        neck["edges"] = int(g["edges"][neck_i])
         rim = v[neck_loop]
         if up_vec is None:
             body_dir = v.mean(axis=0) - neck["centre"]
-            n = neck["normal"] if np.linalg.norm(neck["normal"]) > 0 else body_dir / (np.linalg.norm(body_dir) or 1.0)
+            n = neck["normal"] if np.linalg.norm(neck["normal"]) > 0 else _unit_vec(body_dir)
             up_vec = n if np.dot(n, body_dir) >= 0 else -n
         neck = {**neck, "up": up_vec, "rim_top": float((rim @ up_vec).max()), "rim_bottom": float((rim @ up_vec).min())}
-        if neck_loop.ndim == 1 and _is_ordered(f, neck_loop):
-            v, f = fan_cap(v, f, neck_loop)
+        caps.append(neck_loop)
+    relief_info = None
+    if relief:
+        fwd = _relief_forward(v, cycles, g, rim_i, forward, up_vec)
+        if rim_i is not None:
+            v, f, relief_info = _relief_skirt(v, f, cycles[rim_i], fwd, float(relief_depth_mm))
+            rep.actions.append(f"closed the face-only scan behind its rim ({g['size'][rim_i]:.0f} mm across)")
+        else:
+            h = v @ fwd
+            relief_info = {"front": float(h.max()), "back_offset": float(h.max()) - float(relief_depth_mm),
+                           "depth_mm": float(relief_depth_mm), "normal": fwd}
+    v, f = fan_caps(v, f, caps)
     if others:
-        max_edges = max(geoms[i]["edges"] for i in others) + 1
-        v, f = meshlab.close_holes(v, f, max_edges)
+        v, f = meshlab.close_holes(v, f, int(g["edges"][others].max()) + 1)
     # fallback for holes pymeshlab refused: fan caps
-    fan_fallback = False
-    for lp in boundary_loops(f):
-        g = loop_geometry(v, lp)
-        if g["size"] <= max(s["hole_max_mm"], neck["size"] if neck else 0) * 1.01 and _is_ordered(f, lp):
-            v, f = fan_cap(v, f, lp)
-            fan_fallback = True
+    limit = max(s["hole_max_mm"], neck["size"] if neck else 0.0) * 1.01
+    rest, _ = boundary_cycles(f)
+    gr = loops_geometry(v, rest)
+    small = [lp for lp, size in zip(rest, gr["size"]) if size <= limit]
+    v, f = fan_caps(v, f, small)
+    fan_fallback = bool(small)
     rep.holes_closed = len(others)
     if others:
         rep.actions.append(f"closed {len(others)} small hole(s)")
     v, f, healed = _heal_topology(v, f)
     if healed:
         rep.actions.append(f"cut out and refilled {healed} triangle(s) around edges that could not be oriented")
-    rest = boundary_loops(f)
-    if rest:
+    if boundary_loops(f):
         # an open part that cannot be closed: drop it if it is small, reject otherwise
         area_before = surface_area(v, f)
         v, f = meshlab.clean(v, f)
@@ -326,7 +803,7 @@ def repair_mesh(
         raise _reject(customer, file, "the scan's surfaces enclose no volume (flat or paper-thin parts only).",
                       "rescan the person as one closed surface.", "no-volume")
 
-    # 6. manifold3d: union of shells, flat base at the neck
+    # 6. manifold3d: union of shells, flat base at the neck, flat back of a relief
     man = to_manifold(v, f)
     if man.status() != m3.Error.NoError:
         raise _reject(customer, file, f"the scan could not be made into a closed surface (manifold3d: {man.status().name}).",
@@ -337,13 +814,20 @@ def repair_mesh(
         offset = neck["rim_top"] + margin
         man = man.trim_by_plane(tuple(map(float, neck["up"])), float(offset))
         neck["base_offset"] = float(offset)
+        keep_side.append((neck["up"], float(offset)))
         rep.actions.append(f"capped the neck ({neck['diameter']:.1f} mm across) and cut a flat base {margin:.2f} mm above its rim")
         rep.neck = neck
+    if relief_info is not None:
+        man = man.trim_by_plane(tuple(map(float, relief_info["normal"])), float(relief_info["back_offset"]))
+        keep_side.append((relief_info["normal"], relief_info["back_offset"]))
+        rep.actions.append(f"cut a flat back {relief_info['depth_mm']:.0f} mm behind the frontmost point (relief)")
+        rep.relief = relief_info
     v, f = from_manifold(man)
 
     # 7. self-intersections (within a shell; unions between shells removed the others)
     last_si = None
-    if s["check_self_intersections"] and b["self_intersecting_faces"] == 0 and not fan_fallback and not healed:
+    if (s["check_self_intersections"] and b["self_intersecting_faces"] == 0 and not fan_fallback and not healed
+            and relief_info is None):
         # nothing crossed before; pymeshlab's hole patches refuse self-intersection, the neck
         # fan is cut away with the trim, and manifold3d's booleans create no crossings
         last_si = 0
@@ -364,6 +848,10 @@ def repair_mesh(
             n2 = len(man2.decompose())
             if n2 > n_cur:
                 break  # cutting split the body (two lobes fused into one shell): keep the solid
+            v3, f3 = from_manifold(man2)
+            step = compare_to_input(v, f, v3, f3, tol_frac=s["keep_tol_frac"], samples=5000)
+            if step.shortfalls(s):
+                break  # refilling would cut away real surface (large triangles around the crossing): keep the solid
             rep.self_intersections_removed += int(bad.sum())
             man, n_cur, last_si = man2, n2, None
             v, f = from_manifold(man)
@@ -387,7 +875,61 @@ def repair_mesh(
         man = parts[main]
         v, f = from_manifold(man)
         last_si = None
-    return _finish(man, v, f, rep, s, t0, last_si)
+    return (*_finish(man, v, f, rep, s, t0, last_si), keep_side)
+
+
+def _robust_extent(p: np.ndarray) -> float:
+    """Largest extent of the central part of a point set (median ± twice the largest
+    interquartile range, clipped to the points): the body, without stray far points."""
+    q1, med, q3 = np.quantile(p, [0.25, 0.5, 0.75], axis=0)
+    half = 2.0 * float((q3 - q1).max())
+    lo = np.maximum(med - half, p.min(axis=0))
+    hi = np.minimum(med + half, p.max(axis=0))
+    return float((hi - lo).max())
+
+
+def _relief_forward(v: np.ndarray, cycles: list, g: dict, rim_i: int | None, forward, up) -> np.ndarray:
+    """The direction a relief's face looks: ``forward`` made perpendicular to ``up``, or the
+    face-only rim's normal pointing from the rim towards the face."""
+    if forward is not None:
+        fwd = _unit_vec(forward)
+        if up is not None:
+            fwd = _unit_vec(fwd - np.dot(fwd, up) * up)
+        return fwd
+    if rim_i is not None:
+        n = g["normal"][rim_i]
+        return n if np.dot(v.mean(axis=0) - g["centre"][rim_i], n) >= 0 else -n
+    return np.array([0.0, 0.0, 1.0])
+
+
+def _drop_dangling_faces(v: np.ndarray, f: np.ndarray, rounds: int = 3) -> tuple[np.ndarray, np.ndarray, int]:
+    """Remove faces that hang off a non-manifold edge less connected than the others there.
+
+    At an edge shared by three or more faces, a face whose other two edges are shared with
+    fewer neighbours than some other face on that edge (a fin, or a stray triangle spanning
+    the scan whose other edges are open) is the intruder; the well-connected faces stay.
+    pymeshlab's own repair removes the smallest faces instead, which on such input cuts
+    holes into the scan.  Ties (e.g. two closed bodies sharing an edge) are left to
+    pymeshlab.  Returns (v, f, faces removed)."""
+    removed = 0
+    for _ in range(rounds):
+        if len(f) == 0:
+            break
+        _, counts, inv = edge_counts(f)
+        ce = counts[inv].reshape(-1, 3)
+        if not (ce > 2).any():
+            break
+        conn = (ce >= 2).sum(axis=1)  # edges of each face shared with a neighbour
+        best = np.zeros(len(counts), dtype=np.int64)
+        np.maximum.at(best, inv, np.repeat(conn, 3))
+        at_nm = (ce > 2)
+        worse = at_nm & (conn[:, None] < best[inv].reshape(-1, 3))
+        drop = worse.any(axis=1)
+        if not drop.any():
+            break
+        removed += int(drop.sum())
+        f = f[~drop]
+    return v, f, removed
 
 
 def _finish(man: m3.Manifold, v: np.ndarray, f: np.ndarray, rep: RepairReport, s: dict, t0: float,
@@ -436,10 +978,6 @@ def _heal_topology(v: np.ndarray, f: np.ndarray, rounds: int = 3) -> tuple[np.nd
         v, f = meshlab.remove_faces_and_close(v, f, bad, max_edges=max(1000, 8 * int(bad.sum())))
         v, f = meshlab.reorient(v, f)
     return v, f, total
-
-
-def _is_ordered(faces: np.ndarray, loop: np.ndarray) -> bool:
-    return loop.ndim == 1 and len(loop) >= 3 and len(np.unique(loop)) == len(loop)
 
 
 def _remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -506,18 +1044,19 @@ def _union_shells(man: m3.Manifold) -> m3.Manifold:
     return m3.Manifold.batch_boolean(parts, m3.OpType.Add)
 
 
-def _pick_neck(v: np.ndarray, loops: list[np.ndarray], geoms: list[dict], up: np.ndarray | None, s: dict) -> int | None:
-    """Index of the neck loop or None: the widest loop at least ``neck_min_mm`` across;
-    with ``up`` given, only loops facing down (normal within 60° of ±up) in the lower
-    half of the scan count."""
-    cand = [i for i, g in enumerate(geoms) if g["size"] >= s["neck_min_mm"] and loops[i].ndim == 1]
+def _pick_neck(v: np.ndarray, loops: list[np.ndarray], g: dict, up: np.ndarray | None, s: dict,
+               skip: set | None = None) -> int | None:
+    """Index of the neck loop or None: the widest loop at least ``neck_min_mm`` across
+    (``skip``: loops that are not candidates, e.g. a face-only rim); with ``up`` given,
+    only loops facing down (normal within 60° of ±up) in the lower half of the scan count."""
+    cand = [i for i in range(len(loops)) if g["size"][i] >= s["neck_min_mm"] and i not in (skip or set())]
     if up is not None:
         h = v @ up
         mid = 0.5 * (h.min() + h.max())
-        cand = [i for i in cand if abs(np.dot(geoms[i]["normal"], up)) >= 0.5 and geoms[i]["centre"] @ up <= mid]
+        cand = [i for i in cand if abs(np.dot(g["normal"][i], up)) >= 0.5 and g["centre"][i] @ up <= mid]
     if not cand:
         return None
-    return max(cand, key=lambda i: geoms[i]["perimeter"])
+    return max(cand, key=lambda i: g["perimeter"][i])
 
 
 # --------------------------------------------------------------------------- CLI
