@@ -59,7 +59,7 @@ carving:
 
 print:
   height_mm: 100.0            # figurine height when order.yaml gives neither height_mm nor scale
-  base: flat                  # none | flat | plinth
+  base: flat                  # none | flat | plinth | relief (face-only scans: flat back, see print.repair.relief_depth_mm)
   hollow: false               # hollow when the printer profile allows it (walls = profile hollow.wall_mm)
   flat_cut_frac: 0.03         # base "flat": cut this fraction of the height off a round bottom
   plinth_height_mm: 6.0       # base "plinth": cylinder height (print mm)
@@ -72,6 +72,26 @@ print:
     debris_frac: 0.05         # loose parts smaller than this fraction of the main body are removed
     base_margin_mm: 1.0       # the neck is cut flat this far above its highest rim point
     self_intersection_rounds: 3
+    # never return less than given: a repair result keeping less of its input is refused (lost-surface)
+    min_area_kept: 0.9        # share of the input's surface within keep_tol_frac of the result (or inside it)
+    min_vertices_kept: 0.9    # share of the input's points within keep_tol_frac of the result (or inside it)
+    min_bbox_kept: 0.9        # smallest result/input extent ratio over the input's main axes
+    keep_tol_frac: 0.01       # distance that counts as kept, as a fraction of the input's diagonal
+    face_rim_min_mm: 130.0    # face-only scan: widest opening at least this wide (a neck is 90-130 mm) ...
+    face_rim_max_mm: 400.0    # ... at most this wide ...
+    face_rim_depth_ratio: 1.0 # ... and the scan less deep behind it than this x its width
+    relief_depth_mm: null     # base: relief (order.yaml relief_depth_mm wins): flat back this far behind the frontmost point (scan mm); null: just behind the scan's rim
+    relief_back_mm: 5.0       # ... the automatic back: walls built this far behind the rim, the back at the widest cross-section
+    relief_plate_mm: 8.0      # the relief stands on a plate this thick (scan mm) with the outline of its back: square edges
+
+# Time budget per stage (seconds, for scans up to per_triangles triangles, proportionally more above):
+# the stage runs in a child process that is killed when its budget is spent (the customer is
+# rejected with the reason). 0 or null: no limit, run in-process.
+budgets:
+  repair_s: 90
+  carve_s: 60
+  inspect_s: 60
+  per_triangles: 1000000
 
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)

@@ -120,16 +120,17 @@ def layout_for_print(
 
     height_mm : total printed height (including a plinth); ignored when ``scale`` is given
     scale     : scan-to-print scale factor (e.g. 0.25 for 1:4, from order.yaml)
-    base      : "none" (as is), "flat" (cut a flat bottom unless already flat) or "plinth"
-                (flat cut united with a cylinder, manifold3d)
+    base      : "none" (as is), "flat" (cut a flat bottom unless already flat), "plinth"
+                (flat cut united with a cylinder, manifold3d) or "relief" (a solid that repair
+                closed with a flat back: stands like "flat", the back is the mounting face)
     hollow    : hollow the part, walls at the profile's hollow wall (or min wall), with the
                 profile's escape holes through the base
     up, forward : (3,) unit vectors in scan coordinates (head up, direction the face looks)
     Returns (solid in print coordinates, :class:`LayoutResult`).
     """
     s = {**DEFAULTS, **(settings or {})}
-    if base not in ("none", "flat", "plinth"):
-        raise LayoutError(f"unknown base '{base}': use none, flat or plinth")
+    if base not in ("none", "flat", "plinth", "relief"):
+        raise LayoutError(f"unknown base '{base}': use none, flat, plinth or relief")
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     notes: list[str] = []
@@ -156,10 +157,12 @@ def layout_for_print(
     if man.status() != m3.Error.NoError or man.volume() <= 0:
         raise LayoutError(f"layout needs a closed, outward-oriented solid (manifold3d {man.status().name}, "
                           f"volume {man.volume():.3g}): run repair first")
-    if base in ("flat", "plinth") and not _flat_bottom(vp, f, s):
+    if base in ("flat", "plinth", "relief") and not _flat_bottom(vp, f, s):
         zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
         man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)
         notes.append(f"cut a flat base {zcut:.2f} mm above the lowest point")
+    if base == "relief":
+        notes.append("printed as a relief: the flat back (towards +y) is the mounting face")
     if base == "plinth":
         man = _add_plinth(man, s)
         notes.append(f"plinth {s['plinth_height_mm']:.1f} mm high")

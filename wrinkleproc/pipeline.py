@@ -167,6 +167,7 @@ def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: d
 def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, load_printers) -> None:
     from wrinkleproc import meshio
     from wrinkleproc.alignment import align_customer
+    from wrinkleproc.budget import Budget, budget_seconds
     from wrinkleproc.carving import carve_mesh, load_strokes3d
     from wrinkleproc.errors import InputError, Problem
     from wrinkleproc.inspect import inspect_mesh
@@ -188,7 +189,7 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     summary["printer"] = name
     pcfg = config.get("print", {})
     order = {"height_mm": cust.order.get("height_mm"), "scale": cust.order.get("scale"),
-             "base": cust.order.get("base", pcfg.get("base", "flat")),
+             "base": cust.order.get("base", pcfg.get("base", "flat")), "relief_depth_mm": cust.order.get("relief_depth_mm"),
              "hollow": bool(cust.order.get("hollow", pcfg.get("hollow", False))),
              "scan_units": cust.order.get("scan_units", "mm"), "reference": cust.order.get("reference")}
     if order["height_mm"] is None and order["scale"] is None:
@@ -213,7 +214,9 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
     ctx["up"], ctx["forward"] = up, forward
 
     with timer("repair"):
-        solid, rep = repair_mesh(mesh, customer=cid, file=cust.scan.name, up=up, settings=repair_settings(config))
+        solid, rep = Budget("repair", budget_seconds("repair", len(mesh.faces), config), cid, cust.scan.name).run(
+            repair_mesh, mesh, customer=cid, file=cust.scan.name, up=up, forward=forward,
+            relief=order["base"] == "relief", relief_depth_mm=order["relief_depth_mm"], settings=repair_settings(config))
     ctx["solid"] = solid
     summary["repair"] = rep.to_json()
 
@@ -222,7 +225,8 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         ccfg = config.get("carving", {})
         floor = carving_floor_mm(solid, up, order, profile, float(ccfg.get("floor_mm", 0.02)))
         kw = {"target": ccfg["target"]} if ccfg.get("target") else {}
-        carved, cres = carve_mesh(solid, wrinkles, k=float(ccfg.get("k", 8)), floor_mm=floor, **kw)
+        carved, cres = Budget("carve", budget_seconds("carve", len(solid.faces), config), cid, "strokes3d.json").run(
+            carve_mesh, solid, wrinkles, k=float(ccfg.get("k", 8)), floor_mm=floor, **kw)
         meshio.save_ply(carved, out_dir / "carved.ply")
     ctx["carved"], ctx["carve"], ctx["wrinkles3d"] = carved, cres, wrinkles
     summary["carving"] = {k: v for k, v in cres.to_json().items() if k != "wrinkles"}
@@ -248,7 +252,8 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         for w, st in zip(wrinkles, cres.wrinkles):
             items.append({"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
                           "points3d": apply_transform(w.points, M)})
-        insp = inspect_mesh(printed, profile, printer=name, wrinkles=items, stl_path=stl)
+        insp = Budget("inspect", budget_seconds("inspect", len(printed.faces), config), cid, "figurine.stl").run(
+            inspect_mesh, printed, profile, printer=name, wrinkles=items, stl_path=stl)
         from wrinkleproc.fileio import atomic_path, write_json
 
         write_json(out_dir / "inspection.json", insp.to_json())
@@ -285,6 +290,11 @@ def _run_stages(customer_dir, out_dir, config, printer, timer, summary, ctx, loa
         # per-wrinkle detail warnings are summed up in one line below (the table has each)
         summary["reasons"] = [f"{c['name']}: {c['message']}" for c in warned
                               if not c["name"].startswith("wrinkle_detail:")]
+    if order["base"] == "relief":
+        summary["printed_as"] = "relief"
+        depth = (summary.get("repair") or {}).get("relief", {}).get("depth_mm", 0.0)
+        summary["reasons"].append(f"printed as a relief: a flat back {depth:.0f} mm (on the face) behind the "
+                                  "frontmost point closes the scan; the back is the mounting face.")
     invisible = [w["id"] for w in summary["wrinkles"] if not w["visible"]]
     if invisible and summary["status"] == "ok":
         summary["status"] = "warn"

@@ -39,9 +39,9 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import meshlab
 from wrinkleproc.meshops import (boundary_cycles, boundary_loops, directed_edge_counts, duplicate_face_count,
-                                 edge_counts, face_areas, face_components, from_manifold, loops_geometry, prove,
-                                 signed_volumes, surface_area, to_manifold)
-from wrinkleproc.errors import MeshRejected, Problem
+                                 edge_counts, edge_key, edges_of, face_areas, face_components, face_normals,
+                                 from_manifold, loops_geometry, prove, signed_volumes, surface_area, to_manifold)
+from wrinkleproc.errors import MeshRejected, Problem, WrinkleprocError
 
 #: defaults; the ``print.repair`` section of config/config.yaml overrides them
 DEFAULTS: dict = {
@@ -62,7 +62,9 @@ DEFAULTS: dict = {
     "face_rim_min_mm": 130.0,   # a boundary loop at least this wide (equal-area diameter) may be a face rim
     "face_rim_max_mm": 400.0,   # ... and at most this wide (wider is not a face)
     "face_rim_depth_ratio": 1.0,  # ... when the scan reaches less than this x its size behind it
-    "relief_depth_mm": 60.0,    # base: relief: flat back this far behind the frontmost point (scan mm)
+    "relief_depth_mm": None,    # base: relief: flat back this far behind the frontmost point (scan mm); None: behind the rim
+    "relief_back_mm": 5.0,      # ... automatic back: walls built this far behind the face-only rim's deepest point
+    "relief_plate_mm": 8.0,     # the relief stands on a plate this thick with the outline of its back
 }
 
 
@@ -74,6 +76,8 @@ _SI_PAIR_BUDGET = 2_000_000
 #: bounding boxes; the largest faces beyond are tested by :func:`_special_crossings`
 #: (each is tested against every face in every cell it covers)
 _GRID_CELLS_PER_FACE = 16
+#: faces longer than this many grid cells are tested without pymeshlab
+_LONG_FACE = 8.0
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
 
@@ -117,7 +121,8 @@ def _grid_unfriendly(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     interquartile range, which holds a whole head and leaves stray far-away data out),
     or, when the faces' bounding boxes cover more than ``_GRID_CELLS_PER_FACE`` cells per
     face of a grid with one cell per face over that box, the largest faces until the rest
-    do not."""
+    do not; and faces longer than ``_LONG_FACE`` grid cells (the slivers of a planar cut:
+    849 of them on a relief's back made pymeshlab take 1.9 of its 2.2 s)."""
     tri = v[f]
     lo, hi = tri.min(axis=1), tri.max(axis=1)
     c = tri.mean(axis=1)
@@ -125,6 +130,9 @@ def _grid_unfriendly(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     half = 2.0 * float((q3 - q1).max()) + 1e-300  # the middle half of the faces, grown 4x: outliers stay out
     box_lo, box_hi = np.maximum(med - half, lo.min(axis=0)), np.minimum(med + half, hi.max(axis=0))
     outside = (lo < box_lo).any(axis=1) | (hi > box_hi).any(axis=1)
+    if ((hi.max(axis=0) - lo.min(axis=0)) <= 4.0 * (box_hi - box_lo)).all():
+        outside[:] = False  # nothing stretches the grid: the central box is most of the bounding box
+        box_lo, box_hi = lo.min(axis=0), hi.max(axis=0)
     ext = np.maximum(box_hi - box_lo, 1e-3 * float((box_hi - box_lo).max()) + 1e-300)
     cell = float(np.prod(ext) / len(f)) ** (1.0 / 3.0)
     cells = np.where(outside, 0.0, np.prod(np.floor((hi - lo) / cell) + 1.0, axis=1))
@@ -134,7 +142,9 @@ def _grid_unfriendly(v: np.ndarray, f: np.ndarray) -> np.ndarray:
         order = np.argsort(-cells)
         rest = cells.sum() - np.cumsum(cells[order])
         big[order[: int(np.searchsorted(-rest, -_GRID_CELLS_PER_FACE * len(f))) + 1]] = True
-    return outside | big
+    # slivers of planar cuts (flat bases and backs cut by manifold3d) share cells with each other
+    long_ = np.linalg.norm(hi - lo, axis=1) > _LONG_FACE * cell
+    return outside | big | long_
 
 
 def _verify_candidates(v: np.ndarray, f: np.ndarray, cand: np.ndarray) -> np.ndarray:
@@ -231,22 +241,98 @@ def _straddles(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
 
 
 def _special_crossings(v: np.ndarray, f: np.ndarray, special: np.ndarray) -> np.ndarray:
-    """Mask (m,) of faces crossing one of the ``special`` faces (far away or huge), found
-    without a grid.  When few enough, every special face's bounding box is tested against
-    every face's; otherwise, against the ordinary faces (bounding radius up to R, the 99.9th
-    percentile): a KD-tree of their centres, queried within (the special face's radius + R)
-    of each special face.  Against the few longer ordinary faces (thin slivers) and each
-    other: every pair of bounding boxes.  Beyond ``_SI_PAIR_BUDGET`` × 10 pairs or
-    ``_BOX_TESTS`` box tests the special faces are reported as intersecting, unverified,
-    rather than spend minutes (repair then cuts them out and refills the hole)."""
+    """Mask (m,) of faces crossing one of the ``special`` faces (far away, huge or long),
+    found without a grid.
+
+    When few enough, every special face's bounding box is tested against every face's.
+    Otherwise special faces sharing a plane (the flat base or back that manifold3d's
+    ``trim_by_plane`` triangulates into long slivers) are tested only against the faces
+    reaching that plane: a face crossing a triangle has a point within the plane band of
+    that triangle's corners.  The remaining special faces are tested against the ordinary
+    faces (bounding radius up to R, the 99.9th percentile) found by a KD-tree within their
+    radius + R, and against the few longer ones and each other by bounding boxes.  Beyond
+    ``_SI_PAIR_BUDGET`` × 10 pairs or ``_BOX_TESTS`` box tests those special faces are
+    reported as intersecting, unverified, rather than spend minutes (repair then cuts
+    them out and refills the hole)."""
     out = np.zeros(len(f), dtype=bool)
     S = np.flatnonzero(special)
-    C = np.flatnonzero(~special)
+    everything = np.arange(len(f))
     if len(S) * len(f) <= _BOX_TESTS:  # few enough: every box against every box, vectorised
-        ha, hb = _crossing_pairs(v, f, *_box_pairs(v, f, S, np.arange(len(f))))
+        ha, hb = _crossing_pairs(v, f, *_box_pairs(v, f, S, everything))
         out[ha] = True
         out[hb] = True
         return out
+    a_parts, b_parts = [], []
+    rest = []
+    for group, n0, d0 in _plane_groups(v, f, S):
+        if n0 is None:
+            rest.append(group)
+            continue
+        band = float(np.abs(v[f[group]].reshape(-1, 3) @ n0 - d0).max()) + 1e-9 * float(np.ptp(v, axis=0).max())
+        h = v @ n0 - d0
+        hf = h[f]
+        reach = (hf.min(axis=1) <= band) & (hf.max(axis=1) >= -band)
+        reach[group] = False  # faces of one plane do not cross each other (coplanar contact does not count)
+        near = np.flatnonzero(reach)
+        if len(group) * len(near) > _BOX_TESTS:
+            rest.append(group)
+            continue
+        pa, pb = _box_pairs(v, f, group, near)
+        a_parts.append(pa)
+        b_parts.append(pb)
+    R_ = np.concatenate(rest) if rest else np.zeros(0, dtype=np.int64)
+    if len(R_) and len(R_) * len(f) <= _BOX_TESTS:
+        pa, pb = _box_pairs(v, f, R_, everything)
+        a_parts.append(pa)
+        b_parts.append(pb)
+    elif len(R_):
+        got = _kd_pairs(v, f, R_, special)
+        if got is None:
+            out[R_] = True
+        else:
+            a_parts.append(got[0])
+            b_parts.append(got[1])
+    if a_parts:
+        ha, hb = _crossing_pairs(v, f, np.concatenate(a_parts), np.concatenate(b_parts))
+        out[ha] = True
+        out[hb] = True
+    return out
+
+
+def _plane_groups(v: np.ndarray, f: np.ndarray, S: np.ndarray, min_faces: int = 8):
+    """Special faces grouped by their plane (normal to 1e-5, offset to 1e-6 of the size):
+    yields (faces, unit normal, offset) for planes holding at least ``min_faces`` faces,
+    then (the other faces, None, None) as one group."""
+    tri = v[f[S]]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nn = np.linalg.norm(n, axis=1)
+    ok = nn > 0
+    n = np.divide(n, nn[:, None], out=np.zeros_like(n), where=ok[:, None])
+    d = np.einsum("ij,ij->i", n, tri[:, 0])
+    scale = float(np.ptp(v, axis=0).max()) or 1.0
+    key = np.column_stack([np.round(n * 1e5), np.round(d / (1e-6 * scale))]).astype(np.int64)
+    _, lab, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    lab = lab.reshape(-1)
+    planar = ok & (cnt[lab] >= min_faces)
+    for g in _split_by(lab[planar], np.flatnonzero(planar)):
+        yield S[g], _unit_vec(n[g].mean(axis=0)), float(np.median(d[g]))
+    other = np.flatnonzero(~planar)
+    if len(other):
+        yield S[other], None, None
+
+
+def _split_by(labels: np.ndarray, idx: np.ndarray) -> list[np.ndarray]:
+    if len(idx) == 0:
+        return []
+    o = np.argsort(labels, kind="stable")
+    cut = np.flatnonzero(np.diff(labels[o])) + 1
+    return np.split(idx[o], cut)
+
+
+def _kd_pairs(v: np.ndarray, f: np.ndarray, S: np.ndarray, special: np.ndarray):
+    """Candidate pairs of special faces ``S`` with all faces by a KD-tree of the ordinary
+    faces' centres (and bounding boxes for the long ones), or None beyond the budget."""
+    C = np.flatnonzero(~special)
     tri = v[f]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
@@ -257,23 +343,16 @@ def _special_crossings(v: np.ndarray, f: np.ndarray, special: np.ndarray) -> np.
         tree = cKDTree(centre[short])
         lens = tree.query_ball_point(centre[S], rad[S] + R, return_length=True)
         if int(lens.sum()) > 10 * _SI_PAIR_BUDGET:
-            out[S] = True
-            return out
+            return None
         if lens.sum():
             lists = tree.query_ball_point(centre[S], rad[S] + R)
             a_parts.append(np.repeat(S, lens))
             b_parts.append(short[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])])
-    B = np.concatenate([S, long_])
+    B = np.concatenate([np.flatnonzero(special), long_])
     if len(S) * len(B) > _BOX_TESTS:
-        out[S] = True
-        return out
+        return None
     pa, pb = _box_pairs(v, f, S, B)
-    a_parts.append(pa)
-    b_parts.append(pb)
-    ha, hb = _crossing_pairs(v, f, np.concatenate(a_parts), np.concatenate(b_parts))
-    out[ha] = True
-    out[hb] = True
-    return out
+    return np.concatenate(a_parts + [pa]), np.concatenate(b_parts + [pb])
 
 
 def _edges_cross(t1: np.ndarray, t2: np.ndarray, tol: float = 1e-9) -> np.ndarray:
@@ -560,16 +639,89 @@ def _unit_vec(x) -> np.ndarray:
     return x / n if n > 0 and np.isfinite(n) else np.array([0.0, 0.0, 1.0])
 
 
-def _relief_skirt(v: np.ndarray, f: np.ndarray, rim: np.ndarray, fwd: np.ndarray,
-                  depth: float) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Close a face-only scan behind its rim: walls straight back (along −fwd) from the rim
-    to a plane behind everything, capped there; the caller cuts the flat back with
-    ``trim_by_plane`` at ``back`` (``depth`` behind the frontmost point), so the cap and
-    the walls' far ends are cut away and the back is one exact plane."""
+def _relief_back(v: np.ndarray, rim: np.ndarray | None, fwd: np.ndarray, depth: float | None, s: dict) -> dict:
+    """Where a relief's flat back goes (plane ``p·fwd = back_offset``): ``depth`` behind the
+    frontmost point when given; otherwise (auto) the walls are built down to
+    ``relief_back_mm`` behind the face-only rim's deepest point (or, without a rim, to the
+    back of the scan) and the back is then placed through the widest cross-section
+    (:func:`_widest_section`): a back crossing receding sides leaves knife-thin edges where
+    it meets them at an angle, and walls leaving a rim behind the widest point make a step."""
     h = v @ fwd
     front = float(h.max())
-    back = front - depth
-    beyond = min(back, float(h[rim].min())) - max(1.0, 0.05 * depth)
+    if depth is not None:
+        back = front - float(depth)
+    elif rim is not None:
+        back = float(h[rim].min()) - float(s["relief_back_mm"])
+    else:
+        back = float(h.min())
+    return {"front": front, "back_offset": back, "depth_mm": front - back, "normal": fwd, "auto": depth is None}
+
+
+def _cut_relief_back(man: m3.Manifold, fwd: np.ndarray, back: float, plate: float) -> tuple[m3.Manifold, float]:
+    """Cut everything behind the plane ``p·fwd = back`` (manifold3d ``trim_by_plane``: one
+    exact planar back) and push that back ``plate`` further back, with walls straight along
+    ``fwd`` from its outline: the relief stands on a plate whose edges are square, instead
+    of thinning out to nothing where the face meets the back at an angle.  Built on the
+    arrays (no boolean: a union with a coplanar slab left crossing slivers).  Returns
+    (solid, plate thickness used)."""
+    fwd = _unit_vec(fwd)
+    man = man.trim_by_plane(tuple(map(float, fwd)), float(back))
+    if plate <= 0:
+        return man, 0.0
+    v, f = from_manifold(man)
+    h = v @ fwd
+    tol = 1e-5 * float(np.ptp(v, axis=0).max())
+    on = np.abs(h - back) <= tol
+    nrm = face_normals(v, f)
+    back_faces = on[f].all(axis=1) & (nrm @ fwd < -0.999)
+    if not back_faces.any():
+        return man, 0.0
+    bf = f[back_faces]
+    d = edges_of(bf)
+    keys = edge_key(d[:, 0], d[:, 1], directed=True)
+    rev = edge_key(d[:, 1], d[:, 0], directed=True)
+    rim = d[~np.isin(rev, keys)]  # directed outline edges a -> b of the back region
+    moved = np.unique(bf)
+    new_index = np.full(len(v), -1, dtype=np.int64)
+    new_index[moved] = len(v) + np.arange(len(moved))
+    v2 = np.vstack([v, v[moved] - float(plate) * fwd])
+    a, b_ = rim[:, 0], rim[:, 1]
+    a2, b2 = new_index[a], new_index[b_]
+    walls = np.vstack([np.column_stack([a, b_, b2]), np.column_stack([a, b2, a2])])
+    f2 = np.vstack([f[~back_faces], new_index[bf], walls])
+    out = to_manifold(v2, f2)
+    if out.status() != m3.Error.NoError or out.volume() <= man.volume():
+        return man, 0.0  # the outline was not one clean region: keep the plain cut
+    return out, float(plate)
+
+
+def _widest_section(man: m3.Manifold, fwd: np.ndarray, lo: float, hi: float, n: int = 40) -> float:
+    """Offset along ``fwd`` in [lo, hi] where the solid's cross-section is largest (there
+    the sides run parallel to ``fwd``, so they meet a back at that offset square)."""
+    z = _unit_vec(fwd)
+    x = _unit_vec(np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    rot = man.transform(np.column_stack([np.vstack([x, np.cross(z, x), z]), np.zeros(3)]).tolist())
+    best = lo
+    for _ in range(2):  # a coarse scan, then a fine one around its maximum
+        offsets = np.linspace(lo, hi, n + 2)[1:-1]
+        areas = np.array([rot.slice(float(t)).area() for t in offsets])  # n slices, not per vertex
+        if not (areas > 0).any():
+            return best
+        i = int(np.argmax(areas))
+        best = float(offsets[i])
+        step = offsets[1] - offsets[0]
+        lo, hi = best - step, best + step
+    return best
+
+
+def _relief_skirt(v: np.ndarray, f: np.ndarray, rim: np.ndarray, fwd: np.ndarray,
+                  back: float) -> tuple[np.ndarray, np.ndarray]:
+    """Close a face-only scan behind its rim: walls straight back (along −fwd) from the rim
+    to a plane a little behind the back (and behind the rim), capped there with a fan; the
+    caller cuts the flat back with ``trim_by_plane`` at ``back``, so the cap and the walls'
+    far ends are cut away and the back is one exact plane."""
+    h = v @ fwd
+    beyond = min(back, float(h[rim].min())) - max(1.0, 0.02 * float(np.ptp(h)))
     n = len(v)
     proj = v[rim] + (beyond - h[rim])[:, None] * fwd[None, :]
     a = rim
@@ -577,10 +729,7 @@ def _relief_skirt(v: np.ndarray, f: np.ndarray, rim: np.ndarray, fwd: np.ndarray
     a2 = n + np.arange(len(rim))
     b2 = np.roll(a2, -1)
     walls = np.vstack([np.column_stack([b, a, a2]), np.column_stack([b, a2, b2])])
-    v2 = np.vstack([v, proj])
-    f2 = np.vstack([f, walls])
-    v2, f2 = fan_caps(v2, f2, [a2])
-    return v2, f2, {"front": front, "back_offset": back, "depth_mm": float(depth), "normal": fwd}
+    return fan_caps(np.vstack([v, proj]), np.vstack([f, walls]), [a2])
 
 
 def fan_caps(vertices: np.ndarray, faces: np.ndarray, loops: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -609,6 +758,7 @@ def repair_mesh(
     file: str = "scan",
     up: np.ndarray | None = None,
     forward: np.ndarray | None = None,
+    relief: bool = False,
     relief_depth_mm: float | None = None,
     settings: dict | None = None,
 ) -> tuple[trimesh.Trimesh, RepairReport]:
@@ -617,10 +767,13 @@ def repair_mesh(
     mesh : the scan, vertices welded by position (see :func:`wrinkleproc.meshio.load_mesh`)
     up   : optional (3,) unit vector of the head's up direction in scan coordinates; without
            it the neck is the largest boundary loop and "up" points from it into the body.
-    relief_depth_mm : make a relief (``base: relief``): a face-only scan is closed behind
-           its rim and every scan is cut flat ``relief_depth_mm`` behind its frontmost
-           point along ``forward`` (the direction the face looks; without it, the rim's
-           normal towards the face).  None: a face-only scan is refused.
+    relief : make a relief (``base: relief``): a face-only scan is closed behind its rim by
+           straight walls and a flat back perpendicular to ``forward`` (the direction the
+           face looks; without it, the rim's normal towards the face); False: a face-only
+           scan is refused.
+    relief_depth_mm : the back this far behind the frontmost point (cutting what lies
+           behind); None: ``relief_depth_mm`` of the settings, and when that is None too,
+           just behind the rim (:func:`_relief_back`).
     Returns (solid as ``trimesh.Trimesh(process=False)``, :class:`RepairReport`).
     The result is compared with the input (:func:`compare_to_input`): a result keeping less
     than the configured shares of the input's surface, points or size is refused
@@ -650,7 +803,8 @@ def repair_mesh(
                       "units from the origin): far beyond any scanned person in millimetres.",
                       "re-export the scan in millimetres (check the scanner software's unit and scale).", "bad-coordinates")
     try:
-        solid, rep, keep_side = _repair(v, f, customer, file, up, forward, relief_depth_mm, s)
+        depth = relief_depth_mm if relief_depth_mm is not None else s["relief_depth_mm"]
+        solid, rep, keep_side = _repair(v, f, customer, file, up, forward, relief, depth, s)
     except meshlab.MeshLabError as exc:
         raise _reject(customer, file, f"the scan's surface is too broken to repair: pymeshlab's {exc.filter} refused it "
                       f"({exc.reason}).", "rescan the person, or export the scanner's closed ('watertight') model.",
@@ -670,8 +824,8 @@ def repair_mesh(
     return solid, rep
 
 
-def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward, relief_depth_mm,
-            s: dict) -> tuple[trimesh.Trimesh, RepairReport, list]:
+def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward, relief: bool,
+            relief_depth_mm: float | None, s: dict) -> tuple[trimesh.Trimesh, RepairReport, list]:
     """The repair steps; returns (solid, report, the planar cuts made on purpose)."""
     t0 = time.perf_counter()
     before = diagnose(v, f, self_intersections=False)
@@ -682,7 +836,6 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
         before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
     rep = RepairReport(customer, file, before=before)
     b = rep.before
-    relief = relief_depth_mm is not None
     keep_side: list = []
     if topo_clean and not b["self_intersecting_faces"] and not relief:
         man = to_manifold(v, f)
@@ -756,14 +909,13 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
         caps.append(neck_loop)
     relief_info = None
     if relief:
+        e = v[f[:, [1, 2, 0]]] - v[f]
+        scan_edge = float(np.quantile(np.linalg.norm(e, axis=2), 0.99))  # the scan's own (long) edge length
         fwd = _relief_forward(v, cycles, g, rim_i, forward, up_vec)
+        relief_info = _relief_back(v, None if rim_i is None else cycles[rim_i], fwd, relief_depth_mm, s)
         if rim_i is not None:
-            v, f, relief_info = _relief_skirt(v, f, cycles[rim_i], fwd, float(relief_depth_mm))
+            v, f = _relief_skirt(v, f, cycles[rim_i], fwd, relief_info["back_offset"])
             rep.actions.append(f"closed the face-only scan behind its rim ({g['size'][rim_i]:.0f} mm across)")
-        else:
-            h = v @ fwd
-            relief_info = {"front": float(h.max()), "back_offset": float(h.max()) - float(relief_depth_mm),
-                           "depth_mm": float(relief_depth_mm), "normal": fwd}
     v, f = fan_caps(v, f, caps)
     if others:
         v, f = meshlab.close_holes(v, f, int(g["edges"][others].max()) + 1)
@@ -817,10 +969,23 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
         keep_side.append((neck["up"], float(offset)))
         rep.actions.append(f"capped the neck ({neck['diameter']:.1f} mm across) and cut a flat base {margin:.2f} mm above its rim")
         rep.neck = neck
+    if relief_info is not None and relief_info["auto"]:
+        # the back through the widest cross-section: the sides meet it square (no knife edges
+        # where a back crosses receding sides, no step where walls leave a receding rim)
+        relief_info["back_offset"] = _widest_section(man, relief_info["normal"], relief_info["back_offset"],
+                                                     relief_info["front"])
+        relief_info["depth_mm"] = relief_info["front"] - relief_info["back_offset"]
     if relief_info is not None:
-        man = man.trim_by_plane(tuple(map(float, relief_info["normal"])), float(relief_info["back_offset"]))
+        man, plate = _cut_relief_back(man, relief_info["normal"], relief_info["back_offset"], s["relief_plate_mm"])
+        # the cut back and the walls are long slivers: split them to the scan's edge length
+        # (carving refines whole triangles next to a wrinkle; a 170 mm sliver became 68k faces)
+        man = man.refine_to_length(scan_edge)
         keep_side.append((relief_info["normal"], relief_info["back_offset"]))
-        rep.actions.append(f"cut a flat back {relief_info['depth_mm']:.0f} mm behind the frontmost point (relief)")
+        relief_info["plate_mm"] = plate
+        relief_info["depth_mm"] = float(relief_info["depth_mm"] + plate)
+        relief_info["back_offset"] = float(relief_info["back_offset"] - plate)
+        rep.actions.append(f"cut a flat back {relief_info['depth_mm']:.0f} mm behind the frontmost point, on a "
+                           f"{plate:.1f} mm plate (relief)")
         rep.relief = relief_info
     v, f = from_manifold(man)
 
@@ -1059,15 +1224,57 @@ def _pick_neck(v: np.ndarray, loops: list[np.ndarray], g: dict, up: np.ndarray |
     return max(cand, key=lambda i: g["perimeter"][i])
 
 
+# --------------------------------------------------------------------------- units
+
+
+#: a head (or a face) is this tall, in mm; the size check allows 0.8x-1.2x of it
+HEAD_SIZE_MM = (150.0, 300.0)
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+
+
+def size_problem(vertices: np.ndarray, faces: np.ndarray, units: str | None, *, customer: str = "",
+                 file: str = "scan") -> Problem | None:
+    """Is the scan's size plausible for a head in the given units (None: assumed mm)?
+
+    A head is 150–300 mm tall (largest extent of the body, stray far points left out;
+    0.8–1.2× allowed).  Returns None when plausible; an error Problem when no units were
+    given and other units make it plausible (the fix names them: a 0.2 m face read as mm
+    is 0.2 mm); otherwise a warning Problem (given units, or no units fit: not a head)."""
+    v = np.asarray(vertices, dtype=np.float64)[np.unique(np.asarray(faces))]
+    if len(v) < 3 or not np.isfinite(v).all():
+        return None
+    k = UNITS_MM[units or "mm"]
+    ext = _robust_extent(v)
+    lo, hi = HEAD_SIZE_MM
+    if 0.8 * lo <= ext * k <= 1.2 * hi:
+        return None
+    fits = [u for u, f in UNITS_MM.items() if 0.8 * lo <= ext * f <= 1.2 * hi]
+    what = (f"the scan is {ext:.3g} units across: in {units or 'mm'} that is {ext * k:.4g} mm, not the "
+            f"{lo:.0f}-{hi:.0f} mm of a head")
+    if units is None and fits:
+        return Problem(customer, file, what + f"; it is most likely in {fits[0]}.",
+                       f"give the units: `--units {fits[0]}` (in a customer folder: `scan_units: {fits[0]}` in order.yaml).",
+                       "implausible-scale")
+    return Problem(customer, file, what + ".", "check the scan's units (`--units mm|cm|m`); repaired as given.",
+                   "implausible-scale", severity="warning")
+
+
 # --------------------------------------------------------------------------- CLI
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("input", help="scan mesh (STL, PLY, OBJ, OFF, GLB), in millimetres")
-    parser.add_argument("output", help="repaired solid (.stl binary or .ply)")
+    parser.add_argument("input", help="scan mesh (STL, PLY, OBJ, OFF, GLB)")
+    parser.add_argument("output", help="repaired solid in millimetres (.stl binary or .ply)")
+    parser.add_argument("--units", choices=sorted(UNITS_MM), help="units of the input (default: mm, refused when "
+                        "its size says otherwise)")
     parser.add_argument("--json", metavar="REPORT", help="write the repair report as JSON")
     parser.add_argument("--customer", default="", help="customer id for messages (default: the input's folder name)")
     parser.add_argument("--up", type=float, nargs=3, metavar=("X", "Y", "Z"), help="head up direction in scan coordinates")
+    parser.add_argument("--forward", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                        help="direction the face looks (for --relief; default: from the face-only rim)")
+    parser.add_argument("--relief", type=float, nargs="?", const=0.0, metavar="DEPTH_MM",
+                        help="make a relief: close a face-only scan with a flat back (DEPTH_MM behind the frontmost "
+                             "point; default print.repair.relief_depth_mm, else just behind the scan's rim)")
     parser.add_argument("--config", help="configuration file (default config/config.yaml)")
 
 
@@ -1077,32 +1284,58 @@ def repair_settings(cfg: dict) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    """``wrinkleproc repair``: exit 0 repaired, 2 refused (reasons on stderr), 1 internal error."""
+    import os
     import sys
+    import traceback
 
     from wrinkleproc import meshio
+    from wrinkleproc.budget import Budget, budget_seconds
     from wrinkleproc.config import load_config
     from wrinkleproc.fileio import write_json
 
     name = Path(args.input).name
     # customer folders are named by customer id: default to the input's folder name
     args.customer = args.customer or Path(args.input).resolve().parent.name
-    try:
-        mesh = meshio.load_mesh(args.input)
-        solid, rep = repair_mesh(mesh, customer=args.customer, file=name, up=args.up,
-                                 settings=repair_settings(load_config(args.config)))
-    except meshio.MeshFileError as exc:
-        print(f"rejected: {args.customer + '/' if args.customer else ''}{name}: {exc.what} Fix: {exc.fix}", file=sys.stderr)
-        return 1
-    except MeshRejected as exc:
-        for line in exc.reasons:
-            print(f"rejected: {line}", file=sys.stderr)
+
+    def refuse(problems: list[Problem]) -> int:
+        for p in problems:
+            print(f"rejected: {p.line()}", file=sys.stderr)
         if args.json:
-            write_json(args.json, {"status": "rejected", "problems": [p.to_json() for p in exc.problems]})
+            write_json(args.json, {"status": "rejected", "problems": [p.to_json() for p in problems]})
+        return 2
+
+    try:
+        cfg = load_config(args.config)
+        settings = repair_settings(cfg)
+        mesh = meshio.load_mesh(args.input)
+        size = size_problem(mesh.vertices, mesh.faces, args.units, customer=args.customer, file=name)
+        if size is not None and size.severity == "error":
+            return refuse([size])
+        if size is not None:
+            print(size.line(), file=sys.stderr)
+        if args.units:
+            mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * UNITS_MM[args.units], mesh.faces, process=False)
+        relief = args.relief is not None
+        budget = Budget("repair", budget_seconds("repair", len(mesh.faces), cfg), args.customer, name)
+        solid, rep = budget.run(repair_mesh, mesh, customer=args.customer, file=name, up=args.up, forward=args.forward,
+                                relief=relief, relief_depth_mm=args.relief or None, settings=settings)
+    except meshio.MeshFileError as exc:
+        return refuse([exc.problem(args.customer)])
+    except WrinkleprocError as exc:
+        return refuse(exc.problems)
+    except Exception as exc:  # a bug, not bad input: one line for the operator, the traceback on request
+        print(f"internal error while repairing {name} ({type(exc).__name__}: {exc}); report it to the developers"
+              + ("" if os.environ.get("WRINKLEPROC_DEBUG") else " (WRINKLEPROC_DEBUG=1 shows the traceback)."),
+              file=sys.stderr)
+        if os.environ.get("WRINKLEPROC_DEBUG"):
+            traceback.print_exc()
+            print(getattr(exc, "child_traceback", ""), file=sys.stderr)
         return 1
     out = Path(args.output)
     (meshio.save_ply if out.suffix.lower() == ".ply" else meshio.save_stl)(solid, out)
     if args.json:
-        write_json(args.json, {"status": "ok", **rep.to_json()})
+        write_json(args.json, {"status": "ok", **rep.to_json(), "size_warning": size.to_json() if size else None})
     print(f"repaired {name}: {len(solid.faces)} triangles, volume {rep.proof['volume']:.1f} mm^3 -> {out}")
     for a in rep.actions:
         print(f"  - {a}")

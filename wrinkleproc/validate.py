@@ -436,6 +436,19 @@ def check_scale(pl: ProblemList, landmarks: dict, mesh, mm_per_unit: float, unit
              "implausible-scale")
 
 
+def check_face_only(pl: ProblemList, name: str, mesh, mm_per_unit: float, config: dict) -> None:
+    """A face-only scan (open behind the ears) can only be printed as a relief."""
+    # repair loads pymeshlab and manifold3d: only needed once a scan has loaded
+    from wrinkleproc.repair import face_only_rim, repair_settings
+
+    rim = face_only_rim(np.asarray(mesh.vertices, dtype=np.float64) * mm_per_unit, np.asarray(mesh.faces),
+                        settings=repair_settings(config))
+    if rim is not None:
+        pl.error(name, f"is a face-only scan: it is open behind (one opening {rim['size']:.0f} mm across, the scan "
+                 f"{rim['depth']:.0f} mm deep behind it), so it cannot be closed into a bust.",
+                 "set `base: relief` in order.yaml to print a relief, or rescan the whole head.", "face-only")
+
+
 def check_strokes(pl: ProblemList, data: Any, photo_size, defaults: dict, limits: dict) -> list[dict] | None:
     fix = "edit the stroke in the annotation page (wrinkleproc annotate) and save."
     if not schema_problems(pl, STROKES, data, "strokes", fix):
@@ -526,7 +539,8 @@ def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[d
     _OrderLoader = _order_loader()
 
     path = folder / ORDER
-    fix = "correct order.yaml (keys: printer, height_mm or scale, base, hollow, scan_units, reference, notes)."
+    fix = ("correct order.yaml (keys: printer, height_mm or scale, base, relief_depth_mm, hollow, scan_units, "
+           "reference, notes).")
     try:
         text = path.read_bytes().decode("utf-8-sig")
         data = yaml.load(text, Loader=_OrderLoader) if text.strip() else {}
@@ -658,6 +672,8 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
                 parsed_landmarks = data
     if landmarks is not None or parsed_landmarks is not None:
         check_scale(pl, landmarks or parsed_landmarks, mesh, mm_per_unit, units_given, limits)
+    if mesh is not None and order.get("base", (config.get("print") or {}).get("base")) != "relief":
+        check_face_only(pl, scan_path.name, mesh, mm_per_unit, config)
 
     wrinkles = None
     if STROKES not in entries:

@@ -41,5 +41,30 @@ properties:
     type: object
     properties:
       height_mm: {type: number, exclusiveMinimum: 0}
-      base: {enum: [none, flat, plinth]}
+      base: {enum: [none, flat, plinth, relief]}
       hollow: {type: boolean}
+      repair:
+        type: object
+        properties:
+          hole_max_mm: {type: number, exclusiveMinimum: 0}
+          neck_min_mm: {type: number, exclusiveMinimum: 0}
+          debris_frac: {type: number, minimum: 0, maximum: 1}
+          base_margin_mm: {type: number, minimum: 0}
+          self_intersection_rounds: {type: integer, minimum: 0}
+          min_area_kept: {type: number, minimum: 0, maximum: 1}
+          min_vertices_kept: {type: number, minimum: 0, maximum: 1}
+          min_bbox_kept: {type: number, minimum: 0, maximum: 1}
+          keep_tol_frac: {type: number, exclusiveMinimum: 0, maximum: 1}
+          face_rim_min_mm: {type: number, exclusiveMinimum: 0}
+          face_rim_max_mm: {type: number, exclusiveMinimum: 0}
+          face_rim_depth_ratio: {type: number, exclusiveMinimum: 0}
+          relief_depth_mm: {type: [number, "null"], exclusiveMinimum: 0}
+          relief_back_mm: {type: number, minimum: 0}
+          relief_plate_mm: {type: number, minimum: 0}
+  budgets:
+    type: object
+    properties:
+      repair_s: {type: [number, "null"], minimum: 0}
+      carve_s: {type: [number, "null"], minimum: 0}
+      inspect_s: {type: [number, "null"], minimum: 0}
+      per_triangles: {type: integer, minimum: 1}

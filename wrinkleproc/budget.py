@@ -1,0 +1,159 @@
+"""Stage time budgets: run a stage in a child process and stop it when its budget is spent.
+
+pymeshlab, manifold3d and embree run C++ code that Python cannot interrupt (a signal
+handler only runs once the call returns), so a time limit that really stops a stage needs
+a second process.  :meth:`Budget.run` forks a child (the ``fork`` start method: the child
+inherits the loaded modules and the input arrays, nothing is pickled on the way in), runs
+the stage function there, and receives its result (or its exception) through a pipe.  At
+the deadline the child is killed (SIGKILL) and :class:`OverBudget` — a refusal the
+operator can act on, status ``rejected`` — is raised instead.  The child also dies with
+its parent (``PR_SET_PDEATHSIG``), so a killed nightly job leaves nothing running.
+
+One mechanism for every stage: the pipeline runs repair, carving and inspection through
+it (``budgets`` in config/config.yaml).  The overhead is the fork and sending the result
+back (pickled): measured in benchmarks/bench_fuzz.py ``--overhead`` and docs/printing.md.
+
+Exceptions in the child come back as they were raised: wrinkleproc's own errors
+(``MeshRejected``, ``InputError``, ...) with their problems, anything else re-raised as
+the same type when it pickles, else as :class:`StageCrashed` carrying the child's
+traceback text.  A child that dies without answering (segfault, out of memory) raises
+:class:`StageCrashed`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import multiprocessing as mp
+import os
+import pickle
+import signal
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from wrinkleproc.errors import Problem, WrinkleprocError
+
+#: seconds per stage for scans up to ``PER_TRIANGLES`` triangles (scaled linearly above);
+#: about four times the stage's time on a 1M-triangle head on the shared 2-core machine
+DEFAULTS: dict = {"repair_s": 90.0, "carve_s": 60.0, "inspect_s": 60.0, "per_triangles": 1_000_000}
+
+
+class OverBudget(WrinkleprocError):
+    """A stage did not finish within its time budget (status ``rejected``)."""
+
+    status = "rejected"
+
+
+class StageCrashed(RuntimeError):
+    """The stage's child process died or raised an exception that could not be sent back.
+    ``child_traceback`` holds the child's traceback text when there was one."""
+
+    def __init__(self, message: str, child_traceback: str = ""):
+        super().__init__(message)
+        self.child_traceback = child_traceback
+
+
+def budget_seconds(stage: str, triangles: int, config: dict | None = None) -> float | None:
+    """The budget of ``stage`` for a mesh of ``triangles`` triangles: ``budgets.<stage>_s``
+    for up to ``budgets.per_triangles`` triangles, proportionally more above.  None (no
+    limit) when the configured value is 0 or null."""
+    b = {**DEFAULTS, **((config or {}).get("budgets") or {})}
+    base = b.get(f"{stage}_s")
+    if not base:
+        return None
+    return float(base) * max(1.0, float(triangles) / float(b["per_triangles"]))
+
+
+@dataclass
+class Budget:
+    """Run a stage function within ``seconds`` (None: in this process, no limit).
+
+    ``stage``, ``customer`` and ``file`` name the refusal: *"the repair stage did not
+    finish within its 90 s budget ..."*.
+    """
+
+    stage: str
+    seconds: float | None
+    customer: str = ""
+    file: str = ""
+    fix: str = ("the scan may be broken in a way this stage cannot handle: rescan, or export a simpler "
+                "(decimated, at most 1M triangles) model; the budget is `budgets` in config/config.yaml.")
+
+    def run(self, fn: Callable[..., Any], *args, **kwargs) -> Any:
+        """``fn(*args, **kwargs)`` in a forked child, killed at the deadline."""
+        if self.seconds is None:
+            return fn(*args, **kwargs)
+        ctx = mp.get_context("fork")
+        recv, send = ctx.Pipe(duplex=False)
+        child = ctx.Process(target=_child_main, args=(send, fn, args, kwargs), name=f"wrinkleproc-{self.stage}")
+        t0 = time.monotonic()
+        child.start()
+        send.close()
+        try:
+            msg = None
+            if recv.poll(max(0.0, float(self.seconds))):
+                try:
+                    msg = recv.recv()
+                except (EOFError, OSError):
+                    msg = None  # died without answering
+            elif child.is_alive() or child.exitcode is None:
+                raise OverBudget(Problem(
+                    self.customer, self.file,
+                    f"the {self.stage} stage did not finish within its time budget of {self.seconds:.0f} s "
+                    f"(stopped after {time.monotonic() - t0:.0f} s).", self.fix, "over-budget"))
+        finally:
+            recv.close()
+            if child.is_alive():
+                child.kill()
+            child.join()
+        if msg is None:
+            code = child.exitcode
+            how = f"killed by signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+            raise StageCrashed(f"the {self.stage} stage's process died without a result ({how}; out of memory?)")
+        kind, payload = msg
+        if kind == "ok":
+            return payload
+        if kind == "problem":
+            cls, problems = payload
+            raise cls(problems)
+        if kind == "exception":
+            exc, tb = payload
+            exc.child_traceback = tb
+            raise exc
+        name, text, tb = payload
+        raise StageCrashed(f"{name}: {text}", tb)
+
+
+def _child_main(send, fn, args, kwargs) -> None:
+    """Child side: run, send ("ok", result) / ("problem", (class, problems)) /
+    ("exception", (exc, traceback)) / ("crash", (type name, message, traceback))."""
+    _die_with_parent()
+    try:
+        msg = ("ok", fn(*args, **kwargs))
+    except WrinkleprocError as exc:
+        msg = ("problem", (type(exc), exc.problems))
+    except BaseException as exc:  # sent to the parent, which re-raises it
+        tb = traceback.format_exc()
+        try:
+            pickle.loads(pickle.dumps(exc))
+            msg = ("exception", (exc, tb))
+        except Exception:
+            msg = ("crash", (type(exc).__name__, str(exc), tb))
+    try:
+        send.send(msg)
+    except Exception as exc:  # the result itself does not pickle
+        send.send(("crash", (type(exc).__name__, f"the result could not be sent back: {exc}", traceback.format_exc())))
+    finally:
+        send.close()
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGKILL this process when its parent dies (a killed job leaves no child)."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+    except OSError:
+        pass
