@@ -14,13 +14,39 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
+import meshfuzz
 from conftest import SHARED_DATA, need_tool
-from wrinkleproc import layout, meshio, meshops, repair
+from wrinkleproc import layout, meshio, meshlab, meshops, repair
+from wrinkleproc.budget import Budget
 from wrinkleproc.errors import MeshRejected
 
 DEFECTIVE = sorted((SHARED_DATA / "defective").glob("*")) if SHARED_DATA.is_dir() else []
 HEADS = sorted(p for p in (SHARED_DATA / "meshes").glob("*") if p.suffix in (".ply", ".obj")) if SHARED_DATA.is_dir() else []
-REJECTION_CODES = {"large-holes", "separate-bodies", "not-closable", "no-volume", "not-manifold", "no-surface", "repair-failed"}
+
+#: the pinned outcome of every shared mesh as stored (no unit conversion): "repaired" or the
+#: refusal code.  A change of outcome fails the test: decide, then update the pin and
+#: docs/printing.md ("Results on the shared meshes").
+EXPECTED = {
+    "admesh_block.stl": "repaired", "admesh_block_exact-bad.stl": "repaired",
+    "admesh_block_fill-holes-bad.stl": "repaired", "admesh_block_nearby-bad.stl": "repaired",
+    "admesh_block_normal-directions-bad.stl": "repaired", "admesh_block_remove-unconnected-bad.stl": "separate-bodies",
+    "admesh_conveyor_basic.stl": "repaired", "admesh_conveyor_fill-holes-bad.stl": "repaired",
+    "admesh_conveyor_nearby-bad.stl": "repaired", "admesh_conveyor_raw.stl": "repaired",
+    "admesh_conveyor_remove-unconnected-bad.stl": "repaired",
+    "manifold_openscad-nonmanifold-crash.obj": "not-closable", "manifold_self_intersectA.obj": "repaired",
+    "oded_falconstatue_boundary.obj": "repaired", "oded_human_neutral.obj": "repaired",
+    "oded_plane_holes.obj": "repaired", "pymeshfix_planar_mesh.ply": "large-holes",
+    "thingi10k_88566.stl": "separate-bodies", "trimesh_box.STL": "repaired", "trimesh_bunny.ply": "not-closable",
+    "trimesh_chair_model.obj": "lost-surface", "trimesh_joined_tetrahedra.obj": "lost-surface",
+    "trimesh_multibody.stl": "separate-bodies", "trimesh_not_convex.obj": "separate-bodies",
+    "trimesh_rabbit.obj": "separate-bodies", "trimesh_shared.STL": "separate-bodies", "trimesh_soup.stl": "no-volume",
+    "trimesh_teapot.stl": "large-holes", "trimesh_two_objects.obj": "repaired",
+    "demosthenes-low-res.obj": "repaired", "flame_registered_mesh.ply": "repaired", "hrtf_head.ply": "repaired",
+    "ict_generic_neutral_mesh.obj": "repaired", "matrixdefo_face.ply": "repaired", "max-planck.obj": "repaired",
+    "nefertiti-lowres.obj": "repaired",
+}
+ADMESH_ZERO = ("degenerate", "edges_fixed", "facets_removed", "facets_added", "facets_reversed", "backwards",
+               "normals_fixed", "disconnected")
 
 
 def prusa_info(path: Path) -> dict:
@@ -29,43 +55,71 @@ def prusa_info(path: Path) -> dict:
 
 
 def admesh_report(path: Path) -> dict:
+    """admesh's verdict on an STL: what it had to fix (each should be 0 for a print-ready
+    solid), parts, and the text.  ``Backwards edges`` alone says nothing: it is 0 for an
+    inside-out sphere, which admesh fixes by reversing every facet (``Facets reversed``)."""
     out = subprocess.run([need_tool("admesh"), str(path)], capture_output=True, text=True, timeout=120).stdout
-    keys = {"disconnected": r"Number of facets with 0 disconnected edges", "degenerate": r"Degenerate facets\s*:\s*(\d+)",
-            "backwards": r"Backwards edges\s*:\s*(\d+)"}
+    names = {"degenerate": "Degenerate facets", "edges_fixed": "Edges fixed", "facets_removed": "Facets removed",
+             "facets_added": "Facets added", "facets_reversed": "Facets reversed", "backwards": "Backwards edges",
+             "normals_fixed": "Normals fixed", "parts": "Number of parts"}
     res = {}
-    for k, pat in keys.items():
-        if k == "disconnected":
-            tot = sum(int(x) for x in re.findall(r"Facets with\s+\d disconnected edge[s]?\s*:\s*(\d+)", out))
-            res[k] = tot
-        else:
-            m = re.search(pat, out)
-            res[k] = int(m.group(1)) if m else None
+    for k, label in names.items():
+        m = re.search(rf"^{label}\s*:\s*(\d+)", out, flags=re.M)
+        res[k] = int(m.group(1)) if m else None
+    # "Facets with N disconnected edge(s) : original final": the original column
+    res["disconnected"] = sum(int(x) for x in re.findall(r"^Facets with\s+\d disconnected edges?\s*:\s*(\d+)", out,
+                                                         flags=re.M))
     res["text"] = out
     return res
 
 
+def _kept_independently(mesh: trimesh.Trimesh, solid: trimesh.Trimesh, n: int = 400) -> float:
+    """Share of n area-weighted points of the input within 1 % of its diagonal of the
+    result's surface (exact closest points, trimesh) or inside it: a second opinion on
+    repair's own comparison."""
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=1)
+    tol = 0.01 * float(np.linalg.norm(np.ptp(pts, axis=0)))
+    _, dist, _ = trimesh.proximity.closest_point(solid, pts)
+    kept = dist <= tol
+    if (~kept).any():
+        kept[~kept] = solid.contains(pts[~kept])
+    return float(kept.mean())
+
+
 @pytest.mark.slow
+@pytest.mark.shared
 @pytest.mark.parametrize("path", DEFECTIVE + HEADS, ids=lambda p: p.name)
-def test_repair_solid_or_specific_rejection(path, tmp_path):
-    """Judged: manifold3d NoError + prusa-slicer manifold = yes with one part, or a rejection."""
-    if not path.exists():
-        pytest.skip("shared data absent")
+def test_repair_outcome_is_pinned(path, tmp_path):
+    """Every shared mesh ends as pinned: a solid (manifold3d NoError, prusa-slicer manifold =
+    yes with one part, keeping the input's surface), or the pinned refusal with a reason."""
+    expected = EXPECTED[path.name]
     mesh = meshio.load_mesh(path)
     try:
         solid, rep = repair.repair_mesh(mesh, customer="c1", file=path.name)
     except MeshRejected as exc:
         p = exc.problems[0]
-        assert p.code in REJECTION_CODES
-        assert p.customer == "c1" and p.file == path.name and p.fix and p.message
+        assert p.code == expected, f"{path.name}: refused ({p.code}: {p.message}) but pinned as {expected}"
+        assert p.customer == "c1" and p.file == path.name and p.fix and len(p.message) > 20
         return
+    assert expected == "repaired", f"{path.name}: repaired but pinned as refused ({expected})"
     assert rep.proof["status"] == "NoError" and rep.proof["volume"] > 0 and rep.proof["shells"] == 1
     assert rep.after["watertight"] and rep.after["winding_consistent"]
     assert rep.after["signed_volume"] > 0
+    assert rep.kept["area"] >= repair.DEFAULTS["min_area_kept"]
     json.dumps(rep.to_json())  # serialisable
+    keep_side = [(rep.neck["up"], rep.neck["base_offset"])] if rep.neck else []
+    if not keep_side:  # the flat base cuts on purpose: the second opinion only where nothing was cut
+        assert _kept_independently(mesh, solid) >= 0.85, path.name
     stl = meshio.save_stl(solid, tmp_path / "out.stl")
     info = prusa_info(stl)
     assert info.get("manifold") == "yes", info
     assert info.get("number_of_parts") == "1", info
+
+
+def test_pins_cover_every_shared_mesh():
+    if not SHARED_DATA.is_dir():
+        pytest.skip("needs the team's development data (../shared/data)")
+    assert {p.name for p in DEFECTIVE + HEADS} == set(EXPECTED)
 
 
 def test_real_heads_mostly_repaired():
@@ -168,6 +222,8 @@ def test_repair_and_layout_after_carving_keep_the_groove():
 
 
 @pytest.mark.slow
+@pytest.mark.shared
+@pytest.mark.debian
 def test_repaired_head_slices_and_admesh_is_clean(shared_meshes, tmp_path):
     """Judged: the repaired head's STL slices with prusa-slicer; admesh finds nothing to fix."""
     prusa = need_tool("prusa-slicer")
@@ -182,9 +238,25 @@ def test_repaired_head_slices_and_admesh_is_clean(shared_meshes, tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     assert gcode.stat().st_size > 10_000 and "G1" in gcode.read_text(errors="ignore")[:200_000]
     adm = admesh_report(stl)
-    assert adm["degenerate"] == 0, adm["text"]
-    assert adm["backwards"] == 0, adm["text"]
-    assert adm["disconnected"] == 0, adm["text"]
+    for key in ADMESH_ZERO:  # admesh had nothing to fix
+        assert adm[key] == 0, (key, adm["text"])
+    assert adm["parts"] == 1, adm["text"]
+
+
+@pytest.mark.debian
+def test_admesh_report_sees_an_inside_out_sphere(tmp_path):
+    """The admesh check itself: an inside-out sphere has 0 backwards edges but 320 facets
+    reversed, and a sphere with a missing facet needs facets added — both must show."""
+    need_tool("admesh")
+    s = trimesh.creation.icosphere(2, radius=30.0)
+    inside_out = meshio.save_stl(trimesh.Trimesh(s.vertices, s.faces[:, ::-1], process=False), tmp_path / "inv.stl")
+    adm = admesh_report(inside_out)
+    assert adm["backwards"] == 0 and adm["facets_reversed"] == len(s.faces)
+    holed = meshio.save_stl(trimesh.Trimesh(s.vertices, s.faces[1:], process=False), tmp_path / "holed.stl")
+    adm = admesh_report(holed)
+    assert adm["facets_added"] >= 1 and adm["disconnected"] >= 1
+    good = admesh_report(meshio.save_stl(s, tmp_path / "ok.stl"))
+    assert all(good[k] == 0 for k in ADMESH_ZERO) and good["parts"] == 1
 
 
 def test_cli_repair_writes_stl_and_report(shared_defective, tmp_path):
@@ -198,6 +270,187 @@ def test_cli_repair_writes_stl_and_report(shared_defective, tmp_path):
     assert meshio.load_mesh(out).is_watertight
     bad = [sys.executable, "-m", "wrinkleproc", "repair", str(shared_defective / "trimesh_soup.stl"), str(tmp_path / "x.stl"), "--json", str(rep)]
     run = subprocess.run(bad, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-    assert run.returncode == 1 and "rejected:" in run.stderr and "Traceback" not in run.stderr
+    assert run.returncode == 2 and "rejected:" in run.stderr and "Traceback" not in run.stderr
     assert json.loads(rep.read_text())["status"] == "rejected"
     assert not (tmp_path / "x.stl").exists()
+
+
+# --------------------------------------------------------------------------- never less than given (issue 16)
+
+
+def _hrtf_face(shared_meshes: Path, scale: float = 1.0) -> trimesh.Trimesh:
+    """The real hrtf head cut to a face-only scan (front of x = 10 mm, above the neck): one
+    open rim ≈ 200 mm across, ≈ 23k triangles (hrtf: nose along +x, up +z)."""
+    head = meshio.load_mesh(shared_meshes / "hrtf_head.ply")
+    c = head.triangles_center
+    keep = (c[:, 0] > 10.0) & (c[:, 2] > -70.0)
+    face = trimesh.Trimesh(np.asarray(head.vertices) * scale, np.asarray(head.faces)[keep], process=False)
+    face.remove_unreferenced_vertices()
+    return face
+
+
+@pytest.mark.shared
+def test_metre_face_scan_is_never_returned_as_a_fragment(shared_meshes, tmp_path):
+    """Issue 16: a face scan in metres with a ragged surface (5 % of its triangles dropped,
+    as in a real handheld scan) came back 'ok' as a handful of triangles.  Now the result
+    keeps the surface (measured independently) or the scan is refused with a reason, and
+    the CLI refuses the size without --units."""
+    face = _hrtf_face(shared_meshes, 0.001)
+    v, f = meshfuzz.mutate(face, [("drop_faces", 0.67)], 633185861)  # the seed that gave 6 triangles
+    ragged = trimesh.Trimesh(v, f, process=False)
+    try:
+        solid, rep = repair.repair_mesh(ragged, customer="c1", file="scan.ply")
+    except MeshRejected as exc:
+        assert exc.problems[0].fix
+    else:
+        assert _kept_independently(ragged, solid) >= 0.9
+        assert np.ptp(solid.vertices, axis=0) == pytest.approx(np.ptp(ragged.vertices, axis=0), rel=0.05)
+    path = meshio.save_ply(ragged, tmp_path / "scan.ply")
+    cli = [sys.executable, "-m", "wrinkleproc", "repair", str(path), str(tmp_path / "out.stl")]
+    run = subprocess.run(cli, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2 and "most likely in m" in run.stderr and "--units m" in run.stderr, run.stderr
+    run = subprocess.run(cli + ["--units", "m"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2 and "face only" in run.stderr and "base: relief" in run.stderr, run.stderr
+    assert not (tmp_path / "out.stl").exists() and "Traceback" not in run.stderr
+
+
+def test_a_fragment_is_refused_not_returned(monkeypatch):
+    """The comparison is the last step: a repair step that loses most of the scan (planted:
+    the solid replaced by a small piece of it) is refused with lost-surface."""
+    s = trimesh.creation.icosphere(4, radius=80.0)
+    open_head = trimesh.Trimesh(s.vertices, s.faces[s.triangles_center[:, 2] > -50], process=True)
+    real = repair._repair
+
+    def planted(v, f, *args):
+        solid, rep, cuts = real(v, f, *args)
+        piece = trimesh.creation.icosphere(1, radius=10.0)  # 80 triangles where the head was
+        return trimesh.Trimesh(piece.vertices + [0, 0, 60], piece.faces, process=False), rep, cuts
+
+    monkeypatch.setattr(repair, "_repair", planted)
+    with pytest.raises(MeshRejected) as exc:
+        repair.repair_mesh(open_head, customer="c2", file="scan.ply")
+    p = exc.value.problems[0]
+    assert p.code == "lost-surface" and "fragment" in p.message and "% of the scan's surface" in p.message
+
+
+def test_pymeshlab_refusal_becomes_a_refusal(monkeypatch):
+    def refuse(*a, **k):
+        raise meshlab.MeshLabError("meshing_close_holes", "Mesh has some not 2-manifold edges")
+
+    monkeypatch.setattr(meshlab, "close_holes", refuse)
+    s = trimesh.creation.icosphere(4, radius=80.0)
+    holed = trimesh.Trimesh(s.vertices, s.faces[~((s.triangles_center[:, 0] > 77) & (np.abs(s.triangles_center[:, 2]) < 5))],
+                            process=True)
+    with pytest.raises(MeshRejected) as exc:
+        repair.repair_mesh(holed, customer="c3", file="scan.ply")
+    p = exc.value.problems[0]
+    assert p.code == "repair-failed" and "meshing_close_holes" in p.message and p.fix
+
+
+def test_nonmanifold_faces_reaching_close_holes_give_a_repair_or_refusal():
+    """Issue 22: holes plus non-manifold structure reached pymeshlab's meshing_close_holes
+    ("filter requires edge manifoldness") as a traceback.  The synthetic head with holes
+    punched and single faces dropped (two holes touching at a vertex: the case the fuzzer
+    found), and with a few hundred extra faces on existing edges."""
+    head = meshfuzz.small_head()
+    cases = [([("drop_faces", 0.5465), ("punch_holes", 0.9498)], 648162436),
+             ([("punch_holes", 0.3), ("nonmanifold_faces", 0.6)], 11),
+             ([("nonmanifold_faces", 0.6), ("drop_faces", 0.3), ("punch_holes", 0.2)], 12)]
+    for plan, seed in cases:
+        v, f = meshfuzz.mutate(head, plan, seed)
+        assert (meshops.edge_counts(f)[1] > 2).any() or plan[0][0] == "drop_faces"
+        try:
+            solid, rep = repair.repair_mesh(trimesh.Trimesh(v, f, process=False), customer="c4", file="scan.ply")
+        except MeshRejected as exc:
+            assert exc.problems[0].fix
+        else:
+            assert rep.proof["status"] == "NoError" and rep.proof["shells"] == 1
+            assert rep.kept["area"] >= repair.DEFAULTS["min_area_kept"]
+
+
+def test_boundary_cycles_split_holes_touching_at_a_vertex():
+    # two triangles sharing only vertex 0: one boundary walk through 0 twice -> two cycles
+    cycles, unwalkable = meshops.boundary_cycles(np.array([[0, 1, 2], [0, 3, 4]]))
+    assert sorted(sorted(c.tolist()) for c in cycles) == [[0, 1, 2], [0, 3, 4]] and not unwalkable
+    s = trimesh.creation.icosphere(4, radius=1.0)
+    rng = np.random.default_rng(0)
+    f = s.faces[rng.random(len(s.faces)) > 0.3]
+    cycles, unwalkable = meshops.boundary_cycles(f)
+    _, counts, inv = meshops.edge_counts(f)
+    bd = meshops.edges_of(f)[counts[inv] == 1]
+    keys = set(meshops.edge_key(bd[:, 0], bd[:, 1], directed=True).tolist())
+    walked = [meshops.edge_key(c, np.roll(c, -1), directed=True) for c in cycles]
+    assert all(len(np.unique(c)) == len(c) for c in cycles)  # simple
+    assert sorted(np.concatenate(walked).tolist()) == sorted(keys)  # every boundary edge once
+
+
+def test_self_intersections_found_with_far_away_debris():
+    """Far-away faces made pymeshlab's grid quadratic; the split test still finds a real
+    crossing (two spheres pushed into each other) and nothing on a clean sphere."""
+    a = trimesh.creation.icosphere(3, radius=20.0)
+    b = trimesh.creation.icosphere(3, radius=20.0)
+    v = np.vstack([a.vertices, b.vertices + [25.0, 0.37, 0.11], a.vertices[:3] + 1e7])
+    f = np.vstack([a.faces, b.faces + len(a.vertices), np.array([[0, 1, 2]]) + 2 * len(a.vertices)])
+    bad = repair.self_intersecting_faces(v, f)
+    c = v[f].mean(axis=1)
+    assert bad.any() and (np.abs(c[bad, 0] - 12.5) < 8).all()  # only around the seam
+    clean = np.vstack([a.vertices, a.vertices[:3] + 1e7])
+    assert not repair.self_intersecting_faces(clean, np.vstack([a.faces, np.array([[0, 1, 2]]) + len(a.vertices)])).any()
+
+
+@pytest.mark.shared
+def test_mesh_that_used_to_hang_repairs_within_its_budget(shared_meshes):
+    """The hang (issue 16): a real head with a few stray faces 10⁴ head sizes away and a
+    few hundred stray triangles on its edges (non-manifold) took 272 s before (pymeshlab's
+    self-intersection grid degenerates, then every cut-and-refill round paid it again).
+    Now it repairs within the stage budget, keeping the head."""
+    head = meshio.load_mesh(shared_meshes / "hrtf_head.ply")
+    v, f = np.asarray(head.vertices), np.asarray(head.faces)
+    rng = np.random.default_rng(7)
+    idx = rng.choice(len(f), 40, replace=False)
+    used, inv = np.unique(f[idx], return_inverse=True)
+    v2 = np.vstack([v, v[used] + [3e6, 0, 0]])
+    f2 = np.vstack([f, inv.reshape(-1, 3) + len(v)])
+    e = f[rng.choice(len(f), 300)][:, :2]
+    f2 = np.vstack([f2, np.column_stack([e, rng.integers(len(v), size=300)])])
+    solid, rep = Budget("repair", 60.0, "c5", "scan.ply").run(
+        repair.repair_mesh, trimesh.Trimesh(v2, f2, process=False), customer="c5", file="scan.ply")
+    assert rep.proof["shells"] == 1 and rep.kept["area"] >= 0.9
+    assert solid.volume == pytest.approx(head.volume, rel=0.01)
+
+
+def test_size_problem_names_the_units():
+    s = trimesh.creation.icosphere(2, radius=0.11)  # a 0.22 m head
+    p = repair.size_problem(s.vertices, s.faces, None)
+    assert p.severity == "error" and "most likely in m" in p.message and "--units m" in p.fix
+    assert repair.size_problem(s.vertices, s.faces, "m") is None
+    assert repair.size_problem(s.vertices * 1000, s.faces, None) is None
+    box = trimesh.creation.box((4, 4, 4))  # no unit makes it a head: a warning, repaired as given
+    assert repair.size_problem(box.vertices, box.faces, None).severity == "warning"
+
+
+# --------------------------------------------------------------------------- reliefs (issue 16)
+
+
+@pytest.mark.shared
+def test_face_only_scan_is_refused_without_relief_and_closed_with_it(shared_meshes):
+    face = _hrtf_face(shared_meshes)
+    rim = repair.face_only_rim(face.vertices, face.faces)
+    assert rim is not None and 150 < rim["size"] < 260
+    with pytest.raises(MeshRejected) as exc:
+        repair.repair_mesh(face, customer="c6", file="scan.ply", up=(0, 0, 1))
+    p = exc.value.problems[0]
+    assert p.code == "face-only" and "set `base: relief` in order.yaml" in p.fix and "rescan the whole head" in p.fix
+    solid, rep = repair.repair_mesh(face, customer="c6", file="scan.ply", up=(0, 0, 1), forward=(1, 0, 0), relief=True)
+    assert rep.proof["shells"] == 1 and rep.proof["status"] == "NoError" and rep.kept["area"] >= 0.9
+    # a flat back perpendicular to forward, with the relief's outline, at the back of the solid
+    x = solid.vertices[:, 0]
+    back = solid.face_normals[:, 0] < -0.9999
+    assert solid.area_faces[back].sum() > 0.5 * np.ptp(solid.vertices[:, 1]) * np.ptp(solid.vertices[:, 2])
+    assert np.allclose(solid.triangles_center[back, 0], x.min(), atol=1e-3)
+    assert rep.relief["plate_mm"] > 0 and rep.relief["depth_mm"] == pytest.approx(np.ptp(x), rel=1e-3)
+    # the whole face is kept: nose tip and rim (the back lies behind the widest section)
+    assert x.max() == pytest.approx(face.vertices[:, 0].max(), abs=1e-3)
+    # the hrtf head is not face-only
+    head = meshio.load_mesh(shared_meshes / "hrtf_head.ply")
+    assert repair.face_only_rim(head.vertices, head.faces) is None
