@@ -46,7 +46,7 @@ import meshfuzz  # noqa: E402
 from wrinkleproc import inspect, layout, meshio, repair  # noqa: E402
 from wrinkleproc.budget import Budget, OverBudget, StageCrashed  # noqa: E402
 from wrinkleproc.carving import Wrinkle3D, carve_mesh  # noqa: E402
-from wrinkleproc.config import load_printers  # noqa: E402
+from wrinkleproc.config import load_printers, section  # noqa: E402
 from wrinkleproc.errors import MeshRejected  # noqa: E402
 from wrinkleproc.meshops import prove  # noqa: E402
 
@@ -67,7 +67,7 @@ def one(mesh: trimesh.Trimesh, plan: list, seed: int, budget: float) -> tuple[st
         return "crashed", time.perf_counter() - t0, None
     dt = time.perf_counter() - t0
     proof = prove(solid.vertices, solid.faces)
-    if proof["status"] != "NoError" or proof["shells"] != 1 or rep.kept["area"] < repair.DEFAULTS["min_area_kept"]:
+    if proof["status"] != "NoError" or proof["shells"] != 1 or rep.kept["area"] < section(None, "print.repair")["min_area_kept"]:
         return "fragment", dt, None
     return "repaired", dt, solid
 
@@ -85,7 +85,7 @@ def full_chain(solid: trimesh.Trimesh, budget: float, prof: dict) -> tuple[str, 
         carved, _ = Budget("carve", budget).run(carve_mesh, solid, [w], k=6.0, floor_mm=0.002 * ext)
         printed, _ = layout.layout_for_print(carved, height_mm=80.0, base="flat")
         rep = Budget("inspect", budget).run(inspect.inspect_mesh, printed, prof, printer="sandstone_color")
-        ok = rep.check("watertight")["status"] == "pass" and rep.check("shells")["status"] == "pass"
+        ok = rep.check("watertight").status == "pass" and rep.check("shells").status == "pass"
         return ("printed" if ok else "not printable"), time.perf_counter() - t0
     except OverBudget:
         return "over budget", time.perf_counter() - t0

@@ -16,7 +16,7 @@ import meshfuzz
 from wrinkleproc import inspect, layout, repair
 from wrinkleproc.budget import Budget
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
-from wrinkleproc.config import load_printers
+from wrinkleproc.config import load_printers, section
 from wrinkleproc.errors import WrinkleprocError
 from wrinkleproc.meshops import prove
 
@@ -67,7 +67,7 @@ def run_case(plan: list, seed: int) -> str:
         return p.code
     proof = prove(solid.vertices, solid.faces)
     assert proof["status"] == "NoError" and proof["shells"] == 1 and proof["volume"] > 0, (plan, seed)
-    assert kept_share(v, f, solid) >= repair.DEFAULTS["min_area_kept"] - 0.05, (plan, seed, rep.kept)
+    assert kept_share(v, f, solid) >= section(None, "print.repair")["min_area_kept"] - 0.05, (plan, seed, rep.kept)
     ext = float(np.ptp(solid.vertices, axis=0).max())
     w = Wrinkle3D("fuzz-1", _line_on(solid), depth_mm=0.004 * ext, width_mm=0.012 * ext)
     carved, cres = Budget("carve", STAGE_BUDGET_S).run(carve_mesh, solid, [w], k=6.0, floor_mm=0.002 * ext)
@@ -75,7 +75,7 @@ def run_case(plan: list, seed: int) -> str:
     printed, lay = layout.layout_for_print(carved, height_mm=80.0, base="flat")
     prof = load_printers()["sandstone_color"]
     report = Budget("inspect", STAGE_BUDGET_S).run(inspect.inspect_mesh, printed, prof, printer="sandstone_color")
-    assert report.check("watertight")["status"] == "pass" and report.check("shells")["status"] == "pass", (plan, seed)
+    assert report.check("watertight").status == "pass" and report.check("shells").status == "pass", (plan, seed)
     return "repaired"
 
 

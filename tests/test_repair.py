@@ -18,6 +18,7 @@ import meshfuzz
 from conftest import SHARED_DATA, need_tool
 from wrinkleproc import layout, meshio, meshlab, meshops, repair
 from wrinkleproc.budget import Budget
+from wrinkleproc.config import section
 from wrinkleproc.errors import MeshRejected
 
 DEFECTIVE = sorted((SHARED_DATA / "defective").glob("*")) if SHARED_DATA.is_dir() else []
@@ -105,7 +106,7 @@ def test_repair_outcome_is_pinned(path, tmp_path):
     assert rep.proof["status"] == "NoError" and rep.proof["volume"] > 0 and rep.proof["shells"] == 1
     assert rep.after["watertight"] and rep.after["winding_consistent"]
     assert rep.after["signed_volume"] > 0
-    assert rep.kept["area"] >= repair.DEFAULTS["min_area_kept"]
+    assert rep.kept["area"] >= section(None, "print.repair")["min_area_kept"]
     json.dumps(rep.to_json())  # serialisable
     keep_side = [(rep.neck["up"], rep.neck["base_offset"])] if rep.neck else []
     if not keep_side:  # the flat base cuts on purpose: the second opinion only where nothing was cut
@@ -365,7 +366,7 @@ def test_nonmanifold_faces_reaching_close_holes_give_a_repair_or_refusal():
             assert exc.problems[0].fix
         else:
             assert rep.proof["status"] == "NoError" and rep.proof["shells"] == 1
-            assert rep.kept["area"] >= repair.DEFAULTS["min_area_kept"]
+            assert rep.kept["area"] >= section(None, "print.repair")["min_area_kept"]
 
 
 def test_boundary_cycles_split_holes_touching_at_a_vertex():

@@ -32,11 +32,9 @@ import traceback
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from wrinkleproc.config import section
 from wrinkleproc.errors import Problem, WrinkleprocError
 
-#: seconds per stage for scans up to ``PER_TRIANGLES`` triangles (scaled linearly above);
-#: about four times the stage's time on a 1M-triangle head on the shared 2-core machine
-DEFAULTS: dict = {"repair_s": 90.0, "carve_s": 60.0, "inspect_s": 60.0, "per_triangles": 1_000_000}
 
 
 class OverBudget(WrinkleprocError):
@@ -56,9 +54,10 @@ class StageCrashed(RuntimeError):
 
 def budget_seconds(stage: str, triangles: int, config: dict | None = None) -> float | None:
     """The budget of ``stage`` for a mesh of ``triangles`` triangles: ``budgets.<stage>_s``
-    for up to ``budgets.per_triangles`` triangles, proportionally more above.  None (no
-    limit) when the configured value is 0 or null."""
-    b = {**DEFAULTS, **((config or {}).get("budgets") or {})}
+    for up to ``budgets.per_triangles`` triangles, proportionally more above (config/config.yaml:
+    about four times each stage's time on a 1M-triangle head on the shared 2-core machine).
+    None (no limit) when the configured value is 0 or null."""
+    b = section(config, "budgets")
     base = b.get(f"{stage}_s")
     if not base:
         return None

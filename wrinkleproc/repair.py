@@ -28,7 +28,10 @@ Core functions work on vertices (n, 3) float64 and faces (m, 3) int64 in millime
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -37,35 +40,19 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from wrinkleproc import meshlab
+from wrinkleproc import meshio, meshlab
+from wrinkleproc.budget import Budget, budget_seconds
+from wrinkleproc.config import load_config, section
+from wrinkleproc.fileio import write_json
 from wrinkleproc.meshops import (boundary_cycles, boundary_loops, directed_edge_counts, duplicate_face_count,
                                  edge_counts, edge_key, edges_of, face_areas, face_components, face_normals,
                                  from_manifold, loops_geometry, prove, signed_volumes, surface_area, to_manifold)
 from wrinkleproc.errors import MeshRejected, Problem, WrinkleprocError
 
-#: defaults; the ``print.repair`` section of config/config.yaml overrides them
-DEFAULTS: dict = {
-    "hole_max_mm": 25.0,        # holes up to this diameter are closed; larger ones reject (except the neck)
-    "neck_min_mm": 40.0,        # a boundary loop must be at least this wide to count as the neck
-    "debris_frac": 0.05,        # components with bbox diagonal below this fraction of the main body are debris
-    "base_margin_mm": 1.0,      # the flat base is cut this far above the highest point of the neck rim
-    "min_shell_volume_frac": 0.001,  # after union, shells below this fraction of the main volume are dropped
-    "self_intersection_rounds": 3,   # cut-and-refill rounds for self-intersecting patches
-    "check_self_intersections": True,
-    # never return less than given (compare_to_input): a result keeping less is refused
-    "min_area_kept": 0.9,       # share of the input's surface within keep_tol_frac of the result
-    "min_vertices_kept": 0.9,   # share of the input's vertices within keep_tol_frac of the result
-    "min_bbox_kept": 0.9,       # smallest result/input extent ratio over the input's main axes
-    "keep_tol_frac": 0.01,      # distance counted as kept, as a fraction of the input's diagonal
-    "max_extent": 1.0e6,        # a scan larger than this (mm: 1 km) is refused as a unit or export error
-    # face-only scans (face_only_rim) and reliefs
-    "face_rim_min_mm": 130.0,   # a boundary loop at least this wide (equal-area diameter) may be a face rim
-    "face_rim_max_mm": 400.0,   # ... and at most this wide (wider is not a face)
-    "face_rim_depth_ratio": 1.0,  # ... when the scan reaches less than this x its size behind it
-    "relief_depth_mm": None,    # base: relief: flat back this far behind the frontmost point (scan mm); None: behind the rim
-    "relief_back_mm": 5.0,      # ... automatic back: walls built this far behind the face-only rim's deepest point
-    "relief_plate_mm": 8.0,     # the relief stands on a plate this thick with the outline of its back
-}
+def _settings(settings: dict | None) -> dict:
+    """Repair settings: ``print.repair`` of config/config.yaml (every default is there,
+    documented in config/README.md) with ``settings`` merged over it."""
+    return {**section(None, "print.repair"), **(settings or {})}
 
 
 # --------------------------------------------------------------------------- geometry
@@ -606,7 +593,7 @@ def face_only_rim(vertices: np.ndarray, faces: np.ndarray, up: np.ndarray | None
     ``up``, the rim must not face up or down (that is a neck).  Vertices in mm.
     Returns {size, diameter, centre, normal, edges, depth, loop} or None.
     """
-    s = {**DEFAULTS, **(settings or {})}
+    s = _settings(settings)
     v = np.asarray(vertices, dtype=np.float64)
     cycles, _ = boundary_cycles(np.asarray(faces, dtype=np.int64))
     if not cycles:
@@ -781,7 +768,7 @@ def repair_mesh(
     Raises :class:`MeshRejected` naming what is wrong in shop language.
     """
     t0 = time.perf_counter()
-    s = {**DEFAULTS, **(settings or {})}
+    s = _settings(settings)
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     if len(f) == 0 or len(v) < 3:
@@ -1278,22 +1265,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="configuration file (default config/config.yaml)")
 
 
-def repair_settings(cfg: dict) -> dict:
-    """The ``print.repair`` section of a loaded configuration merged over DEFAULTS."""
-    return {**DEFAULTS, **((cfg.get("print") or {}).get("repair") or {})}
+def repair_settings(cfg: dict | None) -> dict:
+    """The ``print.repair`` section of the configuration (defaults from config/config.yaml)."""
+    return section(cfg, "print.repair")
 
 
 def run(args: argparse.Namespace) -> int:
     """``wrinkleproc repair``: exit 0 repaired, 2 refused (reasons on stderr), 1 internal error."""
-    import os
-    import sys
-    import traceback
-
-    from wrinkleproc import meshio
-    from wrinkleproc.budget import Budget, budget_seconds
-    from wrinkleproc.config import load_config
-    from wrinkleproc.fileio import write_json
-
     name = Path(args.input).name
     # customer folders are named by customer id: default to the input's folder name
     args.customer = args.customer or Path(args.input).resolve().parent.name
@@ -1324,7 +1302,7 @@ def run(args: argparse.Namespace) -> int:
         return refuse([exc.problem(args.customer)])
     except WrinkleprocError as exc:
         return refuse(exc.problems)
-    except Exception as exc:  # a bug, not bad input: one line for the operator, the traceback on request
+    except Exception as exc:  # noqa: BLE001  # a bug, not bad input: one line for the operator, the traceback on request
         print(f"internal error while repairing {name} ({type(exc).__name__}: {exc}); report it to the developers"
               + ("" if os.environ.get("WRINKLEPROC_DEBUG") else " (WRINKLEPROC_DEBUG=1 shows the traceback)."),
               file=sys.stderr)
