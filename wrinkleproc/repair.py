@@ -448,12 +448,13 @@ class Kept:
     area, vertices : share of the input's surface (area-weighted samples, duplicate faces
                      once) and of its vertices lying within ``tolerance`` of the result or
                      inside it (enclosed inner shells such as eyeballs are not lost)
-    bbox           : smallest ratio of the result's extent to the input's (central 99 % of
-                     its area) over the input's main axes (those > 5 % of the largest)
+    bbox           : smallest ratio of the result's extent to the extent of the input's main
+                     part (largest area; central 99 % of it) over its main axes (those
+                     > 5 % of the largest): removed debris and stray shells do not count
     hausdorff      : largest distance from an input sample to the result (one-sided,
                      scan units); ``hausdorff_p99`` the 99th percentile
-    tolerance      : the distance that counts as kept, ``keep_tol_frac`` × the input's
-                     diagonal (relative, so it holds in any units)
+    tolerance      : the distance that counts as kept, ``keep_tol_frac`` × the diagonal of
+                     the input's main part (relative, so it holds in any units)
     """
 
     area: float
@@ -515,13 +516,18 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
     verts = v_in[np.unique(fi[good])]
     if len(verts) > samples:
         verts = verts[rng.choice(len(verts), samples, replace=False)]
+    # the size to keep is the main part's (largest area): debris and stray shells that repair
+    # removes on purpose do not count towards it, a piece of the main part does
+    lab = face_components(fi, len(v_in))
+    in_main = lab[pick] == int(np.argmax(np.bincount(lab, weights=np.where(good, area, 0.0))))
     for normal, offset in keep_side or []:
         n = np.asarray(normal, dtype=np.float64)
-        pts = pts[pts @ n >= offset]
+        side = pts @ n >= offset
+        pts, in_main = pts[side], in_main[side]
         verts = verts[verts @ n >= offset]
     if len(pts) == 0:
         return Kept(1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0)
-    lo, hi = np.quantile(pts, [0.005, 0.995], axis=0)
+    lo, hi = np.quantile(pts[in_main] if in_main.sum() >= 10 else pts, [0.005, 0.995], axis=0)
     ext_in = hi - lo
     tol = tol_frac * float(np.linalg.norm(ext_in))
     v_out = np.asarray(v_out, dtype=np.float64)
@@ -854,6 +860,17 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
                       "(stray data or a unit error in the export).",
                       "re-export the scan in millimetres and remove stray parts in the scanner software.",
                       "bad-coordinates")
+    # parts far from the person would stretch every uniform grid below (pymeshlab's hole
+    # filling and self-intersection tests): open ones are stray data, closed ones a second body
+    far, far_closed, keep = _far_parts(v, f)
+    if far_closed is not None:
+        raise _reject(customer, file, f"the scan holds a second closed part {far_closed:.3g} units away from the "
+                      "person (another object), not joined to it.",
+                      "send a scan of one person as one piece: remove the other part in the scanner software.",
+                      "separate-bodies")
+    if far:
+        v, f = _subset(v, f, keep)
+        rep.actions.append(f"removed {far} open stray part(s) far away from the person")
 
     # 4. holes, neck, face-only rim
     up_vec = None if up is None else _unit_vec(up)
@@ -1148,6 +1165,36 @@ def _remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarra
     keep = diag >= frac * diag.max()
     v2, f2 = _subset(v, f, keep[lab])
     return v2, f2, int((~keep).sum())
+
+
+def _far_parts(v: np.ndarray, f: np.ndarray) -> tuple[int, float | None, np.ndarray]:
+    """Loose parts farther than the main part's (largest area) bounding-box diagonal from
+    its box: (how many, the distance to the nearest closed one or None, face mask keeping
+    everything but the open far ones)."""
+    lab = face_components(f, len(v))
+    k = int(lab.max()) + 1
+    keep = np.ones(len(f), dtype=bool)
+    if k == 1:
+        return 0, None, keep
+    corner = v[f].reshape(-1, 3)
+    lab3 = np.repeat(lab, 3)
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, lab3, corner)
+    np.maximum.at(hi, lab3, corner)
+    main = int(np.argmax(np.bincount(lab, weights=face_areas(v, f), minlength=k)))
+    diag = float(np.linalg.norm(hi[main] - lo[main]))
+    gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - hi[main], lo[main] - hi)), axis=1)
+    gap[main] = 0.0
+    far = gap > diag
+    if not far.any():
+        return 0, None, keep
+    _, counts, inv = edge_counts(f)
+    open_part = np.zeros(k, dtype=bool)
+    open_part[lab[(counts[inv] != 2).reshape(-1, 3).any(axis=1)]] = True
+    closed_far = far & ~open_part
+    keep = ~(far & open_part)[lab]
+    return int(far.sum()), (float(gap[closed_far].min()) if closed_far.any() else None), keep
 
 
 def _subset(v: np.ndarray, f: np.ndarray, face_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
