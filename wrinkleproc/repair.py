@@ -168,17 +168,18 @@ def _verify_candidates(v: np.ndarray, f: np.ndarray, cand: np.ndarray) -> np.nda
 def _box_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All pairs (a in A, b in B, a != b, each unordered pair once) whose bounding boxes
     overlap, by brute force in chunks of ``_BOX_TESTS // 20`` box tests."""
-    tri = v[f]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    ta, tb = v[f[A]], v[f[B]]  # only the faces asked about (not the whole mesh)
+    lo_a, hi_a, lo_b, hi_b = ta.min(axis=1), ta.max(axis=1), tb.min(axis=1), tb.max(axis=1)
     in_a = np.zeros(len(f), dtype=bool)
     in_a[A] = True
     step = max(1, (_BOX_TESTS // 20) // max(len(B), 1))
     pa, pb = [], []
     for i in range(0, len(A), step):  # |A| / step chunks, each a vectorised (step, |B|) test
         ai = A[i:i + step]
+        la, ha = lo_a[i:i + step], hi_a[i:i + step]
         ok = np.ones((len(ai), len(B)), dtype=bool)
         for k in range(3):
-            ok &= (lo[ai, k][:, None] <= hi[B, k][None, :]) & (lo[B, k][None, :] <= hi[ai, k][:, None])
+            ok &= (la[:, k][:, None] <= hi_b[:, k][None, :]) & (lo_b[:, k][None, :] <= ha[:, k][:, None])
         r, c = np.nonzero(ok)
         x, y = ai[r], B[c]
         keep = (x != y) & ~(in_a[y] & (y < x))  # a pair inside A once
@@ -192,22 +193,18 @@ def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
     """Of the face pairs (a[i], b[i]), those that cross: overlapping bounding boxes, no
     shared vertex, each straddling the other's plane, an edge of one piercing the other's
     interior (float64).  Cheap rejections first; the edge tests run on the few left."""
-    tri = v[f]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
     ha, hb = [], []
     for i in range(0, len(a), chunk):  # chunks bound the memory
         pa, pb = a[i:i + chunk], b[i:i + chunk]
-        keep = np.ones(len(pa), dtype=bool)
-        for k in range(3):
-            keep &= (lo[pa, k] <= hi[pb, k]) & (lo[pb, k] <= hi[pa, k])
-        pa, pb = pa[keep], pb[keep]
+        ta, tb = v[f[pa]], v[f[pb]]
+        keep = ((ta.min(axis=1) <= tb.max(axis=1)) & (tb.min(axis=1) <= ta.max(axis=1))).all(axis=1)
+        pa, pb, ta, tb = pa[keep], pb[keep], ta[keep], tb[keep]
         fa, fb = f[pa], f[pb]
         shared = np.zeros(len(pa), dtype=bool)
         for x in range(3):
             for y in range(3):
                 shared |= fa[:, x] == fb[:, y]
-        pa, pb = pa[~shared], pb[~shared]
-        ta, tb = tri[pa], tri[pb]
+        pa, pb, ta, tb = pa[~shared], pb[~shared], ta[~shared], tb[~shared]
         keep = _straddles(ta, tb) & _straddles(tb, ta)
         pa, pb, ta, tb = pa[keep], pb[keep], ta[keep], tb[keep]
         if len(pa) == 0:
@@ -802,7 +799,10 @@ def repair_mesh(
         raise _reject(customer, file, f"the scan's surface is too broken to repair: pymeshlab's {exc.filter} refused it "
                       f"({exc.reason}).", "rescan the person, or export the scanner's closed ('watertight') model.",
                       "repair-failed") from None
-    kept = compare_to_input(v, f, solid.vertices, solid.faces, tol_frac=s["keep_tol_frac"], keep_side=keep_side)
+    if rep.actions == [_UNCHANGED]:  # the input itself, proven: nothing can have been lost
+        kept = Kept(1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0)
+    else:
+        kept = compare_to_input(v, f, solid.vertices, solid.faces, tol_frac=s["keep_tol_frac"], keep_side=keep_side)
     rep.kept = kept.to_json()
     short = kept.shortfalls(s)
     if short:
@@ -815,6 +815,9 @@ def repair_mesh(
                       "check the scan's units, or rescan the person as one closed surface.", "lost-surface")
     rep.seconds = time.perf_counter() - t0
     return solid, rep
+
+
+_UNCHANGED = "already a closed, outward-oriented solid: nothing to repair"
 
 
 def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward, relief: bool,
@@ -833,7 +836,7 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
     if topo_clean and not b["self_intersecting_faces"] and not relief:
         man = to_manifold(v, f)
         if man.status() == m3.Error.NoError and len(man.decompose()) == 1:
-            rep.actions.append("already a closed, outward-oriented solid: nothing to repair")
+            rep.actions.append(_UNCHANGED)
             v, f = from_manifold(man)
             return (*_finish(man, v, f, rep, s, t0, b["self_intersecting_faces"], after=dict(b)), keep_side)
 
