@@ -446,7 +446,7 @@ class Kept:
                      once) and of its vertices lying within ``tolerance`` of the result or
                      inside it (enclosed inner shells such as eyeballs are not lost)
     bbox           : smallest ratio of the result's extent to the extent of the input's main
-                     part (largest area; central 99 % of it) over its main axes (those
+                     part (largest area; central 98 % of it) over its main axes (those
                      > 5 % of the largest): removed debris and stray shells do not count
     hausdorff      : largest distance from an input sample to the result (one-sided,
                      scan units); ``hausdorff_p99`` the 99th percentile
@@ -483,8 +483,9 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
     """Compare a repair result with its input: how much of the input's surface, vertices and
     size the result keeps, and the one-sided Hausdorff distance input → result.
 
-    The input is sampled (``samples`` area-weighted points, duplicate faces counted once,
-    plus up to ``samples`` of its vertices); the result is covered by a point cloud (its
+    The input is sampled (``samples`` area-weighted points — a face's weight capped at 10×
+    the 99th-percentile face area, duplicate faces counted once — plus up to ``samples`` of
+    its vertices); the result is covered by a point cloud (its
     vertices and random points on faces larger than (tolerance/2)²) and a KD-tree gives
     each input sample's distance to it (an upper bound of the distance to the surface, by
     at most the cloud spacing); samples farther away count as kept when they lie inside
@@ -504,7 +505,11 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
         return Kept(lost, lost, lost, float("inf") if good.any() else 0.0, 0.0, 0.0, 0)
     rng = np.random.default_rng(seed)
     idx = np.flatnonzero(good)
-    pick = idx[rng.choice(len(idx), size=samples, p=area[idx] / area[idx].sum())]
+    # area-weighted, each face's weight capped at 10x the 99th percentile face: stray
+    # triangles spanning 10^5 mm (which repair removes) would otherwise be "the surface"
+    cap = 10.0 * float(np.quantile(area[idx], 0.99))
+    w = np.minimum(area[idx], cap)
+    pick = idx[rng.choice(len(idx), size=samples, p=w / w.sum())]
     r1, r2 = rng.random((2, samples))
     over = r1 + r2 > 1
     r1[over], r2[over] = 1 - r1[over], 1 - r2[over]
@@ -515,8 +520,12 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
         verts = verts[rng.choice(len(verts), samples, replace=False)]
     # the size to keep is the main part's (largest area): debris and stray shells that repair
     # removes on purpose do not count towards it, a piece of the main part does
-    lab = face_components(fi, len(v_in))
-    in_main = lab[pick] == int(np.argmax(np.bincount(lab, weights=np.where(good, area, 0.0))))
+    # (parts as joined by ordinary faces: a huge stray triangle does not make far junk "main")
+    ordinary = good & (area <= cap)
+    lab = np.full(len(fi), -1, dtype=np.int64)
+    lab[ordinary] = face_components(fi[ordinary], len(v_in))
+    main_label = int(np.argmax(np.bincount(lab[ordinary], weights=area[ordinary]))) if ordinary.any() else -1
+    in_main = lab[pick] == main_label
     for normal, offset in keep_side or []:
         n = np.asarray(normal, dtype=np.float64)
         side = pts @ n >= offset
@@ -524,7 +533,7 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
         verts = verts[verts @ n >= offset]
     if len(pts) == 0:
         return Kept(1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0)
-    lo, hi = np.quantile(pts[in_main] if in_main.sum() >= 10 else pts, [0.005, 0.995], axis=0)
+    lo, hi = np.quantile(pts[in_main] if in_main.sum() >= 10 else pts, [0.01, 0.99], axis=0)
     ext_in = hi - lo
     tol = tol_frac * float(np.linalg.norm(ext_in))
     v_out = np.asarray(v_out, dtype=np.float64)
@@ -1153,7 +1162,10 @@ def _heal_topology(v: np.ndarray, f: np.ndarray, rounds: int = 3) -> tuple[np.nd
 
 
 def _remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """Drop components whose bounding-box diagonal is below ``frac`` × the largest one's."""
+    """Drop components whose bounding-box diagonal is below ``frac`` × the main part's
+    (:func:`_main_part`: a junk component of a few triangles spanning far away has the
+    largest box and the largest area, and measured against it the head itself looked like
+    debris)."""
     lab = face_components(f, len(v))
     k = lab.max() + 1
     if k == 1:
@@ -1165,13 +1177,23 @@ def _remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarra
     np.minimum.at(lo, lab3, corner)
     np.maximum.at(hi, lab3, corner)
     diag = np.linalg.norm(hi - lo, axis=1)
-    keep = diag >= frac * diag.max()
+    main = _main_part(v, f, lab, k)
+    keep = diag >= frac * diag[main]
     v2, f2 = _subset(v, f, keep[lab])
     return v2, f2, int((~keep).sum())
 
 
+def _main_part(v: np.ndarray, f: np.ndarray, lab: np.ndarray, k: int) -> int:
+    """The person: the component of largest area, each face's area capped at 10× the 99th
+    percentile (a few stray triangles spanning 10⁵ mm have more area than a head)."""
+    area = face_areas(v, f)
+    area = np.where(np.isfinite(area), area, 0.0)
+    area = np.minimum(area, 10.0 * float(np.quantile(area, 0.99)))
+    return int(np.argmax(np.bincount(lab, weights=area, minlength=k)))
+
+
 def _far_parts(v: np.ndarray, f: np.ndarray) -> tuple[int, float | None, np.ndarray]:
-    """Loose parts farther than the main part's (largest area) bounding-box diagonal from
+    """Loose parts farther than the main part's (:func:`_main_part`) bounding-box diagonal from
     its box: (how many, the distance to the nearest closed one or None, face mask keeping
     everything but the open far ones)."""
     lab = face_components(f, len(v))
@@ -1185,7 +1207,7 @@ def _far_parts(v: np.ndarray, f: np.ndarray) -> tuple[int, float | None, np.ndar
     hi = np.full((k, 3), -np.inf)
     np.minimum.at(lo, lab3, corner)
     np.maximum.at(hi, lab3, corner)
-    main = int(np.argmax(np.bincount(lab, weights=face_areas(v, f), minlength=k)))
+    main = _main_part(v, f, lab, k)
     diag = float(np.linalg.norm(hi[main] - lo[main]))
     gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - hi[main], lo[main] - hi)), axis=1)
     gap[main] = 0.0
