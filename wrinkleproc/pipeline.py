@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from wrinkleproc import folder, meshio
+from wrinkleproc import decimate, folder, meshio, relief, thicken
 from wrinkleproc.alignment import AlignmentResult, align_and_project
 from wrinkleproc.budget import Budget, budget_seconds
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
@@ -55,7 +55,7 @@ __all__ = ["CustomerRun", "EXIT_CODES", "OUTPUTS", "carving_floor_mm", "head_fra
 
 #: files a build writes into the customer's result folder (cleaned before a rebuild)
 OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignment.json", "strokes3d.json",
-           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews")
+           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json")
 
 log = logging.getLogger("wrinkleproc")
 
@@ -88,11 +88,17 @@ class Order:
     hollow: bool
     scan_units: str
     reference: str | None
-    relief_depth_mm: float | None = None  # base: relief, order.yaml (None: the configuration's rule)
+    relief: Any = None    # order.yaml relief: auto / off / a wrinkle gain (None: the configuration's)
+    thicken: Any = None   # order.yaml thicken: auto / off (None: the configuration's)
+    relief_depth_mm: float | None = None  # base: relief (a relief back), order.yaml (None: the configuration's rule)
 
     def to_json(self) -> dict:  # summary.json "order" (the printer has its own key)
         return {"height_mm": self.height_mm, "scale": self.scale, "base": self.base, "hollow": self.hollow,
-                "scan_units": self.scan_units, "reference": self.reference, "relief_depth_mm": self.relief_depth_mm}
+                "scan_units": self.scan_units, "reference": self.reference, "relief": self.relief,
+                "thicken": self.thicken, "relief_depth_mm": self.relief_depth_mm}
+
+    def get(self, key, default=None):  # the print-preparation stages read an order like a mapping
+        return getattr(self, key, default)
 
 
 @dataclass
@@ -119,9 +125,14 @@ class CustomerRun:
     projection: ProjectionResult | None = None
     up: np.ndarray | None = None
     forward: np.ndarray | None = None
-    solid: trimesh.Trimesh | None = None
+    solid: trimesh.Trimesh | None = None           # the solid carved (after thickening)
     repair: RepairReport | None = None
-    wrinkles3d: list[Wrinkle3D] = field(default_factory=list)
+    solid_repaired: trimesh.Trimesh | None = None
+    thicken: thicken.ThickenResult | None = None
+    relief: relief.ReliefResult | None = None
+    wrinkles_face: list[Wrinkle3D] = field(default_factory=list)  # as measured on the face
+    wrinkles3d: list[Wrinkle3D] = field(default_factory=list)     # as carved (after the relief gain)
+    decimate: decimate.DecimateResult | None = None
     carved: trimesh.Trimesh | None = None
     carve: CarveResult | None = None
     printed: trimesh.Trimesh | None = None
@@ -155,7 +166,8 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
         height = float(pcfg["height_mm"])
     run.order = Order(printer=name, height_mm=height, scale=scale, base=o.get("base", pcfg["base"]),
                       hollow=bool(o.get("hollow", pcfg["hollow"])), scan_units=o.get("scan_units", "mm"),
-                      reference=o.get("reference"), relief_depth_mm=o.get("relief_depth_mm"))
+                      reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"),
+                      relief_depth_mm=o.get("relief_depth_mm"))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
     mesh = cust.mesh.copy()
@@ -170,7 +182,8 @@ def stage_align(run: CustomerRun) -> None:
         run.photo, cust.photo, run.scan_mm, cust.landmarks, cust.wrinkles, mm_per_unit=cust.mm_per_unit,
         config=run.config, customer=run.customer_id, out_dir=run.out_dir)
     run.warnings += [p.line() for p in run.alignment.warnings + run.projection.warnings]
-    lm_mm = {k: np.asarray(v, float) * cust.mm_per_unit for k, v in cust.landmarks["scan"].items()}
+    # the landmarks the alignment used (the operator's or automatic, issue 13), scan in mm
+    lm_mm = dict(zip(run.alignment.names, run.alignment.scan_points))
     frame = head_frame(lm_mm, camera_up=run.alignment.up)
     run.up, run.forward = frame if frame else (run.alignment.up, -run.alignment.view_dir)
 
@@ -187,10 +200,22 @@ def stage_repair(run: CustomerRun) -> None:
         relief=o.base == "relief", relief_depth_mm=o.relief_depth_mm, settings=repair_settings(run.config))
 
 
+def stage_thicken(run: CustomerRun) -> None:
+    """Before carving: nothing may change a groove afterwards (docs/printing.md)."""
+    run.solid_repaired = run.solid
+    run.solid, run.thicken = thicken.for_order(run.solid, run.order, run.profile, run.config, run.up)
+
+
+def stage_relief(run: CustomerRun) -> None:
+    """Before carving: the gain scales each wrinkle's d0 and w0 (the paper's profile stays)."""
+    run.wrinkles_face = load_strokes3d(run.projection.strokes3d, section(run.config, "wrinkle_defaults"),
+                                       customer=run.customer_id)
+    run.relief = relief.for_order(run.solid, run.wrinkles_face, run.order, run.profile, run.config, run.up)
+    run.wrinkles3d = run.relief.apply(run.wrinkles_face)
+
+
 def stage_carve(run: CustomerRun) -> None:
     ccfg = section(run.config, "carving")
-    run.wrinkles3d = load_strokes3d(run.projection.strokes3d, section(run.config, "wrinkle_defaults"),
-                                    customer=run.customer_id)
     floor = carving_floor_mm(run.solid, run.up, run.order, run.profile, float(ccfg["floor_mm"]))
     run.carved, run.carve = _budget(run, "carve", len(run.solid.faces), "strokes3d.json").run(
         carve_mesh, run.solid, run.wrinkles3d, k=float(ccfg["k"]), floor_mm=floor, target=ccfg["target"])
@@ -206,6 +231,11 @@ def stage_layout(run: CustomerRun) -> None:
     except LayoutError as exc:
         raise InputError(Problem(run.customer_id, folder.ORDER, f"the print layout is impossible: {exc}.",
                                  "correct height_mm, scale or base in order.yaml.", "layout")) from exc
+
+
+def stage_decimate(run: CustomerRun) -> None:
+    """On the final mesh (plinth, hollowing counted), the wrinkle regions locked; then the STL."""
+    run.printed, run.decimate = decimate.for_print(run.printed, run.wrinkles3d, run.layout, run.profile, run.config)
     run.stl_path = meshio.save_stl(run.printed, run.out_dir / "figurine.stl")
 
 
@@ -230,9 +260,10 @@ def stage_suggest(run: CustomerRun) -> None:
         return
     cust = run.customer
     try:
-        eye_mm = eye_distance(cust.landmarks["scan"])
-        run.suggestions = suggest_strokes(run.photo, cust.landmarks["photo"], config=run.config,
-                                          eye_distance_mm=eye_mm * cust.mm_per_unit if eye_mm else None)
+        al = run.alignment  # the landmarks used (operator or automatic), scan in mm
+        eye_mm = eye_distance(dict(zip(al.names, al.scan_points)))
+        run.suggestions = suggest_strokes(run.photo, {n: p.tolist() for n, p in zip(al.names, al.photo_points)},
+                                          config=run.config, eye_distance_mm=eye_mm)
         (run.out_dir / "previews").mkdir(exist_ok=True)
         suggestions_png(cust.photo, run.suggestions.strokes_json(), run.out_dir / "previews" / "suggestions.png",
                         regions=run.suggestions.regions, existing={"wrinkles": cust.wrinkles})
@@ -261,12 +292,16 @@ def decide(run: CustomerRun) -> None:
     if invisible and run.status == "ok":
         run.status = "warn"
     if invisible:
+        gains = {g.id: g for g in run.relief.wrinkles} if run.relief else {}
+        at = [gains[i].shows_at_height_mm for i in invisible if i in gains and gains[i].shows_at_height_mm]
+        larger = f"they would show at {max(at):.0f} mm tall" if at and len(at) == len(invisible) else "print larger"
         run.reasons.append(f"{len(invisible)} wrinkle(s) will not show at this print size on {run.printer}: "
-                           f"{', '.join(invisible)}; print larger or choose a finer printer.")
+                           f"{', '.join(invisible)}; {larger} or choose a finer printer.")
 
 
-STAGES = (("align", stage_align), ("repair", stage_repair), ("carve", stage_carve), ("layout", stage_layout),
-          ("inspect", stage_inspect), ("suggest", stage_suggest))
+STAGES = (("align", stage_align), ("repair", stage_repair), ("thicken", stage_thicken), ("relief", stage_relief),
+          ("carve", stage_carve), ("layout", stage_layout), ("decimate", stage_decimate), ("inspect", stage_inspect),
+          ("suggest", stage_suggest))
 
 
 def carving_floor_mm(solid, up, order: Order | dict, profile: dict, floor_cfg: float) -> float:

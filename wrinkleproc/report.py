@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import html
 import io
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +34,7 @@ from wrinkleproc.camera import look_at
 from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
+from wrinkleproc.meshops import closest_point_near
 from wrinkleproc.render import first_hits, intersector, render, save_png
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
@@ -83,8 +87,10 @@ def _polyline_point(points: np.ndarray, frac: float):
     return c, tan / np.linalg.norm(tan), float(s[-1])
 
 
-def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None):
-    """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm)."""
+def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=None, face=None):
+    """Analytic vs measured cross-section of one wrinkle at its deepest section (print mm);
+    ``face``: the wrinkle as measured on the face (before the relief gain), whose profile
+    at print scale is returned too (``face_mm``)."""
 
     P = apply_transform(wrinkle.points, M)
     frac = 0.5 * (wrinkle.A + wrinkle.B) / 100.0
@@ -92,8 +98,11 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
     lp = (frac - 0.5) * L
     W = float(width_attenuation(np.array([lp]), L, wrinkle.width_mm * scale, wrinkle.A, wrinkle.B)[0])
     D = float(depth_attenuation(np.array([lp]), L, wrinkle.depth_mm * scale, wrinkle.A, wrinkle.B)[0])
-    closest, _, tri = trimesh.proximity.closest_point(reference, c[None])
-    n = reference.face_normals[tri[0]]
+    near = closest_point_near(reference.vertices, reference.faces, c, radius=max(2.0 * wrinkle.width_mm * scale, 1.0))
+    if near is None:
+        raise ValueError(f"wrinkle {wrinkle.id} is not near the reference surface")
+    closest, tri = near[0][None], near[1]
+    n = reference.face_normals[tri]
     t = t - np.dot(t, n) * n
     t /= np.linalg.norm(t)
     left = -np.cross(t, n)  # viewer's left of the walking direction (side convention)
@@ -106,8 +115,13 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
     meas = np.where((fp >= 0) & (fr >= 0), (pp - closest[0]) @ n - (pr - closest[0]) @ n, np.nan)
     side = np.sign(offs)
     analytic = cross_section(np.abs(offs), W, D, wrinkle.alpha, wrinkle.bulge, wrinkle.profile, side=side)
+    face_mm = None
+    if face is not None and (face.depth_mm != wrinkle.depth_mm or face.width_mm != wrinkle.width_mm):
+        Wf = float(width_attenuation(np.array([lp]), L, face.width_mm * scale, face.A, face.B)[0])
+        Df = float(depth_attenuation(np.array([lp]), L, face.depth_mm * scale, face.A, face.B)[0])
+        face_mm = cross_section(np.abs(offs), Wf, Df, face.alpha, face.bulge, face.profile, side=side)
     return {"offsets_mm": offs, "analytic_mm": analytic, "measured_mm": meas, "W_mm": W, "D_mm": D,
-            "frac": frac, "centre": closest[0], "normal": n, "tangent": t}
+            "frac": frac, "centre": closest[0], "normal": n, "tangent": t, "face_mm": face_mm}
 
 
 def _png_bytes_from_fig(fig) -> bytes:
@@ -116,10 +130,19 @@ def _png_bytes_from_fig(fig) -> bytes:
     return buf.getvalue()
 
 
-def _plot_cross_section(data: dict, title: str, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(4.2, 2.4))
+def _plot_cross_section(data: dict, title: str, path: Path, fig=None) -> None:
+    """One cross-section plot into ``path``; ``fig`` is reused across a report's plots
+    (a new matplotlib figure per plot costs more than drawing it)."""
+    own = fig is None
+    fig = fig or plt.figure(figsize=(4.2, 2.4))
+    fig.clf()
+    ax = fig.add_subplot()
     ax.axhline(0, color="#bbb", lw=0.8)
-    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6, label="analytic D(l')·S(l)")
+    if data.get("face_mm") is not None:
+        ax.plot(data["offsets_mm"], data["face_mm"], color="#80868b", lw=1.2, ls="--",
+                label="face at print scale (before gain)")
+    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6,
+            label="carved, after gain" if data.get("face_mm") is not None else "analytic D(l')·S(l)")
     ax.plot(data["offsets_mm"], data["measured_mm"], color="#c5221f", lw=0, marker=".", ms=3,
             label="measured on figurine.stl")
     ax.set_xlabel("across the wrinkle, mm (+ = viewer's left)")
@@ -129,7 +152,8 @@ def _plot_cross_section(data: dict, title: str, path: Path) -> None:
     ax.tick_params(labelsize=7)
     fig.tight_layout()
     write_bytes(path, _png_bytes_from_fig(fig))
-    plt.close(fig)
+    if own:
+        plt.close(fig)
 
 
 def _heat_colours(thickness: np.ndarray, limit: float) -> np.ndarray:
@@ -152,7 +176,8 @@ class ReportImages:
 
 def write_previews(out_dir: Path, run) -> ReportImages:
     """Render the previews of a run (``pipeline.CustomerRun``, read only) into
-    ``out_dir/previews``."""
+    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``, shared with the
+    inspection); the independent renders run in threads (Embree and numpy release the GIL)."""
     prev = out_dir / "previews"
     prev.mkdir(exist_ok=True)
     out = ReportImages()
@@ -164,35 +189,51 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
+    jobs: list[tuple[str, Callable[[], np.ndarray]]] = []  # (image key, render) in report order
+
+    def job(image_key: str, mesh, cam, **kw) -> None:
+        jobs.append((image_key, lambda: render(mesh, cam, **kw).image))
+
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            cam = _view(printed, yaw, 480, 620)
-            r = render(mesh, cam, raking=0.9, rmi=rmi, supersample=2)
-            name = f"previews/{tag}_{key}.png"
-            save_png(out_dir / name, r.image)
-            out.images[f"{tag}_{key}"] = name
+            job(f"{tag}_{key}", mesh, _view(printed, yaw, 480, 620), raking=0.9, rmi=rmi, supersample=2)
     insp = run.inspection
     if insp is not None:
-        cols = _heat_colours(insp.thickness, float(insp.check(MIN_WALL).limit))
+        limit = float(insp.check(MIN_WALL).limit)
+        cols = _heat_colours(insp.thickness, limit)
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
-            r = render(printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
-            save_png(out_dir / f"previews/{tag}.png", r.image)
-            out.images[tag] = f"previews/{tag}.png"
+            job(tag, printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
+        th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
+        if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
+            before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
+            cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
+            rmi_b = intersector(before)
+            for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
+                job(tag, before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b, rmi=rmi_b)
+    faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
+    fig = plt.figure(figsize=(4.2, 2.4))
+    sections = []
     for w in run.wrinkles3d:
         try:
-            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r)
+            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
         except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
             continue
+        sections.append((w, data))
         _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                            out_dir / f"previews/section_{w.id}.png")
-        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
+                            out_dir / f"previews/section_{w.id}.png", fig)
         P = apply_transform(w.points, M)
         L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
         mid = 0.5 * (P.min(0) + P.max(0))
         cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-        r = render(printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
-        save_png(out_dir / f"previews/closeup_{w.id}.png", r.image)
-        out.images[f"closeup_{w.id}"] = f"previews/closeup_{w.id}.png"
+        job(f"closeup_{w.id}", printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
+    plt.close(fig)
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        for (image_key, _), image in zip(jobs, pool.map(lambda j: j[1](), jobs)):
+            name = f"previews/{image_key}.png"
+            save_png(out_dir / name, image)
+            out.images[image_key] = name
+    for w, data in sections:
+        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])
         err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
         out.sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
@@ -240,6 +281,9 @@ img{{max-width:100%;border:1px solid #e0e0e0;border-radius:4px}} .grid{{display:
 </style></head><body>
 <div class="banner"><h1>{_e(summary['customer'])} — {_e(STATUS_TEXT.get(st, st))}</h1>
 <div>printer: {_e(summary.get('printer') or '—')} · order: {_e(_order_text(summary))}</div></div>"""]
+    changed = (summary.get("print_prep") or {}).get("changed")
+    if changed:
+        parts.append(f"<p class='changed'><b>{_e(changed)}</b></p>")
     if summary.get("reasons"):
         parts.append("<h2>What needs attention</h2><ul>" + "".join(f"<li>{_e(r)}</li>" for r in summary["reasons"])
                      + "</ul>")
@@ -253,9 +297,15 @@ img{{max-width:100%;border:1px solid #e0e0e0;border-radius:4px}} .grid{{display:
         parts.append(f"""<h2>Alignment</h2><p>method <b>{_e(al['method'])}</b> ({_e(al.get('reason') or '')}); landmark
 RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; largest residuals:
 {_e(', '.join(f'{n} {v:.1f} px' for n, v in al.get('worst', [])))}</p>""")
+        src = (al.get("landmarks") or {}).get("source")
+        if src:
+            parts.append("<p>Landmarks (" + _e(al["landmarks"].get("mode", "")) + "): " + _e(", ".join(
+                f"{n} {src['photo'].get(n, '?')}/{src['scan'].get(n, '?')}" for n in src.get("photo", {})))
+                + " (photo/scan source: operator = landmarks.json, auto = landmarks.auto.json)</p>")
     if "overlay" in images:
         parts.append(f'<figure><img src="{images["overlay"]}" style="max-width:560px" alt="photo overlay">'
-                     '<figcaption>Photo with the given landmarks (green), reprojected scan landmarks (red), residuals, '
+                     '<figcaption>Photo with the operator\'s landmarks (green circles), automatic landmarks (orange '
+                     'diamonds), reprojected scan landmarks (red), residuals, '
                      'strokes and the scan outline.</figcaption></figure>')
     views = [(k, v) for k, v in images.items() if k.startswith(("front_", "three_quarter_"))]
     if views:
@@ -266,12 +316,13 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
     if summary.get("wrinkles"):
         rows = "".join(
             f"<tr><td>{_e(w['id'])}</td><td>{_num(w['length_mm'])}</td><td>{_num(w['depth_mm'])}</td>"
-            f"<td>{_num(w['width_mm'])}</td><td>{_num(w['printed_depth_mm'])}</td><td>{_num(w['printed_width_mm'])}</td>"
+            f"<td>{_num(w['width_mm'])}</td><td>{_num(w.get('gain'), 2)}</td>"
+            f"<td>{_num(w['printed_depth_mm'])}</td><td>{_num(w['printed_width_mm'])}</td>"
             f"<td>{_num(w.get('section_measured_depth_mm'))}</td><td>{_num(w.get('net_volume_mm3'))}</td>"
             f"<td class='{'pass' if w['visible'] else 'warn'}'>{'yes' if w['visible'] else 'NO'}</td></tr>"
             for w in summary["wrinkles"])
         parts.append("<h2>Wrinkles</h2><table><tr><th>id</th><th>length mm</th><th>depth mm</th><th>width mm</th>"
-                     "<th>printed depth mm</th><th>printed width mm</th><th>measured depth mm (STL)</th>"
+                     "<th>gain</th><th>printed depth mm</th><th>printed width mm</th><th>measured depth mm (STL)</th>"
                      "<th>net volume mm³ (face)</th><th>visible</th></tr>" + rows + "</table>")
         figs = []
         for w in summary["wrinkles"]:
@@ -301,9 +352,14 @@ RMS {_num(al['rms_px'])} px = {_num(al['rms_pct_eye'])} % of the eye distance; l
                      + rows + "</table>")
     heat = [(k, v) for k, v in images.items() if k.startswith("thickness")]
     if heat:
+        th = (summary.get("print_prep") or {}).get("thicken") or {}
+        note = (f" Before thickening (first) and after: {th['thickened_area_mm2']:.0f} mm² of wall replaced, "
+                f"+{th['added_volume_mm3']:.0f} mm³." if th.get("changed") else "")
         parts.append("<h3>Wall thickness</h3><p>red: below the printer's minimum wall; orange: below 1.25×; "
-                     "yellow: below 2×; grey: thicker.</p><div class='grid'>" + "".join(
-                         f"<figure><img src='{v}' alt='{k}'></figure>" for k, v in heat) + "</div>")
+                     "yellow: below 2×; grey: thicker (before thickening: or not measured)." + _e(note)
+                     + "</p><div class='grid'>" + "".join(
+                         f"<figure><img src='{v}' alt='{k}'><figcaption>{_e(k.replace('_', ' '))}</figcaption></figure>"
+                         for k, v in sorted(heat, key=lambda kv: "before" not in kv[0])) + "</div>")
     if summary.get("mesh"):
         m = summary["mesh"]
         parts.append(f"<h2>Mesh</h2><p>{m['triangles']:,} triangles, watertight: {_num(m['watertight'])}, volume "
@@ -348,19 +404,25 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     banner.setStyle(TableStyle([("BACKGROUND", (0, 0), (-1, -1), col), ("TOPPADDING", (0, 0), (-1, -1), 8),
                                 ("BOTTOMPADDING", (0, 0), (-1, -1), 8)]))
     story += [banner, Spacer(1, 4 * mm)]
+    changed = (summary.get("print_prep") or {}).get("changed")
+    if changed:
+        story += [Paragraph(f"<b>{_e(changed)}</b>", ss["BodyText"]), Spacer(1, 2 * mm)]
     for r in summary.get("reasons", []):
         story.append(Paragraph("• " + _e(r), ss["BodyText"]))
     for r in summary.get("warnings", []):
         story.append(Paragraph("! " + _e(r), small))
 
     def img(key, width_mm):
+        """The preview as a JPEG flowable: reportlab embeds JPEG data as it is (DCT), where a
+        PNG is decoded and compressed again (seconds for a report's two dozen images)."""
         if key not in images:
             return None
-        p = out_dir / images[key]
-
-        with PILImage.open(p) as im:
+        with PILImage.open(out_dir / images[key]) as im:
             w, h = im.size
-        return Image(str(p), width=width_mm * mm, height=width_mm * mm * h / w)
+            jpg = io.BytesIO()
+            im.convert("RGB").save(jpg, format="JPEG", quality=92)
+        jpg.seek(0)
+        return Image(jpg, width=width_mm * mm, height=width_mm * mm * h / w)
 
     al = summary.get("alignment")
     if al:
@@ -373,9 +435,9 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         story.append(Table([row]))
     if summary.get("wrinkles"):
         story.append(Paragraph("<b>Wrinkles</b>", ss["Heading3"]))
-        data = [["id", "length", "depth", "width", "printed depth", "printed width", "measured (STL)", "visible"]]
+        data = [["id", "length", "depth", "width", "gain", "printed depth", "printed width", "measured (STL)", "visible"]]
         for w in summary["wrinkles"]:
-            data.append([w["id"], _num(w["length_mm"]), _num(w["depth_mm"]), _num(w["width_mm"]),
+            data.append([w["id"], _num(w["length_mm"]), _num(w["depth_mm"]), _num(w["width_mm"]), _num(w.get("gain"), 2),
                          _num(w["printed_depth_mm"]), _num(w["printed_width_mm"]),
                          _num(w.get("section_measured_depth_mm")), "yes" if w["visible"] else "NO"])
         t = Table(data, repeatRows=1)
@@ -404,8 +466,11 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                 {"pass": "#1e8e3e", "warn": "#e37400", "fail": "#c5221f"}.get(c["status"], "#000000"))))
         t.setStyle(TableStyle(style))
         story.append(t)
-        heat = [x for x in (img("thickness_front", 50), img("thickness_back", 50)) if x]
+        heat = [x for x in (img("thickness_before_front", 42), img("thickness_before_back", 42),
+                            img("thickness_front", 42), img("thickness_back", 42)) if x]
         if heat:
+            if len(heat) == 4:
+                story.append(Paragraph("Wall thickness before thickening (left two) and after (right two).", small))
             story.append(Table([heat]))
     if summary.get("suggestions") is not None and "suggestions" in images:
         story.append(Paragraph(f"<b>Suggested strokes</b> ({len(summary['suggestions'])}, not carved; review in the "

@@ -382,9 +382,15 @@ def check_landmarks(pl: ProblemList, data: Any, photo_size, min_shared: int) -> 
         elif (name in photo) != (name in scan):
             half = "photo" if name in photo else "scan"
             other = "scan" if half == "photo" else "photo"
-            pl.warn(LANDMARKS, f"'{name}' is placed on the {half} but not on the {other}; it is ignored.",
+            pl.warn(LANDMARKS, f"'{name}' is placed on the {half} but not on the {other}; the {other} point is "
+                    "automatic (or, without automatic landmarks, the name is ignored).",
                     f"place '{name}' on the {other} too, or remove it.", "unpaired-landmark")
     shared = [n for n in photo if n in scan]
+    missing13 = [n for n in NAMES[:13] if n not in photo or n not in scan]
+    if missing13 and len(shared) >= min_shared:
+        pl.warn(LANDMARKS, f"places {13 - len(missing13)} of the 13 recommended landmarks on both sides; the others "
+                f"({', '.join(missing13)}) will be automatic where the detector finds them.",
+                "place them in the annotation page to fix them by hand.", "landmarks-partial")
     if len(shared) < min_shared:
         pl.error(LANDMARKS, f"only {len(shared)} landmark names are on both the photo and the scan; "
                  f"at least {min_shared} are needed.", "place the missing landmarks on both the photo and the scan "
@@ -656,8 +662,11 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
     landmarks = None
     parsed_landmarks = None
     if LANDMARKS not in entries:
-        pl.error(LANDMARKS, "is missing.", "place the landmarks in the annotation page (wrinkleproc annotate).",
-                 "missing-landmarks")
+        # optional (issue 13): the landmarks are then found automatically on both sides
+        pl.warn(LANDMARKS, "is absent: the landmarks will be placed automatically on the photo and the scan "
+                "(landmarks.auto.json in the results).", "to correct them, place them in the annotation page "
+                "(wrinkleproc annotate); its names override the automatic ones.", "landmarks-automatic")
+        landmarks = {"photo": {}, "scan": {}}
     else:
         data = read_json(pl, folder, LANDMARKS, "fix the JSON syntax or place the landmarks again (wrinkleproc annotate).")
         if data is not None:
@@ -665,7 +674,7 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
             if landmarks is None and not any(p.code in ("schema", "nonfinite") for p in pl.problems
                                              if p.file == LANDMARKS):
                 parsed_landmarks = data
-    if landmarks is not None or parsed_landmarks is not None:
+    if LANDMARKS in entries and (landmarks is not None or parsed_landmarks is not None):
         check_scale(pl, landmarks or parsed_landmarks, mesh, mm_per_unit, units_given, limits)
     if mesh is not None and order.get("base", section(config, "print")["base"]) != "relief":
         check_face_only(pl, scan_path.name, mesh, mm_per_unit, config)

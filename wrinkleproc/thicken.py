@@ -1,0 +1,430 @@
+"""Thin-wall thickening (issue 12, docs/printing.md "Thin-wall thickening").
+
+Ears, nostril wings, eyelid folds and strands of hair print thinner than a process's
+minimum wall at figurine scale.  This stage makes every such region at least
+``min_wall_mm (1 + margin)`` thick at print scale and leaves the rest of the surface
+exactly as it was (same float64 vertices, same faces).
+
+How (library operations where they exist):
+
+1. **Where.**  Wall thickness per face by one inward ray (``inspect.face_thickness``, the
+   inspection's own rule: the stage fixes what the inspection would fail).  On large meshes
+   the rays are cast from an area-uniform sample of faces first (a probe every
+   ``probe_area_mm2`` of print surface), then from every face near a thin probe.  Thin
+   regions smaller than the inspection's ``ignore_area_mm2`` are sharp-edge artefacts and
+   are left alone, as the inspection ignores them.
+2. **What to add.**  The wall's mid-surface (each thin face moved half its thickness
+   inward, sampled densely) grown by half the target thickness: a slab exactly
+   ``target`` thick around the mid-surface, so a thin wall grows equally on both sides.
+   It is a distance field on a voxel grid per region (scipy's exact Euclidean distance
+   transform to the nearest mid-surface sample), turned into a closed surface by
+   scikit-image's marching cubes, as the hollowing in layout does.
+3. **Union.**  manifold3d's exact boolean union of the solid and the slabs (in double
+   precision, ``Mesh64``): where the slab is inside the solid nothing changes, where it
+   sticks out it replaces the thin wall.  Cavities a slab might close are filled (negative
+   shells dropped); the result is proven (one shell, NoError, volume up).
+
+Thickening runs **before carving** (and before the relief gain, whose wall limit needs the
+final walls): it must never smooth a groove away, and carving keeps a closed solid closed.
+Core: :func:`thicken` (arrays) and :func:`thicken_mesh` (trimesh).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import manifold3d as m3
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from skimage import measure
+
+from wrinkleproc import layout
+from wrinkleproc.config import section
+from wrinkleproc.inspect import face_thickness
+from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, signed_volumes,
+                                 to_manifold64)
+
+def _defaults() -> dict:
+    """The ``thicken`` section of config/config.yaml (the one home of its defaults), with the
+    inspection's artefact area ``print.thin_ignore_area_mm2``."""
+    return {**section(None, "thicken"), "ignore_area_mm2": float(section(None, "print")["thin_ignore_area_mm2"])}
+
+
+def thicken_settings(cfg: dict | None, order_value=None) -> dict:
+    """The ``thicken`` section of a configuration (defaults from config.yaml); ``print.thin_ignore_area_mm2``
+    is the inspection's artefact area (one home) and an order's ``thicken:`` overrides mode."""
+    out = {**section(cfg, "thicken"), "ignore_area_mm2": float(section(cfg, "print")["thin_ignore_area_mm2"])}
+    if order_value is not None:
+        out["mode"] = order_value
+    out["mode"] = parse_mode(out["mode"])
+    return out
+
+
+def parse_mode(value) -> str:
+    if value is False or value is None:
+        return "off"
+    if value is True:
+        return "auto"
+    v = str(value).strip().lower()
+    if v not in ("auto", "off"):
+        raise ValueError(f"thicken must be auto or off, got {value!r}")
+    return v
+
+
+@dataclass
+class ThickenResult:
+    """What thickening did.  Lengths, areas and volumes in **print** mm (scan mm x scale)."""
+
+    mode: str
+    scale: float
+    min_wall_mm: float
+    target_mm: float
+    changed: bool = False
+    thin_area_mm2: float = 0.0        # surface thinner than min_wall before (significant regions)
+    thinnest_mm: float | None = None  # thinnest significant wall before
+    regions: int = 0                  # regions thickened
+    thickened_area_mm2: float = 0.0   # original surface replaced by the slabs
+    added_volume_mm3: float = 0.0
+    pitch_mm: float | None = None     # voxel size used (print mm; the coarsest if several)
+    rays: int = 0
+    triangles_in: int = 0
+    triangles_out: int = 0
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+    thickness_before: np.ndarray | None = field(default=None, repr=False)  # (m_in,) print mm, NaN unmeasured
+    kept_faces: np.ndarray | None = field(default=None, repr=False)  # (m_in,) bool: face is in the output
+    mesh_before: trimesh.Trimesh | None = field(default=None, repr=False)  # the input (for the "before" heat map)
+
+    def summary(self) -> str:
+        if not self.changed:
+            return ""
+        return (f"thin walls thickened to {self.target_mm:.2f} mm over {self.thickened_area_mm2:.0f} mm² "
+                f"(+{self.added_volume_mm3:.0f} mm³)")
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k) for k in (
+            "mode", "scale", "min_wall_mm", "target_mm", "changed", "thin_area_mm2", "thinnest_mm", "regions",
+            "thickened_area_mm2", "added_volume_mm3", "pitch_mm", "rays", "triangles_in", "triangles_out",
+            "seconds", "notes")}
+
+
+def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float, st: dict) -> tuple[np.ndarray, int]:
+    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast."""
+    m = len(tm.faces)
+    if m <= int(st["probe_above"]):
+        return face_thickness(tm), m
+    probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
+    rng = np.random.default_rng(0)
+    probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
+    t = face_thickness(tm, faces=probes)
+    cand = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
+    rays = len(probes)
+    if len(cand) == 0:
+        return t, rays
+    centres = np.asarray(tm.triangles_center)
+    near = _near(centres, centres[cand], 2.0 * limit + 2.0 * math.sqrt(probe_area))
+    near = near[np.isnan(t[near])]
+    t2 = face_thickness(tm, faces=near)
+    t[near] = t2[near]
+    return t, rays + len(near)
+
+
+def _mid_samples(v: np.ndarray, f: np.ndarray, normals: np.ndarray, t: np.ndarray, spacing: float) -> np.ndarray:
+    """Points of the walls' mid-surface: each face sampled on a barycentric grid fine enough
+    for ``spacing``, moved half its thickness inward.  (k, 3)."""
+    tri = v[f]
+    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    n = np.clip(np.ceil(edge / spacing).astype(np.int64), 1, 64)
+    out = []
+    for k in np.unique(n):  # a handful of subdivision levels, not faces
+        sel = np.flatnonzero(n == k)
+        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        ok = (i + j) <= k
+        b = np.column_stack([i[ok], j[ok]]).astype(np.float64) / k  # barycentric (u, w)
+        a0, a1, a2 = tri[sel, 0], tri[sel, 1], tri[sel, 2]
+        p = (a0[:, None, :] * (1 - b[:, 0] - b[:, 1])[None, :, None] + a1[:, None, :] * b[:, 0][None, :, None]
+             + a2[:, None, :] * b[:, 1][None, :, None])
+        p -= (normals[sel] * (0.5 * t[sel])[:, None])[:, None, :]
+        out.append(p.reshape(-1, 3))
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> tuple[m3.Manifold | None, float]:
+    """Closed solid {x : dist(x, samples) <= radius} by EDT + marching cubes; (solid, pitch)."""
+    pad = radius + 3.0 * pitch
+    lo = samples.min(axis=0) - pad
+    hi = samples.max(axis=0) + pad
+    ext = hi - lo
+    while np.prod(np.ceil(ext / pitch) + 1) > max_voxels:
+        pitch *= 1.25
+    shape = (np.ceil(ext / pitch).astype(np.int64) + 1)
+    ijk = np.rint((samples - lo) / pitch).astype(np.int64)
+    seed_of = np.full(tuple(shape), -1, dtype=np.int64)
+    seed_of[tuple(ijk.T)] = np.arange(len(samples))  # one representative sample per seed voxel
+    idx = ndimage.distance_transform_edt(seed_of < 0, return_distances=False, return_indices=True)
+    nearest = seed_of[idx[0], idx[1], idx[2]]  # nearest seed voxel's sample, per voxel
+    del idx
+    off = samples - lo
+    d2 = np.zeros(tuple(shape))
+    for ax in range(3):  # exact distance to that sample, one axis at a time (no (N, 3) arrays)
+        c = pitch * np.arange(shape[ax], dtype=np.float64).reshape([-1 if i == ax else 1 for i in range(3)])
+        d2 += (c - off[nearest, ax]) ** 2
+    del nearest
+    dist = np.sqrt(d2) - radius
+    del d2
+    # the nearest seed voxel's sample is not always the nearest sample: exact distances in
+    # the band where the surface is extracted (a KD-tree over the samples)
+    band = np.flatnonzero(np.abs(dist.ravel()) < 2.0 * pitch)
+    if len(band):
+        pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
+        exact, _ = cKDTree(samples).query(pts)
+        dist.ravel()[band] = exact - radius
+    if dist.min() >= 0:
+        return None, pitch
+    verts, tris, _, _ = measure.marching_cubes(dist, level=0.0, spacing=(pitch, pitch, pitch))
+    verts = verts + lo
+    tris = tris.astype(np.int64)
+    if signed_volumes(verts, tris)[0] < 0:  # outward normals for manifold3d
+        tris = tris[:, ::-1]
+    man = to_manifold64(verts, tris)
+    if man.status() != m3.Error.NoError or man.volume() <= 0:
+        return None, pitch
+    return man, pitch
+
+
+def _groups(V: np.ndarray, F: np.ndarray, fix: np.ndarray, pad: float) -> list[np.ndarray]:
+    """The faces to fix in groups that get one grid each: connected regions whose padded
+    bounding boxes overlap are merged (two ears stay apart, a crumpled rim is one grid)."""
+    lab = face_components(F[fix], len(V))
+    k = int(lab.max()) + 1
+    pts = V[F[fix]].reshape(-1, 3)
+    rl = np.repeat(lab, 3)
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, rl, pts)
+    np.maximum.at(hi, rl, pts)
+    lo -= pad
+    hi += pad
+    over = np.all((lo[:, None, :] <= hi[None, :, :]) & (hi[:, None, :] >= lo[None, :, :]), axis=2)  # k x k, k small
+    _, comp = connected_components(sp.csr_matrix(over), directed=False)
+    g = comp[lab]
+    return [fix[g == i] for i in range(int(comp.max()) + 1)]
+
+
+def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of the centres within ``radius`` of any seed point (box prefilter + KD-tree)."""
+    if len(seeds) == 0:
+        return np.zeros(0, dtype=np.int64)
+    cell = 0.5 * radius  # thin the seeds to one per cell (the radius grows by the cell's diagonal)
+    seeds = np.unique(np.floor(seeds / cell), axis=0) * cell + 0.5 * cell
+    radius = radius + cell * math.sqrt(3.0)
+    lo = seeds.min(axis=0) - radius
+    hi = seeds.max(axis=0) + radius
+    box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius)
+    return box[np.isfinite(d)]
+
+
+def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
+    """Faces below the target inside the inspection's significant regions (connected faces
+    below max(target, warn_wall) covering >= ignore_area print mm²); thin area; thinnest."""
+    limit_s = max(target, warn_wall) / s
+    below = np.flatnonzero(np.isfinite(t) & (t < limit_s))
+    if len(below) == 0:
+        return below, 0.0, None
+    lab = face_components(F[below], len(V))
+    reg_area = np.bincount(lab, weights=areas[below]) * s * s
+    significant = below[reg_area[lab] >= ignore_area]
+    fix = significant[t[significant] < target / s]
+    # a thin speck next to a thickened region is part of it once the slab joins them (the
+    # inspection would then count it): fix the specks within reach of the regions too
+    specks = below[(reg_area[lab] < ignore_area) & (t[below] < target / s)]
+    if len(specks) and len(fix):
+        cen = V[F[specks]].mean(axis=1)
+        fix = np.union1d(fix, specks[_near(cen, V[F[fix]].mean(axis=1), 2.0 * limit_s)])
+    thin = significant[t[significant] < min_wall / s]
+    thinnest = float(t[significant].min() * s) if len(significant) else None
+    return fix, float(areas[thin].sum() * s * s), thinnest
+
+
+def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: dict,
+            settings: dict | None = None, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, ThickenResult]:
+    """Thicken the thin walls of a closed solid (scan mm) printed at ``scale`` on ``profile``.
+
+    Returns (vertices (n', 3) float64, faces (m', 3) int64, :class:`ThickenResult`).  With
+    nothing thin (or ``mode`` off) the input arrays are returned as they are.  Outside the
+    thickened regions every face and vertex of the input is in the output unchanged.
+    ``up`` (the head's up, scan coordinates): slabs are trimmed at the lowest point along it,
+    so that thickening never adds material under the base.
+    Up to ``passes`` rounds: a later round measures only around the slabs just added (where
+    a slab meets the old surface at a shallow angle it can leave a sliver thinner than the
+    target) and thickens what is still thin there.
+    """
+    t0 = time.perf_counter()
+    st = {**_defaults(), **(settings or {})}
+    mode = parse_mode(st["mode"])
+    V = np.ascontiguousarray(vertices, dtype=np.float64)
+    F = np.ascontiguousarray(faces, dtype=np.int64)
+    s = float(scale)
+    min_wall = float(profile["min_wall_mm"])
+    warn_wall = float(profile.get("warn_wall_mm") or min_wall)
+    target = min_wall * (1.0 + float(st["margin"]))
+    res = ThickenResult(mode, s, min_wall, target, triangles_in=len(F), triangles_out=len(F))
+    res.kept_faces = np.ones(len(F), dtype=bool)
+    if mode == "off" or len(F) == 0:
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    target_s = target / s
+    limit_s = max(target, warn_wall) / s
+    pitch0 = target_s * float(st["pitch_frac"])
+    V0, F0 = V, F
+    floor = None
+    if up is not None:
+        upv = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+        floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
+    before_vol = None
+    new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
+    solid = None  # the manifold3d solid of the current round (kept from round to round)
+    for rnd in range(int(st["passes"])):
+        areas = face_areas(V, F)
+        if new_faces is None:
+            t, rays = _thickness(trimesh.Trimesh(V, F, process=False), areas, s, limit_s, st)
+            res.thickness_before = t * s
+        else:
+            # around the new slabs only, and with rays cast into the faces nearby only: a
+            # thickness above limit_s does not matter, so a scene 2 limit_s around suffices
+            centres = V[F].mean(axis=1)
+            around = _near(centres, centres[new_faces], 2.0 * limit_s)
+            local = _near(centres, centres[around], 2.0 * limit_s)
+            lt = face_thickness(trimesh.Trimesh(V, F[local], process=False),
+                                faces=np.searchsorted(local, around))
+            t = np.full(len(F), np.nan)
+            t[local] = lt
+            t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
+            rays = len(around)
+        res.rays += rays
+        # later rounds measure only around the slabs, so the regions they see are cut short:
+        # there every reading below the target counts (the slabs are smooth, not sharp edges)
+        fix, thin_area, thinnest = _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall,
+                                                 float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
+        if rnd == 0:
+            res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
+        if len(fix):
+            # grow by two rings of measured faces below the region threshold: where the wall
+            # is already thicker the slab stays inside it, and the slab meets the surface at a
+            # gentler angle (fewer slivers for a later round; a sliver is a face or two)
+            cand = np.isfinite(t) & (t < limit_s)
+            grow = np.zeros(len(V), dtype=bool)
+            grow[F[fix].ravel()] = True
+            for _ in range(2):
+                ring = grow[F].any(axis=1) & cand
+                grow[F[ring].ravel()] = True
+            fix = np.flatnonzero(grow[F].any(axis=1) & cand)
+        if len(fix) == 0:
+            if rnd == 0:
+                res.notes.append("no wall thinner than the target")
+            break
+        normals = face_normals(V, F)
+        slabs, pitches = [], []
+        for g in _groups(V, F, fix, 0.5 * target_s + 3 * pitch0):  # one grid per group (ears, nose, ...)
+            slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
+                                int(st["max_voxels"]))
+            if slab is not None and floor is not None:
+                slab = slab.trim_by_plane(*floor)
+            if slab is not None and not slab.is_empty():
+                slabs.append(slab)
+                pitches.append(pitch)
+        if not slabs:
+            res.notes.append("thin regions found but no slab could be built")
+            break
+        if rnd == 0:
+            res.regions = len(slabs)
+        res.pitch_mm = float(max(max(pitches) * s, res.pitch_mm or 0.0))
+        if max(pitches) > pitch0 * 1.01:
+            res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
+        if solid is None:
+            solid = to_manifold64(V, F)
+            before_vol = solid.volume()
+        out = m3.Manifold.batch_boolean([solid] + slabs, m3.OpType.Add)
+        parts = out.decompose()
+        vols = np.array([p.volume() for p in parts])
+        if (vols < 0).any():  # a slab closed a cavity: fill it
+            res.notes.append(f"filled {int((vols < 0).sum())} cavit(y/ies) closed by thickening")
+            out = m3.Manifold.batch_boolean([p for p, vo in zip(parts, vols) if vo > 0], m3.OpType.Add)
+            parts = out.decompose()
+        if out.status() != m3.Error.NoError or len(parts) != 1 or out.volume() <= solid.volume():
+            res.notes.append(f"thickening round {rnd + 1} gave no single solid (manifold3d {out.status().name}, "
+                             f"{len(parts)} shells): kept the walls as they were before it")
+            break
+        Vn, Fn = from_manifold64(out)
+        new_faces = np.flatnonzero((_match(V, Vn) < 0)[Fn].any(axis=1))  # faces with a vertex of a slab
+        V, F, solid = Vn, Fn, out
+        res.changed = True
+    if res.changed:
+        res.kept_faces = _kept_faces(V0, F0, V, F)
+        areas0 = face_areas(V0, F0)
+        res.thickened_area_mm2 = float(areas0[~res.kept_faces].sum() * s * s)
+        res.added_volume_mm3 = float((solid.volume() - before_vol) * s**3)
+        res.triangles_out = len(F)
+    res.seconds = time.perf_counter() - t0
+    return V, F, res
+
+
+def _match(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
+    """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
+    hash of the coordinates' bits, sorted, then verified."""
+    def h(a):
+        b = np.ascontiguousarray(a).view(np.uint64)
+        with np.errstate(over="ignore"):
+            return b[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ b[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) ^ b[:, 2]
+    hi = h(V)
+    order = np.argsort(hi, kind="stable")
+    hs = hi[order]
+    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
+    cand = order[pos]
+    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
+    return np.where(ok, cand, -1)
+
+
+def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
+    """(m,) bool: input face present in the output with the same three vertex positions
+    (manifold3d's Mesh64 keeps untouched vertices bit-exact)."""
+    return faces_in(F, _match(V, Vo)[Fo], len(V))
+
+
+def thicken_mesh(mesh: trimesh.Trimesh, **kw) -> tuple[trimesh.Trimesh, ThickenResult]:
+    """:func:`thicken` on a trimesh; returns (trimesh built with process=False, result)."""
+    v, f, res = thicken(np.asarray(mesh.vertices), np.asarray(mesh.faces), **kw)
+    if not res.changed:
+        return mesh, res
+    return trimesh.Trimesh(v, f, process=False), res
+
+
+def for_order(solid: trimesh.Trimesh, order: dict, profile: dict, config: dict | None,
+              up: np.ndarray | None) -> tuple[trimesh.Trimesh, ThickenResult]:
+    """The pipeline's thickening step: the order's base cut done ahead of layout (so the
+    walls are measured as they will print), the print scale layout will use, then
+    :func:`thicken`.  ``order``: height_mm, scale, base, thicken (auto / off / None)."""
+    st = thicken_settings(config, order.get("thicken"))
+    pcfg = (config or {}).get("print") or {}
+    if st["mode"] == "off":  # today's behaviour: the solid as repaired
+        s = layout.print_scale(solid, height_mm=order.get("height_mm"), scale=order.get("scale"),
+                               base=order.get("base", "flat"), up=up, settings=pcfg)
+        res = ThickenResult("off", s, float(profile["min_wall_mm"]),
+                            float(profile["min_wall_mm"]) * (1 + float(st["margin"])),
+                            triangles_in=len(solid.faces), triangles_out=len(solid.faces))
+        return solid, res
+    cut, note = layout.cut_flat_base(solid, base=order.get("base", "flat"), up=up, settings=pcfg)
+    s = layout.print_scale(cut, height_mm=order.get("height_mm"), scale=order.get("scale"),
+                           base=order.get("base", "flat"), up=up, settings=pcfg)
+    v, f, res = thicken(np.asarray(cut.vertices), np.asarray(cut.faces), scale=s, profile=profile, settings=st, up=up)
+    if note:
+        res.notes.insert(0, note + " (ahead of layout, so that thin rims at the base are seen)")
+    res.mesh_before = cut
+    return (trimesh.Trimesh(v, f, process=False) if res.changed else cut), res
