@@ -19,7 +19,7 @@ from conftest import SHARED_DATA, need_tool
 from wrinkleproc import layout, meshio, meshlab, meshops, repair
 from wrinkleproc.budget import Budget
 from wrinkleproc.config import section
-from wrinkleproc.errors import MeshRejected
+from wrinkleproc.errors import EXIT_CODES, MeshRejected
 
 DEFECTIVE = sorted((SHARED_DATA / "defective").glob("*")) if SHARED_DATA.is_dir() else []
 HEADS = sorted(p for p in (SHARED_DATA / "meshes").glob("*") if p.suffix in (".ply", ".obj")) if SHARED_DATA.is_dir() else []
@@ -271,7 +271,7 @@ def test_cli_repair_writes_stl_and_report(shared_defective, tmp_path):
     assert meshio.load_mesh(out).is_watertight
     bad = [sys.executable, "-m", "wrinkleproc", "repair", str(shared_defective / "trimesh_soup.stl"), str(tmp_path / "x.stl"), "--json", str(rep)]
     run = subprocess.run(bad, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
-    assert run.returncode == 2 and "rejected:" in run.stderr and "Traceback" not in run.stderr
+    assert run.returncode == EXIT_CODES["rejected"] == 2 and "rejected:" in run.stderr and "Traceback" not in run.stderr
     assert json.loads(rep.read_text())["status"] == "rejected"
     assert not (tmp_path / "x.stl").exists()
 
@@ -320,14 +320,14 @@ def test_a_fragment_is_refused_not_returned(monkeypatch):
     the solid replaced by a small piece of it) is refused with lost-surface."""
     s = trimesh.creation.icosphere(4, radius=80.0)
     open_head = trimesh.Trimesh(s.vertices, s.faces[s.triangles_center[:, 2] > -50], process=True)
-    real = repair._repair
+    real = repair.stage._repair  # the passes, before the comparison with the input
 
     def planted(v, f, *args):
         solid, rep, cuts = real(v, f, *args)
         piece = trimesh.creation.icosphere(1, radius=10.0)  # 80 triangles where the head was
         return trimesh.Trimesh(piece.vertices + [0, 0, 60], piece.faces, process=False), rep, cuts
 
-    monkeypatch.setattr(repair, "_repair", planted)
+    monkeypatch.setattr(repair.stage, "_repair", planted)
     with pytest.raises(MeshRejected) as exc:
         repair.repair_mesh(open_head, customer="c2", file="scan.ply")
     p = exc.value.problems[0]
@@ -442,14 +442,14 @@ def test_face_only_scan_is_refused_without_relief_and_closed_with_it(shared_mesh
         repair.repair_mesh(face, customer="c6", file="scan.ply", up=(0, 0, 1))
     p = exc.value.problems[0]
     assert p.code == "face-only" and "set `base: relief` in order.yaml" in p.fix and "rescan the whole head" in p.fix
-    solid, rep = repair.repair_mesh(face, customer="c6", file="scan.ply", up=(0, 0, 1), forward=(1, 0, 0), relief=True)
+    solid, rep = repair.repair_mesh(face, customer="c6", file="scan.ply", up=(0, 0, 1), forward=(1, 0, 0), relief_back=True)
     assert rep.proof["shells"] == 1 and rep.proof["status"] == "NoError" and rep.kept["area"] >= 0.9
     # a flat back perpendicular to forward, with the relief's outline, at the back of the solid
     x = solid.vertices[:, 0]
     back = solid.face_normals[:, 0] < -0.9999
     assert solid.area_faces[back].sum() > 0.5 * np.ptp(solid.vertices[:, 1]) * np.ptp(solid.vertices[:, 2])
     assert np.allclose(solid.triangles_center[back, 0], x.min(), atol=1e-3)
-    assert rep.relief["plate_mm"] > 0 and rep.relief["depth_mm"] == pytest.approx(np.ptp(x), rel=1e-3)
+    assert rep.relief_back["plate_mm"] > 0 and rep.relief_back["depth_mm"] == pytest.approx(np.ptp(x), rel=1e-3)
     # the whole face is kept: nose tip and rim (the back lies behind the widest section)
     assert x.max() == pytest.approx(face.vertices[:, 0].max(), abs=1e-3)
     # the hrtf head is not face-only

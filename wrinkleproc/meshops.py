@@ -47,6 +47,13 @@ def unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v, dtype=np.float64), where=n > 0)
 
 
+def unit_vector(x) -> np.ndarray:
+    """One direction (3,) scaled to length 1; a zero or non-finite one becomes +z."""
+    x = np.asarray(x, dtype=np.float64)
+    n = np.linalg.norm(x)
+    return x / n if n > 0 and np.isfinite(n) else np.array([0.0, 0.0, 1.0])
+
+
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m, 3) unit face normals (zero for degenerate faces)."""
     return unit(face_cross(vertices, faces))
@@ -282,6 +289,13 @@ def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
 
 
 # --------------------------------------------------------------------------- manifold3d
+
+
+def submesh(vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The faces selected by ``face_mask`` with only the vertices they use (renumbered)."""
+    f = faces[face_mask]
+    used, inv = np.unique(f, return_inverse=True)
+    return vertices[used], inv.reshape(-1, 3).astype(np.int64)
 
 
 def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:

@@ -197,7 +197,7 @@ def stage_repair(run: CustomerRun) -> None:
     o, name = run.order, run.customer.scan.name
     run.solid, run.repair = _budget(run, "repair", len(run.scan_mm.faces), name).run(
         repair_mesh, run.scan_mm, customer=run.customer_id, file=name, up=run.up, forward=run.forward,
-        relief=o.base == "relief", relief_depth_mm=o.relief_depth_mm, settings=repair_settings(run.config))
+        relief_back=o.base == "relief", relief_depth_mm=o.relief_depth_mm, settings=repair_settings(run.config))
 
 
 def stage_thicken(run: CustomerRun) -> None:
@@ -284,8 +284,8 @@ def decide(run: CustomerRun) -> None:
         run.status = "warn" if (warned or run.warnings) else "ok"
         # per-wrinkle detail warnings are summed up in one line below (the table has each)
         run.reasons = [f"{c.name}: {c.message}" for c in warned if not c.name.startswith("wrinkle_detail:")]
-    if run.order.base == "relief" and run.repair is not None and run.repair.relief:
-        run.reasons.append(f"printed as a relief: a flat back {run.repair.relief['depth_mm']:.0f} mm (on the face) "
+    if run.order.base == "relief" and run.repair is not None and run.repair.relief_back:
+        run.reasons.append(f"printed as a relief: a flat back {run.repair.relief_back['depth_mm']:.0f} mm (on the face) "
                            "behind the frontmost point closes the scan; the back is the mounting face.")
     visible = {w["id"]: w.get("visible", True) for w in run.inspection.wrinkles}
     invisible = [w.id for w in run.wrinkles3d if not visible.get(w.id, True)]

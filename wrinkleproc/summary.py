@@ -102,7 +102,7 @@ def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
         s["failed_stage"] = run.failed_stage
     if run.repair is not None:
         s["repair"] = run.repair.to_json()
-        if run.repair.relief:
+        if run.repair.relief_back:
             s["printed_as"] = "relief"
     if run.carve is not None:
         s["carving"] = {k: v for k, v in run.carve.to_json().items() if k != "wrinkles"}
