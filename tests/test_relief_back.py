@@ -1,4 +1,4 @@
-"""Reliefs (issue 16): a face-only scan is refused unless `base: relief` is ordered; with it,
+"""Relief backs (issue 16; not the wrinkle gain of wrinkleproc.relief, tested in test_printprep.py): a face-only scan is refused unless `base: relief` is ordered; with it,
 the customer is printed as a relief: one solid with a flat back that PrusaSlicer slices,
 the wrinkles carved and measured on the STL."""
 
