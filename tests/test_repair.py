@@ -117,12 +117,15 @@ def test_repair_outcome_is_pinned(path, tmp_path):
     assert info.get("number_of_parts") == "1", info
 
 
+@pytest.mark.shared
 def test_pins_cover_every_shared_mesh():
     if not SHARED_DATA.is_dir():
         pytest.skip("needs the team's development data (../shared/data)")
     assert {p.name for p in DEFECTIVE + HEADS} == set(EXPECTED)
 
 
+@pytest.mark.slow
+@pytest.mark.shared
 def test_real_heads_mostly_repaired():
     """The closed and open real heads in mm / unitless must become solids (not be rejected)."""
     for name in ("hrtf_head.ply", "nefertiti-lowres.obj", "demosthenes-low-res.obj", "flame_registered_mesh.ply"):
@@ -260,6 +263,8 @@ def test_admesh_report_sees_an_inside_out_sphere(tmp_path):
     assert all(good[k] == 0 for k in ADMESH_ZERO) and good["parts"] == 1
 
 
+@pytest.mark.slow
+@pytest.mark.shared
 def test_cli_repair_writes_stl_and_report(shared_defective, tmp_path):
     out = tmp_path / "o.stl"
     rep = tmp_path / "r.json"
@@ -290,6 +295,7 @@ def _hrtf_face(shared_meshes: Path, scale: float = 1.0) -> trimesh.Trimesh:
     return face
 
 
+@pytest.mark.slow
 @pytest.mark.shared
 def test_metre_face_scan_is_never_returned_as_a_fragment(shared_meshes, tmp_path):
     """Issue 16: a face scan in metres with a ragged surface (5 % of its triangles dropped,
