@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import SHARED_DATA, need_tool
 from scipy.spatial import cKDTree
 
 import meshfuzz
-from conftest import SHARED_DATA, need_tool
 from wrinkleproc import layout, meshio, meshlab, meshops, repair
 from wrinkleproc.budget import Budget
 from wrinkleproc.config import section
@@ -118,20 +118,16 @@ def test_repair_outcome_is_pinned(path, tmp_path):
 
 
 @pytest.mark.shared
-def test_pins_cover_every_shared_mesh():
-    if not SHARED_DATA.is_dir():
-        pytest.skip("needs the team's development data (../shared/data)")
+def test_pins_cover_every_shared_mesh(shared_data):
     assert {p.name for p in DEFECTIVE + HEADS} == set(EXPECTED)
 
 
 @pytest.mark.slow
 @pytest.mark.shared
-def test_real_heads_mostly_repaired():
+def test_real_heads_mostly_repaired(shared_meshes):
     """The closed and open real heads in mm / unitless must become solids (not be rejected)."""
     for name in ("hrtf_head.ply", "nefertiti-lowres.obj", "demosthenes-low-res.obj", "flame_registered_mesh.ply"):
-        p = SHARED_DATA / "meshes" / name
-        if not p.exists():
-            pytest.skip("shared data absent")
+        p = shared_meshes / name
         solid, rep = repair.repair_mesh(meshio.load_mesh(p), file=name)
         assert rep.proof["shells"] == 1
 
