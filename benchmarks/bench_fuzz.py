@@ -150,22 +150,26 @@ def shared(args) -> None:
                                                           if p.suffix in (".ply", ".obj"))
     load = os.getloadavg()
     print(f"## repair of every mesh in ../shared/data (median of {args.repeat}), load average {load[0]:.1f}\n")
-    print("| mesh | triangles | outcome | s |\n|---|---|---|---|")
+    print("| mesh | triangles | outcome | wall s | CPU s |\n|---|---|---|---|---|")
     rows = []
     for p in files:
         mesh = meshio.load_mesh(p)
-        ts, out = [], ""
+        ts, cs, out = [], [], ""
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 repair.repair_mesh(mesh, file=p.name)
                 out = "repaired"
             except MeshRejected as exc:
                 out = f"refused: {exc.problems[0].code}"
             ts.append(time.perf_counter() - t0)
-        rows.append((statistics.median(ts), p.name, len(mesh.faces), out))
-        print(f"| {p.name} | {len(mesh.faces):,} | {out} | {statistics.median(ts):.2f} |", flush=True)
-    print(f"\nslowest: {', '.join(f'{n} {t:.2f} s' for t, n, _, _ in sorted(rows, reverse=True)[:3])}")
+            cs.append(time.process_time() - c0)
+        rows.append((statistics.median(cs), statistics.median(ts), p.name, len(mesh.faces), out))
+        print(f"| {p.name} | {len(mesh.faces):,} | {out} | {statistics.median(ts):.2f} | {statistics.median(cs):.2f} |",
+              flush=True)
+    print(f"\nslowest (CPU; wall is the machine's load): "
+          f"{', '.join(f'{n} {c:.2f} s CPU ({t:.2f} s wall)' for c, t, n, _, _ in sorted(rows, reverse=True)[:3])}; "
+          f"load average at the end {os.getloadavg()[0]:.1f}")
 
 
 def overhead(args) -> None:
