@@ -89,6 +89,7 @@ def _kept_independently(mesh: trimesh.Trimesh, solid: trimesh.Trimesh, n: int = 
 
 @pytest.mark.slow
 @pytest.mark.shared
+@pytest.mark.debian
 @pytest.mark.parametrize("path", DEFECTIVE + HEADS, ids=lambda p: p.name)
 def test_repair_outcome_is_pinned(path, tmp_path):
     """Every shared mesh ends as pinned: a solid (manifold3d NoError, prusa-slicer manifold =

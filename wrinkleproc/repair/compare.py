@@ -38,6 +38,7 @@ class Kept:
     hausdorff_p99: float
     tolerance: float
     samples: int
+    grown: float = 1.0  # largest ratio of the result's extent to the main part's (main axes)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -45,6 +46,9 @@ class Kept:
     def shortfalls(self, s: dict) -> list[str]:
         """What falls short of the configured shares, in words (empty: the result keeps enough)."""
         out = []
+        if self.grown > MAX_GROWN:
+            out.append(f"a solid {self.grown:.3g} times the size of the person in the scan along one axis (it is "
+                       "mostly something else: a stray part enclosing the person)")
         if self.area < s["min_area_kept"]:
             out.append(f"{100 * self.area:.0f} % of the scan's surface (at least {100 * s['min_area_kept']:.0f} % required)")
         if self.vertices < s["min_vertices_kept"]:
@@ -101,37 +105,79 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
     ordinary = good & (area <= cap)
     lab = np.full(len(fi), -1, dtype=np.int64)
     lab[ordinary] = face_components(fi[ordinary], len(v_in))
-    main_label = int(np.argmax(np.bincount(lab[ordinary], weights=area[ordinary]))) if ordinary.any() else -1
+    w_person = person_weights(area)
+    main_label = int(np.argmax(np.bincount(lab[ordinary], weights=w_person[ordinary]))) if ordinary.any() else -1
     in_main = lab[pick] == main_label
+    main_pts = v_in[np.unique(fi[lab == main_label])] if main_label >= 0 else np.zeros((0, 3))
     for normal, offset in keep_side or []:
         n = np.asarray(normal, dtype=np.float64)
         side = pts @ n >= offset
         pts, in_main = pts[side], in_main[side]
         verts = verts[verts @ n >= offset]
+        main_pts = main_pts[main_pts @ n >= offset]
     if len(pts) == 0:
         return Kept(1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0)
-    lo, hi = np.quantile(pts[in_main] if in_main.sum() >= 10 else pts, [0.01, 0.99], axis=0)
+    # the main part's own points (area samples can all land on a huge stray part)
+    ref = main_pts if len(main_pts) >= 10 else (pts[in_main] if in_main.sum() >= 10 else pts)
+    lo, hi = np.quantile(ref, [0.01, 0.99], axis=0)
     ext_in = hi - lo
     tol = tol_frac * float(np.linalg.norm(ext_in))
     v_out = np.asarray(v_out, dtype=np.float64)
-    tree = cKDTree(_surface_cloud(v_out, np.asarray(f_out, dtype=np.int64), tol / 2, rng))
-    d_pts = tree.query(pts)[0]
-    d_v = tree.query(verts)[0] if len(verts) else np.zeros(0)
+    cloud = _surface_cloud(v_out, np.asarray(f_out, dtype=np.int64), tol / 2, rng)
+    bound = max(10.0 * tol, float(np.linalg.norm(ext_in)))
+    d_pts = _distances(cloud, pts, bound, rng)
+    d_v = _distances(cloud, verts, bound, rng) if len(verts) else np.zeros(0)
     # input inside the result is kept too (eyeballs, inner shells, a second layer: the
     # union encloses them); a fragment does not enclose what it lost
+    # — unless the result is much larger than the input's main part: a result that is
+    # something else (a stray sphere enclosing the head) does not keep what it encloses
     out_mesh = trimesh.Trimesh(v_out, f_out, process=False)
     kept_p = d_pts <= tol
     kept_v = d_v <= tol
-    if (~kept_p).any():
-        kept_p[~kept_p] = out_mesh.contains(pts[~kept_p])
-    if (~kept_v).any():
-        kept_v[~kept_v] = out_mesh.contains(verts[~kept_v])
     ext_out = np.ptp(v_out, axis=0)
     main = ext_in > 0.05 * ext_in.max()
+    grown = float(np.max(ext_out[main] / ext_in[main])) if main.any() else 1.0
+    encloses = grown <= MAX_GROWN
+    if encloses and (~kept_p).any():
+        kept_p[~kept_p] = out_mesh.contains(pts[~kept_p])
+    if encloses and (~kept_v).any():
+        kept_v[~kept_v] = out_mesh.contains(verts[~kept_v])
     bbox = float(np.min(np.minimum(ext_out[main] / ext_in[main], 1.0))) if main.any() else 1.0
     return Kept(area=float(kept_p.mean()), vertices=float(kept_v.mean()) if len(kept_v) else 1.0,
                 bbox=bbox, hausdorff=float(d_pts.max()), hausdorff_p99=float(np.quantile(d_pts, 0.99)),
-                tolerance=tol, samples=int(len(pts)))
+                tolerance=tol, samples=int(len(pts)), grown=grown)
+
+
+#: a result larger than this many times the input's main part along a main axis is not the
+#: person (a stray shell enclosing the head swallowed it in the union): refused, and what it
+#: encloses is not counted as kept
+MAX_GROWN = 1.5
+
+
+def person_weights(area: np.ndarray) -> np.ndarray:
+    """Face weights that pick the person among a scan's parts (the part of largest weight):
+    each face's area capped at 10× the 90th percentile.  By plain area a few stray triangles
+    spanning 10⁵ mm outweigh a head, and so did a 320-face sphere 10⁴ head sizes across
+    with a cap at 10× the 99th percentile (the head became its debris, or its union with the
+    sphere was the sphere, and the comparison measured against the sphere: the fuzzer's
+    slowest case).  The one rule for repair's debris and far parts and for the comparison."""
+    area = np.where(np.isfinite(area), area, 0.0)
+    return np.minimum(area, 10.0 * float(np.quantile(area, 0.9))) if len(area) else area
+
+
+def _distances(cloud: np.ndarray, q: np.ndarray, bound: float, rng: np.random.Generator,
+               coarse: int = 4096) -> np.ndarray:
+    """Distance of each query point to the nearest cloud point.  A KD-tree query for a point
+    far from the whole cloud prunes nothing and visits every node (3,000 samples on removed
+    stray parts 10⁴ sizes away took 66 s against a 200k-point cloud, the fuzzer's over-budget
+    case): the tree is searched within ``bound`` only, and points beyond it are measured
+    against ``coarse`` cloud points (exact enough for a distance larger than ``bound``)."""
+    d = cKDTree(cloud).query(q, distance_upper_bound=bound)[0]
+    far = ~np.isfinite(d)
+    if far.any():
+        sub = cloud if len(cloud) <= coarse else cloud[rng.choice(len(cloud), coarse, replace=False)]
+        d[far] = cKDTree(sub).query(q[far])[0]
+    return d
 
 
 def _unique_faces(f: np.ndarray) -> np.ndarray:

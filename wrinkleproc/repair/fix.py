@@ -14,7 +14,7 @@ import numpy as np
 from wrinkleproc import meshlab
 from wrinkleproc.meshops import (directed_edge_counts, edge_counts, face_areas, face_components, from_manifold,
                                  signed_volumes, submesh, to_manifold)
-from wrinkleproc.repair.compare import compare_to_input
+from wrinkleproc.repair.compare import compare_to_input, person_weights
 from wrinkleproc.repair.diagnose import self_intersecting_faces
 
 
@@ -97,12 +97,8 @@ def remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarray
 
 
 def main_part(v: np.ndarray, f: np.ndarray, lab: np.ndarray, k: int) -> int:
-    """The person: the component of largest area, each face's area capped at 10× the 99th
-    percentile (a few stray triangles spanning 10⁵ mm have more area than a head)."""
-    area = face_areas(v, f)
-    area = np.where(np.isfinite(area), area, 0.0)
-    area = np.minimum(area, 10.0 * float(np.quantile(area, 0.99)))
-    return int(np.argmax(np.bincount(lab, weights=area, minlength=k)))
+    """The person: the component of largest :func:`~wrinkleproc.repair.compare.person_weights`."""
+    return int(np.argmax(np.bincount(lab, weights=person_weights(face_areas(v, f)), minlength=k)))
 
 
 def far_parts(v: np.ndarray, f: np.ndarray) -> tuple[int, float | None, np.ndarray]:
