@@ -140,6 +140,14 @@ decimate:                     # the final mesh brought under the profile's trian
   margin: 0.05                # aim this fraction below the binding limit
   deviation_frac: 0.5         # surface deviation held below this x the printer's layer height
   protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
+colour:                       # colour figurines (issue 19, docs/colour.md): profiles with colour_format only
+  grazing_deg: [10.0, 35.0]   # photo weight 0 at this angle above the surface's tangent plane, 1 from the second
+  visibility_tol_mm: 1.5      # a vertex is seen when the camera's ray hits the scan within this of it (scan mm)
+  smooth_iterations: 6        # one-ring erosion + smoothing rounds of the photo weight (the seam to the fill)
+  far_mm: 6.0                 # vertices farther than this from the scan (scan mm: the plinth) get base_rgb
+  base_rgb: [0.62, 0.60, 0.57]  # plinth colour (sRGB 0..1)
+  shade_wrinkles: false       # default of order.yaml shade_wrinkles (wrinkles too fine to carve, shaded)
+  shade_strength: 0.35        # darkening at a shaded wrinkle's centre line (0..1)
 
 annotate:
   port: 8765                  # wrinkleproc annotate listens on 127.0.0.1:<port> (--port 0 = any free port)
@@ -148,6 +156,8 @@ annotate:
   front: "+z"                 # scan axis the face looks along (the page lets the operator change it)
   up: "+y"                    # scan axis that is up
   turned_yaw_deg: 35.0        # the second ("turned") scan view, degrees towards the subject's left
+  drag_deg_per_px: 0.5        # dragging a scan view turns it by this many degrees per screen pixel (yaw and pitch)
+  check_delay_ms: 250         # the live alignment check and print preview run this long after the last edit
   presets:                    # the stroke form's presets (any wrinkle parameter; label shown in the menu)
     forehead: {label: "forehead line", depth_mm: 0.4, width_mm: 1.2, alpha: 0.5, A: 30, B: 70, bulge: both, profile: paper}
     crows_feet: {label: "crow's foot (start the stroke at the eye)", depth_mm: 0.3, width_mm: 0.8, alpha: 0.5, A: 0, B: 30, bulge: both, profile: paper}
@@ -169,7 +179,8 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   link_angle_deg: 30.0        # ... and whose end directions differ by less than this
   track_low: 0.35             # end tracking continues while the response > this x the line's median
   step_px: 4.0                # suggested stroke points every this many px
-  duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate
+  merge_widths: 0.75          # a weaker line whose centre runs within this many groove widths of a stronger one is the same groove: merged
+  duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate (a shoulder): dropped
   center_pairs: true          # centre a dark line on the dark/bright pair of a lit furrow wall
   max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
   width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)
@@ -178,8 +189,19 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   skin_mask_regions: [forehead]  # ... in these regions (hair meets skin there; eye sockets are too shaded)
   skin_chroma_tol: 14.0       # a*b* distance to the cheeks' median colour
   skin_dark_tol: 22.0         # L* darker than the cheeks by more than this is not skin
+  cues:                       # hair and skin texture are not wrinkles (docs/suggest.md); a line is dropped when
+    max_bend_deg_per_10mm: 1000.0 #   it turns more than this (degrees per 10 mm, on the line smoothed over 2 mm)
+    max_clutter: 1000.0         #   the response around it is more than this x its own ...
+    min_coherence: 1.0          #   ... and less aligned than this (1: clutter alone decides)
+    max_parallel: 1000          #   this many parallel dark lines within four widths (strands, texture)
+    max_colour_off: 1.0         #   more than this fraction of its flanks is not skin-coloured
+    max_step: 1000.0            #   its two flanks differ by more than this x its depth (an edge, not a furrow;
+                                #   forehead only: a nasolabial fold is one-sided by nature, the cheek bulges)
+    min_furrow: 0.0             #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
-    forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both}
+    forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
+               cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
+                      max_colour_off: 0.5, min_furrow: 0.4}}
     periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both}
     nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from wrinkleproc import decimate, folder, meshio, relief, thicken
+from wrinkleproc import colour, decimate, folder, meshio, relief, thicken
 from wrinkleproc.alignment import AlignmentResult, align_and_project
 from wrinkleproc.budget import Budget, budget_seconds
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
@@ -47,7 +47,7 @@ from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_
 from wrinkleproc.projection import ProjectionResult
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
 from wrinkleproc.report import ReportImages, write_documents, write_previews
-from wrinkleproc.suggest import SuggestResult, suggest_strokes, suggestions_png
+from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png
 from wrinkleproc.summary import build_summary
 from wrinkleproc.validate import Customer, load_customer
 
@@ -55,7 +55,8 @@ __all__ = ["CustomerRun", "EXIT_CODES", "OUTPUTS", "carving_floor_mm", "head_fra
 
 #: files a build writes into the customer's result folder (cleaned before a rebuild)
 OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignment.json", "strokes3d.json",
-           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json")
+           "carved.ply", "overlay.png", "inspection.json", "thickness.npy", "previews", "landmarks.auto.json",
+           "figurine.3mf", "figurine_colour.ply")
 
 log = logging.getLogger("wrinkleproc")
 
@@ -91,11 +92,13 @@ class Order:
     relief: Any = None    # order.yaml relief: auto / off / a wrinkle gain (None: the configuration's)
     thicken: Any = None   # order.yaml thicken: auto / off (None: the configuration's)
     relief_depth_mm: float | None = None  # base: relief (a relief back), order.yaml (None: the configuration's rule)
+    shade_wrinkles: bool = False  # order.yaml: shade wrinkles too fine to print into the colour (issue 19)
 
     def to_json(self) -> dict:  # summary.json "order" (the printer has its own key)
         return {"height_mm": self.height_mm, "scale": self.scale, "base": self.base, "hollow": self.hollow,
                 "scan_units": self.scan_units, "reference": self.reference, "relief": self.relief,
-                "thicken": self.thicken, "relief_depth_mm": self.relief_depth_mm}
+                "thicken": self.thicken, "relief_depth_mm": self.relief_depth_mm,
+                "shade_wrinkles": self.shade_wrinkles}
 
     def get(self, key, default=None):  # the print-preparation stages read an order like a mapping
         return getattr(self, key, default)
@@ -139,6 +142,7 @@ class CustomerRun:
     layout: LayoutResult | None = None
     stl_path: Path | None = None
     inspection: InspectionReport | None = None
+    colour: colour.ColourResult | None = None      # colour profiles only (printers.yaml colour_format)
     suggestions: SuggestResult | None = None
     images: ReportImages | None = None
 
@@ -167,7 +171,8 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
     run.order = Order(printer=name, height_mm=height, scale=scale, base=o.get("base", pcfg["base"]),
                       hollow=bool(o.get("hollow", pcfg["hollow"])), scan_units=o.get("scan_units", "mm"),
                       reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"),
-                      relief_depth_mm=o.get("relief_depth_mm"))
+                      relief_depth_mm=o.get("relief_depth_mm"),
+                      shade_wrinkles=bool(o.get("shade_wrinkles", section(run.config, "colour")["shade_wrinkles"])))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
     mesh = cust.mesh.copy()
@@ -255,6 +260,27 @@ def stage_inspect(run: CustomerRun) -> None:
         np.save(tmp, run.inspection.thickness.astype(np.float32))
 
 
+def stage_colour(run: CustomerRun) -> None:
+    """Colour profiles only (``colour_format`` in printers.yaml): a colour per vertex of the
+    final mesh (scan colour, else the photo, else a skin tone; wrinkles the printer cannot
+    carve shaded in when the order asks) and ``figurine.3mf`` beside the STL."""
+    fmt = run.profile.get("colour_format")
+    if not fmt:
+        return
+    cust, k = run.customer, run.layout.scale
+    invisible = [w for w in run.inspection.wrinkles if not w.get("visible", True)] if run.order.shade_wrinkles else []
+    by_id = {w.id: w for w in run.wrinkles3d}
+    shade = [{"id": w["id"], "width_mm": by_id[w["id"]].width_mm * k,
+              "points3d": apply_transform(by_id[w["id"]].points, run.layout.scan_to_print)}
+             for w in invisible if w.get("id") in by_id]
+    run.colour = colour.colour_mesh(
+        run.printed, run.layout.scan_to_print, scan_colour=colour.read_scan_colour(cust.scan, cust.mm_per_unit),
+        photo=run.photo, alignment=run.alignment, occluder=run.solid_repaired if run.solid_repaired is not None else run.solid,
+        settings=section(run.config, "colour"), wrinkles=shade)
+    run.colour.format = fmt
+    run.colour.path = colour.write_colour(run.printed, run.colour.colors, run.out_dir, fmt)
+
+
 def stage_suggest(run: CustomerRun) -> None:
     """Suggested strokes for the report (issue 8): detected on the photo, drawn into
     previews/suggestions.png; never written to the customer folder (that is
@@ -266,8 +292,10 @@ def stage_suggest(run: CustomerRun) -> None:
     try:
         al = run.alignment  # the landmarks used (operator or automatic), scan in mm
         eye_mm = eye_distance(dict(zip(al.names, al.scan_points)))
-        run.suggestions = suggest_strokes(run.photo, {n: p.tolist() for n, p in zip(al.names, al.photo_points)},
-                                          config=run.config, eye_distance_mm=eye_mm)
+        # regions bounded by the named points and, when it ran, the face mesh's brows (issue 20)
+        outline = outline_from_points({n: p.tolist() for n, p in zip(al.names, al.photo_points)},
+                                      al.photo_face_mesh)
+        run.suggestions = suggest_strokes(run.photo, outline, config=run.config, eye_distance_mm=eye_mm)
         (run.out_dir / "previews").mkdir(exist_ok=True)
         suggestions_png(cust.photo, run.suggestions.strokes_json(), run.out_dir / "previews" / "suggestions.png",
                         regions=run.suggestions.regions, existing={"wrinkles": cust.wrinkles})
@@ -305,7 +333,7 @@ def decide(run: CustomerRun) -> None:
 
 STAGES = (("align", stage_align), ("repair", stage_repair), ("thicken", stage_thicken), ("relief", stage_relief),
           ("carve", stage_carve), ("layout", stage_layout), ("decimate", stage_decimate), ("inspect", stage_inspect),
-          ("suggest", stage_suggest))
+          ("colour", stage_colour), ("suggest", stage_suggest))
 
 
 def carving_floor_mm(solid, up, order: Order | dict, profile: dict, floor_cfg: float) -> float:
