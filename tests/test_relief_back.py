@@ -59,8 +59,12 @@ def test_face_only_customer_is_printed_as_a_relief(tmp_path):
     assert s["status"] in ("ok", "warn"), s["reasons"]
     assert s["printed_as"] == "relief" and any("printed as a relief" in r for r in s["reasons"])
     checks = {c["name"]: c for c in s["checks"]}
-    for name in ("watertight", "manifold3d_status", "shells", "self_intersections", "min_wall_thickness"):
+    for name in ("watertight", "manifold3d_status", "shells", "self_intersections"):
         assert checks[name]["status"] == "pass", checks[name]
+    # no wall under the printer's minimum (a back meeting receding sides at an angle left 522 mm²
+    # of knife edges under 2 mm before the plate); a "fragile" warning below warn_wall_mm may stay
+    assert checks["min_wall_thickness"]["status"] != "fail", checks["min_wall_thickness"]
+    assert checks["min_wall_thickness"]["value"] >= checks["min_wall_thickness"]["limit"]
     stl = meshio.load_mesh(out / "figurine.stl")
     # a flat back: the faces looking +y (print frame: face towards -y) at the back form one plane
     y = stl.vertices[:, 1]
