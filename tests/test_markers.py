@@ -25,9 +25,9 @@ from tests.helpers import REPO
 
 SHARED_FIXTURES = {"shared_data", "shared_meshes", "shared_defective"}
 MODULES = sorted(p.name for p in (REPO / "tests").glob("test_*.py"))
-# tests/test_repair.py belongs to the repair engineer (issue 21, items 2-3); its markers are theirs to add
-# (listed in the tests report). strict: once they are added this xfail fails, and the exemption must go.
-OWNED_ELSEWHERE = {"test_repair.py": "owned by the repair engineer: shared/debian markers not added yet"}
+# modules exempt from the check (strict xfail: once fixed, the exemption must go); test_repair.py's
+# shared/slow markers were added by the repair engineer (issue 21)
+OWNED_ELSEWHERE: dict[str, str] = {}
 
 
 def _module_params():

@@ -36,6 +36,7 @@ import trimesh
 
 from wrinkleproc import colour, decimate, folder, meshio, relief, thicken
 from wrinkleproc.alignment import AlignmentResult, align_and_project
+from wrinkleproc.budget import Budget, budget_seconds
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
 from wrinkleproc.config import ConfigError, load_config, load_printers, section
 from wrinkleproc.errors import EXIT_CODES, EXIT_INTERNAL, InputError, Problem, WrinkleprocError, exit_code
@@ -88,14 +89,16 @@ class Order:
     hollow: bool
     scan_units: str
     reference: str | None
-    relief: Any = None    # order.yaml relief: auto / off / a gain (None: the configuration's)
+    relief: Any = None    # order.yaml relief: auto / off / a wrinkle gain (None: the configuration's)
     thicken: Any = None   # order.yaml thicken: auto / off (None: the configuration's)
+    relief_depth_mm: float | None = None  # base: relief (a relief back), order.yaml (None: the configuration's rule)
     shade_wrinkles: bool = False  # order.yaml: shade wrinkles too fine to print into the colour (issue 19)
 
     def to_json(self) -> dict:  # summary.json "order" (the printer has its own key)
         return {"height_mm": self.height_mm, "scale": self.scale, "base": self.base, "hollow": self.hollow,
                 "scan_units": self.scan_units, "reference": self.reference, "relief": self.relief,
-                "thicken": self.thicken, "shade_wrinkles": self.shade_wrinkles}
+                "thicken": self.thicken, "relief_depth_mm": self.relief_depth_mm,
+                "shade_wrinkles": self.shade_wrinkles}
 
     def get(self, key, default=None):  # the print-preparation stages read an order like a mapping
         return getattr(self, key, default)
@@ -168,6 +171,7 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
     run.order = Order(printer=name, height_mm=height, scale=scale, base=o.get("base", pcfg["base"]),
                       hollow=bool(o.get("hollow", pcfg["hollow"])), scan_units=o.get("scan_units", "mm"),
                       reference=o.get("reference"), relief=o.get("relief"), thicken=o.get("thicken"),
+                      relief_depth_mm=o.get("relief_depth_mm"),
                       shade_wrinkles=bool(o.get("shade_wrinkles", section(run.config, "colour")["shade_wrinkles"])))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
@@ -189,9 +193,16 @@ def stage_align(run: CustomerRun) -> None:
     run.up, run.forward = frame if frame else (run.alignment.up, -run.alignment.view_dir)
 
 
+def _budget(run: CustomerRun, stage: str, triangles: int, file: str) -> Budget:
+    """The stage's time budget (a child process killed at the deadline: wrinkleproc.budget)."""
+    return Budget(stage, budget_seconds(stage, triangles, run.config), run.customer_id, file)
+
+
 def stage_repair(run: CustomerRun) -> None:
-    run.solid, run.repair = repair_mesh(run.scan_mm, customer=run.customer_id, file=run.customer.scan.name,
-                                        up=run.up, settings=repair_settings(run.config))
+    o, name = run.order, run.customer.scan.name
+    run.solid, run.repair = _budget(run, "repair", len(run.scan_mm.faces), name).run(
+        repair_mesh, run.scan_mm, customer=run.customer_id, file=name, up=run.up, forward=run.forward,
+        relief_back=o.base == "relief", relief_depth_mm=o.relief_depth_mm, settings=repair_settings(run.config))
 
 
 def stage_thicken(run: CustomerRun) -> None:
@@ -211,8 +222,8 @@ def stage_relief(run: CustomerRun) -> None:
 def stage_carve(run: CustomerRun) -> None:
     ccfg = section(run.config, "carving")
     floor = carving_floor_mm(run.solid, run.up, run.order, run.profile, float(ccfg["floor_mm"]))
-    run.carved, run.carve = carve_mesh(run.solid, run.wrinkles3d, k=float(ccfg["k"]), floor_mm=floor,
-                                       target=ccfg["target"])
+    run.carved, run.carve = _budget(run, "carve", len(run.solid.faces), "strokes3d.json").run(
+        carve_mesh, run.solid, run.wrinkles3d, k=float(ccfg["k"]), floor_mm=floor, target=ccfg["target"])
     meshio.save_ply(run.carved, run.out_dir / "carved.ply")
 
 
@@ -241,9 +252,9 @@ def stage_inspect(run: CustomerRun) -> None:
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
-    run.inspection = inspect_mesh(run.printed, run.profile, printer=run.printer, wrinkles=items,
-                                  stl_path=run.stl_path, proven=proven,
-                                  ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
+    run.inspection = _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).run(
+        inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
+        proven=proven, ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
     write_json(run.out_dir / "inspection.json", run.inspection.to_json())
     with atomic_path(run.out_dir / "thickness.npy") as tmp:
         np.save(tmp, run.inspection.thickness.astype(np.float32))
@@ -305,6 +316,9 @@ def decide(run: CustomerRun) -> None:
         run.status = "warn" if (warned or run.warnings) else "ok"
         # per-wrinkle detail warnings are summed up in one line below (the table has each)
         run.reasons = [f"{c.name}: {c.message}" for c in warned if not c.name.startswith("wrinkle_detail:")]
+    if run.order.base == "relief" and run.repair is not None and run.repair.relief_back:
+        run.reasons.append(f"printed as a relief: a flat back {run.repair.relief_back['depth_mm']:.0f} mm (on the face) "
+                           "behind the frontmost point closes the scan; the back is the mounting face.")
     visible = {w["id"]: w.get("visible", True) for w in run.inspection.wrinkles}
     invisible = [w.id for w in run.wrinkles3d if not visible.get(w.id, True)]
     if invisible and run.status == "ok":

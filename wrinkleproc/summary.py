@@ -102,6 +102,8 @@ def build_summary(run: CustomerRun, *, finished: bool = False) -> dict:
         s["failed_stage"] = run.failed_stage
     if run.repair is not None:
         s["repair"] = run.repair.to_json()
+        if run.repair.relief_back:
+            s["printed_as"] = "relief"
     if run.carve is not None:
         s["carving"] = {k: v for k, v in run.carve.to_json().items() if k != "wrinkles"}
     if run.relief is not None or run.thicken is not None or run.decimate is not None:

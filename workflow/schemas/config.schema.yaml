@@ -118,7 +118,7 @@ properties:
     additionalProperties: false
     properties:
       height_mm: {$ref: "#/$defs/pos"}
-      base: {enum: [none, flat, plinth]}
+      base: {enum: [none, flat, plinth, relief]}
       hollow: {type: boolean}
       flat_cut_frac: {type: number, minimum: 0, exclusiveMaximum: 0.5}
       flat_min_area_frac: {$ref: "#/$defs/frac"}
@@ -138,6 +138,26 @@ properties:
           self_intersection_rounds: {type: integer, minimum: 0}
           min_shell_volume_frac: {$ref: "#/$defs/frac"}
           check_self_intersections: {type: boolean}
+          min_area_kept: {$ref: "#/$defs/frac"}
+          min_vertices_kept: {$ref: "#/$defs/frac"}
+          min_bbox_kept: {$ref: "#/$defs/frac"}
+          keep_tol_frac: {type: number, exclusiveMinimum: 0, maximum: 1}
+          max_extent: {$ref: "#/$defs/pos"}
+          face_rim_min_mm: {$ref: "#/$defs/pos"}
+          face_rim_max_mm: {$ref: "#/$defs/pos"}
+          face_rim_depth_ratio: {$ref: "#/$defs/pos"}
+          relief_depth_mm: {oneOf: [{$ref: "#/$defs/pos"}, {type: "null"}]}
+          relief_back_mm: {$ref: "#/$defs/nonneg"}
+          relief_plate_mm: {$ref: "#/$defs/nonneg"}
+  budgets:
+    type: object
+    additionalProperties: false
+    description: seconds per stage for scans up to per_triangles triangles (0 or null - no limit)
+    properties:
+      repair_s: {oneOf: [{$ref: "#/$defs/nonneg"}, {type: "null"}]}
+      carve_s: {oneOf: [{$ref: "#/$defs/nonneg"}, {type: "null"}]}
+      inspect_s: {oneOf: [{$ref: "#/$defs/nonneg"}, {type: "null"}]}
+      per_triangles: {type: integer, minimum: 1}
   relief:
     type: object
     additionalProperties: false
