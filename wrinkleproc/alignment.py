@@ -55,7 +55,7 @@ from wrinkleproc.camera import Camera, intrinsics
 from wrinkleproc.config import load_config, section
 from wrinkleproc.errors import InputError, Problem, WrinkleprocError, report_problems
 from wrinkleproc.fileio import write_json
-from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of, pairs
+from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of
 from wrinkleproc.overlay import draw_overlay, save_overlay
 from wrinkleproc.projection import ProjectionResult, project_strokes
 

@@ -403,7 +403,7 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
     lateral axis.  Returns the refined points only (a step that finds nothing is skipped).
     """
     e = frame["eye_mm"]
-    L, U = frame["lateral"], frame["up"]
+    U = frame["up"]
     out: dict[str, np.ndarray] = {}
     have = lambda *ns: all(n in points and np.all(np.isfinite(points[n])) for n in ns)  # noqa: E731
     if "pronasale" in names and have("pronasale"):
