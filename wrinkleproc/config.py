@@ -109,6 +109,19 @@ def section(config: dict | None, name: str) -> dict:
     return deep_merge(base, given)
 
 
+def switch(value, name: str) -> str:
+    """An on/off stage switch of config or order.yaml: ``auto`` (also true) or ``off`` (also
+    false or empty); ValueError naming the key otherwise."""
+    if value is False or value is None:
+        return "off"
+    if value is True:
+        return "auto"
+    v = str(value).strip().lower()
+    if v not in ("auto", "off"):
+        raise ValueError(f"{name} must be auto or off, got {value!r}")
+    return v
+
+
 def load_printers(path: str | os.PathLike | None = None) -> dict[str, dict]:
     """Printer profiles from ``config/printers.yaml`` keyed by name."""
     data = _read_yaml(Path(path) if path else DEFAULT_PRINTERS)

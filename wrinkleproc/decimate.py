@@ -38,7 +38,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from wrinkleproc import shape
-from wrinkleproc.config import section
+from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
 
@@ -52,14 +52,7 @@ def decimate_settings(cfg: dict | None) -> dict:
 
 
 def parse_mode(value) -> str:
-    if value is False or value is None:
-        return "off"
-    if value is True:
-        return "auto"
-    v = str(value).strip().lower()
-    if v not in ("auto", "off"):
-        raise ValueError(f"decimate must be auto or off, got {value!r}")
-    return v
+    return switch(value, "decimate")
 
 
 def triangle_limit(profile: dict) -> int:

@@ -142,6 +142,18 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return labels.astype(np.int64)
 
 
+def component_boxes(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarray,
+                    k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box (lo (k, 3), hi (k, 3)) of each face component (``labels`` per face)."""
+    corner = vertices[faces].reshape(-1, 3)
+    lab3 = np.repeat(labels, 3)
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, lab3, corner)
+    np.maximum.at(hi, lab3, corner)
+    return lo, hi
+
+
 def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.ndarray]:
     """Boundary loops: the simple cycles of :func:`boundary_cycles`, then its unwalkable
     vertex sets (unordered).  ``_counts`` is :func:`edge_counts` of ``faces`` when the

@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc import layout
-from wrinkleproc.config import section
+from wrinkleproc.config import section, switch
 from wrinkleproc.inspect import face_thickness
 from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, match_rows,
                                  signed_volumes, to_manifold64)
@@ -68,14 +68,7 @@ def thicken_settings(cfg: dict | None, order_value=None) -> dict:
 
 
 def parse_mode(value) -> str:
-    if value is False or value is None:
-        return "off"
-    if value is True:
-        return "auto"
-    v = str(value).strip().lower()
-    if v not in ("auto", "off"):
-        raise ValueError(f"thicken must be auto or off, got {value!r}")
-    return v
+    return switch(value, "thicken")
 
 
 @dataclass

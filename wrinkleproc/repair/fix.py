@@ -12,8 +12,8 @@ import manifold3d as m3
 import numpy as np
 
 from wrinkleproc import meshlab
-from wrinkleproc.meshops import (directed_edge_counts, edge_counts, face_areas, face_components, from_manifold,
-                                 signed_volumes, submesh, to_manifold)
+from wrinkleproc.meshops import (component_boxes, directed_edge_counts, edge_counts, face_areas, face_components,
+                                 from_manifold, signed_volumes, submesh, to_manifold)
 from wrinkleproc.repair.compare import compare_to_input, person_weights
 from wrinkleproc.repair.diagnose import self_intersecting_faces
 
@@ -83,12 +83,7 @@ def remove_debris(v: np.ndarray, f: np.ndarray, frac: float) -> tuple[np.ndarray
     k = lab.max() + 1
     if k == 1:
         return v, f, 0
-    corner = v[f].reshape(-1, 3)
-    lab3 = np.repeat(lab, 3)
-    lo = np.full((k, 3), np.inf)
-    hi = np.full((k, 3), -np.inf)
-    np.minimum.at(lo, lab3, corner)
-    np.maximum.at(hi, lab3, corner)
+    lo, hi = component_boxes(v, f, lab, k)
     diag = np.linalg.norm(hi - lo, axis=1)
     main = main_part(v, f, lab, k)
     keep = diag >= frac * diag[main]
@@ -110,12 +105,7 @@ def far_parts(v: np.ndarray, f: np.ndarray) -> tuple[int, float | None, np.ndarr
     keep = np.ones(len(f), dtype=bool)
     if k == 1:
         return 0, None, keep
-    corner = v[f].reshape(-1, 3)
-    lab3 = np.repeat(lab, 3)
-    lo = np.full((k, 3), np.inf)
-    hi = np.full((k, 3), -np.inf)
-    np.minimum.at(lo, lab3, corner)
-    np.maximum.at(hi, lab3, corner)
+    lo, hi = component_boxes(v, f, lab, k)
     main = main_part(v, f, lab, k)
     diag = float(np.linalg.norm(hi[main] - lo[main]))
     gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - hi[main], lo[main] - hi)), axis=1)
