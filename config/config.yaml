@@ -113,10 +113,10 @@ print:
 # Time budget per stage (seconds, for scans up to per_triangles triangles, proportionally more above):
 # the stage runs in a child process that is killed when its budget is spent (the customer is
 # rejected with the reason). 0 or null: no limit, run in-process.
-budgets:
-  repair_s: 90
-  carve_s: 60
-  inspect_s: 60
+budgets:                      # stop a stage that hangs (wall clock, so generous: a loaded node is slow, not broken)
+  repair_s: 600
+  carve_s: 600
+  inspect_s: 600
   per_triangles: 1000000
 
 # Print preparation (issue 12, docs/printing.md): each stage on by default; order.yaml's

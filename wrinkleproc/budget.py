@@ -55,7 +55,7 @@ class StageCrashed(RuntimeError):
 def budget_seconds(stage: str, triangles: int, config: dict | None = None) -> float | None:
     """The budget of ``stage`` for a mesh of ``triangles`` triangles: ``budgets.<stage>_s``
     for up to ``budgets.per_triangles`` triangles, proportionally more above (config/config.yaml:
-    about four times each stage's time on a 1M-triangle head on the shared 2-core machine).
+    several times each stage's time on a 1M-triangle head on a loaded 2-core machine).
     None (no limit) when the configured value is 0 or null."""
     b = section(config, "budgets")
     base = b.get(f"{stage}_s")
