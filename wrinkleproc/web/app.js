@@ -1456,20 +1456,26 @@ function wire() {
   $("suggested-list").addEventListener("mouseover", (e) => {
     const li = e.target.closest("li"); S.hoverSuggested = li ? Number(li.dataset.index) : -1; VIEWERS.photo.draw();
   });
-  // every open suggestion that the nightly run would keep (one off the scan would reject the customer)
+  // every open suggestion that lies wholly on the scan (one off the scan would reject the customer,
+  // a clipped one makes it warn: those are the operator's call, one by one)
   $("btn-accept-all").addEventListener("click", async () => {
     const btn = $("btn-accept-all");
     btn.disabled = true; btn.textContent = "checking…";
     await flushChecks();
     btn.textContent = "accept all shown";
-    const left = [];
+    const off = [], clipped = [];
     edit(null, () => S.suggested.forEach((s, i) => {
       if (s.status !== "open") return;
       const on = suggestionOnScan(i);
-      if (on && on.status === "off") left.push(s.w.id); else acceptSuggested(i);
+      if (on && on.status === "off") off.push(s.w.id);
+      else if (on && on.status === "clipped") clipped.push(s.w.id);
+      else acceptSuggested(i);
     }));
     refreshStrokes();
-    if (left.length) info(`Not accepted: ${left.join(", ")} — they fall off the scan, and the nightly run would reject the folder. Accept one anyway with its own button, then redraw it.`, "warning");
+    const why = [];
+    if (off.length) why.push(`${off.join(", ")} fall off the scan (the nightly run would reject the folder)`);
+    if (clipped.length) why.push(`${clipped.join(", ")} run partly off the scan (the nightly run would warn)`);
+    if (why.length) info(`Not accepted: ${why.join("; ")}. Accept one anyway with its own button, then redraw it.`, "warning");
   });
   document.addEventListener("keydown", (e) => {
     const mod = e.ctrlKey || e.metaKey, key = e.key.toLowerCase();
