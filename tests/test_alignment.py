@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc.alignment import align, exif_focal_px, perspective_fit, procrustes_fit, umeyama, weak_perspective_fit
+from wrinkleproc.alignment import align, exif_focal_px
+from wrinkleproc.pose import perspective_fit, procrustes_fit, umeyama, weak_perspective_fit
 from wrinkleproc.camera import Camera, intrinsics, orbit_camera, rotation_angle_deg
 from wrinkleproc.errors import InputError
 from wrinkleproc.landmarks import MIRROR, MULTIPIE68, NAMES, pairs
@@ -522,7 +523,7 @@ def test_focal_estimated_when_the_landmarks_determine_it():
     """Noise-free pinhole projection of a face-sized point set from 35 cm: the focal comes back
     exactly and is well conditioned; from 20 m (no perspective left) it is not, and align
     falls back to max(width, height) as before."""
-    from wrinkleproc.alignment import estimate_focal
+    from wrinkleproc.pose import estimate_focal
 
     rng = np.random.default_rng(11)
     X = rng.normal(size=(15, 3)) * [40, 50, 25]
