@@ -11,15 +11,8 @@ STATE=${WRINKLEPROC_SLURM_STATE:-/var/lib/wrinkleproc-slurm}
 MARK="# written by wrinkleproc tests/cluster/slurm-up.sh"
 
 say() { printf 'slurm-down: %s\n' "$*"; }
-pidfile() {
-  case $1 in munged) echo /run/munge/munged.pid ;; mariadbd) echo "$STATE/mysql-run/mariadbd.pid" ;;
-    *) echo "$STATE/run/$1.pid" ;; esac
-}
-alive() {
-  local pid
-  pid=$(cat "$(pidfile "$1")" 2>/dev/null) || return 1
-  [ -n "$pid" ] && [ -r "/proc/$pid/comm" ] && [ "$(cat "/proc/$pid/comm")" = "$1" ]
-}
+# shellcheck source=tests/cluster/daemons.sh
+. "$(dirname "$0")/daemons.sh"
 stop() {
   if ! alive "$1"; then rm -f "$(pidfile "$1")"; return 0; fi
   local pid; pid=$(cat "$(pidfile "$1")")

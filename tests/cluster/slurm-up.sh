@@ -47,17 +47,8 @@ wait_for() {
     sleep 0.2
   done
 }
-# pidfile NAME: where daemon NAME records its pid (munged insists on its own folders)
-pidfile() {
-  case $1 in munged) echo /run/munge/munged.pid ;; mariadbd) echo "$STATE/mysql-run/mariadbd.pid" ;;
-    *) echo "$STATE/run/$1.pid" ;; esac
-}
-# alive NAME: the recorded pid of daemon NAME is a running process whose command is NAME
-alive() {
-  local pid
-  pid=$(cat "$(pidfile "$1")" 2>/dev/null) || return 1
-  [ -n "$pid" ] && [ -r "/proc/$pid/comm" ] && [ "$(cat "/proc/$pid/comm")" = "$1" ]
-}
+# shellcheck source=tests/cluster/daemons.sh
+. "$(dirname "$0")/daemons.sh"
 # stop NAME: TERM the recorded pid, wait, then KILL (used when a configuration changed)
 stop() {
   alive "$1" || return 0
