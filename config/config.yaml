@@ -178,9 +178,13 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   gap_mm: 3.0                 # link line pieces whose ends are this close and aligned
   link_angle_deg: 30.0        # ... and whose end directions differ by less than this
   track_low: 0.35             # end tracking continues while the response > this x the line's median
+  track_turn_deg: 40.0        # ... and while its direction stays within this of the end's (no tracking round a corner)
+  corner_deg: 45.0            # a traced line is cut where its direction over corner_mm before and after a point
+  corner_mm: 1.5              #   differs by more than corner_deg (two lines meeting at an angle: crow's feet at the eye corner)
   step_px: 4.0                # suggested stroke points every this many px
   merge_widths: 0.75          # a weaker line whose centre runs within this many groove widths of a stronger one is the same groove: merged
   duplicate_widths: 2.0       # a weaker line this many widths from a stronger parallel one is a duplicate (a shoulder): dropped
+  parallel_deg: 20.0          # ... where the two run within this angle of each other (lines meeting at an angle are not one groove)
   center_pairs: true          # centre a dark line on the dark/bright pair of a lit furrow wall
   max_tortuosity: 1.25        # path length / chord above this: not a wrinkle
   width_per_sigma: 2.25       # width_mm = this x best scale x mm/px (calibrated by benchmarks/bench_suggest.py)
@@ -190,18 +194,22 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   skin_chroma_tol: 14.0       # a*b* distance to the cheeks' median colour
   skin_dark_tol: 22.0         # L* darker than the cheeks by more than this is not skin
   cues:                       # hair and skin texture are not wrinkles (docs/suggest.md); a line is dropped when
-    max_bend_deg_per_10mm: 1000.0 #   it turns more than this (degrees per 10 mm, on the line smoothed over 2 mm)
-    max_clutter: 1000.0         #   the response around it is more than this x its own ...
-    min_coherence: 1.0          #   ... and less aligned than this (1: clutter alone decides)
-    max_parallel: 1000          #   this many parallel dark lines within four widths (strands, texture)
-    max_colour_off: 1.0         #   more than this fraction of its flanks is not skin-coloured
-    max_step: 1000.0            #   its two flanks differ by more than this x its depth (an edge, not a furrow;
+                              # (null: the cue is off; set per region under regions.<name>.cues)
+    max_bend_deg_per_10mm: null #   it turns more than this (degrees per 10 mm, on the line smoothed over 2 mm)
+    max_clutter: null           #   the response around it is more than this x its own ...
+    min_coherence: null         #   ... and less aligned than this (null: clutter alone decides)
+    max_parallel: null          #   this many parallel dark lines within four widths (strands, texture)
+    max_colour_off: null        #   more than this fraction of its flanks is not skin-coloured
+    max_step: null              #   its two flanks differ by more than this x its depth (an edge, not a furrow;
                                 #   forehead only: a nasolabial fold is one-sided by nature, the cheek bulges)
-    min_furrow: 0.0             #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
+    min_furrow: null            #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
                cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
                       max_colour_off: 0.5, min_furrow: 0.4}}
-    periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both}
+    periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both,
+                  max_width_mm: 2.0,  # crow's feet are fine lines: the filter's broader scales are left out here
+                  min_orient: 0.6,    # ... and radiate from the eye corner (mean prior weight; default 0.35)
+                  cues: {max_bend_deg_per_10mm: 90.0, max_parallel: 3}}
     nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}

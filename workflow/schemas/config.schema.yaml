@@ -22,13 +22,13 @@ $defs:
     type: object
     additionalProperties: false
     properties:
-      max_bend_deg_per_10mm: {$ref: "#/$defs/pos"}
-      max_clutter: {$ref: "#/$defs/pos"}
-      min_coherence: {$ref: "#/$defs/frac"}
-      max_parallel: {$ref: "#/$defs/pos"}
-      max_colour_off: {$ref: "#/$defs/frac"}
-      max_step: {$ref: "#/$defs/pos"}
-      min_furrow: {$ref: "#/$defs/frac"}
+      max_bend_deg_per_10mm: {type: [number, "null"], exclusiveMinimum: 0}
+      max_clutter: {type: [number, "null"], exclusiveMinimum: 0}
+      min_coherence: {type: [number, "null"], minimum: 0, maximum: 1}
+      max_parallel: {type: [number, "null"], exclusiveMinimum: 0}
+      max_colour_off: {type: [number, "null"], minimum: 0, maximum: 1}
+      max_step: {type: [number, "null"], exclusiveMinimum: 0}
+      min_furrow: {type: [number, "null"], minimum: 0, maximum: 1}
   wrinkle_params:
     type: object
     properties:
@@ -240,12 +240,16 @@ properties:
       gap_mm: {$ref: "#/$defs/nonneg"}
       link_angle_deg: {$ref: "#/$defs/nonneg"}
       track_low: {$ref: "#/$defs/nonneg"}
+      track_turn_deg: {$ref: "#/$defs/pos"}
+      corner_deg: {$ref: "#/$defs/pos"}
+      corner_mm: {$ref: "#/$defs/pos"}
       max_tortuosity: {type: number, minimum: 1}
       step_px: {$ref: "#/$defs/pos"}
       width_per_sigma: {$ref: "#/$defs/pos"}
       depth_gain: {$ref: "#/$defs/pos"}
       merge_widths: {$ref: "#/$defs/nonneg"}
       duplicate_widths: {$ref: "#/$defs/nonneg"}
+      parallel_deg: {$ref: "#/$defs/pos"}
       center_pairs: {type: boolean}
       skin_mask: {type: boolean}
       skin_mask_regions: {type: array, items: {enum: [forehead, periorbital, nasolabial]}}
@@ -262,5 +266,7 @@ properties:
             cues: {$ref: "#/$defs/suggest_cues"}
             tol_deg: {$ref: "#/$defs/pos"}
             min_length_mm: {$ref: "#/$defs/nonneg"}
+            max_width_mm: {$ref: "#/$defs/pos"}
+            min_orient: {$ref: "#/$defs/frac"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
             bulge: {enum: [both, left, right, lateral, medial]}

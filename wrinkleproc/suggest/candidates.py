@@ -2,9 +2,10 @@
 
 :func:`trace_region` turns the region's prior-weighted response into candidate lines:
 a hysteresis threshold (noise-adaptive: raised to the region's median + k robust sigma),
-``skeletonize``, skeleton pieces split at junctions and traced, collinear pieces linked
-across small gaps, each end tracked along the valley while the response holds (faded ends
-matter for A and B), and lines that are short, crooked or off the prior dropped.
+``skeletonize``, skeleton pieces split at junctions and at corners and traced, collinear
+pieces linked across small gaps, each end tracked along the valley while the response holds
+and the direction does not turn a corner (faded ends matter for A and B), cut again at any
+corner, and lines that are short, crooked or off the prior dropped.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from wrinkleproc.suggest.lines import (
     sample,
     skeleton_paths,
     smooth,
+    split_corners,
     track_end,
 )
 from wrinkleproc.suggest.params import Estimate
@@ -101,35 +103,42 @@ def trace_region(Rr: np.ndarray, inside: np.ndarray, region: Region, noise: Nois
     """Candidate lines in one region (``region`` in crop px).
 
     Rr : (h, w) the response times the prior, zero outside the region; inside : (h, w)
-    bool region mask; rc : the region's config (``tol_deg``, ``min_length_mm``).
+    bool region mask; rc : the region's config (``tol_deg``, ``min_length_mm``, ``min_orient``:
+    the least mean agreement with the orientation prior, default 0.35).
     """
     mask = apply_hysteresis_threshold(Rr, noise.low, noise.high)
     if not mask.any():
         return []
+    corner_px = float(cfg["corner_mm"]) * px_per_mm
+    corner_deg = float(cfg["corner_deg"])
     paths = [p[:, ::-1].astype(float) for p in skeleton_paths(skeletonize(mask))]  # (row, col) -> (x, y)
+    # two lines meeting at an angle are one skeleton piece with a corner: cut it there
+    paths = [q for p in paths if length(p) >= 3.0
+             for q in split_corners(smooth(resample(p, 1.0), 2), corner_px, corner_deg)]
     paths = [p for p in paths if length(p) >= 3.0]
     paths = link_paths(paths, float(cfg["gap_mm"]) * px_per_mm, float(cfg["link_angle_deg"]))
     min_len = float(rc.get("min_length_mm", 8.0)) * px_per_mm
     tol = float(rc.get("tol_deg", 30.0))
     out = []
-    for p in paths:
-        if length(p) < 0.5 * min_len:
+    for p0 in paths:
+        if length(p0) < 0.5 * min_len:
             continue
-        p = smooth(resample(p, 1.0), 2)
-        core = sample(Rr, p)
+        p0 = smooth(resample(p0, 1.0), 2)
+        core = sample(Rr, p0)
         floor = max(noise.low * 0.5, float(cfg["track_low"]) * float(np.median(core)))
         for at_end in (True, False):
-            p = track_end(Rr, p, at_end, floor, max_px=0.6 * length(p) + 10, allowed=inside)
-        p = smooth(resample(p, 1.0), 3)
-        L = length(p)
-        if L < min_len:
-            continue
-        chord = float(np.linalg.norm(p[-1] - p[0]))
-        if L / max(chord, 1e-9) > float(cfg["max_tortuosity"]):
-            continue
-        orient = line_orientation(region, p, tol)
-        if orient < 0.35:
-            continue
-        p = orient_line(region, p)
-        out.append(Candidate(region, p, p, L, orient))
+            p0 = track_end(Rr, p0, at_end, floor, max_px=0.6 * length(p0) + 10, allowed=inside,
+                           max_turn_deg=float(cfg["track_turn_deg"]))
+        for p in split_corners(smooth(resample(p0, 1.0), 3), corner_px, corner_deg):
+            L = length(p)
+            if L < min_len:
+                continue
+            chord = float(np.linalg.norm(p[-1] - p[0]))
+            if L / max(chord, 1e-9) > float(cfg["max_tortuosity"]):
+                continue
+            orient = line_orientation(region, p, tol)
+            if orient < float(rc.get("min_orient", 0.35)):
+                continue
+            p = orient_line(region, p)
+            out.append(Candidate(region, p, p, L, orient))
     return out

@@ -119,17 +119,22 @@ def measure(p: np.ndarray, prof: CrossProfile, R: np.ndarray, theta: np.ndarray,
 
 def reject(cues: dict, limits: dict) -> str | None:
     """The first cue that rules the line out (``limits``: the ``suggest.cues`` section, or a
-    region's override), or None."""
-    if cues["bend"] > float(limits["max_bend_deg_per_10mm"]):
+    region's override; a limit of None turns its cue off), or None."""
+    def over(key: str, value: float, above: bool = True) -> bool:
+        lim = limits.get(key)
+        return lim is not None and (value > float(lim) if above else value < float(lim))
+
+    if over("max_bend_deg_per_10mm", cues["bend"]):
         return "bend"
-    if cues["clutter"] > float(limits["max_clutter"]) and cues["coherence"] < float(limits["min_coherence"]):
+    if over("max_clutter", cues["clutter"]) and (limits.get("min_coherence") is None
+                                                 or cues["coherence"] < float(limits["min_coherence"])):
         return "clutter"
-    if cues["periodic"] >= float(limits["max_parallel"]):
+    if limits.get("max_parallel") is not None and cues["periodic"] >= float(limits["max_parallel"]):
         return "periodic"
-    if cues["colour"] > float(limits["max_colour_off"]):
+    if over("max_colour_off", cues["colour"]):
         return "colour"
-    if cues["step"] > float(limits["max_step"]):
+    if over("max_step", cues["step"]):
         return "step"
-    if cues["furrow"] < float(limits["min_furrow"]):
+    if over("min_furrow", cues["furrow"], above=False):
         return "furrow"
     return None

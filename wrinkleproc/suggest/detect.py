@@ -169,20 +169,24 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         if inside.sum() < 20:
             notes.append(f"{r.key}: region lies outside the photo.")
             continue
-        Rr = np.where(inside, maps.R * prior_weight(rl, xs, ys, maps.theta, float(rc.get("tol_deg", 30.0))), 0.0)
-        noise = noise_floor(maps.R, inside, cfg)
+        # the region's own widths: narrow lines (crow's feet) are not searched at the
+        # scales of broad shading, which would also raise the region's noise floor
+        m = maps.upto(float(rc["max_width_mm"]) * px_per_mm * float(cfg["sigma_per_width"])) \
+            if rc.get("max_width_mm") else maps
+        Rr = np.where(inside, m.R * prior_weight(rl, xs, ys, m.theta, float(rc.get("tol_deg", 30.0))), 0.0)
+        noise = noise_floor(m.R, inside, cfg)
         stats[r.key] = noise.to_json()
         cands = trace_region(Rr, inside, rl, noise, px_per_mm=px_per_mm, rc=rc, cfg=cfg)
         min_len = float(rc.get("min_length_mm", 8.0)) * px_per_mm
         done = []
         for c in cands:
-            sigma_px = best_sigma(maps, c.line)
-            prof = fit_cross_profile(maps.rel, c.line, float(cfg["width_per_sigma"]) * sigma_px)
-            est = estimate(maps, c.line, mm_per_px=mm_per_px, length_px=c.length_px, min_len_px=min_len,
+            sigma_px = best_sigma(m, c.line)
+            prof = fit_cross_profile(m.rel, c.line, float(cfg["width_per_sigma"]) * sigma_px)
+            est = estimate(m, c.line, mm_per_px=mm_per_px, length_px=c.length_px, min_len_px=min_len,
                            orient=c.orient, noise_median=noise.median, high=noise.high, cfg=cfg,
                            furrow=prof.quality)
             centre = prof.centre(c.line) if cfg["center_pairs"] else c.line
-            cue = measure(centre, prof, maps.R, maps.theta, maps.rel, est.width_px, px_per_mm,
+            cue = measure(centre, prof, m.R, m.theta, m.rel, est.width_px, px_per_mm,
                           lab_img if has_colour else None, skin_ref, float(cfg["skin_chroma_tol"]))
             why = reject(cue, {**cfg["cues"], **rc.get("cues", {})})
             c = replace(c, centre=centre, estimate=est, profile=prof, cues=cue, fate=f"cue:{why}" if why else "")
@@ -193,11 +197,11 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
                 done.append(c)
         # one groove, one line: traces of its two walls (flat light) or of a wall and a
         # shoulder (side light) now run on its centre
-        merged = merge_parallel(done, widths=float(cfg["merge_widths"]))
-        kept = suppress_duplicates(merged, float(cfg["duplicate_widths"]))
-        for c in done:
-            c.fate = "kept" if any(c is k for k in kept) else \
-                "merged" if not any(c is m for m in merged) else "duplicate"
+        merged = merge_parallel(done, widths=float(cfg["merge_widths"]), max_angle_deg=float(cfg["parallel_deg"]))
+        kept = suppress_duplicates(merged, float(cfg["duplicate_widths"]), float(cfg["parallel_deg"]))
+        for c in done:  # a line that took over another's ends is a new record with the same ``line``
+            c.fate = "kept" if any(c.line is k.line for k in kept) else \
+                "merged" if not any(c.line is m.line for m in merged) else "duplicate"
         for n, c in enumerate(kept, start=1):
             wrinkles.append(to_wrinkle(c, r, n, off, (h, w), mm_per_px, rc, float(cfg["step_px"])))
     wrinkles.sort(key=lambda d: (-d["confidence"]))

@@ -108,12 +108,17 @@ def sample(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return map_coordinates(img, [xy[:, 1], xy[:, 0]], order=1, mode="nearest")
 
 
-def track_end(R: np.ndarray, p: np.ndarray, at_end: bool, floor: float, max_px: float, allowed: np.ndarray) -> np.ndarray:
+def track_end(R: np.ndarray, p: np.ndarray, at_end: bool, floor: float, max_px: float, allowed: np.ndarray,
+              max_turn_deg: float = 180.0) -> np.ndarray:
     """Extend polyline ``p`` (k, 2 xy) from one end, 1 px per step, following the response
-    maximum within +-1.5 px across, while it stays above ``floor`` inside ``allowed``."""
+    maximum within +-1.5 px across, while it stays above ``floor`` inside ``allowed`` and
+    its direction stays within ``max_turn_deg`` of the end's (a wrinkle does not turn a
+    corner: beyond one lies another line, e.g. the next crow's foot from the eye corner)."""
     d = end_dir(p, at_end, 10)
     if not np.any(d):
         return p
+    d0 = d.copy()
+    cos_turn = math.cos(math.radians(min(max_turn_deg, 180.0)))
     pos = (p[-1] if at_end else p[0]).astype(float)
     new = []
     h, w = R.shape
@@ -130,12 +135,39 @@ def track_end(R: np.ndarray, p: np.ndarray, at_end: bool, floor: float, max_px: 
         step = nxt - pos
         d = 0.7 * d + 0.3 * step / max(np.linalg.norm(step), 1e-9)
         d /= np.linalg.norm(d)
+        if d @ d0 < cos_turn:
+            break
         pos = nxt
         new.append(nxt)
     if not new:
         return p
     new = np.array(new)
     return np.vstack([p, new]) if at_end else np.vstack([new[::-1], p])
+
+
+def split_corners(p: np.ndarray, window_px: float, max_turn_deg: float) -> list[np.ndarray]:
+    """Split a polyline (k, 2, about 1 px apart) where it turns a corner: where the
+    direction over ``window_px`` before a point and over ``window_px`` after it differ by
+    more than ``max_turn_deg``, at the sharpest point of each such run.  A wrinkle bows
+    gently; two lines meeting at an angle (crow's feet at the eye corner, a furrow and the
+    edge of a lock) trace as one skeleton piece with a corner.  Returns the pieces (a list
+    holding ``p`` itself when it has no corner)."""
+    n = len(p)
+    w = max(2, int(round(window_px)))
+    if n < 2 * w + 1:
+        return [p]
+    i = np.arange(w, n - w)
+    a = p[i] - p[i - w]
+    b = p[i + w] - p[i]
+    cos = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-12)
+    over = cos < math.cos(math.radians(max_turn_deg))
+    if not over.any():
+        return [p]
+    # runs of corner points; cut at the sharpest of each
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], over.astype(np.int8), [0]])))
+    cuts = [int(i[s + np.argmin(cos[s:e])]) for s, e in zip(edges[::2], edges[1::2])]
+    bounds = [0] + cuts + [n - 1]
+    return [p[s:e + 1] for s, e in zip(bounds[:-1], bounds[1:]) if e - s >= 1]
 
 
 def resample(p: np.ndarray, step: float) -> np.ndarray:

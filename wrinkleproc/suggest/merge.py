@@ -18,10 +18,26 @@ from wrinkleproc.suggest.candidates import Candidate
 from wrinkleproc.suggest.lines import length
 
 
-def merge_parallel(cands: list[Candidate], *, widths: float = 1.0, min_px: float = 3.0) -> list[Candidate]:
+def tangents(p: np.ndarray) -> np.ndarray:
+    """(k, 2) unit tangents of a polyline (k, 2)."""
+    t = np.gradient(p, axis=0) if len(p) > 1 else np.array([[1.0, 0.0]])
+    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+
+
+def parallel(c: np.ndarray, k: np.ndarray, j: np.ndarray, max_angle_deg: float) -> np.ndarray:
+    """(len(c),) bool: the tangent of ``c`` at each point is within ``max_angle_deg`` of
+    the tangent of ``k`` at its nearest point ``j`` (lines have no sign).  Two traces of
+    one groove run side by side; lines that only meet (crow's feet fanning out of the eye
+    corner) cross at an angle."""
+    return np.abs(np.einsum("ij,ij->i", tangents(c), tangents(k)[j])) >= np.cos(np.radians(max_angle_deg))
+
+
+def merge_parallel(cands: list[Candidate], *, widths: float = 1.0, min_px: float = 3.0,
+                   max_angle_deg: float = 20.0) -> list[Candidate]:
     """One groove, one line: a weaker line whose centre runs within ``widths`` x the groove
-    width (the larger of the two, at least ``min_px``) of a stronger one over more than
-    half its length is the same groove (its other wall, its shoulder): it is merged into
+    width (the larger of the two, at least ``min_px``) of a stronger one, and parallel to
+    it (within ``max_angle_deg``), over more than half its length is the same groove (its
+    other wall, its shoulder): it is merged into
     the stronger line, which takes over any part of it reaching beyond its ends.
     Candidates need an estimate (its ``width_px``).  Returns the kept lines, most
     confident first."""
@@ -30,7 +46,7 @@ def merge_parallel(cands: list[Candidate], *, widths: float = 1.0, min_px: float
         for i, k in enumerate(kept):
             rad = max(min_px, widths * max(c.estimate.width_px, k.estimate.width_px))
             d, j = cKDTree(k.centre).query(c.centre)
-            near = d <= rad
+            near = (d <= rad) & parallel(c.centre, k.centre, j, max_angle_deg)
             if near.mean() > 0.5:
                 kept[i] = _extend(k, c, j, near)
                 break
@@ -58,19 +74,22 @@ def _extend(k: Candidate, c: Candidate, j: np.ndarray, near: np.ndarray) -> Cand
     return replace(k, centre=centre, length_px=length(centre), merged=k.merged + 1)
 
 
-def suppress_duplicates(cands: list[Candidate], widths: float) -> list[Candidate]:
+def suppress_duplicates(cands: list[Candidate], widths: float, max_angle_deg: float = 20.0) -> list[Candidate]:
     """Drop lines lying along a more confident one: a shoulder of a groove under a
     directional light, a second trace beside it.  A line is dropped when over half of its
     points are within ``max(3, widths * 3 * sigma)`` px of a kept line (sigma: the larger
-    best scale of the two).  Returns the kept candidates, most confident first."""
+    best scale of the two) and parallel to it there (within ``max_angle_deg``: lines that
+    only converge, as crow's feet at the eye corner, are not duplicates).  Returns the kept
+    candidates, most confident first."""
     kept: list[Candidate] = []
     trees = []
     for c in sorted(cands, key=lambda c: -c.estimate.confidence):
         dup = False
         for k, tree in zip(kept, trees):
             rad = max(3.0, widths * 3.0 * max(c.estimate.sigma_px, k.estimate.sigma_px))
-            d, _ = tree.query(c.centre, distance_upper_bound=rad)
-            if np.mean(np.isfinite(d)) > 0.5:
+            d, j = tree.query(c.centre, distance_upper_bound=rad)
+            near = np.isfinite(d) & parallel(c.centre, k.centre, np.minimum(j, len(k.centre) - 1), max_angle_deg)
+            if np.mean(near) > 0.5:
                 dup = True
                 break
         if not dup:

@@ -36,6 +36,20 @@ class ValleyMaps:
     Rs: np.ndarray
     bright: np.ndarray
     sigmas: tuple[float, ...]
+    thetas: np.ndarray | None = None  # (n_scales, h, w) line direction per scale
+
+    def upto(self, max_sigma: float) -> ValleyMaps:
+        """The same maps over the scales up to ``max_sigma`` px only (at least the finest):
+        a region whose wrinkles are narrow (crow's feet) is not searched at the scales of
+        broad shading (the orbit, a cheek turning away from the light)."""
+        n = max(1, int(np.sum(np.asarray(self.sigmas) <= max_sigma + 1e-9)))
+        if n >= len(self.sigmas) or self.thetas is None:
+            return self
+        Rs = self.Rs[:n]
+        best = np.argmax(Rs, axis=0)
+        R = np.take_along_axis(Rs, best[None], 0)[0]
+        theta = np.take_along_axis(self.thetas[:n], best[None], 0)[0]
+        return ValleyMaps(self.rel, R, theta, best, Rs, self.bright, self.sigmas[:n], self.thetas[:n])
 
 
 def to_gray(photo_rgb: np.ndarray) -> np.ndarray:
@@ -89,4 +103,4 @@ def valley_response(gray: np.ndarray, sigmas: list[float], *, beta: float = 0.5,
     best = np.argmax(Rs, axis=0)
     R = np.take_along_axis(Rs, best[None], 0)[0]
     theta = np.take_along_axis(thetas, best[None], 0)[0]
-    return ValleyMaps(rel, R, theta, best, Rs, Rb.max(axis=0), tuple(float(s) for s in sigmas))
+    return ValleyMaps(rel, R, theta, best, Rs, Rb.max(axis=0), tuple(float(s) for s in sigmas), thetas)
