@@ -268,5 +268,6 @@ properties:
             min_length_mm: {$ref: "#/$defs/nonneg"}
             max_width_mm: {$ref: "#/$defs/pos"}
             min_orient: {$ref: "#/$defs/frac"}
+            beside_widths: {$ref: "#/$defs/nonneg"}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
             bulge: {enum: [both, left, right, lateral, medial]}

@@ -18,7 +18,7 @@ from wrinkleproc.suggest.candidates import Candidate, noise_floor, trace_region
 from wrinkleproc.suggest.cues import measure, reject
 from wrinkleproc.suggest.face import FaceOutline, as_outline
 from wrinkleproc.suggest.lines import resample
-from wrinkleproc.suggest.merge import merge_parallel, suppress_duplicates
+from wrinkleproc.suggest.merge import beside_rejected, merge_parallel, suppress_duplicates
 from wrinkleproc.suggest.params import best_sigma, estimate
 from wrinkleproc.suggest.profile import fit_cross_profile
 from wrinkleproc.suggest.regions import Region, face_regions, prior_weight, region_masks
@@ -178,7 +178,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         stats[r.key] = noise.to_json()
         cands = trace_region(Rr, inside, rl, noise, px_per_mm=px_per_mm, rc=rc, cfg=cfg)
         min_len = float(rc.get("min_length_mm", 8.0)) * px_per_mm
-        done = []
+        done, rejected = [], []
         for c in cands:
             sigma_px = best_sigma(m, c.line)
             prof = fit_cross_profile(m.rel, c.line, float(cfg["width_per_sigma"]) * sigma_px)
@@ -193,15 +193,24 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
             all_cands.append(c)
             if why:
                 dropped[why] = dropped.get(why, 0) + 1
+                rejected.append(c)
             else:
                 done.append(c)
         # one groove, one line: traces of its two walls (flat light) or of a wall and a
         # shoulder (side light) now run on its centre
         merged = merge_parallel(done, widths=float(cfg["merge_widths"]), max_angle_deg=float(cfg["parallel_deg"]))
         kept = suppress_duplicates(merged, float(cfg["duplicate_widths"]), float(cfg["parallel_deg"]))
+        # a fragment along a rejected lock or headdress edge is part of it
+        beside = []
+        if rc.get("beside_widths"):
+            kept, beside = beside_rejected(kept, rejected, float(rc["beside_widths"]), float(cfg["parallel_deg"]))
         for c in done:  # a line that took over another's ends is a new record with the same ``line``
             c.fate = "kept" if any(c.line is k.line for k in kept) else \
-                "merged" if not any(c.line is m.line for m in merged) else "duplicate"
+                "merged" if not any(c.line is g.line for g in merged) else "duplicate"
+            for b, by in beside:
+                if c.line is b.line:
+                    c.fate = f"beside:{by.fate[4:]}"
+                    dropped["beside"] = dropped.get("beside", 0) + 1
         for n, c in enumerate(kept, start=1):
             wrinkles.append(to_wrinkle(c, r, n, off, (h, w), mm_per_px, rc, float(cfg["step_px"])))
     wrinkles.sort(key=lambda d: (-d["confidence"]))

@@ -96,3 +96,33 @@ def suppress_duplicates(cands: list[Candidate], widths: float, max_angle_deg: fl
             kept.append(c)
             trees.append(cKDTree(c.centre))
     return kept
+
+
+def beside_rejected(kept: list[Candidate], rejected: list[Candidate], widths: float,
+                    max_angle_deg: float = 20.0) -> tuple[list[Candidate], list[tuple[Candidate, Candidate]]]:
+    """Hair and headdress are extended: the cues reject the bulk of a lock or of a crown's
+    edge, and a short fragment along its border can pass them on its own.  A line that
+    runs beside (within ``widths`` x the wider groove width, at least 3 px, and parallel,
+    over more than half its length) a rejected line that is longer and more confident than
+    it is part of that structure and is dropped too.  A wrinkle's own shoulder or second
+    trace is weaker than the wrinkle, so it never takes the wrinkle down.
+
+    Returns (the kept lines, [(dropped line, the rejected line beside it)])."""
+    out, dropped = [], []
+    strong = [(r, cKDTree(r.centre)) for r in rejected if r.estimate is not None]
+    for c in kept:
+        by = None
+        for r, tree in strong:
+            if r.estimate.confidence <= c.estimate.confidence or r.length_px <= c.length_px:
+                continue
+            rad = max(3.0, widths * max(c.estimate.width_px, r.estimate.width_px))
+            d, j = tree.query(c.centre, distance_upper_bound=rad)
+            near = np.isfinite(d) & parallel(c.centre, r.centre, np.minimum(j, len(r.centre) - 1), max_angle_deg)
+            if near.mean() > 0.5:
+                by = r
+                break
+        if by is None:
+            out.append(c)
+        else:
+            dropped.append((c, by))
+    return out, dropped
