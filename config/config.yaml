@@ -203,11 +203,12 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
     max_step: null              #   its two flanks differ by more than this x its depth (an edge, not a furrow;
                                 #   forehead only: a nasolabial fold is one-sided by nature, the cheek bulges)
     min_furrow: null            #   its cross-profile fits one furrow worse than this (R^2 x physical fits)
+    min_aspect: null            #   it is shorter than this many groove widths (a dent, a curl's shadow, the foot of an edge)
   accept_confidence: 0.5      # --write merges suggestions at least this confident
   regions:
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
                cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
-                      max_colour_off: 0.5, min_furrow: 0.4},
+                      max_colour_off: 0.5, min_furrow: 0.4, min_aspect: 10.0},
                beside_widths: 3.0}  # a line this many widths beside a longer, more confident line the cues rejected is part of it (hair, a headdress edge)
     periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both,
                   max_width_mm: 2.0,  # crow's feet are fine lines: the filter's broader scales are left out here

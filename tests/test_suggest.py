@@ -169,6 +169,92 @@ def test_crows_feet_start_at_the_eye_corner():
     assert np.linalg.norm(p[0] - corner) < np.linalg.norm(p[-1] - corner)
 
 
+def test_crows_feet_meeting_at_the_eye_corner_are_two_lines():
+    """Two crow's feet fanning out of the eye corner (one up, one down: a V whose apex is the
+    corner) are one skeleton piece with a corner: each is found on its own, from the corner out."""
+    corner = np.array(LM["exocanthion_r"], float)
+    arms = []
+    for ang in (25.0, -30.0):  # degrees above the eye line, lateral (the subject's right: photo left)
+        d = np.array([-np.cos(np.radians(ang)), -np.sin(np.radians(ang))])
+        arms.append(corner + 4.0 * d + np.linspace(0, 60, 7)[:, None] * d)
+    img = _line_image([np.vstack([arms[0][::-1], corner, arms[1]])], width_px=4.0)
+    res = suggest.suggest_strokes(img, LM, config={})
+    po = [np.asarray(w["points"]) for w in res.wrinkles if w["region"] == "periorbital"]
+    for arm in arms:
+        near = [p for p in po if np.median(np.min(np.linalg.norm(p[:, None] - arm[None], axis=2), axis=1)) < 3.0]
+        assert near, f"the crow's foot at {arm[-1]} was not found: {[p[[0, -1]] for p in po]}"
+        p = max(near, key=len)
+        assert np.linalg.norm(p[0] - corner) < np.linalg.norm(p[-1] - corner)  # from the corner out
+        assert np.linalg.norm(p[-1] - p[0]) > 35  # most of the arm, not a fragment
+    assert len(po) == 2, [p[[0, -1]] for p in po]
+
+
+def test_split_corners_cuts_a_v_and_keeps_an_arc():
+    from wrinkleproc.suggest.lines import split_corners
+
+    t = np.arange(0.0, 60.0)
+    v = np.vstack([np.column_stack([t, 0.5 * t])[::-1], np.column_stack([t, -0.5 * t])[1:]])  # apex at the origin
+    pieces = split_corners(v, 6.0, 45.0)
+    assert len(pieces) == 2 and all(np.linalg.norm(q[-1] - q[0]) > 50 for q in pieces)
+    apex = [q for q in pieces if np.linalg.norm(q[0]) < 2 or np.linalg.norm(q[-1]) < 2]
+    assert len(apex) == 2  # cut at the apex
+    r = 300.0  # an arc of radius 50 mm at 6 px/mm turns 1.5 mm / 50 mm = 2 degrees per window: kept whole
+    a = np.linspace(0, 0.6, int(0.6 * r))
+    arc = r * np.column_stack([np.cos(a), np.sin(a)])
+    assert len(split_corners(arc, 9.0, 45.0)) == 1
+
+
+def test_a_cue_limit_of_none_is_off():
+    from wrinkleproc.suggest.cues import reject
+
+    cues = {"bend": 500.0, "clutter": 50.0, "coherence": 0.1, "periodic": 9, "colour": 0.9, "step": 1e6,
+            "furrow": 0.0}
+    off = {k: None for k in ("max_bend_deg_per_10mm", "max_clutter", "min_coherence", "max_parallel",
+                             "max_colour_off", "max_step", "min_furrow")}
+    assert reject(cues, off) is None
+    assert reject(cues, {**off, "max_step": 2.0}) == "step"
+    assert reject(cues, {**off, "max_clutter": 1.0}) == "clutter"  # coherence off: clutter alone decides
+    assert reject(cues, {**off, "max_clutter": 1.0, "min_coherence": 0.05}) is None
+    assert reject({**cues, "aspect": 6.0}, {**off, "min_aspect": 10.0}) == "aspect"  # a short broad dark line
+    assert reject({**cues, "aspect": 25.0}, {**off, "min_aspect": 10.0}) is None
+
+
+def _cand(points, conf, width_px=4.0, fate=""):
+    from wrinkleproc.suggest.candidates import Candidate
+    from wrinkleproc.suggest.lines import length, resample
+    from wrinkleproc.suggest.params import Estimate
+
+    p = resample(np.asarray(points, float), 1.0)
+    est = Estimate(width_px / 2.25, width_px, width_px / 4, 0.5, 20, 80, 0.1, 0.05, conf)
+    return Candidate(suggest.face_regions(LM)[0], p, p, length(p), 1.0, est, None, {}, 0, fate)
+
+
+def test_converging_lines_are_not_duplicates_but_parallel_traces_are():
+    from wrinkleproc.suggest.merge import merge_parallel, suppress_duplicates
+
+    a = _cand([[0, 0], [60, 0]], 0.9)
+    fan = _cand([[0, 2], [60, 30]], 0.5)       # from the same point at 27 degrees: within 2 widths near it only
+    shoulder = _cand([[5, 6], [55, 6]], 0.5)   # parallel, 1.5 widths beside it
+    assert len(suppress_duplicates([a, fan], 2.0, 20.0)) == 2
+    assert len(suppress_duplicates([a, shoulder], 2.0, 20.0)) == 1
+    wall = _cand([[-10, 2], [50, 2]], 0.6)     # the groove's other wall, reaching 10 px beyond its start
+    merged = merge_parallel([a, wall, fan], widths=0.75, max_angle_deg=20.0)
+    assert len(merged) == 2
+    assert merged[0].centre[:, 0].min() < -5  # the stronger line took over the wall's reach
+
+
+def test_a_fragment_beside_a_rejected_edge_goes_with_it():
+    from wrinkleproc.suggest.merge import beside_rejected
+
+    edge = _cand([[0, 0], [200, 0]], 0.9, fate="cue:clutter")   # a long headdress edge the cues rejected
+    foot = _cand([[40, 8], [90, 9]], 0.5)                       # a short line at its foot
+    wrinkle = _cand([[0, 40], [200, 40]], 0.8)                  # a forehead line further down
+    weak_edge = _cand([[0, 40 + 6], [200, 46]], 0.3, fate="cue:clutter")  # a weaker rejected trace beside it
+    kept, dropped = beside_rejected([foot, wrinkle], [edge, weak_edge], 3.0)
+    assert [c.line is wrinkle.line for c in kept] == [True]
+    assert [(d.line is foot.line, by.line is edge.line) for d, by in dropped] == [(True, True)]
+
+
 def test_missing_eye_corner_is_an_error():
     with pytest.raises(ValueError):
         suggest.suggest_strokes(np.zeros((100, 100, 3), np.uint8), {"exocanthion_r": [10, 10]})

@@ -29,6 +29,7 @@ $defs:
       max_colour_off: {type: [number, "null"], minimum: 0, maximum: 1}
       max_step: {type: [number, "null"], exclusiveMinimum: 0}
       min_furrow: {type: [number, "null"], minimum: 0, maximum: 1}
+      min_aspect: {type: [number, "null"], minimum: 0}
   wrinkle_params:
     type: object
     properties:

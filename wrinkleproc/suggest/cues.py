@@ -24,6 +24,8 @@ if any, rules a line out (``suggest.cues`` in the configuration):
   dark seam along it.
 * ``furrow`` — the cross-profile fit's quality (:mod:`~wrinkleproc.suggest.profile`):
   one furrow across the line, or not (it also weighs the confidence).
+* ``aspect`` — the line's length over its groove width: a furrow is a long valley; a
+  short broad dark line is a dent, the shadow of a curl or the foot of an edge.
 """
 
 from __future__ import annotations
@@ -33,10 +35,10 @@ import math
 import numpy as np
 from scipy.ndimage import map_coordinates
 
-from wrinkleproc.suggest.lines import resample
+from wrinkleproc.suggest.lines import length, resample
 from wrinkleproc.suggest.profile import CrossProfile, normals_of
 
-CUES = ("bend", "clutter", "periodic", "colour", "step", "furrow")
+CUES = ("bend", "clutter", "periodic", "colour", "step", "furrow", "aspect")
 
 
 def bend(p: np.ndarray, px_per_mm: float) -> float:
@@ -114,7 +116,8 @@ def measure(p: np.ndarray, prof: CrossProfile, R: np.ndarray, theta: np.ndarray,
     clutter, coherence, periodic = neighbourhood(R, theta, p, width_px)
     return {"bend": round(bend(p, px_per_mm), 2), "clutter": round(clutter, 3), "coherence": round(coherence, 3),
             "periodic": periodic, "colour": round(colour_off(lab, skin_ref, p, width_px, chroma_tol), 3),
-            "step": round(step(rel, p, width_px), 3), "furrow": round(prof.quality, 3)}
+            "step": round(step(rel, p, width_px), 3), "furrow": round(prof.quality, 3),
+            "aspect": round(length(p) / max(float(width_px), 1e-9), 2)}
 
 
 def reject(cues: dict, limits: dict) -> str | None:
@@ -137,4 +140,6 @@ def reject(cues: dict, limits: dict) -> str | None:
         return "step"
     if over("min_furrow", cues["furrow"], above=False):
         return "furrow"
+    if over("min_aspect", cues.get("aspect", math.inf), above=False):
+        return "aspect"
     return None
