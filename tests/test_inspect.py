@@ -237,7 +237,8 @@ def test_restricted_self_intersection_test_equals_the_full_one():
     tol = 8.0 * float(np.finfo(np.float32).eps) * float(np.abs(v).max())
     changed = changed_faces(v, f, *proven, tol)
     tested = faces_near(v, f, changed)
-    assert 0 < changed.sum() and tested.sum() < 0.5 * len(f), (changed.sum(), tested.sum(), len(f))
+    # the restricted path is taken (under half changed, under half tested)
+    assert 0 < changed.sum() < 0.5 * len(f) and tested.sum() < 0.5 * len(f), (changed.sum(), tested.sum(), len(f))
     assert not inspect.self_intersecting_faces_since(v, f, proven).any()
     assert not repair.self_intersecting_faces(v, f).any()
     inside = (pts[6], (-85.0, 0.0, 10.0))        # a carved vertex pushed through the back of the head

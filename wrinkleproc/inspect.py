@@ -223,12 +223,17 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     pairs with a changed face are tested: the faces moved, added or re-triangulated since
     (by geometry: :func:`meshops.changed_faces`; the tolerance is float32 rounding, as the
     layout passes through manifold3d's float32 mesh) and the faces near them.  Same answer as
-    the full test (tests/test_inspect.py); the full test runs when most faces changed."""
+    the full test (tests/test_inspect.py).  The full test runs when half of the faces or
+    more changed (carving's refinement often makes most of them new): it is then cheaper than
+    finding the faces near the changed ones."""
     if proven is None:
         return self_intersecting_faces(vertices, faces)
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
-    sel = faces_near(v, f, changed_faces(v, f, proven[0], proven[1], tol))
+    changed = changed_faces(v, f, proven[0], proven[1], tol)
+    if changed.mean() >= 0.5:
+        return self_intersecting_faces(v, f)
+    sel = faces_near(v, f, changed)
     if sel.mean() > 0.5:
         return self_intersecting_faces(v, f)
     out = np.zeros(len(f), dtype=bool)

@@ -95,15 +95,6 @@ def reorient(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
     return _arrays(ms)
 
 
-def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Boolean mask (m,) of faces that intersect another face of the same mesh."""
-    if len(faces) == 0:
-        return np.zeros(0, dtype=bool)
-    ms = _meshset(vertices, faces)
-    _apply(ms, "compute_selection_by_self_intersections_per_face")
-    return np.asarray(ms.current_mesh().face_selection_array(), dtype=bool)
-
-
 def close_holes(vertices: np.ndarray, faces: np.ndarray, max_edges: int) -> tuple[np.ndarray, np.ndarray]:
     """Close every hole bounded by at most ``max_edges`` boundary edges.
 

@@ -1,133 +1,136 @@
 """Diagnosis: what is wrong with a mesh (:func:`diagnose`, numbers for the report) and the
 exact self-intersection test (:func:`self_intersecting_faces`, also inspection's check).
 
-pymeshlab's test uses a uniform grid over the bounding box; faces far away or spanning the
-mesh make it quadratic (the cause of the hang of issue 16, docs/printing.md "The
-self-intersection test and its slow cases"): they are kept out of it and tested here.
+The self-intersection test casts a ray along every edge in Embree (a BVH: no grid to
+degenerate on far-away or huge faces, the cause of the hang of issue 16) and verifies each
+edge–face hit in float64 (docs/printing.md "The self-intersection test").
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 
-from wrinkleproc import meshlab
 from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, duplicate_face_count, edge_counts,
-                                 face_areas, face_components, signed_volumes, submesh, unit_vector)
-
-
-_SI_PAIR_BUDGET = 2_000_000
-
-
-#: pymeshlab's uniform grid is left at most this many cells per face covered by face
-#: bounding boxes; the largest faces beyond are tested by :func:`_special_crossings`
-#: (each is tested against every face in every cell it covers)
-_GRID_CELLS_PER_FACE = 16
-
-
-#: faces longer than this many grid cells are tested without pymeshlab
-_LONG_FACE = 8.0
+                                 face_areas, face_components, match_rows, signed_volumes)
 
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
 
+#: how many surfaces one edge's ray may pass before the edge is tested by bounding boxes
+_RAY_STEPS = 16
+
 
 def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Mask (m,) of faces that cross a non-adjacent face, verified in float64.
+    """Mask (m,) of faces that cross a non-adjacent face (sharing no vertex), in float64.
 
-    pymeshlab finds the candidates (it computes in float32 and flags near-coplanar
-    neighbours of finely subdivided regions: 2,284 false hits on a 1M-triangle subdivision
-    of a clean head); pymeshlab flags both faces of a crossing pair, so each candidate is
-    re-tested exactly against the non-adjacent candidates near it with edge–triangle tests
-    (Möller–Trumbore). Touching or coplanar contacts do not count. When the candidate
-    neighbourhoods exceed ``_SI_PAIR_BUDGET`` pairs, the pymeshlab candidates are returned
-    unverified.
-
-    pymeshlab's test uses a uniform grid over the bounding box: a few faces far away
-    (stray data 10⁶ sizes off) or spanning the whole mesh make it quadratic (8.7 s for 18k
-    triangles with far debris; minutes at 100k).  Those faces (outside a robust box around
-    the face centres, or the largest faces when together they cover too many grid cells)
-    are left out of pymeshlab's test and checked exactly against every face near them
-    (:func:`_special_crossings`)."""
+    Two triangles cross exactly when an edge of one pierces the other, so a ray is cast
+    along every edge (Embree, float32, robust mode, cut off at the edge's far end) and
+    every face it meets — not only the first: each ray goes on past what it met — is a
+    candidate partner of the faces on that edge.  Each candidate pair is then tested
+    exactly in float64 (no shared vertex, each straddling the other's plane, an edge
+    piercing the other's interior: Möller–Trumbore).  Touching or coplanar contacts do
+    not count.  A BVH has no uniform grid to degenerate: faces 10⁶ sizes away or spanning
+    the mesh cost what other faces cost (pymeshlab's grid took 65 s on a head with a
+    planted spike, this test 5 s; docs/printing.md).  Coordinates go to float32 centred on
+    the median vertex, scaled so the central 98 % of the mesh spans 100 units, so stray
+    far-away data does not cost the head its precision."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     out = np.zeros(len(f), dtype=bool)
     if len(f) == 0:
         return out
-    special = _grid_unfriendly(v, f)
-    core = np.flatnonzero(~special)
-    if len(core):
-        sv, sf = submesh(v, f, ~special)
-        cand = core[np.flatnonzero(meshlab.self_intersecting_faces(sv, sf))]
-        out |= _verify_candidates(v, f, cand)
-    if special.any():
-        out |= _special_crossings(v, f, special)
+    edges, _, inv = edge_counts(f)
+    def apart(he, hf):  # the hits on faces that share no vertex with the edge
+        keep = ~((f[hf] == edges[he, :1]).any(axis=1) | (f[hf] == edges[he, 1:]).any(axis=1))
+        return he[keep], hf[keep]
+
+    he, hf, rest = _edge_ray_hits(v, f, edges)
+    he, hf = apart(he, hf)
+    if len(he):  # a ray passes only one of faces lying on each other (duplicates): it meets them all
+        he, hf = apart(*_with_coincident(v, f, he, hf))
+    # the faces on each hit edge (two on a closed mesh) against the face its ray met
+    rows, half_edges = _members(inv, he)
+    pa, pb = half_edges // 3, hf[rows]
+    if len(rest):  # rays that met too many surfaces (stacked layers): their faces by bounding boxes
+        on_rest = np.zeros(len(edges), dtype=bool)
+        on_rest[rest] = True
+        A = np.unique(np.flatnonzero(on_rest[inv]) // 3)
+        if len(A) * len(f) <= _BOX_TESTS:
+            ra, rb = _box_pairs(v, f, A, np.arange(len(f)))
+            pa, pb = np.concatenate([pa, ra]), np.concatenate([pb, rb])
+        else:
+            out[A] = True  # unverifiable within the budget: reported (repair cuts them out and refills)
+    ha, hb = _crossing_pairs(v, f, pa, pb)
+    out[ha] = True
+    out[hb] = True
     return out
 
 
-def _grid_unfriendly(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Mask (m,) of faces that would make a uniform grid over the bounding box degenerate:
-    a corner outside the robust box of the face centres (median ± twice the largest
-    interquartile range, which holds a whole head and leaves stray far-away data out),
-    or, when the faces' bounding boxes cover more than ``_GRID_CELLS_PER_FACE`` cells per
-    face of a grid with one cell per face over that box, the largest faces until the rest
-    do not; and faces longer than ``_LONG_FACE`` grid cells (the slivers of a planar cut:
-    849 of them on a relief's back made pymeshlab take 1.9 of its 2.2 s)."""
-    tri = v[f]
-    lo, hi = tri.min(axis=1), tri.max(axis=1)
-    c = tri.mean(axis=1)
-    q1, med, q3 = np.quantile(c, [0.25, 0.5, 0.75], axis=0)
-    half = 2.0 * float((q3 - q1).max()) + 1e-300  # the middle half of the faces, grown 4x: outliers stay out
-    box_lo, box_hi = np.maximum(med - half, lo.min(axis=0)), np.minimum(med + half, hi.max(axis=0))
-    outside = (lo < box_lo).any(axis=1) | (hi > box_hi).any(axis=1)
-    if ((hi.max(axis=0) - lo.min(axis=0)) <= 4.0 * (box_hi - box_lo)).all():
-        outside[:] = False  # nothing stretches the grid: the central box is most of the bounding box
-        box_lo, box_hi = lo.min(axis=0), hi.max(axis=0)
-    ext = np.maximum(box_hi - box_lo, 1e-3 * float((box_hi - box_lo).max()) + 1e-300)
-    cell = float(np.prod(ext) / len(f)) ** (1.0 / 3.0)
-    cells = np.where(outside, 0.0, np.prod(np.floor((hi - lo) / cell) + 1.0, axis=1))
-    big = np.zeros(len(f), dtype=bool)
-    if cells.sum() > _GRID_CELLS_PER_FACE * len(f):
-        # the largest faces go, until the rest cover at most that many cells in all
-        order = np.argsort(-cells)
-        rest = cells.sum() - np.cumsum(cells[order])
-        big[order[: int(np.searchsorted(-rest, -_GRID_CELLS_PER_FACE * len(f))) + 1]] = True
-    # slivers of planar cuts (flat bases and backs cut by manifold3d) share cells with each other
-    long_ = np.linalg.norm(hi - lo, axis=1) > _LONG_FACE * cell
-    return outside | big | long_
+def _with_coincident(v: np.ndarray, f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hits (edge he[i] met face hf[i]) with every face at the same three corner positions
+    as a face met added (a duplicate, or the shared face of two joined solids)."""
+    canon = match_rows(v, v)  # one index per distinct position
+    k = np.sort(canon[f], axis=1)
+    n = len(v)
+    key = (k[:, 0] * n + k[:, 1]) * n + k[:, 2] if float(n) ** 3 < 2.0 ** 62 else None
+    _, group = (np.unique(key, return_inverse=True) if key is not None
+                else np.unique(k, axis=0, return_inverse=True))
+    group = group.reshape(-1)
+    rows, faces_ = _members(group, group[hf])
+    return he[rows], faces_
 
 
-def _verify_candidates(v: np.ndarray, f: np.ndarray, cand: np.ndarray) -> np.ndarray:
-    """Mask (m,) of the candidate faces that really cross another candidate (float64)."""
-    out = np.zeros(len(f), dtype=bool)
-    if len(cand) == 0:
-        return out
-    # pymeshlab flags both faces of every crossing pair, so the partners of a true crossing
-    # are candidates too: only candidate-candidate pairs need testing
-    if len(cand) ** 2 // 2 <= _BOX_TESTS:
-        a, b = _box_pairs(v, f, cand, cand)
-    else:
-        tri = v[f[cand]]
-        centre = tri.mean(axis=1)
-        rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
-        tree = cKDTree(centre)
-        radius = rad + float(rad.max())
-        n_pairs = int(tree.query_ball_point(centre, radius, return_length=True).sum())
-        if n_pairs > _SI_PAIR_BUDGET:
-            out[cand] = True  # unverifiable within budget: trust pymeshlab
-            return out
-        lists = tree.query_ball_point(centre, radius)
-        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-        a = np.repeat(np.arange(len(cand)), lens)
-        b = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
-        keep = a < b  # each unordered pair once, no self pairs
-        a, b = cand[a[keep]], cand[b[keep]]
-    hit_a, hit_b = _crossing_pairs(v, f, a, b)
-    out[hit_a] = True
-    out[hit_b] = True
-    return out
+def _members(labels: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every position j with labels[j] == wanted[i], for each i, flat: (i, j) per member."""
+    order = np.argsort(labels, kind="stable")
+    first = np.searchsorted(labels[order], wanted, "left")
+    n = np.searchsorted(labels[order], wanted, "right") - first
+    rows = np.repeat(np.arange(len(wanted)), n)
+    return rows, order[np.repeat(first, n) + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)]
 
+
+def _edge_ray_hits(v: np.ndarray, f: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every (edge, face) where a ray cast from an edge's first vertex toward its second
+    meets a face before the far end: (edge indices, face indices, edges still unfinished
+    after ``_RAY_STEPS`` hits).  A small offset at both ends keeps the faces around the
+    edge's own vertices out (those share a vertex and could not count anyway)."""
+    lo, centre, hi = np.quantile(v, [0.01, 0.5, 0.99], axis=0)
+    s = 100.0 / max(float((hi - lo).max()), 1e-300)
+    vs = (v - centre) * s
+    scene = rtcore_scene.EmbreeScene(robust=True)
+    TriangleMesh(scene=scene, vertices=vs.astype(np.float32), indices=f.astype(np.int32))
+    a = vs[edges[:, 0]]
+    d = vs[edges[:, 1]] - a
+    L = np.linalg.norm(d, axis=1)
+    d = np.divide(d, L[:, None], out=np.zeros_like(d), where=L[:, None] > 0)
+    # float32's step is 7.6e-6 at 100 units: the offset stays above it, and no larger, so a
+    # crossing a hair from an edge's end is still seen
+    eps = 2e-5 * np.maximum(1.0, np.abs(a).max(axis=1) / 100.0)
+    t = eps.copy()
+    step = eps.copy()
+    last = np.full(len(edges), -1, dtype=np.int64)
+    live = np.flatnonzero(L > 3.0 * eps)
+    got_e, got_f = [], []
+    for _ in range(_RAY_STEPS):
+        if len(live) == 0:
+            break
+        far = L[live] - eps[live] - t[live]
+        res = scene.run((a[live] + d[live] * t[live, None]).astype(np.float32), d[live].astype(np.float32),
+                        dists=far.astype(np.float32), output=1)
+        hit = res["primID"] >= 0
+        idx, tri = live[hit], res["primID"][hit].astype(np.int64)
+        got_e.append(idx)
+        got_f.append(tri)
+        stuck = last[idx] == tri  # met the same face again (float32): step farther each time
+        step[idx] = np.where(stuck, 4.0 * step[idx], eps[idx])
+        last[idx] = tri
+        t[idx] += res["tfar"][hit].astype(np.float64) + step[idx]  # on past what it met
+        live = idx[t[idx] < L[idx] - 2.0 * eps[idx]]
+    cat = (lambda x: np.concatenate(x) if x else np.zeros(0, dtype=np.int64))
+    return cat(got_e), cat(got_f), live
 
 def _box_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All pairs (a in A, b in B, a != b, each unordered pair once) whose bounding boxes
@@ -188,119 +191,6 @@ def _straddles(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
     return (d.min(axis=1) <= 0) & (d.max(axis=1) >= 0)
 
 
-def _special_crossings(v: np.ndarray, f: np.ndarray, special: np.ndarray) -> np.ndarray:
-    """Mask (m,) of faces crossing one of the ``special`` faces (far away, huge or long),
-    found without a grid.
-
-    When few enough, every special face's bounding box is tested against every face's.
-    Otherwise special faces sharing a plane (the flat base or back that manifold3d's
-    ``trim_by_plane`` triangulates into long slivers) are tested only against the faces
-    reaching that plane: a face crossing a triangle has a point within the plane band of
-    that triangle's corners.  The remaining special faces are tested against the ordinary
-    faces (bounding radius up to R, the 99.9th percentile) found by a KD-tree within their
-    radius + R, and against the few longer ones and each other by bounding boxes.  Beyond
-    ``_SI_PAIR_BUDGET`` × 10 pairs or ``_BOX_TESTS`` box tests those special faces are
-    reported as intersecting, unverified, rather than spend minutes (repair then cuts
-    them out and refills the hole)."""
-    out = np.zeros(len(f), dtype=bool)
-    S = np.flatnonzero(special)
-    everything = np.arange(len(f))
-    if len(S) * len(f) <= _BOX_TESTS:  # few enough: every box against every box, vectorised
-        ha, hb = _crossing_pairs(v, f, *_box_pairs(v, f, S, everything))
-        out[ha] = True
-        out[hb] = True
-        return out
-    a_parts, b_parts = [], []
-    rest = []
-    for group, n0, d0 in _plane_groups(v, f, S):
-        if n0 is None:
-            rest.append(group)
-            continue
-        band = float(np.abs(v[f[group]].reshape(-1, 3) @ n0 - d0).max()) + 1e-9 * float(np.ptp(v, axis=0).max())
-        h = v @ n0 - d0
-        hf = h[f]
-        reach = (hf.min(axis=1) <= band) & (hf.max(axis=1) >= -band)
-        reach[group] = False  # faces of one plane do not cross each other (coplanar contact does not count)
-        near = np.flatnonzero(reach)
-        if len(group) * len(near) > _BOX_TESTS:
-            rest.append(group)
-            continue
-        pa, pb = _box_pairs(v, f, group, near)
-        a_parts.append(pa)
-        b_parts.append(pb)
-    R_ = np.concatenate(rest) if rest else np.zeros(0, dtype=np.int64)
-    if len(R_) and len(R_) * len(f) <= _BOX_TESTS:
-        pa, pb = _box_pairs(v, f, R_, everything)
-        a_parts.append(pa)
-        b_parts.append(pb)
-    elif len(R_):
-        got = _kd_pairs(v, f, R_, special)
-        if got is None:
-            out[R_] = True
-        else:
-            a_parts.append(got[0])
-            b_parts.append(got[1])
-    if a_parts:
-        ha, hb = _crossing_pairs(v, f, np.concatenate(a_parts), np.concatenate(b_parts))
-        out[ha] = True
-        out[hb] = True
-    return out
-
-
-def _plane_groups(v: np.ndarray, f: np.ndarray, S: np.ndarray, min_faces: int = 8):
-    """Special faces grouped by their plane (normal to 1e-5, offset to 1e-6 of the size):
-    yields (faces, unit normal, offset) for planes holding at least ``min_faces`` faces,
-    then (the other faces, None, None) as one group."""
-    tri = v[f[S]]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nn = np.linalg.norm(n, axis=1)
-    ok = nn > 0
-    n = np.divide(n, nn[:, None], out=np.zeros_like(n), where=ok[:, None])
-    d = np.einsum("ij,ij->i", n, tri[:, 0])
-    scale = float(np.ptp(v, axis=0).max()) or 1.0
-    key = np.column_stack([np.round(n * 1e5), np.round(d / (1e-6 * scale))]).astype(np.int64)
-    _, lab, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    lab = lab.reshape(-1)
-    planar = ok & (cnt[lab] >= min_faces)
-    for g in _split_by(lab[planar], np.flatnonzero(planar)):
-        yield S[g], unit_vector(n[g].mean(axis=0)), float(np.median(d[g]))
-    other = np.flatnonzero(~planar)
-    if len(other):
-        yield S[other], None, None
-
-
-def _split_by(labels: np.ndarray, idx: np.ndarray) -> list[np.ndarray]:
-    if len(idx) == 0:
-        return []
-    o = np.argsort(labels, kind="stable")
-    cut = np.flatnonzero(np.diff(labels[o])) + 1
-    return np.split(idx[o], cut)
-
-
-def _kd_pairs(v: np.ndarray, f: np.ndarray, S: np.ndarray, special: np.ndarray):
-    """Candidate pairs of special faces ``S`` with all faces by a KD-tree of the ordinary
-    faces' centres (and bounding boxes for the long ones), or None beyond the budget."""
-    C = np.flatnonzero(~special)
-    tri = v[f]
-    centre = tri.mean(axis=1)
-    rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
-    R = float(np.quantile(rad[C], 0.999)) if len(C) else 0.0
-    short, long_ = C[rad[C] <= R], C[rad[C] > R]
-    a_parts, b_parts = [], []
-    if len(short):
-        tree = cKDTree(centre[short])
-        lens = tree.query_ball_point(centre[S], rad[S] + R, return_length=True)
-        if int(lens.sum()) > 10 * _SI_PAIR_BUDGET:
-            return None
-        if lens.sum():
-            lists = tree.query_ball_point(centre[S], rad[S] + R)
-            a_parts.append(np.repeat(S, lens))
-            b_parts.append(short[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists if len(x)])])
-    B = np.concatenate([np.flatnonzero(special), long_])
-    if len(S) * len(B) > _BOX_TESTS:
-        return None
-    pa, pb = _box_pairs(v, f, S, B)
-    return np.concatenate(a_parts + [pa]), np.concatenate(b_parts + [pb])
 
 
 def _edges_cross(t1: np.ndarray, t2: np.ndarray, tol: float = 1e-9) -> np.ndarray:
