@@ -172,8 +172,10 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     tang = np.column_stack([np.interp(ts + 1e-3 * L, s, p[:, i]) - np.interp(ts - 1e-3 * L, s, p[:, i]) for i in range(3)])
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
     W = float(width_mm)
-    tree = cKDTree(mesh.triangles_center)
-    fn = np.asarray(mesh.face_normals) * np.asarray(mesh.area_faces)[:, None]
+    centres = np.asarray(mesh.triangles_center)
+    near = np.flatnonzero(np.all((centres >= q.min(axis=0) - 2.0 * W) & (centres <= q.max(axis=0) + 2.0 * W), axis=1))
+    tree = cKDTree(centres[near])  # the faces around the 9 points only (a tree over all costs 0.25 s at 662k)
+    fn = (np.asarray(mesh.face_normals) * np.asarray(mesh.area_faces)[:, None])[near]
     n = np.array([fn[idx].sum(axis=0) for idx in tree.query_ball_point(q, 2.0 * W)])  # 9 points, not faces
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     b = np.cross(tang, n)
