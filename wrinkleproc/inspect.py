@@ -30,6 +30,7 @@ from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import changed_faces, edge_counts, faces_near, to_manifold
+from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces
 
 IGNORE_AREA_MM2 = 1.0
@@ -217,7 +218,8 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     }
 
 
-def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, proven: tuple | None) -> np.ndarray:
+def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, proven: tuple | None, *,
+                                  rays=None) -> np.ndarray:
     """Mask (m,) of self-intersecting faces of a mesh, given ``proven``: (vertices, faces) of
     an earlier state in the same coordinates that had none (the repaired solid), or None.
 
@@ -227,17 +229,18 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     layout passes through manifold3d's float32 mesh) and the faces near them.  Same answer as
     the full test (tests/test_inspect.py).  The full test runs when half of the faces or
     more changed (carving's refinement often makes most of them new): it is then cheaper than
-    finding the faces near the changed ones."""
+    finding the faces near the changed ones.  ``rays``: the mesh's Embree intersector, shared
+    by the full test (:func:`repair.self_intersecting_faces`)."""
     if proven is None:
-        return self_intersecting_faces(vertices, faces)
+        return self_intersecting_faces(vertices, faces, rays=rays)
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
     changed = changed_faces(v, f, proven[0], proven[1], tol)
     if changed.mean() >= 0.5:
-        return self_intersecting_faces(v, f)
+        return self_intersecting_faces(v, f, rays=rays)
     sel = faces_near(v, f, changed)
     if sel.mean() > 0.5:
-        return self_intersecting_faces(v, f)
+        return self_intersecting_faces(v, f, rays=rays)
     out = np.zeros(len(f), dtype=bool)
     if not sel.any():
         return out
@@ -293,7 +296,7 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(self_intersecting_faces_since(v, f, proven).sum())
+        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh)).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 

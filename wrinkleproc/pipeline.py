@@ -46,6 +46,7 @@ from wrinkleproc.landmarks import eye_distance
 from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_frame, layout_for_print
 from wrinkleproc.projection import ProjectionResult
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
+from wrinkleproc.render import intersector
 from wrinkleproc.report import ReportImages, write_documents, write_previews
 from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png
 from wrinkleproc.summary import build_summary
@@ -252,6 +253,9 @@ def stage_inspect(run: CustomerRun) -> None:
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
+    # the final mesh's Embree scene, built here before the budget forks the inspection: the
+    # child inherits it (inspection's rays) and this process keeps it (the report's previews)
+    intersector(run.printed).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
     run.inspection = _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).run(
         inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
         proven=proven, ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))

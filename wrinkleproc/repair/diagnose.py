@@ -23,7 +23,7 @@ _BOX_TESTS = 50_000_000
 _RAY_STEPS = 16
 
 
-def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=None) -> np.ndarray:
     """Mask (m,) of faces that cross a non-adjacent face (sharing no vertex), in float64.
 
     Two triangles cross exactly when an edge of one pierces the other, so a ray is cast
@@ -36,7 +36,8 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
     the mesh cost what other faces cost (pymeshlab's grid took 65 s on a head with a
     planted spike, this test 5 s; docs/printing.md).  Coordinates go to float32 centred on
     the median vertex, scaled so the central 98 % of the mesh spans 100 units, so stray
-    far-away data does not cost the head its precision."""
+    far-away data does not cost the head its precision.  ``rays``: trimesh's Embree intersector
+    of a mesh with exactly these vertices and faces (``mesh.ray``), to share its scene."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     out = np.zeros(len(f), dtype=bool)
@@ -47,7 +48,7 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarr
         keep = ~((f[hf] == edges[he, :1]).any(axis=1) | (f[hf] == edges[he, 1:]).any(axis=1))
         return he[keep], hf[keep]
 
-    he, hf, rest = _edge_ray_hits(v, f, edges)
+    he, hf, rest = _edge_ray_hits(v, f, edges, _Rays.of(rays) if rays is not None else _Rays.build(v, f))
     he, hf = apart(he, hf)
     if len(he):  # a ray passes only one of faces lying on each other (duplicates): it meets them all
         he, hf = apart(*_with_coincident(v, f, he, hf))
@@ -92,23 +93,51 @@ def _members(labels: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.nda
     return rows, order[np.repeat(first, n) + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)]
 
 
-def _edge_ray_hits(v: np.ndarray, f: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+class _Rays:
+    """Ray casts in the mesh's own coordinates against an Embree scene built in float32 from
+    ``(vertices - origin) * scale``: each ray stops at ``far``; returns (face or -1, distance)."""
+
+    def __init__(self, scene, origin: np.ndarray, scale: float):
+        self.scene, self.origin, self.scale = scene, np.asarray(origin, dtype=np.float64), float(scale)
+
+    @classmethod
+    def build(cls, v: np.ndarray, f: np.ndarray) -> "_Rays":
+        """A robust scene centred on the median vertex, the central 98 % of the mesh 100 units
+        across: stray far-away data does not cost the rest its float32 precision."""
+        lo, centre, hi = np.quantile(v, [0.01, 0.5, 0.99], axis=0)
+        scale = 100.0 / max(float((hi - lo).max()), 1e-300)
+        scene = rtcore_scene.EmbreeScene(robust=True)
+        TriangleMesh(scene=scene, vertices=((v - centre) * scale).astype(np.float32), indices=f.astype(np.int32))
+        return cls(scene, centre, scale)
+
+    @classmethod
+    def of(cls, rays) -> "_Rays":
+        """Over the scene of trimesh's Embree intersector of the same mesh (``mesh.ray``: one
+        scene for inspection's rays and the report's previews)."""
+        wrap = rays._scene  # trimesh.ray.ray_pyembree._EmbreeWrap: .scene, .origin, .scale
+        return cls(wrap.scene, wrap.origin, wrap.scale)
+
+    def ulp(self, p: np.ndarray) -> np.ndarray:
+        """A safe step at points p (n, 3): a few float32 steps of the scaled coordinates."""
+        return 2e-5 * np.maximum(1.0, np.abs((p - self.origin) * self.scale).max(axis=1) / 100.0) / self.scale
+
+    def cast(self, o: np.ndarray, d: np.ndarray, far: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        res = self.scene.run(((o - self.origin) * self.scale).astype(np.float32), d.astype(np.float32),
+                             dists=(np.maximum(far, 0.0) * self.scale).astype(np.float32), output=1)
+        return res["primID"].astype(np.int64), res["tfar"].astype(np.float64) / self.scale
+
+
+def _edge_ray_hits(v: np.ndarray, f: np.ndarray, edges: np.ndarray, rays: _Rays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every (edge, face) where a ray cast from an edge's first vertex toward its second
     meets a face before the far end: (edge indices, face indices, edges still unfinished
     after ``_RAY_STEPS`` hits).  A small offset at both ends keeps the faces around the
-    edge's own vertices out (those share a vertex and could not count anyway)."""
-    lo, centre, hi = np.quantile(v, [0.01, 0.5, 0.99], axis=0)
-    s = 100.0 / max(float((hi - lo).max()), 1e-300)
-    vs = (v - centre) * s
-    scene = rtcore_scene.EmbreeScene(robust=True)
-    TriangleMesh(scene=scene, vertices=vs.astype(np.float32), indices=f.astype(np.int32))
-    a = vs[edges[:, 0]]
-    d = vs[edges[:, 1]] - a
+    edge's own vertices out (those share a vertex and could not count anyway); no larger,
+    so a crossing a hair from an edge's end is still seen."""
+    a = v[edges[:, 0]]
+    d = v[edges[:, 1]] - a
     L = np.linalg.norm(d, axis=1)
     d = np.divide(d, L[:, None], out=np.zeros_like(d), where=L[:, None] > 0)
-    # float32's step is 7.6e-6 at 100 units: the offset stays above it, and no larger, so a
-    # crossing a hair from an edge's end is still seen
-    eps = 2e-5 * np.maximum(1.0, np.abs(a).max(axis=1) / 100.0)
+    eps = rays.ulp(a)
     t = eps.copy()
     step = eps.copy()
     last = np.full(len(edges), -1, dtype=np.int64)
@@ -117,20 +146,19 @@ def _edge_ray_hits(v: np.ndarray, f: np.ndarray, edges: np.ndarray) -> tuple[np.
     for _ in range(_RAY_STEPS):
         if len(live) == 0:
             break
-        far = L[live] - eps[live] - t[live]
-        res = scene.run((a[live] + d[live] * t[live, None]).astype(np.float32), d[live].astype(np.float32),
-                        dists=far.astype(np.float32), output=1)
-        hit = res["primID"] >= 0
-        idx, tri = live[hit], res["primID"][hit].astype(np.int64)
+        prim, dist = rays.cast(a[live] + d[live] * t[live, None], d[live], L[live] - eps[live] - t[live])
+        hit = prim >= 0
+        idx, tri = live[hit], prim[hit]
         got_e.append(idx)
         got_f.append(tri)
         stuck = last[idx] == tri  # met the same face again (float32): step farther each time
         step[idx] = np.where(stuck, 4.0 * step[idx], eps[idx])
         last[idx] = tri
-        t[idx] += res["tfar"][hit].astype(np.float64) + step[idx]  # on past what it met
+        t[idx] += dist[hit] + step[idx]  # on past what it met
         live = idx[t[idx] < L[idx] - 2.0 * eps[idx]]
     cat = (lambda x: np.concatenate(x) if x else np.zeros(0, dtype=np.int64))
     return cat(got_e), cat(got_f), live
+
 
 def _box_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All pairs (a in A, b in B, a != b, each unordered pair once) whose bounding boxes
