@@ -312,6 +312,8 @@ def test_kills_left_a_stale_snakemake_lock_that_the_next_run_cleared(killed):
     assert killed["rc"] in (0, 1), killed["out"] + killed["log"][-3000:]
     assert "LockException" not in killed["log"]
     assert not stale_snakemake_lock(killed["root"])
+    # the final run unlocks exactly when the last kill left a lock (a Snakemake start costs seconds)
+    assert (" --unlock" in killed["log"]) == killed["after_kill"][-1]["stale_lock"], killed["log"][:2000]
 
 
 def test_recovery_rebuilds_and_every_customer_is_complete(killed):

@@ -125,8 +125,9 @@ def build_jobs(text: str) -> list[str]:
 
 
 def _phase1_builds(log: str) -> list[str]:
-    """Customers whose build job phase 1 of a nightly run started (nightly.log holds four Snakemake calls)."""
-    return build_jobs(re.split(r"^\+ ", log, flags=re.M)[2])  # [before, unlock, phase 1, phase 2, report]
+    """Customers whose build job phase 1 of a nightly run started (nightly.log holds a Snakemake call per
+    phase, and `--unlock` first after a killed run: phase 1 is the one with --keep-going)."""
+    return build_jobs(next(p for p in re.split(r"^\+ ", log, flags=re.M) if "--keep-going" in p.split("\n", 1)[0]))
 
 
 def test_changed_folder_reruns_only_that_customer_and_a_stale_manifest_is_rejected(batch):
@@ -196,9 +197,9 @@ def test_nightly_passes_snakemake_args_after_double_dash(tmp_path):
     batch_dir = sorted((results / "batches").iterdir())[-1]
     log = (batch_dir / "nightly.log").read_text()
     commands = [line for line in log.splitlines() if line.startswith("+ ")]
-    assert len(commands) == 4, commands  # unlock, phase 1, phase 2, report
-    assert commands[1].endswith("--keep-going --rerun-incomplete --until validate"), commands[1]
-    assert not any("--until" in c for c in (commands[0], *commands[2:])), commands
+    assert len(commands) == 3, commands  # phase 1, phase 2, report (no stale lock: no --unlock)
+    assert commands[0].endswith("--keep-going --rerun-incomplete --until validate"), commands[0]
+    assert not any("--until" in c for c in commands[1:]), commands
     assert (results / "dora-invalid" / "validation.json").is_file()
     assert not (results / "dora-invalid" / "summary.json").exists(), r.stdout + r.stderr
     assert (batch_dir / "summary.html").is_file()  # phase 2 ran as usual

@@ -2,7 +2,8 @@
 
 1. one run at a time: an exclusive ``flock`` on ``<results>/.nightly.lock``; a second run
    started meanwhile exits at once (exit 75) saying who holds the lock;
-2. recovery: ``snakemake --unlock`` (safe: we hold the only lock), then
+2. recovery: ``snakemake --unlock`` when a killed run left Snakemake's lock files (safe: we
+   hold the only lock), then
 3. phase 1: build every READY customer with ``--keep-going --rerun-incomplete``;
 4. phase 2: the batch summary over what exists, then Snakemake's own report — both even
    when some customers failed (workflow.md, trap 1).
@@ -33,6 +34,13 @@ def _snakemake(args: list[str], cwd: Path, log) -> int:
     return subprocess.run(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT).returncode
 
 
+def stale_lock(workdir: Path) -> bool:
+    """Snakemake's own lock files (``.snakemake/locks``) left in ``workdir`` by a run that was
+    killed: with ours held, no other Snakemake runs here, so they are stale."""
+    locks = workdir / ".snakemake" / "locks"
+    return locks.is_dir() and any(locks.iterdir())
+
+
 def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path = REPO_ROOT,
             extra: list[str] | None = None, quiet: bool = False) -> int:
 
@@ -61,7 +69,8 @@ def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path 
     t0 = time.time()
     with open(batch_dir / "nightly.log", "a") as log:
         out = sys.stdout if not quiet else log
-        _snakemake([*common, "--unlock"], workdir, log)
+        if stale_lock(Path(workdir)):  # a killed run's; each Snakemake start costs seconds, so only then
+            _snakemake([*common, "--unlock"], workdir, log)
         rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete", *(extra or [])],
                          workdir, log)
         target = str(Path(cfg["results"]) / "batches" / batch / "summary.html")
