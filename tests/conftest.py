@@ -82,15 +82,16 @@ def repo_root() -> Path:
 @pytest.fixture(scope="session")
 def sample_batch(tmp_path_factory) -> dict:
     """One local ``wrinkleproc nightly`` over a copy of the sample queue plus a rejected folder (dora-invalid)
-    and a waiting one (eve-waiting, alice without READY).  The run is the expensive part, so it is shared:
-    tests/test_workflow.py asserts on it, tests/test_slurm.py compares the SLURM run's results with it."""
+    and a waiting one (eve-waiting: chen-close, the cheapest sample, without READY).  The run is the expensive
+    part, so it is shared: tests/test_workflow.py asserts on it, tests/test_slurm.py compares the SLURM run's
+    results with it."""
     root = tmp_path_factory.mktemp("nightly")
     queue, results = root / "queue", root / "results"
     queue.mkdir()
     for d in sorted((REPO / "samples" / "queue").iterdir()):
         shutil.copytree(d, queue / d.name)
     shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
-    shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", queue / "eve-waiting")
+    shutil.copytree(REPO / "samples" / "queue" / "chen-close", queue / "eve-waiting")
     (queue / "eve-waiting" / "READY").unlink()
     before = folder_fingerprint(queue)
     cfg = root / "config.yaml"

@@ -106,7 +106,7 @@ def test_second_run_does_nothing_then_new_customer_only(batch):
     assert "Nothing to be done" in text, text[-3000:]
     assert all((results / c / "summary.json").stat().st_mtime_ns == t for c, t in stamp.items())
     # the operator marks the waiting folder ready: only that customer runs
-    src = batch["queue"] / "alice-frontal" / "READY"
+    src = batch["queue"] / "chen-close" / "READY"
     shutil.copyfile(src, batch["queue"] / "eve-waiting" / "READY")
     r = nightly(cfg, root)
     text = (sorted((results / "batches").iterdir())[-1] / "nightly.log").read_text()
@@ -114,7 +114,7 @@ def test_second_run_does_nothing_then_new_customer_only(batch):
     assert (results / "eve-waiting" / "summary.json").exists(), text[-3000:]
     assert all((results / c / "summary.json").stat().st_mtime_ns == t for c, t in stamp.items())
     assert _phase1_builds(text) == ["eve-waiting"], text[-3000:]  # phase 1 built exactly that customer
-    assert json.loads((results / "eve-waiting" / "summary.json").read_text())["status"] == SAMPLE_STATUS["alice-frontal"]
+    assert json.loads((results / "eve-waiting" / "summary.json").read_text())["status"] == SAMPLE_STATUS["chen-close"]
 
 
 def build_jobs(text: str) -> list[str]:
