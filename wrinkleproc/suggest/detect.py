@@ -163,6 +163,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     all_cands: list[Candidate] = []
     dropped: dict[str, int] = {}
     has_colour = bool(np.ptp(lab_img[..., 1]) > 2.0 or np.ptp(lab_img[..., 2]) > 2.0)
+    restricted: dict[float, object] = {}  # the maps over a region's own scales (both eyes share them)
     for ri, (r, rl) in enumerate(zip(regions, local)):
         rc = cfg["regions"].get(r.name, {})
         inside = lab == ri
@@ -171,8 +172,10 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
             continue
         # the region's own widths: narrow lines (crow's feet) are not searched at the
         # scales of broad shading, which would also raise the region's noise floor
-        m = maps.upto(float(rc["max_width_mm"]) * px_per_mm * float(cfg["sigma_per_width"])) \
-            if rc.get("max_width_mm") else maps
+        m = maps
+        if rc.get("max_width_mm"):
+            top = float(rc["max_width_mm"]) * px_per_mm * float(cfg["sigma_per_width"])
+            m = restricted[top] if top in restricted else restricted.setdefault(top, maps.upto(top))
         Rr = np.where(inside, m.R * prior_weight(rl, xs, ys, m.theta, float(rc.get("tol_deg", 30.0))), 0.0)
         noise = noise_floor(m.R, inside, cfg)
         stats[r.key] = noise.to_json()
