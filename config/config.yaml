@@ -209,7 +209,8 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
     forehead: {tol_deg: 25.0, min_length_mm: 12.0, alpha: 0.5, bulge: both,  # where hair meets skin: strict cues
                cues: {max_bend_deg_per_10mm: 75.0, max_clutter: 1.0, max_parallel: 2, max_step: 0.8,
                       max_colour_off: 0.5, min_furrow: 0.4, min_aspect: 10.0},
-               beside_widths: 3.0}  # a line this many widths beside a longer, more confident line the cues rejected is part of it (hair, a headdress edge)
+               beside_widths: 3.0,  # a line this many widths beside a longer, more confident line these cues rejected
+               beside_cues: [bend, clutter, periodic, colour]}  # is part of it (hair, a headdress's rim)
     periorbital: {tol_deg: 30.0, min_length_mm: 5.0, alpha: 0.5, bulge: both,
                   max_width_mm: 2.0,  # crow's feet are fine lines: the filter's broader scales are left out here
                   min_orient: 0.6,    # ... and radiate from the eye corner (mean prior weight; default 0.35)

@@ -206,7 +206,10 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         # a fragment along a rejected lock or headdress edge is part of it
         beside = []
         if rc.get("beside_widths"):
-            kept, beside = beside_rejected(kept, rejected, float(rc["beside_widths"]), float(cfg["parallel_deg"]))
+            # only structures the texture cues rejected (a lock, a crown's rim); a furrow
+            # dropped by a marginal step or fit must not take its own pieces with it
+            textured = [c for c in rejected if c.fate[4:] in set(rc.get("beside_cues", ()))]
+            kept, beside = beside_rejected(kept, textured, float(rc["beside_widths"]), float(cfg["parallel_deg"]))
         for c in done:  # a line that took over another's ends is a new record with the same ``line``
             c.fate = "kept" if any(c.line is k.line for k in kept) else \
                 "merged" if not any(c.line is g.line for g in merged) else "duplicate"
