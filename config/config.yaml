@@ -215,4 +215,5 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
                   max_width_mm: 2.0,  # crow's feet are fine lines: the filter's broader scales are left out here
                   min_orient: 0.6,    # ... and radiate from the eye corner (mean prior weight; default 0.35)
                   cues: {max_bend_deg_per_10mm: 90.0, max_parallel: 3, min_aspect: 4.0}}
-    nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral}
+    nasolabial: {tol_deg: 30.0, min_length_mm: 10.0, alpha: 0.4, bulge: lateral,
+                 corner_deg: 180.0}  # not cut at corners: a fold turns round the mouth corner

@@ -270,6 +270,7 @@ properties:
             max_width_mm: {$ref: "#/$defs/pos"}
             min_orient: {$ref: "#/$defs/frac"}
             beside_widths: {$ref: "#/$defs/nonneg"}
+            corner_deg: {$ref: "#/$defs/pos"}
             beside_cues: {type: array, items: {enum: [bend, clutter, periodic, colour, step, furrow, aspect]}}
             alpha: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
             bulge: {enum: [both, left, right, lateral, medial]}

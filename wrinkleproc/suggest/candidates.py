@@ -104,13 +104,14 @@ def trace_region(Rr: np.ndarray, inside: np.ndarray, region: Region, noise: Nois
 
     Rr : (h, w) the response times the prior, zero outside the region; inside : (h, w)
     bool region mask; rc : the region's config (``tol_deg``, ``min_length_mm``, ``min_orient``:
-    the least mean agreement with the orientation prior, default 0.35).
+    the least mean agreement with the orientation prior, default 0.35; ``corner_deg``: the
+    region's own corner angle, default ``suggest.corner_deg``).
     """
     mask = apply_hysteresis_threshold(Rr, noise.low, noise.high)
     if not mask.any():
         return []
     corner_px = float(cfg["corner_mm"]) * px_per_mm
-    corner_deg = float(cfg["corner_deg"])
+    corner_deg = float(rc.get("corner_deg", cfg["corner_deg"]))
     paths = [p[:, ::-1].astype(float) for p in skeleton_paths(skeletonize(mask))]  # (row, col) -> (x, y)
     # two lines meeting at an angle are one skeleton piece with a corner: cut it there
     paths = [q for p in paths if length(p) >= 3.0
