@@ -59,29 +59,42 @@ def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarra
     return face, pts, t
 
 
-def smooth_normals_at(mesh: trimesh.Trimesh, face: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(n, 3) interpolated vertex normals at ``points`` lying on faces ``face`` (all >= 0)."""
-    tris = mesh.triangles[face]
-    bary = trimesh.triangles.points_to_barycentric(tris, points)
+def smooth_normals_at(mesh: trimesh.Trimesh, face: np.ndarray, points: np.ndarray, bary: np.ndarray | None = None
+                      ) -> np.ndarray:
+    """(n, 3) interpolated vertex normals at ``points`` lying on faces ``face`` (all >= 0);
+    ``bary``: their barycentric coordinates when already known (:class:`Hits`)."""
+    if bary is None:
+        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
     vn = mesh.vertex_normals[mesh.faces[face]]  # (n, 3, 3)
     n = np.einsum("ij,ijk->ik", bary, vn)
     n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
     return n
 
 
-def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=None, rake=None,
-           colors: np.ndarray | None = None, background=(255, 255, 255), rmi=None,
-           supersample: int = 1, flat: bool = False) -> Render:
-    """Render ``mesh`` seen by ``camera``.
+@dataclass
+class Hits:
+    """One ray cast of a mesh through a camera (:func:`cast`), shaded by :func:`shade` as
+    often as needed: views that differ only in light or colour cast their rays once.
 
-    key, rake : (3,) world directions *towards* the lights; default: key from the camera's
-        upper left, rake grazing from the camera's side at 75 degrees from the view axis.
-    colors : optional (n_faces, 3) float RGB in [0, 1] per face (e.g. a heat map), or a function
-        ``colors(face, points) -> (k, 3)`` giving the colour at hit points (textures, vertex
-        colours: :func:`vertex_colour_fn`); grey otherwise.
-    supersample : render at s x s rays per pixel and average (anti-aliasing).
-    flat : no lighting: the colours as they are (an albedo photo, to check colour projection).
-    """
+    face, points, t : per ray (supersampled grid, row-major) as :func:`first_hits`;
+    hit : face >= 0; dirs : (n, 3) ray directions; bary, normals : (k, 3) barycentric
+    coordinates and smooth normals (turned towards the viewer) at the k hits."""
+
+    mesh: trimesh.Trimesh
+    camera: Camera
+    supersample: int
+    face: np.ndarray
+    points: np.ndarray
+    t: np.ndarray
+    dirs: np.ndarray
+    hit: np.ndarray
+    bary: np.ndarray
+    normals: np.ndarray
+
+
+def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 1) -> Hits:
+    """Cast one primary ray per (sub)pixel of ``camera`` at ``mesh``: the geometry half of
+    :func:`render`."""
     s = int(max(1, supersample))
     w, h = camera.width, camera.height
     ys, xs = np.mgrid[0:h * s, 0:w * s]
@@ -89,6 +102,39 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
     origins, dirs = camera.rays(px)
     face, pts, t = first_hits(mesh, origins, dirs, rmi)
     hit = face >= 0
+    bary = np.zeros((0, 3))
+    n = np.zeros((0, 3))
+    if hit.any():
+        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face[hit]], pts[hit])
+        n = smooth_normals_at(mesh, face[hit], pts[hit], bary)
+        # face the viewer: flip normals seen from behind (open scans, inside views)
+        flip = np.einsum("ij,ij->i", n, dirs[hit]) > 0
+        n[flip] *= -1
+    return Hits(mesh, camera, s, face, pts, t, dirs, hit, bary, n)
+
+
+def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=None, rake=None,
+           colors: np.ndarray | None = None, background=(255, 255, 255), rmi=None,
+           supersample: int = 1, flat: bool = False) -> Render:
+    """Render ``mesh`` seen by ``camera`` (:func:`cast`, then :func:`shade`).
+
+    key, rake : (3,) world directions *towards* the lights; default: key from the camera's
+        upper left, rake grazing from the camera's side at 75 degrees from the view axis.
+    colors : optional (n_faces, 3) float RGB in [0, 1] per face (e.g. a heat map), or a function
+        ``colors(face, points, bary) -> (k, 3)`` giving the colour at hit points (textures, vertex
+        colours: :func:`vertex_colour_fn`); grey otherwise.
+    supersample : render at s x s rays per pixel and average (anti-aliasing).
+    flat : no lighting: the colours as they are (an albedo photo, to check colour projection).
+    """
+    return shade(cast(mesh, camera, rmi=rmi, supersample=supersample), raking=raking, key=key, rake=rake,
+                 colors=colors, background=background, flat=flat)
+
+
+def shade(hits: Hits, *, raking: float = 0.6, key=None, rake=None, colors: np.ndarray | None = None,
+          background=(255, 255, 255), flat: bool = False) -> Render:
+    """The image of a :func:`cast` under the lights and colours of :func:`render`."""
+    camera, s, face, pts, t, hit = hits.camera, hits.supersample, hits.face, hits.points, hits.t, hits.hit
+    w, h = camera.width, camera.height
     to_cam = -camera.view_dir
     right, up = camera.R[0], -camera.R[1]
     if key is None:
@@ -100,17 +146,14 @@ def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=No
     img = np.empty((len(face), 3))
     img[:] = np.asarray(background, float) / 255.0
     if hit.any():
-        n = smooth_normals_at(mesh, face[hit], pts[hit])
-        # face the viewer: flip normals seen from behind (open scans, inside views)
-        flip = np.einsum("ij,ij->i", n, dirs[hit]) > 0
-        n[flip] *= -1
+        n = hits.normals
         lam = 0.18 + 0.62 * np.clip(n @ key, 0, None) + raking * 0.55 * np.clip(n @ rake, 0, None) ** 1.5
         half = (key + to_cam) / np.linalg.norm(key + to_cam)
         spec = 0.12 * np.clip(n @ half, 0, None) ** 40
         if colors is None:
             base = np.full((hit.sum(), 3), (0.86, 0.80, 0.74))
         elif callable(colors):
-            base = np.asarray(colors(face[hit], pts[hit]), float)
+            base = np.asarray(colors(face[hit], pts[hit], hits.bary), float)
         else:
             base = np.asarray(colors)[face[hit]]
         img[hit] = np.clip(base, 0, 1) if flat else np.clip(base * lam[:, None] + spec[:, None], 0, 1)
@@ -129,8 +172,9 @@ def vertex_colour_fn(mesh: trimesh.Trimesh, vertex_colors: np.ndarray):
     interpolated barycentrically at the hit points."""
     vc = np.asarray(vertex_colors, float)[:, :3]
 
-    def colour(face: np.ndarray, points: np.ndarray) -> np.ndarray:
-        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
+    def colour(face: np.ndarray, points: np.ndarray, bary: np.ndarray | None = None) -> np.ndarray:
+        if bary is None:
+            bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
         return np.einsum("ij,ijk->ik", bary, vc[mesh.faces[face]])
 
     return colour
@@ -143,8 +187,9 @@ def texture_colour_fn(mesh: trimesh.Trimesh):
     uv = np.asarray(mesh.visual.uv, float)
     image = mesh.visual.material.image
 
-    def colour(face: np.ndarray, points: np.ndarray) -> np.ndarray:
-        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
+    def colour(face: np.ndarray, points: np.ndarray, bary: np.ndarray | None = None) -> np.ndarray:
+        if bary is None:
+            bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face], points)
         at = np.einsum("ij,ijk->ik", bary, uv[mesh.faces[face]])
         return trimesh.visual.color.uv_to_interpolated_color(at, image)[:, :3] / 255.0
 

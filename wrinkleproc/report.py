@@ -12,7 +12,6 @@ from __future__ import annotations
 import html
 import io
 import os
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +35,7 @@ from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import closest_point_near
-from wrinkleproc.render import first_hits, intersector, render, save_png, vertex_colour_fn
+from wrinkleproc.render import cast, first_hits, intersector, save_png, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -177,8 +176,11 @@ class ReportImages:
 
 def write_previews(out_dir: Path, run) -> ReportImages:
     """Render the previews of a run (``pipeline.CustomerRun``, read only) into
-    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``, shared with the
-    inspection); the independent renders run in threads (Embree and numpy release the GIL)."""
+    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``); views that differ
+    only in light or colour (after carving, colour, colour as printed) share one ray cast
+    (:func:`render.cast`, shaded once per image); the casts, their shading and PNG encoding
+    run in threads (Embree, numpy and zlib release the GIL) while this thread draws the
+    cross-section plots (matplotlib is not thread-safe)."""
     prev = out_dir / "previews"
     prev.mkdir(exist_ok=True)
     out = ReportImages()
@@ -190,58 +192,77 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
-    jobs: list[tuple[str, Callable[[], np.ndarray]]] = []  # (image key, render) in report order
+    casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
+    jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
 
-    def job(image_key: str, mesh, cam, **kw) -> None:
-        jobs.append((image_key, lambda: render(mesh, cam, **kw).image))
+    def job(image_key: str, cast_key: tuple, mesh, cam, rmi, supersample: int = 1, **shading) -> None:
+        casts.setdefault(cast_key, (mesh, cam, rmi, supersample))
+        jobs.append((image_key, cast_key, shading))
+
+    def view(image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, **shading) -> None:
+        """A view framed on the printed figurine (the same camera for every mesh)."""
+        job(image_key, (id(mesh), yaw, w, h, supersample), mesh, _view(printed, yaw, w, h), rmi, supersample,
+            **shading)
 
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            job(f"{tag}_{key}", mesh, _view(printed, yaw, 480, 620), raking=0.9, rmi=rmi, supersample=2)
+            view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, 2, raking=0.9)
     insp = run.inspection
     if insp is not None:
         limit = float(insp.check(MIN_WALL).limit)
         cols = _heat_colours(insp.thickness, limit)
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
-            job(tag, printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
+            view(tag, printed, rmi_p, yaw, 420, 540, raking=0.2, colors=cols)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
             before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
             cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
             rmi_b = intersector(before)
             for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
-                job(tag, before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b, rmi=rmi_b)
+                view(tag, before, rmi_b, yaw, 420, 540, raking=0.2, colors=cols_b)
     col = getattr(run, "colour", None)  # issue 19: the colour figurine, as designed and as the profile prints it
     if col is not None:
         rgb = col.colors.astype(float) / 255.0
         printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            job(f"colour_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
-                colors=vertex_colour_fn(printed, rgb), rmi=rmi_p, supersample=2)
-            job(f"colour_printed_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
-                colors=vertex_colour_fn(printed, printed_rgb), rmi=rmi_p, supersample=2)
+            view(f"colour_{tag}", printed, rmi_p, yaw, 480, 620, 2, raking=0.3, colors=vertex_colour_fn(printed, rgb))
+            view(f"colour_printed_{tag}", printed, rmi_p, yaw, 480, 620, 2, raking=0.3,
+                 colors=vertex_colour_fn(printed, printed_rgb))
+
+    def cast_and_shade(cast_key: tuple) -> None:
+        mesh, cam, rmi, ss = casts[cast_key]
+        hits = cast(mesh, cam, rmi=rmi, supersample=ss)
+        for image_key, k, shading in jobs:
+            if k == cast_key:
+                save_png(out_dir / f"previews/{image_key}.png", shade(hits, **shading).image)
+
+    for mesh in {id(m[0]): m[0] for m in casts.values()}.values():  # trimesh's caches filled before the threads
+        _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
     faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
-    fig = plt.figure(figsize=(4.2, 2.4))
     sections = []
-    for w in run.wrinkles3d:
-        try:
-            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
-        except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
-            continue
-        sections.append((w, data))
-        _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                            out_dir / f"previews/section_{w.id}.png", fig)
-        P = apply_transform(w.points, M)
-        L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
-        mid = 0.5 * (P.min(0) + P.max(0))
-        cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-        job(f"closeup_{w.id}", printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
-    plt.close(fig)
     with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
-        for (image_key, _), image in zip(jobs, pool.map(lambda j: j[1](), jobs)):
-            name = f"previews/{image_key}.png"
-            save_png(out_dir / name, image)
-            out.images[image_key] = name
+        done = [pool.submit(cast_and_shade, k) for k in list(casts)]  # the views start while the sections are measured
+        for w in run.wrinkles3d:
+            try:
+                data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
+            except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
+                continue
+            sections.append((w, data))
+            P = apply_transform(w.points, M)
+            L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+            mid = 0.5 * (P.min(0) + P.max(0))
+            cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
+            job(f"closeup_{w.id}", ("closeup", w.id), printed, cam, rmi_p, raking=1.3, rake=rake, key=key)
+            done.append(pool.submit(cast_and_shade, ("closeup", w.id)))
+        fig = plt.figure(figsize=(4.2, 2.4))
+        for w, data in sections:
+            _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
+                                out_dir / f"previews/section_{w.id}.png", fig)
+        plt.close(fig)
+        for d in done:
+            d.result()  # re-raises a render's exception here
+    for image_key, _, _ in jobs:
+        out.images[image_key] = f"previews/{image_key}.png"
     for w, data in sections:
         out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])
