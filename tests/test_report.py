@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import io
+import re
+import struct
+import zlib
 from types import SimpleNamespace
 
 import numpy as np
@@ -58,3 +62,38 @@ def test_previews_of_a_carved_wrinkle_measure_its_depth(tmp_path):
     for key in ("closeup_f1", "section_f1", "front_after", "front_before"):
         assert (tmp_path / out.images[key]).stat().st_size > 1000, key
     assert out.sections["f1"]["measured_depth_mm"] == pytest.approx(0.8, rel=0.1)
+
+
+def _png_from_stream(width: int, height: int, stream: bytes) -> bytes:
+    """A PNG file around a PDF image stream (8-bit RGB, PNG predictors): PIL decodes it."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", stream) + chunk(b"IEND", b"")
+
+
+def test_pdf_embeds_the_preview_pngs_as_they_are(tmp_path):
+    """The PDF's image is the preview PNG's own zlib stream, declared with the PNG predictors,
+    so it decodes to exactly the PNG's pixels (nothing re-encoded, nothing lost); a PNG with
+    alpha (the matplotlib plots) still makes it into the PDF."""
+    from wrinkleproc.report import render_pdf
+
+    rng = np.random.default_rng(3)
+    rgb = (rng.random((37, 53, 3)) * 255).astype(np.uint8)  # noise: a lossy re-encode would change it
+    (tmp_path / "previews").mkdir()
+    Image.fromarray(rgb).save(tmp_path / "previews/front_after.png")
+    Image.fromarray(np.dstack([rgb, np.full(rgb.shape[:2], 255, np.uint8)])).save(tmp_path / "previews/front_before.png")
+    summary = {"customer": "c1", "status": "ok", "printer": "p", "timings_s": {}, "versions": {}}
+    pdf = render_pdf(summary, {"front_after": "previews/front_after.png", "front_before": "previews/front_before.png"},
+                     tmp_path)
+    assert pdf[:5] == b"%PDF-"
+    images = re.findall(rb"<<((?:[^<>]|<<[^<>]*>>)*/Subtype /Image(?:[^<>]|<<[^<>]*>>)*)>>\s*stream\r?\n", pdf)
+    assert len(images) >= 2  # the RGB one, the RGBA one (and its soft mask)
+    exact = [d for d in images if b"/Predictor 15" in d]
+    assert len(exact) == 1 and b"/Width 53" in exact[0] and b"/Columns 53" in exact[0]
+    start = pdf.index(exact[0]) + len(exact[0])
+    start = pdf.index(b"stream", start) + len(b"stream")
+    start += 2 if pdf[start:start + 2] == b"\r\n" else 1
+    n = int(re.search(rb"/Length (\d+)", exact[0]).group(1))
+    decoded = Image.open(io.BytesIO(_png_from_stream(53, 37, pdf[start:start + n])))
+    assert np.array_equal(np.asarray(decoded.convert("RGB")), rgb)

@@ -9,9 +9,11 @@ final STL.
 
 from __future__ import annotations
 
+import hashlib
 import html
 import io
 import os
+import struct
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,11 +24,12 @@ matplotlib.use("Agg")  # headless: before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np
 import trimesh
-from PIL import Image as PILImage
+from reportlab import rl_config
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import mm
+from reportlab.pdfbase.pdfdoc import PDFDictionary, PDFImageXObject, PDFName, PDFStream
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from wrinkleproc.camera import look_at
@@ -424,6 +427,77 @@ def _order_text(summary: dict) -> str:
     return ", ".join(bits) or "—"
 
 
+def png_size(png: bytes) -> tuple[int, int, bool]:
+    """(width, height, embeddable) of PNG bytes; embeddable: 8-bit RGB, not interlaced, the
+    kind :class:`PngFlowable` puts into a PDF as it is."""
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or png[12:16] != b"IHDR":
+        raise ValueError("not a PNG file")
+    w, h, depth, kind, _, _, interlace = struct.unpack(">IIBBBBB", png[16:29])
+    return w, h, depth == 8 and kind == 2 and interlace == 0
+
+
+def _png_idat(png: bytes) -> bytes:
+    """The PNG's zlib stream (its IDAT chunks joined)."""
+    parts, i = [], 8
+    while i < len(png):
+        n, kind = struct.unpack(">I4s", png[i:i + 8])
+        if kind == b"IDAT":
+            parts.append(png[i + 8:i + 8 + n])
+        elif kind == b"IEND":
+            break
+        i += 12 + n
+    return b"".join(parts)
+
+
+class _PngXObject(PDFImageXObject):
+    """An image XObject holding a PNG's zlib stream as it is: PDF's FlateDecode with the PNG
+    predictors (DecodeParms /Predictor 15) undoes PNG's scanline filters, so the pixels
+    are exactly the PNG's and nothing is decoded or compressed again."""
+
+    def __init__(self, name: str, png: bytes):
+        self.name = name
+        self.width, self.height, _ = png_size(png)
+        self.bitsPerComponent, self.colorSpace, self.mask = 8, "DeviceRGB", None
+        self._filters = ("FlateDecode",)
+        self.streamContent = _png_idat(png)
+
+    def format(self, document):
+        S = PDFStream(content=self.streamContent)
+        d = S.dictionary
+        d["Type"], d["Subtype"] = PDFName("XObject"), PDFName("Image")
+        d["Width"], d["Height"], d["BitsPerComponent"] = self.width, self.height, 8
+        d["ColorSpace"], d["Filter"] = PDFName("DeviceRGB"), PDFName("FlateDecode")  # one filter: DecodeParms a dictionary
+        d["DecodeParms"] = PDFDictionary({"Predictor": 15, "Colors": 3, "BitsPerComponent": 8, "Columns": self.width})
+        d["Length"] = len(self.streamContent)
+        return S.format(document)
+
+
+class PngFlowable(Image):
+    """reportlab's ``Image`` (same size and placement) drawing an 8-bit RGB PNG embedded as
+    it is (:class:`_PngXObject`; registered as ``Canvas.drawImage`` does, once per image)."""
+
+    def __init__(self, png: bytes, width: float, height: float):
+        super().__init__(io.BytesIO(png), width=width, height=height)
+        self.png = png
+
+    def draw(self):
+        canv = self.canv
+        name = hashlib.sha1(self.png).hexdigest()
+        reg = canv._doc.getXObjectName(name)
+        if canv._doc.idToObject.get(reg) is None:
+            obj = _PngXObject(name, self.png)
+            canv._setXObjects(obj)
+            canv._doc.Reference(obj, reg)
+            canv._doc.addForm(name, obj)
+        canv._currentPageHasImages = 1
+        canv.saveState()
+        canv.translate(getattr(self, "_offs_x", 0), getattr(self, "_offs_y", 0))
+        canv.scale(self.drawWidth, self.drawHeight)
+        canv._code.append(f"/{reg} Do")
+        canv.restoreState()
+        canv._formsinuse.append(name)
+
+
 def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     """A4 PDF of the same content (reportlab)."""
 
@@ -451,16 +525,16 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         story.append(Paragraph("! " + _e(r), small))
 
     def img(key, width_mm):
-        """The preview as a JPEG flowable: reportlab embeds JPEG data as it is (DCT), where a
-        PNG is decoded and compressed again (seconds for a report's two dozen images)."""
+        """The preview's PNG bytes as they are (:class:`PngFlowable`: no decoding, no
+        compressing again); a PNG the PDF cannot take as it is (alpha, palette) via reportlab."""
         if key not in images:
             return None
-        with PILImage.open(out_dir / images[key]) as im:
-            w, h = im.size
-            jpg = io.BytesIO()
-            im.convert("RGB").save(jpg, format="JPEG", quality=92)
-        jpg.seek(0)
-        return Image(jpg, width=width_mm * mm, height=width_mm * mm * h / w)
+        path = out_dir / images[key]
+        png = path.read_bytes()
+        w, h, raw = png_size(png)
+        if raw:
+            return PngFlowable(png, width_mm * mm, width_mm * mm * h / w)
+        return Image(str(path), width=width_mm * mm, height=width_mm * mm * h / w)
 
     al = summary.get("alignment")
     if al:
@@ -527,7 +601,11 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                            small))
     story.append(Paragraph("Versions: " + _e(", ".join(f"{k} {v}" for k, v in summary.get("versions", {}).items() if v)),
                            small))
-    doc.build(story)
+    use_a85, rl_config.useA85 = rl_config.useA85, 0  # binary streams: ASCII85 only makes the file larger and slower
+    try:
+        doc.build(story)
+    finally:
+        rl_config.useA85 = use_a85
     return buf.getvalue()
 
 
