@@ -55,6 +55,6 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
         draw.ellipse([x - 2 * lw, y - 2 * lw, x + 2 * lw, y + 2 * lw], outline=col, width=max(1, lw // 2))
         draw.text((x + 3 * lw, y - 6 * lw), f"{wr['id']} {wr.get('confidence', 0):.2f}", fill=col)
     buf = io.BytesIO()
-    im.save(buf, format="PNG", optimize=True)
+    im.save(buf, format="PNG", compress_level=6)  # optimize=True: 9x the time (3.9 s for a 900x1200 photo) for 5 % smaller
     write_bytes(out_png, buf.getvalue())
     return Path(out_png)
