@@ -359,7 +359,10 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
     F = np.asarray(mesh.faces, np.int64)
     rgb = np.asarray(colors, np.uint8)[:, :3]
-    uniq, inv = np.unique(rgb, axis=0, return_inverse=True)
+    # the distinct colours in (r, g, b) order: packed into one integer each (np.unique over
+    # rows sorts a structured view, 50x slower), the same order and the same indices
+    key, inv = np.unique(rgb.astype(np.uint32) @ np.array([1 << 16, 1 << 8, 1], np.uint32), return_inverse=True)
+    uniq = np.column_stack([key >> 16, (key >> 8) & 255, key & 255]).astype(np.uint8)
     inv = inv.ravel()
     out = io.StringIO()
     out.write('<?xml version="1.0" encoding="UTF-8"?>\n'
