@@ -200,7 +200,7 @@ def _closure(state: Cells, n_vertices: int, marked: np.ndarray) -> tuple[np.ndar
         E_new = Kf[~in_sorted(Kf, E)[0]]
         if len(E_new) == 0:
             break
-        E = np.union1d(E, E_new)
+        E = np.insert(E, np.searchsorted(E, E_new), E_new)  # both sorted, disjoint: np.union1d merged (no re-sort)
     return is_marked, E
 
 
