@@ -1,8 +1,9 @@
 """Headless previews by ray casting (trimesh + embreex), no GPU or display needed.
 
-One primary ray per pixel through a :class:`~wrinkleproc.camera.Camera`; shading uses
-smooth (barycentric-interpolated) vertex normals, an ambient term, a key light and an
-optional low raking light so shallow grooves show.  ``render`` also returns the hit face
+One primary ray per pixel through a :class:`~wrinkleproc.camera.Camera` (:func:`cast`);
+shading (:func:`shade`, as often as needed on one cast: views that differ only in light or
+colour cast their rays once) uses smooth (barycentric-interpolated) vertex normals, an
+ambient term, a key light and an optional low raking light so shallow grooves show.  ``render`` also returns the hit face
 and depth per pixel, which the annotation page uses to map clicks to the surface.
 """
 
@@ -37,8 +38,10 @@ class Render:
 
 def intersector(mesh: trimesh.Trimesh):
     """The mesh's Embree ray intersector (embreex is a dependency: fast, headless, no GPU).
-    trimesh keeps it on the mesh (``mesh.ray``), so every stage casting rays at the same
-    mesh object (inspection, previews, close-ups) shares one scene."""
+    trimesh keeps it on the mesh (``mesh.ray``), so everything casting rays at the same
+    mesh object in one process (the report's previews, close-ups and cross-sections) shares
+    one scene; the inspection runs in its budget's child process (wrinkleproc.budget), whose
+    scene does not come back."""
     rmi = mesh.ray
     return rmi if isinstance(rmi, RayMeshIntersector) else RayMeshIntersector(mesh)
 
