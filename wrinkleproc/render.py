@@ -39,9 +39,9 @@ class Render:
 def intersector(mesh: trimesh.Trimesh):
     """The mesh's Embree ray intersector (embreex is a dependency: fast, headless, no GPU).
     trimesh keeps it on the mesh (``mesh.ray``), so everything casting rays at the same
-    mesh object in one process (the report's previews, close-ups and cross-sections) shares
-    one scene; the inspection runs in its budget's child process (wrinkleproc.budget), whose
-    scene does not come back."""
+    mesh object shares one scene: the pipeline builds the final mesh's before the
+    inspection's budget forks (the child inherits it), and the report's previews, close-ups
+    and cross-sections use it again."""
     rmi = mesh.ray
     return rmi if isinstance(rmi, RayMeshIntersector) else RayMeshIntersector(mesh)
 
