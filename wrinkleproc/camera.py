@@ -12,6 +12,13 @@ from dataclasses import dataclass
 import numpy as np
 
 
+#: rows per matrix product in :meth:`Camera.rays`.  OpenBLAS computes a product of at most
+#: 4 * 65536 multiply-adds on the calling thread; a render's 1.2M x 3 @ 3 x 3 wakes its
+#: thread pool, which on a loaded 2-core machine took 1.5 s instead of 0.2 s (the report's
+#: previews run in threads).  Each row's result is the same either way.
+RAY_ROWS = 16384
+
+
 @dataclass
 class Camera:
     """K : (3, 3) intrinsics; R : (3, 3) rotation world->camera; t : (3,); width, height in px."""
@@ -54,8 +61,10 @@ class Camera:
         """(n, 2) pixels -> ray origins (n, 3) at the camera centre and unit directions (n, 3)."""
         pixels = np.asarray(pixels, float).reshape(-1, 2)
         homog = np.column_stack([pixels, np.ones(len(pixels))])
-        d_cam = homog @ np.linalg.inv(self.K).T
-        d = d_cam @ self.R  # R.T @ d_cam for each row
+        k_inv_t = np.linalg.inv(self.K).T
+        d = np.empty((len(pixels), 3))
+        for i in range(0, len(pixels), RAY_ROWS):  # see RAY_ROWS: the same products, on this thread
+            d[i:i + RAY_ROWS] = homog[i:i + RAY_ROWS] @ k_inv_t @ self.R  # R.T @ K^-1 @ (u, v, 1) per row
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         return np.broadcast_to(self.center, d.shape).copy(), d
 
