@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 #: rows per matrix product in :meth:`Camera.rays`.  OpenBLAS computes a product of at most
 #: 4 * 65536 multiply-adds on the calling thread; a render's 1.2M x 3 @ 3 x 3 wakes its
 #: thread pool, which on a loaded 2-core machine took 1.5 s instead of 0.2 s (the report's
