@@ -359,7 +359,9 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
     F = np.asarray(mesh.faces, np.int64)
     rgb = np.asarray(colors, np.uint8)[:, :3]
-    uniq, inv = np.unique(rgb, axis=0, return_inverse=True)
+    key = (rgb[:, 0].astype(np.int32) << 16) | (rgb[:, 1].astype(np.int32) << 8) | rgb[:, 2]
+    ukey, inv = np.unique(key, return_inverse=True)  # one int per colour: unique(axis=0) sorts rows, 5x slower
+    uniq = np.column_stack([ukey >> 16, (ukey >> 8) & 255, ukey & 255])
     inv = inv.ravel()
     out = io.StringIO()
     out.write('<?xml version="1.0" encoding="UTF-8"?>\n'
