@@ -42,7 +42,7 @@ def make_root(root: Path, scan_bytes: bytes, customers=CUSTOMERS) -> dict:
     for c in customers:
         small_folder(queue / c, scan_bytes)
     cfg = root / "config.yaml"
-    cfg.write_text(f"queue: {queue}\nresults: {results}\ncarving:\n  k: 2\n  floor_mm: 0.5\n")
+    cfg.write_text(f"queue: {queue}\nresults: {results}\ncarving:\n  k: 2\n  floor_mm: 0.5\nreport:\n  supersample: 1\n")
     return {"root": root, "queue": queue, "results": results, "cfg": cfg}
 
 

@@ -253,8 +253,8 @@ def test_nightly_over_the_corpus(corpus):
     before = snapshot(queue)
     results = root / "results"
     cfg = root / "config.yaml"
-    # small work: the real workflow, with the carving refined less finely
-    cfg.write_text(f"queue: {queue}\nresults: {results}\ncarving:\n  k: 2\n  floor_mm: 0.5\n")
+    # small work: the real workflow, with the carving refined less finely and the previews not anti-aliased
+    cfg.write_text(f"queue: {queue}\nresults: {results}\ncarving:\n  k: 2\n  floor_mm: 0.5\nreport:\n  supersample: 1\n")
     r = subprocess.run([sys.executable, "-m", "wrinkleproc", "nightly", "--cores", "2", "--config", str(cfg),
                         "--workdir", str(root)], capture_output=True, text=True, timeout=1200)
     batch = sorted((results / "batches").iterdir())[-1]

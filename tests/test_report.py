@@ -13,6 +13,7 @@ import pytest
 import trimesh
 from PIL import Image
 
+from wrinkleproc.config import ConfigError, load_config
 from wrinkleproc.inspect import MIN_WALL, Check, InspectionReport
 from wrinkleproc.report import write_previews
 
@@ -62,6 +63,26 @@ def test_previews_of_a_carved_wrinkle_measure_its_depth(tmp_path):
     for key in ("closeup_f1", "section_f1", "front_after", "front_before"):
         assert (tmp_path / out.images[key]).stat().st_size > 1000, key
     assert out.sections["f1"]["measured_depth_mm"] == pytest.approx(0.8, rel=0.1)
+
+
+def test_report_supersample_sets_the_large_previews_anti_aliasing(tmp_path):
+    """``report.supersample`` (config): 2 by default (4 rays a pixel: intermediate greys along the
+    silhouette); 1 gives one ray a pixel (only background and lit pixels at the edge), same image size;
+    out of range is refused by the schema, naming the key."""
+    def edge_greys(config) -> tuple[tuple[int, int], int]:
+        run = _run(3.0, 2.0)
+        run.config = config
+        out = write_previews(tmp_path, run)
+        img = Image.open(tmp_path / out.images["front_after"]).convert("L")
+        px = np.asarray(img, int)
+        return img.size, int(((px > 20) & (px < 235)).sum())
+
+    size2, n2 = edge_greys(load_config())
+    size1, n1 = edge_greys(load_config(overrides={"report": {"supersample": 1}}))
+    assert size1 == size2 == (480, 620)
+    assert n2 > n1, (n2, n1)  # blended edge pixels exist only when supersampled
+    with pytest.raises(ConfigError, match="report.supersample"):
+        load_config(overrides={"report": {"supersample": 0}})
 
 
 def _png_from_stream(width: int, height: int, stream: bytes) -> bytes:

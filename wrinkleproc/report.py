@@ -34,6 +34,7 @@ from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Tabl
 
 from wrinkleproc.camera import look_at
 from wrinkleproc.colour import apply_gamut
+from wrinkleproc.config import section
 from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
@@ -195,6 +196,7 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
+    ss = int(section(getattr(run, "config", None), "report")["supersample"])  # the large previews' anti-aliasing
     casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
     jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
 
@@ -209,7 +211,7 @@ def write_previews(out_dir: Path, run) -> ReportImages:
 
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, 2, raking=0.9)
+            view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, ss, raking=0.9)
     insp = run.inspection
     if insp is not None:
         limit = float(insp.check(MIN_WALL).limit)
@@ -228,8 +230,8 @@ def write_previews(out_dir: Path, run) -> ReportImages:
         rgb = col.colors.astype(float) / 255.0
         printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            view(f"colour_{tag}", printed, rmi_p, yaw, 480, 620, 2, raking=0.3, colors=vertex_colour_fn(printed, rgb))
-            view(f"colour_printed_{tag}", printed, rmi_p, yaw, 480, 620, 2, raking=0.3,
+            view(f"colour_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3, colors=vertex_colour_fn(printed, rgb))
+            view(f"colour_printed_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3,
                  colors=vertex_colour_fn(printed, printed_rgb))
 
     def cast_and_shade(cast_key: tuple) -> None:

@@ -186,6 +186,11 @@ properties:
       margin: {type: number, minimum: 0, maximum: 0.5}
       deviation_frac: {$ref: "#/$defs/pos"}
       protect_edges: {$ref: "#/$defs/nonneg"}
+  report:
+    type: object
+    additionalProperties: false
+    properties:
+      supersample: {type: integer, minimum: 1, maximum: 4}
   colour:
     type: object
     additionalProperties: false
