@@ -9,10 +9,11 @@ final STL.
 
 from __future__ import annotations
 
+import hashlib
 import html
 import io
 import os
-from collections.abc import Callable
+import struct
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,20 +24,22 @@ matplotlib.use("Agg")  # headless: before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np
 import trimesh
-from PIL import Image as PILImage
+from reportlab import rl_config
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import mm
+from reportlab.pdfbase.pdfdoc import PDFDictionary, PDFImageXObject, PDFName, PDFStream
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from wrinkleproc.camera import look_at
 from wrinkleproc.colour import apply_gamut
+from wrinkleproc.config import section
 from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import closest_point_near
-from wrinkleproc.render import first_hits, intersector, render, save_png, vertex_colour_fn
+from wrinkleproc.render import cast, first_hits, intersector, save_png, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -177,8 +180,11 @@ class ReportImages:
 
 def write_previews(out_dir: Path, run) -> ReportImages:
     """Render the previews of a run (``pipeline.CustomerRun``, read only) into
-    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``, shared with the
-    inspection); the independent renders run in threads (Embree and numpy release the GIL)."""
+    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``); views that differ
+    only in light or colour (after carving, colour, colour as printed) share one ray cast
+    (:func:`render.cast`, shaded once per image); the casts, their shading and PNG encoding
+    run in threads (Embree, numpy and zlib release the GIL) while this thread draws the
+    cross-section plots (matplotlib is not thread-safe)."""
     prev = out_dir / "previews"
     prev.mkdir(exist_ok=True)
     out = ReportImages()
@@ -190,58 +196,78 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
-    jobs: list[tuple[str, Callable[[], np.ndarray]]] = []  # (image key, render) in report order
+    ss = int(section(getattr(run, "config", None), "report")["supersample"])  # the large previews' anti-aliasing
+    casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
+    jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
 
-    def job(image_key: str, mesh, cam, **kw) -> None:
-        jobs.append((image_key, lambda: render(mesh, cam, **kw).image))
+    def job(image_key: str, cast_key: tuple, mesh, cam, rmi, supersample: int = 1, **shading) -> None:
+        casts.setdefault(cast_key, (mesh, cam, rmi, supersample))
+        jobs.append((image_key, cast_key, shading))
+
+    def view(image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, **shading) -> None:
+        """A view framed on the printed figurine (the same camera for every mesh)."""
+        job(image_key, (id(mesh), yaw, w, h, supersample), mesh, _view(printed, yaw, w, h), rmi, supersample,
+            **shading)
 
     for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            job(f"{tag}_{key}", mesh, _view(printed, yaw, 480, 620), raking=0.9, rmi=rmi, supersample=2)
+            view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, ss, raking=0.9)
     insp = run.inspection
     if insp is not None:
         limit = float(insp.check(MIN_WALL).limit)
         cols = _heat_colours(insp.thickness, limit)
         for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
-            job(tag, printed, _view(printed, yaw, 420, 540), raking=0.2, colors=cols, rmi=rmi_p)
+            view(tag, printed, rmi_p, yaw, 420, 540, raking=0.2, colors=cols)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
             before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
             cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
             rmi_b = intersector(before)
             for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
-                job(tag, before, _view(printed, yaw, 420, 540), raking=0.2, colors=cols_b, rmi=rmi_b)
+                view(tag, before, rmi_b, yaw, 420, 540, raking=0.2, colors=cols_b)
     col = getattr(run, "colour", None)  # issue 19: the colour figurine, as designed and as the profile prints it
     if col is not None:
         rgb = col.colors.astype(float) / 255.0
         printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
         for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            job(f"colour_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
-                colors=vertex_colour_fn(printed, rgb), rmi=rmi_p, supersample=2)
-            job(f"colour_printed_{tag}", printed, _view(printed, yaw, 480, 620), raking=0.3,
-                colors=vertex_colour_fn(printed, printed_rgb), rmi=rmi_p, supersample=2)
+            view(f"colour_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3, colors=vertex_colour_fn(printed, rgb))
+            view(f"colour_printed_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3,
+                 colors=vertex_colour_fn(printed, printed_rgb))
+
+    def cast_and_shade(cast_key: tuple) -> None:
+        mesh, cam, rmi, ss = casts[cast_key]
+        hits = cast(mesh, cam, rmi=rmi, supersample=ss)
+        for image_key, k, shading in jobs:
+            if k == cast_key:
+                save_png(out_dir / f"previews/{image_key}.png", shade(hits, **shading).image)
+
+    for mesh in {id(m[0]): m[0] for m in casts.values()}.values():  # trimesh's caches filled before the threads
+        _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
     faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
-    fig = plt.figure(figsize=(4.2, 2.4))
     sections = []
-    for w in run.wrinkles3d:
-        try:
-            data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
-        except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
-            continue
-        sections.append((w, data))
-        _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                            out_dir / f"previews/section_{w.id}.png", fig)
-        P = apply_transform(w.points, M)
-        L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
-        mid = 0.5 * (P.min(0) + P.max(0))
-        cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-        job(f"closeup_{w.id}", printed, cam, raking=1.3, rake=rake, key=key, rmi=rmi_p, supersample=1)
-    plt.close(fig)
     with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
-        for (image_key, _), image in zip(jobs, pool.map(lambda j: j[1](), jobs)):
-            name = f"previews/{image_key}.png"
-            save_png(out_dir / name, image)
-            out.images[image_key] = name
+        done = [pool.submit(cast_and_shade, k) for k in list(casts)]  # the views start while the sections are measured
+        for w in run.wrinkles3d:
+            try:
+                data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
+            except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
+                continue
+            sections.append((w, data))
+            P = apply_transform(w.points, M)
+            L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+            mid = 0.5 * (P.min(0) + P.max(0))
+            cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
+            job(f"closeup_{w.id}", ("closeup", w.id), printed, cam, rmi_p, raking=1.3, rake=rake, key=key)
+            done.append(pool.submit(cast_and_shade, ("closeup", w.id)))
+        fig = plt.figure(figsize=(4.2, 2.4))
+        for w, data in sections:
+            _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
+                                out_dir / f"previews/section_{w.id}.png", fig)
+        plt.close(fig)
+        for d in done:
+            d.result()  # re-raises a render's exception here
+    for image_key, _, _ in jobs:
+        out.images[image_key] = f"previews/{image_key}.png"
     for w, data in sections:
         out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
         fin = np.isfinite(data["measured_mm"])
@@ -403,6 +429,77 @@ def _order_text(summary: dict) -> str:
     return ", ".join(bits) or "—"
 
 
+def png_size(png: bytes) -> tuple[int, int, bool]:
+    """(width, height, embeddable) of PNG bytes; embeddable: 8-bit RGB, not interlaced, the
+    kind :class:`PngFlowable` puts into a PDF as it is."""
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or png[12:16] != b"IHDR":
+        raise ValueError("not a PNG file")
+    w, h, depth, kind, _, _, interlace = struct.unpack(">IIBBBBB", png[16:29])
+    return w, h, depth == 8 and kind == 2 and interlace == 0
+
+
+def _png_idat(png: bytes) -> bytes:
+    """The PNG's zlib stream (its IDAT chunks joined)."""
+    parts, i = [], 8
+    while i < len(png):
+        n, kind = struct.unpack(">I4s", png[i:i + 8])
+        if kind == b"IDAT":
+            parts.append(png[i + 8:i + 8 + n])
+        elif kind == b"IEND":
+            break
+        i += 12 + n
+    return b"".join(parts)
+
+
+class _PngXObject(PDFImageXObject):
+    """An image XObject holding a PNG's zlib stream as it is: PDF's FlateDecode with the PNG
+    predictors (DecodeParms /Predictor 15) undoes PNG's scanline filters, so the pixels
+    are exactly the PNG's and nothing is decoded or compressed again."""
+
+    def __init__(self, name: str, png: bytes):
+        self.name = name
+        self.width, self.height, _ = png_size(png)
+        self.bitsPerComponent, self.colorSpace, self.mask = 8, "DeviceRGB", None
+        self._filters = ("FlateDecode",)
+        self.streamContent = _png_idat(png)
+
+    def format(self, document):
+        S = PDFStream(content=self.streamContent)
+        d = S.dictionary
+        d["Type"], d["Subtype"] = PDFName("XObject"), PDFName("Image")
+        d["Width"], d["Height"], d["BitsPerComponent"] = self.width, self.height, 8
+        d["ColorSpace"], d["Filter"] = PDFName("DeviceRGB"), PDFName("FlateDecode")  # one filter: DecodeParms a dictionary
+        d["DecodeParms"] = PDFDictionary({"Predictor": 15, "Colors": 3, "BitsPerComponent": 8, "Columns": self.width})
+        d["Length"] = len(self.streamContent)
+        return S.format(document)
+
+
+class PngFlowable(Image):
+    """reportlab's ``Image`` (same size and placement) drawing an 8-bit RGB PNG embedded as
+    it is (:class:`_PngXObject`; registered as ``Canvas.drawImage`` does, once per image)."""
+
+    def __init__(self, png: bytes, width: float, height: float):
+        super().__init__(io.BytesIO(png), width=width, height=height)
+        self.png = png
+
+    def draw(self):
+        canv = self.canv
+        name = hashlib.sha1(self.png).hexdigest()
+        reg = canv._doc.getXObjectName(name)
+        if canv._doc.idToObject.get(reg) is None:
+            obj = _PngXObject(name, self.png)
+            canv._setXObjects(obj)
+            canv._doc.Reference(obj, reg)
+            canv._doc.addForm(name, obj)
+        canv._currentPageHasImages = 1
+        canv.saveState()
+        canv.translate(getattr(self, "_offs_x", 0), getattr(self, "_offs_y", 0))
+        canv.scale(self.drawWidth, self.drawHeight)
+        canv._code.append(f"/{reg} Do")
+        canv.restoreState()
+        canv._formsinuse.append(name)
+
+
 def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     """A4 PDF of the same content (reportlab)."""
 
@@ -430,16 +527,16 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
         story.append(Paragraph("! " + _e(r), small))
 
     def img(key, width_mm):
-        """The preview as a JPEG flowable: reportlab embeds JPEG data as it is (DCT), where a
-        PNG is decoded and compressed again (seconds for a report's two dozen images)."""
+        """The preview's PNG bytes as they are (:class:`PngFlowable`: no decoding, no
+        compressing again); a PNG the PDF cannot take as it is (alpha, palette) via reportlab."""
         if key not in images:
             return None
-        with PILImage.open(out_dir / images[key]) as im:
-            w, h = im.size
-            jpg = io.BytesIO()
-            im.convert("RGB").save(jpg, format="JPEG", quality=92)
-        jpg.seek(0)
-        return Image(jpg, width=width_mm * mm, height=width_mm * mm * h / w)
+        path = out_dir / images[key]
+        png = path.read_bytes()
+        w, h, raw = png_size(png)
+        if raw:
+            return PngFlowable(png, width_mm * mm, width_mm * mm * h / w)
+        return Image(str(path), width=width_mm * mm, height=width_mm * mm * h / w)
 
     al = summary.get("alignment")
     if al:
@@ -506,7 +603,11 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                            small))
     story.append(Paragraph("Versions: " + _e(", ".join(f"{k} {v}" for k, v in summary.get("versions", {}).items() if v)),
                            small))
-    doc.build(story)
+    use_a85, rl_config.useA85 = rl_config.useA85, 0  # binary streams: ASCII85 only makes the file larger and slower
+    try:
+        doc.build(story)
+    finally:
+        rl_config.useA85 = use_a85
     return buf.getvalue()
 
 
