@@ -249,50 +249,6 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     else:
         tries = [free]
     used_in = _used(F, len(V))
-    # meshopt's error is a quadric estimate, not the distance between the surfaces (at 1M
-    # triangles it let through 0.11 mm against a 0.05 mm bound): when the measured Hausdorff
-    # distance exceeds the bound, the simplifier runs again with a tighter error, as long as
-    # the budget is still met; the closest result within the budget is kept
-    err, best, why = tol, None, f"after {_DEVIATION_ROUNDS} rounds of a tighter simplifier error"
-    for _ in range(_DEVIATION_ROUNDS):
-        got = _simplify(V, F, pos, tries, remove, budget, err, used_in, res)
-        if got is None:
-            break
-        h = _hausdorff(V, F[got[1]], got[0][got[2]], got[3])
-        if best is not None and len(got[0]) > budget:
-            why = "a tighter simplifier error no longer met the triangle budget"
-            break  # the previous result stands
-        best = (got, h)
-        if h[0] <= tol:
-            break
-        err *= 0.8 * tol / h[0]
-    if best is None:
-        res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
-        res.seconds = time.perf_counter() - t0
-        return V, F, res
-    (F1, old, new, gone, in_use), (res.hausdorff_mm, res.hausdorff_mean_mm, exact) = best
-    if res.hausdorff_mm > tol:
-        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the bound {tol:.3f} mm ({why})")
-    if len(F1) > budget:
-        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
-    if not exact:
-        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
-    remap = np.cumsum(in_use) - 1
-    V1, F1 = V[in_use], remap[F1]
-    res.triangles_out = len(F1)
-    res.changed = True
-    res.seconds = time.perf_counter() - t0
-    return V1, F1, res
-
-
-#: simplifier runs at most, each with a tighter error while the deviation is above the bound
-_DEVIATION_ROUNDS = 3
-
-
-def _simplify(V, F, pos, tries, remove, budget, err, used_in, res):
-    """meshopt's simplifier on the free faces (``tries``: patches to try in turn), the faces
-    around any fold it makes locked and the run repeated; (F1, old faces replaced, new
-    faces, vertices gone, vertices in use) or None when it cannot be made closed."""
     excluded = np.zeros(len(F), dtype=bool)
     for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo
         for patch in tries:  # at most two
@@ -300,7 +256,7 @@ def _simplify(V, F, pos, tries, remove, budget, err, used_in, res):
             sub = np.ascontiguousarray(F[patch].astype(np.uint32).ravel())
             dest = np.zeros_like(sub)
             n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, len(patch) - remove),
-                                       target_error=err, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
+                                       target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
                                        | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
             if len(F) - len(patch) + n // 3 <= budget:
                 break
@@ -324,7 +280,7 @@ def _simplify(V, F, pos, tries, remove, budget, err, used_in, res):
         # final mesh with manifold3d
         faults = _patch_faults(F[old], F1[new])
         if len(faults) == 0:
-            return F1, old, new, gone, in_use
+            break
         res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier folded the surface: locked")
         bad = np.zeros(len(V), dtype=bool)
         bad[faults] = True
@@ -332,7 +288,21 @@ def _simplify(V, F, pos, tries, remove, budget, err, used_in, res):
             ring = bad[F].any(axis=1)
             bad[F[ring].ravel()] = True
         excluded |= bad[F].any(axis=1)
-    return None
+    else:
+        res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
+        res.seconds = time.perf_counter() - t0
+        return V, F, res
+    if len(F1) > budget:
+        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
+    res.hausdorff_mm, res.hausdorff_mean_mm, exact = _hausdorff(V, F[old], F1[new], gone)
+    if not exact:
+        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
+    remap = np.cumsum(in_use) - 1
+    V1, F1 = V[in_use], remap[F1]
+    res.triangles_out = len(F1)
+    res.changed = True
+    res.seconds = time.perf_counter() - t0
+    return V1, F1, res
 
 
 def _used(F: np.ndarray, n: int) -> np.ndarray:
