@@ -295,6 +295,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     if len(F1) > budget:
         res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
     res.hausdorff_mm, res.hausdorff_mean_mm, exact = _hausdorff(V, F[old], F1[new], gone)
+    if res.hausdorff_mm > tol:  # meshopt's error is a quadric estimate, not the distance (docs/printing.md)
+        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the bound {tol:.3f} mm (the simplifier's "
+                         "error is an estimate)")
     if not exact:
         res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
     remap = np.cumsum(in_use) - 1
