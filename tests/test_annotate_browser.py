@@ -28,6 +28,7 @@ Screenshots go to test-artifacts/ (annotate-*.png).
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -261,15 +262,23 @@ def test_photo_and_scan_to_ready_in_five_clicks(shortest_session):
 
 
 @pytest.mark.slow
-def test_the_ready_folder_processes_to_ok(shortest_session, tmp_path):
+def test_the_ready_folder_processes_and_warns_only_for_too_fine_suggestions(shortest_session, tmp_path):
+    """The folder the page wrote processes (exit 0, every accepted stroke carved). Its only possible warning
+    is the printer's: a suggested wrinkle too fine to show at this size even at the relief cap, named with the
+    size at which it would show (the suggestions estimate depth and width; they are not filtered by printer)."""
     out, cfg = tmp_path / "out", tmp_path / "config.yaml"
     cfg.write_text("suggest:\n  in_report: false\n")  # the report's suggestions: advice only, never the status
     proc = subprocess.run([sys.executable, "-m", "wrinkleproc", "process", str(shortest_session["folder"]),
                            "--out", str(out), "--no-report", "--config", str(cfg)], capture_output=True, text=True,
                           cwd=REPO, timeout=900)
     summary = json.loads((out / "summary.json").read_text())
-    assert proc.returncode == 0 and summary["status"] == "ok", (proc.stdout + proc.stderr, summary.get("reasons"),
-                                                                  summary.get("warnings"))
+    why = (proc.stdout + proc.stderr, summary.get("reasons"), summary.get("warnings"))
+    assert proc.returncode == 0 and summary["status"] in ("ok", "warn") and not summary["warnings"], why
+    ids = {st["id"] for st in shortest_session["strokes"]}
+    for reason in summary["reasons"]:  # warn: only wrinkles that will not show, all of them suggestions, with a size
+        m = re.fullmatch(r"\d+ wrinkle\(s\) will not show at this print size on \w+: ([\w, -]+); they would show at "
+                         r"\d+ mm tall or choose a finer printer\.", reason)
+        assert m and set(m.group(1).split(", ")) <= ids, why
     assert len(summary["wrinkles"]) == len(shortest_session["strokes"])
 
 
