@@ -41,6 +41,7 @@ from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
+from wrinkleproc.repair import self_intersecting_faces
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
 
@@ -279,9 +280,15 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         # leave (same directed boundary, no directed edge twice); the inspection proves the
         # final mesh with manifold3d
         faults = _patch_faults(F[old], F1[new])
+        what = "folded the surface"
+        if len(faults) == 0:
+            # a collapse can also push a patch through the surface nearby (a thin ear, a base
+            # rim): new faces crossing another face are faults too (the exact test, ~4 s at 1M)
+            crossing = new[self_intersecting_faces(V, F1)[new]]
+            faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
         if len(faults) == 0:
             break
-        res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier folded the surface: locked")
+        res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier {what}: locked")
         bad = np.zeros(len(V), dtype=bool)
         bad[faults] = True
         for _ in range(3):  # three rings around the fault stay as they were
