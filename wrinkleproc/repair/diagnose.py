@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from embreex import rtcore_scene
+from scipy.spatial import cKDTree
 from embreex.mesh_construction import TriangleMesh
 
 from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, duplicate_face_count, edge_counts,
@@ -55,19 +56,40 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     # the faces on each hit edge (two on a closed mesh) against the face its ray met
     rows, half_edges = _members(inv, he)
     pa, pb = half_edges // 3, hf[rows]
-    if len(rest):  # rays that met too many surfaces (stacked layers): their faces by bounding boxes
-        on_rest = np.zeros(len(edges), dtype=bool)
+    if len(rest):  # rays that met too many surfaces (stacked layers, an edge in a flat base): their faces
+        on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them, by bounding spheres
         on_rest[rest] = True
         A = np.unique(np.flatnonzero(on_rest[inv]) // 3)
-        if len(A) * len(f) <= _BOX_TESTS:
-            ra, rb = _box_pairs(v, f, A, np.arange(len(f)))
-            pa, pb = np.concatenate([pa, ra]), np.concatenate([pb, rb])
-        else:
+        got = _near_pairs(v, f, A)
+        if got is None:
             out[A] = True  # unverifiable within the budget: reported (repair cuts them out and refills)
+        else:
+            pa, pb = np.concatenate([pa, got[0]]), np.concatenate([pb, got[1]])
     ha, hb = _crossing_pairs(v, f, pa, pb)
     out[ha] = True
     out[hb] = True
     return out
+
+
+def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Pairs (a in A, b) of faces whose bounding spheres (centroid, farthest corner) may
+    overlap: a KD-tree of the centroids of the ordinary faces (radius up to the 99.9th
+    percentile), and every larger face (a plinth's, a cut's: few) with every face of A;
+    None beyond ``_BOX_TESTS`` pairs."""
+    tri = v[f]
+    centre = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    r_max = float(np.quantile(rad, 0.999))
+    big = np.flatnonzero(rad > r_max)
+    small = np.flatnonzero(rad <= r_max)
+    tree = cKDTree(centre[small])
+    reach = rad[A] + r_max
+    n = tree.query_ball_point(centre[A], reach, return_length=True)
+    if int(n.sum()) + len(A) * len(big) > _BOX_TESTS:
+        return None
+    lists = tree.query_ball_point(centre[A], reach)
+    near = small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if n.sum() else np.zeros(0, np.int64)
+    return np.concatenate([np.repeat(A, n), np.repeat(A, len(big))]), np.concatenate([near, np.tile(big, len(A))])
 
 
 def _with_coincident(v: np.ndarray, f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -212,11 +234,16 @@ def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
     return np.concatenate(ha), np.concatenate(hb)
 
 
-def _straddles(t1: np.ndarray, t2: np.ndarray) -> np.ndarray:
-    """(p,) bool: do the corners of t2[i] lie on both sides of (or on) t1[i]'s plane?"""
+def _straddles(t1: np.ndarray, t2: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    """(p,) bool: do the corners of t2[i] lie on both sides of t1[i]'s plane, beyond ``rel`` x
+    the pair's size?  Corners within that of the plane are on it: a face that only touches the
+    plane, or lies in it (the faces of a flat base, 1e-13 mm apart after a cut), does not cross."""
     n = np.cross(t1[:, 1] - t1[:, 0], t1[:, 2] - t1[:, 0])
-    d = np.einsum("pkj,pj->pk", t2 - t1[:, :1, :], n)
-    return (d.min(axis=1) <= 0) & (d.max(axis=1) >= 0)
+    nn = np.linalg.norm(n, axis=1)
+    d = np.einsum("pkj,pj->pk", t2 - t1[:, :1, :], n) / np.where(nn > 0, nn, np.inf)[:, None]
+    size = np.maximum(np.ptp(t1, axis=1).max(axis=1), np.ptp(t2, axis=1).max(axis=1))
+    tol = rel * size
+    return (d.min(axis=1) < -tol) & (d.max(axis=1) > tol)
 
 
 
