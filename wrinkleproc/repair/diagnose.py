@@ -10,17 +10,24 @@ from __future__ import annotations
 
 import numpy as np
 from embreex import rtcore_scene
-from scipy.spatial import cKDTree
 from embreex.mesh_construction import TriangleMesh
+from scipy.spatial import cKDTree
 
-from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, duplicate_face_count, edge_counts,
-                                 face_areas, face_components, match_rows, signed_volumes)
-
+from wrinkleproc.meshops import (
+    boundary_loops,
+    directed_edge_counts,
+    duplicate_face_count,
+    edge_counts,
+    face_areas,
+    face_components,
+    match_rows,
+    signed_volumes,
+)
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
 
-#: how many surfaces one edge's ray may pass before the edge is tested by bounding boxes
+#: how many surfaces one edge's ray may pass before its faces are tested against their neighbours
 _RAY_STEPS = 16
 
 
@@ -45,14 +52,10 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     if len(f) == 0:
         return out
     edges, _, inv = edge_counts(f)
-    def apart(he, hf):  # the hits on faces that share no vertex with the edge
-        keep = ~((f[hf] == edges[he, :1]).any(axis=1) | (f[hf] == edges[he, 1:]).any(axis=1))
-        return he[keep], hf[keep]
-
     he, hf, rest = _edge_ray_hits(v, f, edges, _Rays.of(rays) if rays is not None else _Rays.build(v, f))
-    he, hf = apart(he, hf)
+    he, hf = _apart(f, edges, he, hf)
     if len(he):  # a ray passes only one of faces lying on each other (duplicates): it meets them all
-        he, hf = apart(*_with_coincident(v, f, he, hf))
+        he, hf = _apart(f, edges, *_with_coincident(v, f, he, hf))
     # the faces on each hit edge (two on a closed mesh) against the face its ray met
     rows, half_edges = _members(inv, he)
     pa, pb = half_edges // 3, hf[rows]
@@ -69,6 +72,12 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     out[ha] = True
     out[hb] = True
     return out
+
+
+def _apart(f: np.ndarray, edges: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hits (edge he[i] met face hf[i]) on faces that share no vertex with the edge."""
+    keep = ~((f[hf] == edges[he, :1]).any(axis=1) | (f[hf] == edges[he, 1:]).any(axis=1))
+    return he[keep], hf[keep]
 
 
 def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
