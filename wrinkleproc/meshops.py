@@ -499,3 +499,88 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.
         near = [np.asarray(h, dtype=np.int64) for h in hits]
         out[small[np.concatenate(near)]] = True
     return out
+
+
+# --------------------------------------------------------------------------- plane cuts
+
+
+def successor_cycles(succ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cycles of a permutation ``succ`` (k,): (cycle label (k,), rank (k,) = steps from the
+    cycle's smallest element along ``succ``).  Vectorised (pointer jumping, O(k log k))."""
+    k = len(succ)
+    if k == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    g = sp.coo_matrix((np.ones(k), (np.arange(k), succ)), shape=(k, k))
+    _, cyc = connected_components(g, directed=True, connection="weak")
+    root = np.full(cyc.max() + 1, k, dtype=np.int64)
+    np.minimum.at(root, cyc, np.arange(k))
+    is_root = root[cyc] == np.arange(k)
+    nxt = np.where(is_root[succ], -1, succ)  # each cycle broken before its root
+    dist = (nxt >= 0).astype(np.int64)
+    jump = nxt.copy()
+    while (jump >= 0).any():
+        ok = jump >= 0
+        dist[ok] += dist[jump[ok]]
+        jump = np.where(ok, jump[np.maximum(jump, 0)], -1)
+    length = np.bincount(cyc)
+    return cyc.astype(np.int64), length[cyc] - 1 - dist
+
+
+def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The part {x : normal . x >= offset} of a closed mesh, capped: faces on the kept side
+    stay as they are (same indices), faces across the plane are split, the cross-section
+    is closed by manifold3d's polygon triangulation.  Only the faces across the plane are
+    touched (a local operation, unlike a manifold3d ``trim_by_plane`` that rebuilds the
+    whole solid).
+
+    Returns (vertices (n + k, 3): the input's followed by the k points on the plane, faces
+    (m', 3) int64 indexing them (unused input vertices are left in place), offset used).
+    A vertex within 1e-12 of the solid's size from the plane would make a zero-length
+    edge: the plane is moved that much towards the removed side until none is.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    n = unit_vector(normal)
+    h = V @ n  # every vertex, used or not (cheaper than finding the used ones)
+    tol = 1e-12 * max(1.0, float(np.abs(V).max()) if len(V) else 1.0)
+    offset = float(offset)
+    for _ in range(8):
+        if not (np.abs(h - offset) <= tol).any():
+            break
+        offset -= 4.0 * tol
+    d = h - offset
+    pos = d > 0
+    fp = pos[F]
+    npos = fp.sum(axis=1)
+    keep = F[npos == 3]
+    across = np.flatnonzero((npos == 1) | (npos == 2))
+    if len(across) == 0:
+        return V, keep, offset
+    C = F[across]
+    one = npos[across] == 1
+    odd = np.argmax(np.where(one[:, None], fp[across], ~fp[across]), axis=1)  # the vertex alone on its side
+    r = np.arange(len(C))
+    a, b, c = C[r, odd], C[r, (odd + 1) % 3], C[r, (odd + 2) % 3]
+    keys, inv = np.unique(np.concatenate([edge_key(a, b), edge_key(c, a)]), return_inverse=True)
+    lo, hi = key_vertices(keys)
+    t = d[lo] / (d[lo] - d[hi])
+    P = V[lo] + (V[hi] - V[lo]) * t[:, None]
+    base = len(V)
+    pab, pca = base + inv[: len(C)], base + inv[len(C):]
+    pieces = np.vstack([np.column_stack([a, pab, pca])[one],
+                        np.column_stack([pab, b, c])[~one], np.column_stack([pab, c, pca])[~one]])
+    # cap edges run against the kept faces' section edges: one outgoing edge per new point
+    src = np.where(one, pca, pab) - base
+    dst = np.where(one, pab, pca) - base
+    succ = np.empty(len(P), dtype=np.int64)
+    succ[src] = dst
+    cyc, rank = successor_cycles(succ)
+    order = np.lexsort((rank, cyc))
+    starts = np.flatnonzero(np.r_[True, np.diff(cyc[order]) != 0])
+    loops = np.split(order, starts[1:])
+    e1 = unit_vector(np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    e2 = np.cross(-n, e1)  # (e1, e2, -n) right-handed: counter-clockwise loops face -n, out of the kept part
+    xy = np.column_stack([P @ e1, P @ e2])
+    tri = np.asarray(m3.triangulate([xy[lp] for lp in loops]), dtype=np.int64)  # one entry per loop, not per vertex
+    cap = np.concatenate(loops)[tri] + base if len(tri) else np.zeros((0, 3), dtype=np.int64)
+    return np.vstack([V, P]), np.vstack([keep, pieces, cap]), offset
