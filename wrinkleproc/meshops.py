@@ -584,3 +584,13 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     tri = np.asarray(m3.triangulate([xy[lp] for lp in loops]), dtype=np.int64)  # one entry per loop, not per vertex
     cap = np.concatenate(loops)[tri] + base if len(tri) else np.zeros((0, 3), dtype=np.int64)
     return np.vstack([V, P]), np.vstack([keep, pieces, cap]), offset
+
+
+def face_normals_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 3) unit face normals and (m,) areas from one cross product (a stage that needs
+    both on a large mesh pays for one)."""
+    if len(faces) == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    cr = face_cross(vertices, faces)
+    norm = np.linalg.norm(cr, axis=1)
+    return np.divide(cr, norm[:, None], out=np.zeros_like(cr), where=norm[:, None] > 0), 0.5 * norm

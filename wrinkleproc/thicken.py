@@ -47,8 +47,8 @@ from skimage import measure
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.inspect import face_thickness
-from wrinkleproc.meshops import (face_areas, face_components, face_normals, faces_in, from_manifold64, match_rows,
-                                 signed_volumes, to_manifold64)
+from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
+                                 from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
 
 
 def _defaults() -> dict:
@@ -109,7 +109,13 @@ class ThickenResult:
 
 
 def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float, st: dict) -> tuple[np.ndarray, int]:
-    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast."""
+    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast.
+
+    Meshes above ``probe_above`` faces: rays from an area-uniform sample of faces first (a
+    probe per ``probe_area_mm2`` of print surface), then from every face in the grid cells
+    around a probe under 1.5 x ``limit``, then, as long as new faces read under ``limit``,
+    from the cells around those (a flood over the thin regions and a band around them,
+    never the whole head).  One ray scene (``tm``'s) serves every call."""
     m = len(tm.faces)
     if m <= int(st["probe_above"]):
         return face_thickness(tm), m
@@ -117,16 +123,54 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
     rng = np.random.default_rng(0)
     probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
     t = face_thickness(tm, faces=probes)
-    cand = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
     rays = len(probes)
-    if len(cand) == 0:
+    seeds = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
+    if len(seeds) == 0:
         return t, rays
     centres = np.asarray(tm.triangles_center)
-    near = _near(centres, centres[cand], 2.0 * limit + 2.0 * math.sqrt(probe_area))
-    near = near[np.isnan(t[near])]
-    t2 = face_thickness(tm, faces=near)
-    t[near] = t2[near]
-    return t, rays + len(near)
+    grid = _grid(centres, 2.0 * math.sqrt(probe_area))  # a cell spans two probe spacings
+    measured = np.zeros(m, dtype=bool)
+    measured[probes] = True
+    while len(seeds):  # a few rounds: each grows the measured band by a cell all round
+        near = _grid_near(grid, centres[seeds])
+        near = near[~measured[near]]
+        if len(near) == 0:
+            break
+        t[near] = face_thickness(tm, faces=near)[near]
+        measured[near] = True
+        rays += len(near)
+        seeds = near[np.isfinite(t[near]) & (t[near] < limit)]
+    return t, rays
+
+
+def _grid(points: np.ndarray, cell: float) -> dict:
+    """Points bucketed in cubic cells of side ``cell`` (one sort): for :func:`_grid_near`."""
+    ijk = np.floor(points / cell).astype(np.int64)
+    lo = ijk.min(axis=0) - 1
+    ijk -= lo
+    dims = ijk.max(axis=0) + 2
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(key, kind="stable")
+    uk, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    return {"cell": cell, "lo": lo, "dims": dims, "order": order, "keys": uk, "start": start, "count": count}
+
+
+_NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+
+
+def _grid_near(g: dict, pts: np.ndarray) -> np.ndarray:
+    """Indices of the grid's points in the 27 cells around each of ``pts``' cells (all
+    points within one cell of them, and some up to two cells away)."""
+    dims = g["dims"]
+    ijk = np.unique(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"], axis=0)
+    nb = (ijk[:, None, :] + _NEIGHBOURS[None, :, :]).reshape(-1, 3)
+    nb = nb[np.all((nb >= 0) & (nb < dims), axis=1)]
+    q = np.unique((nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2])
+    pos = np.minimum(np.searchsorted(g["keys"], q), len(g["keys"]) - 1)
+    pos = pos[g["keys"][pos] == q]
+    cnt = g["count"][pos]
+    first = np.repeat(g["start"][pos] - (np.cumsum(cnt) - cnt), cnt)
+    return np.sort(g["order"][first + np.arange(int(cnt.sum()))])
 
 
 def _mid_samples(v: np.ndarray, f: np.ndarray, normals: np.ndarray, t: np.ndarray, spacing: float) -> np.ndarray:
@@ -177,7 +221,8 @@ def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> 
     band = np.flatnonzero(np.abs(dist.ravel()) < 2.0 * pitch)
     if len(band):
         pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
-        exact, _ = cKDTree(samples).query(pts)
+        # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers)
+        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts)
         dist.ravel()[band] = exact - radius
     if dist.min() >= 0:
         return None, pitch
@@ -259,6 +304,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     Up to ``passes`` rounds: a later round measures only around the slabs just added (where
     a slab meets the old surface at a shallow angle it can leave a sliver thinner than the
     target) and thickens what is still thin there.
+    Each slab is united with the part of the solid in a box around it (:func:`_unite_locally`),
+    and that patch is replaced in the arrays: the rest of the mesh is never rebuilt.
     """
     t0 = time.perf_counter()
     st = {**_defaults(), **(settings or {})}
@@ -282,21 +329,26 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     if up is not None:
         upv = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
-    before_vol = None
+    normals, areas = face_normals_areas(V, F)
+    areas0 = areas
+    tm = trimesh.Trimesh(V, F, face_normals=normals, process=False)  # one ray scene for the first round
+    centres = np.asarray(tm.triangles_center)
+    orig = np.arange(len(F))  # per face: its index in the input, -1 for a new face
+    rebuilt = False  # a round fell back to a whole-solid boolean (faces renumbered)
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
-    solid = None  # the manifold3d solid of the current round (kept from round to round)
+    added_volume = 0.0
     for rnd in range(int(st["passes"])):
-        areas = face_areas(V, F)
         if new_faces is None:
-            t, rays = _thickness(trimesh.Trimesh(V, F, process=False), areas, s, limit_s, st)
+            t, rays = _thickness(tm, areas, s, limit_s, st)
             res.thickness_before = t * s
         else:
-            # around the new slabs only, and with rays cast into the faces nearby only: a
-            # thickness above limit_s does not matter, so a scene 2 limit_s around suffices
-            centres = V[F].mean(axis=1)
-            around = _near(centres, centres[new_faces], 2.0 * limit_s)
-            local = _near(centres, centres[around], 2.0 * limit_s)
-            lt = face_thickness(trimesh.Trimesh(V, F[local], process=False),
+            # from the new faces only: a union only adds material, so a face kept from before
+            # can only have grown thicker; rays cast into the faces nearby only (a thickness
+            # above limit_s does not matter, so a scene limit_s around suffices)
+            around = new_faces
+            local = _near(centres, centres[around], limit_s)
+            lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
+            lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
                                 faces=np.searchsorted(local, around))
             t = np.full(len(F), np.nan)
             t[local] = lt
@@ -313,18 +365,17 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # grow by two rings of measured faces below the region threshold: where the wall
             # is already thicker the slab stays inside it, and the slab meets the surface at a
             # gentler angle (fewer slivers for a later round; a sliver is a face or two)
-            cand = np.isfinite(t) & (t < limit_s)
+            cand = np.flatnonzero(np.isfinite(t) & (t < limit_s))
             grow = np.zeros(len(V), dtype=bool)
             grow[F[fix].ravel()] = True
             for _ in range(2):
-                ring = grow[F].any(axis=1) & cand
+                ring = cand[grow[F[cand]].any(axis=1)]
                 grow[F[ring].ravel()] = True
-            fix = np.flatnonzero(grow[F].any(axis=1) & cand)
+            fix = cand[grow[F[cand]].any(axis=1)]
         if len(fix) == 0:
             if rnd == 0:
                 res.notes.append("no wall thinner than the target")
             break
-        normals = face_normals(V, F)
         slabs, pitches = [], []
         for g in _groups(V, F, fix, 0.5 * target_s + 3 * pitch0):  # one grid per group (ears, nose, ...)
             slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
@@ -332,7 +383,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             if slab is not None and floor is not None:
                 slab = slab.trim_by_plane(*floor)
             if slab is not None and not slab.is_empty():
-                slabs.append(slab)
+                slabs.append((slab, pitch))
                 pitches.append(pitch)
         if not slabs:
             res.notes.append("thin regions found but no slab could be built")
@@ -342,32 +393,184 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         res.pitch_mm = float(max(max(pitches) * s, res.pitch_mm or 0.0))
         if max(pitches) > pitch0 * 1.01:
             res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
-        if solid is None:
-            solid = to_manifold64(V, F)
-            before_vol = solid.volume()
-        out = m3.Manifold.batch_boolean([solid] + slabs, m3.OpType.Add)
-        parts = out.decompose()
-        vols = np.array([p.volume() for p in parts])
-        if (vols < 0).any():  # a slab closed a cavity: fill it
-            res.notes.append(f"filled {int((vols < 0).sum())} cavit(y/ies) closed by thickening")
-            out = m3.Manifold.batch_boolean([p for p, vo in zip(parts, vols) if vo > 0], m3.OpType.Add)
-            parts = out.decompose()
-        if out.status() != m3.Error.NoError or len(parts) != 1 or out.volume() <= solid.volume():
-            res.notes.append(f"thickening round {rnd + 1} gave no single solid (manifold3d {out.status().name}, "
-                             f"{len(parts)} shells): kept the walls as they were before it")
+        is_new = np.zeros(len(F), dtype=bool)
+        failed = False
+        for slab, pitch in slabs:
+            step = None
+            for k in (1.0, 2.0):  # a wider box once if the patch's rim was touched
+                step = _unite_locally(V, F, areas, slab, k * (2.0 * pitch + 3.0 * _edge_scale(V, F, areas, slab)))
+                if step is not None:
+                    break
+            if step is None:  # the whole solid, as manifold3d sees it (slower, always right)
+                step = _unite_whole(V, F, slab)
+                if step is None:
+                    failed = True
+                    break
+                Vn, Fn, gain, filled = step
+                is_new = (match_rows(V, Vn) < 0)[Fn].any(axis=1)
+                V, F = Vn, Fn
+                normals, areas = face_normals_areas(V, F)
+                centres = V[F].mean(axis=1)
+                orig = np.full(len(F), -1)
+                rebuilt = True
+            else:
+                Vn, removed, added, gain, filled = step
+                keep = np.ones(len(F), dtype=bool)
+                keep[removed] = False
+                n_add, a_add = face_normals_areas(Vn, added)
+                V, F = Vn, np.vstack([F[keep], added])
+                normals, areas = np.vstack([normals[keep], n_add]), np.concatenate([areas[keep], a_add])
+                centres = np.vstack([centres[keep], Vn[added].mean(axis=1)])
+                orig = np.concatenate([orig[keep], np.full(len(added), -1)])
+                is_new = np.concatenate([is_new[keep], np.ones(len(added), dtype=bool)])
+            added_volume += gain
+            if filled:
+                res.notes.append(f"filled {filled} cavit(y/ies) closed by thickening")
+            res.changed = True
+        if failed:
+            res.notes.append(f"thickening round {rnd + 1} gave no single solid: kept the walls as they were before it")
             break
-        Vn, Fn = from_manifold64(out)
-        new_faces = np.flatnonzero((match_rows(V, Vn) < 0)[Fn].any(axis=1))  # faces with a vertex of a slab
-        V, F, solid = Vn, Fn, out
-        res.changed = True
+        new_faces = np.flatnonzero(is_new)
     if res.changed:
-        res.kept_faces = _kept_faces(V0, F0, V, F)
-        areas0 = face_areas(V0, F0)
+        if rebuilt:
+            res.kept_faces = _kept_faces(V0, F0, V, F)
+        else:
+            res.kept_faces = np.zeros(len(F0), dtype=bool)
+            res.kept_faces[orig[orig >= 0]] = True
         res.thickened_area_mm2 = float(areas0[~res.kept_faces].sum() * s * s)
-        res.added_volume_mm3 = float((solid.volume() - before_vol) * s**3)
+        res.added_volume_mm3 = float(added_volume * s**3)
         res.triangles_out = len(F)
+        used = np.zeros(len(V), dtype=bool)
+        used[F.ravel()] = True
+        if not used.all():  # the replaced faces' vertices
+            F = (np.cumsum(used) - 1)[F]
+            V = V[used]
     res.seconds = time.perf_counter() - t0
     return V, F, res
+
+
+def _edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold) -> float:
+    """The size of the largest ordinary face near a slab (scan mm): the patch around it
+    must be wider than a face, so that the faces split at its rim stay away from the slab."""
+    lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
+    c = 0.5 * (lo + hi)
+    r = 0.5 * (hi - lo) + 0.1 * float(np.max(hi - lo))
+    near = np.flatnonzero(np.all(np.abs(V - c) <= r, axis=1))
+    if len(near) == 0:
+        return 0.0
+    mark = np.zeros(len(V), dtype=bool)
+    mark[near] = True
+    f = mark[F[:, 0]]  # faces by their first corner: plenty for a size
+    a = areas[f] if f.any() else areas
+    return float(math.sqrt(2.0 * np.percentile(a, 99.5)))
+
+
+def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The solid inside the box [lo, hi], closed by caps on the box's faces: six plane cuts
+    (:func:`meshops.cut_by_plane`) of the faces that reach the box's slab along one axis.
+    Returns (vertices, faces, the input faces used, the input vertex of each of the first
+    ``len(used)`` vertices; the rest are the new points on the box)."""
+    inside = [(V[:, ax] >= lo[ax]) & (V[:, ax] <= hi[ax]) for ax in range(3)]
+    ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
+    below, above = V[:, ax] < lo[ax], V[:, ax] > hi[ax]
+    cand = np.flatnonzero(~(below[F].all(axis=1) | above[F].all(axis=1)))
+    used, inv = np.unique(F[cand], return_inverse=True)
+    Vc, Fc = V[used], inv.reshape(-1, 3).astype(np.int64)
+    for a in [ax] + [b for b in range(3) if b != ax]:
+        e = np.zeros(3)
+        e[a] = 1.0
+        Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
+        Vc, Fc, _ = cut_by_plane(Vc, Fc, -e, -float(hi[a]))
+    return Vc, Fc, cand, used
+
+
+def _boundary(faces: np.ndarray) -> np.ndarray:
+    """Sorted directed keys of a face set's open edges (those whose reverse is not in it)."""
+    d = edges_of(faces)
+    fw = edge_key(d[:, 0], d[:, 1], directed=True)
+    bw = edge_key(d[:, 1], d[:, 0], directed=True)
+    return np.sort(fw[~np.isin(fw, bw)])
+
+
+def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold, margin: float):
+    """Union of the solid (V, F) and a slab, computed on the patch of the solid in a box
+    around the slab only.
+
+    The patch (the solid cut by the box ``margin`` around the slab, capped) and the slab go
+    through manifold3d's exact union; its faces strictly inside the box shrunk by
+    ``margin / 2`` replace the input's faces there.  That is a closed solid again when the
+    replaced faces and the new ones have the same open rim (checked): then the rim faces
+    were out of the slab's reach and the union left them as they were.  Returns (vertices:
+    V followed by the new ones, indices of the faces removed, the faces added, volume
+    added, cavities filled), or None when the patch cannot be used (the caller then unites
+    the whole solid)."""
+    lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
+    lo, hi = lo - margin, hi + margin
+    Vc, Fc, cand, gv = _box_patch(V, F, lo, hi)
+    if len(Fc) == 0:
+        return None
+    used, inv = np.unique(Fc, return_inverse=True)
+    Vp, Fp = Vc[used], inv.reshape(-1, 3).astype(np.int64)
+    n = len(V)
+    used = np.where(used < len(gv), gv[np.minimum(used, len(gv) - 1)], n)  # patch vertex -> input vertex (n: on the box)
+    patch = to_manifold64(Vp, Fp)
+    if patch.status() != m3.Error.NoError or patch.volume() <= 0:
+        return None
+    out, filled = _union([patch, slab])
+    if out is None:
+        return None
+    gain = out.volume() - patch.volume()
+    if gain <= 0:
+        return None
+    Vu, Fu = from_manifold64(out)
+    ilo, ihi = lo + 0.5 * margin, hi - 0.5 * margin
+    inner_u = np.all((Vu > ilo) & (Vu < ihi), axis=1)
+    Fu = Fu[inner_u[Fu].all(axis=1)]
+    inner = np.all((V > ilo) & (V < ihi), axis=1)
+    R = cand[inner[F[cand]].all(axis=1)]  # the input's faces that may be replaced
+    hit = match_rows(Vp, Vu)
+    g = np.where(hit >= 0, used[np.maximum(hit, 0)], -1)  # output vertex -> input vertex (n: on the box, -1: new)
+    if (g[Fu] >= n).any():  # a point the box cut made is inside: the rim did not hold
+        return None
+    fresh = np.flatnonzero((g < 0) & (np.bincount(Fu.ravel(), minlength=len(Vu)) > 0))
+    g[fresh] = n + np.arange(len(fresh))
+    Fg = g[Fu]
+    total = n + len(fresh)
+    same = faces_in(Fg, F[R], total)
+    added = Fg[~same]
+    removed = R[~faces_in(F[R], Fg, total)]
+    if len(added) == 0 and len(removed) == 0:
+        return None
+    if not np.array_equal(_boundary(F[removed]), _boundary(added)):
+        return None
+    return np.vstack([V, Vu[fresh]]), removed, added, gain, filled
+
+
+def _union(parts: list) -> tuple[m3.Manifold | None, int]:
+    """manifold3d's union; cavities it closes (negative shells) are filled; None unless it
+    is a valid solid.  (solid, cavities filled)."""
+    out = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+    if out.status() != m3.Error.NoError:
+        return None, 0
+    shells = out.decompose()
+    vols = np.array([p.volume() for p in shells])
+    filled = int((vols < 0).sum())
+    if filled:
+        out = m3.Manifold.batch_boolean([p for p, vo in zip(shells, vols) if vo > 0], m3.OpType.Add)
+        if out.status() != m3.Error.NoError:
+            return None, 0
+    return out, filled
+
+
+def _unite_whole(V: np.ndarray, F: np.ndarray, slab: m3.Manifold):
+    """The union of the whole solid and a slab (the fallback of :func:`_unite_locally`):
+    (vertices, faces, volume added, cavities filled) or None unless one solid, bigger."""
+    solid = to_manifold64(V, F)
+    out, filled = _union([solid, slab])
+    if out is None or len(out.decompose()) != 1 or out.volume() <= solid.volume():
+        return None
+    Vn, Fn = from_manifold64(out)
+    return Vn, Fn, out.volume() - solid.volume(), filled
 
 
 def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
