@@ -108,8 +108,9 @@ class ThickenResult:
             "seconds", "notes")}
 
 
-def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float, st: dict) -> tuple[np.ndarray, int]:
-    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast.
+def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float,
+               st: dict) -> tuple[np.ndarray, int, np.ndarray]:
+    """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast; faces measured.
 
     Meshes above ``probe_above`` faces: rays from an area-uniform sample of faces first (a
     probe per ``probe_area_mm2`` of print surface), then from every face in the grid cells
@@ -118,19 +119,19 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
     never the whole head).  One ray scene (``tm``'s) serves every call."""
     m = len(tm.faces)
     if m <= int(st["probe_above"]):
-        return face_thickness(tm), m
+        return face_thickness(tm), m, np.ones(m, dtype=bool)
     probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
     rng = np.random.default_rng(0)
     probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
     t = face_thickness(tm, faces=probes)
     rays = len(probes)
     seeds = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
-    if len(seeds) == 0:
-        return t, rays
-    centres = np.asarray(tm.triangles_center)
-    grid = _grid(centres, 2.0 * math.sqrt(probe_area))  # a cell spans two probe spacings
     measured = np.zeros(m, dtype=bool)
     measured[probes] = True
+    if len(seeds) == 0:
+        return t, rays, measured
+    centres = np.asarray(tm.triangles_center)
+    grid = _grid(centres, 2.0 * math.sqrt(probe_area))  # a cell spans two probe spacings
     while len(seeds):  # a few rounds: each grows the measured band by a cell all round
         near = _grid_near(grid, centres[seeds])
         near = near[~measured[near]]
@@ -140,7 +141,7 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
         measured[near] = True
         rays += len(near)
         seeds = near[np.isfinite(t[near]) & (t[near] < limit)]
-    return t, rays
+    return t, rays, measured
 
 
 def _grid(points: np.ndarray, cell: float) -> dict:
@@ -339,13 +340,16 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     added_volume = 0.0
     for rnd in range(int(st["passes"])):
         if new_faces is None:
-            t, rays = _thickness(tm, areas, s, limit_s, st)
+            t, rays, measured = _thickness(tm, areas, s, limit_s, st)
             res.thickness_before = t * s
+            known = np.where(measured, t, np.inf)  # the probes vouch for the faces not measured
         else:
-            # from the new faces only: a union only adds material, so a face kept from before
-            # can only have grown thicker; rays cast into the faces nearby only (a thickness
-            # above limit_s does not matter, so a scene limit_s around suffices)
-            around = new_faces
+            # around the new slabs only: the new faces, and the faces within 2 limit_s of them
+            # that last read thin or nothing (a union only adds material, so a face that read
+            # thick before still is); rays cast into the faces nearby only (a thickness above
+            # limit_s does not matter, so a scene limit_s around suffices)
+            near = _near(centres, centres[new_faces], 2.0 * limit_s)
+            around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = _near(centres, centres[around], limit_s)
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
             lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
@@ -353,6 +357,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             t = np.full(len(F), np.nan)
             t[local] = lt
             t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
+            known[around] = t[around]
             rays = len(around)
         res.rays += rays
         # later rounds measure only around the slabs, so the regions they see are cut short:
@@ -395,6 +400,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
         is_new = np.zeros(len(F), dtype=bool)
         failed = False
+        filled_round = 0
         for slab, pitch in slabs:
             step = None
             for k in (1.0, 2.0):  # a wider box once if the patch's rim was touched
@@ -412,6 +418,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 normals, areas = face_normals_areas(V, F)
                 centres = V[F].mean(axis=1)
                 orig = np.full(len(F), -1)
+                known = np.full(len(F), np.nan)
                 rebuilt = True
             else:
                 Vn, removed, added, gain, filled = step
@@ -422,16 +429,30 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 normals, areas = np.vstack([normals[keep], n_add]), np.concatenate([areas[keep], a_add])
                 centres = np.vstack([centres[keep], Vn[added].mean(axis=1)])
                 orig = np.concatenate([orig[keep], np.full(len(added), -1)])
+                known = np.concatenate([known[keep], np.full(len(added), np.nan)])
                 is_new = np.concatenate([is_new[keep], np.ones(len(added), dtype=bool)])
             added_volume += gain
-            if filled:
-                res.notes.append(f"filled {filled} cavit(y/ies) closed by thickening")
+            filled_round += filled
             res.changed = True
+        if filled_round:
+            res.notes.append(f"filled {filled_round} cavit(y/ies) closed by thickening")
         if failed:
             res.notes.append(f"thickening round {rnd + 1} gave no single solid: kept the walls as they were before it")
             break
         new_faces = np.flatnonzero(is_new)
     if res.changed:
+        # a cavity a slab closed beyond its box is a second shell the patch could not see:
+        # one look at the whole mesh's components (cheaper than one whole-solid boolean)
+        lab = face_components(F, len(V))
+        if lab.max() > 0:
+            vols = signed_volumes(V, F, lab)
+            if (vols < 0).any():
+                res.notes.append(f"filled {int((vols < 0).sum())} cavit(y/ies) closed by thickening")
+                added_volume -= float(vols[vols < 0].sum())
+                keep = vols[lab] > 0
+                F, orig = F[keep], orig[keep]
+            if (vols > 0).sum() > 1:
+                res.notes.append(f"the thickened solid has {int((vols > 0).sum())} shells")
         if rebuilt:
             res.kept_faces = _kept_faces(V0, F0, V, F)
         else:
