@@ -159,12 +159,14 @@ def _grid(points: np.ndarray, cell: float) -> dict:
 _NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
 
 
-def _grid_near(g: dict, pts: np.ndarray) -> np.ndarray:
-    """Indices of the grid's points in the 27 cells around each of ``pts``' cells (all
-    points within one cell of them, and some up to two cells away)."""
+def _grid_near(g: dict, pts: np.ndarray, reach: int = 1) -> np.ndarray:
+    """Indices of the grid's points in the cells within ``reach`` cells of each of ``pts``'
+    cells (all points within ``reach`` cells of them, and some up to ``reach + 1`` away)."""
     dims = g["dims"]
     ijk = np.unique(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"], axis=0)
-    nb = (ijk[:, None, :] + _NEIGHBOURS[None, :, :]).reshape(-1, 3)
+    r = np.arange(-reach, reach + 1)
+    offs = _NEIGHBOURS if reach == 1 else np.array(np.meshgrid(r, r, r, indexing="ij")).reshape(3, -1).T
+    nb = (ijk[:, None, :] + offs[None, :, :]).reshape(-1, 3)
     nb = nb[np.all((nb >= 0) & (nb < dims), axis=1)]
     q = np.unique((nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2])
     pos = np.minimum(np.searchsorted(g["keys"], q), len(g["keys"]) - 1)
@@ -350,7 +352,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # limit_s does not matter, so a scene limit_s around suffices)
             near = _near(centres, centres[new_faces], 2.0 * limit_s)
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
-            local = _near(centres, centres[around], limit_s)
+            local = _grid_near(_grid(centres, limit_s), centres[around])  # all faces within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
             lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
                                 faces=np.searchsorted(local, around))
