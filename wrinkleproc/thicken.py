@@ -350,9 +350,12 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # that last read thin or nothing (a union only adds material, so a face that read
             # thick before still is); rays cast into the faces nearby only (a thickness above
             # limit_s does not matter, so a scene limit_s around suffices)
-            near = _near(centres, centres[new_faces], 2.0 * limit_s)
+            nc = centres[new_faces]
+            box = np.flatnonzero(np.all((centres >= nc.min(axis=0) - 5.0 * limit_s)
+                                        & (centres <= nc.max(axis=0) + 5.0 * limit_s), axis=1))  # all that can matter
+            near = box[_near(centres[box], nc, 2.0 * limit_s)]
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
-            local = _grid_near(_grid(centres, limit_s), centres[around])  # all faces within limit_s, and some more
+            local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
             lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
                                 faces=np.searchsorted(local, around))
