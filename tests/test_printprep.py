@@ -15,7 +15,7 @@ from wrinkleproc import decimate, inspect, layout, meshio, relief, repair, thick
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
-from wrinkleproc.meshops import faces_in, from_manifold, prove
+from wrinkleproc.meshops import cut_by_plane, faces_in, from_manifold, from_manifold64, prove, signed_volumes, submesh
 
 PRINTERS = load_printers()
 SAND = PRINTERS["sandstone_color"]
@@ -165,6 +165,53 @@ def test_thickening_stays_above_the_base():
     v, _, res = thicken.thicken(np.asarray(fin.vertices), np.asarray(fin.faces), scale=1.0, profile=PROFILE_2MM,
                                 up=np.array([0.0, 0, 1]), settings={"pitch_frac": 0.25})
     assert res.changed and v[:, 2].min() >= -1e-9
+
+
+def test_cut_by_plane_is_manifold3d_trim_and_touches_only_the_faces_across():
+    """The local plane cut (thickening's patches, the base cut) against manifold3d's
+    trim_by_plane of the whole solid: same volume, one closed shell; faces on the kept side
+    kept with their indices, faces on the other side gone; a box of six cuts too."""
+    solid = m3.Manifold.sphere(10, 48) + m3.Manifold.sphere(6, 40).translate((12, 0, 0))
+    v, f = from_manifold64(solid)
+    for normal, offset in [((0, 0, 1), 2.0), ((1, 0.3, 0.2), 1.0), ((1, 0, 0), 11.0), ((0, -1, 0), -25.0)]:
+        vc, fc, _ = cut_by_plane(v, f, normal, offset)
+        n = np.asarray(normal, float) / np.linalg.norm(normal)
+        above = (v[f] @ n > offset).all(axis=1)
+        assert faces_in(f[above], fc, len(vc)).all() and not faces_in(f[(v[f] @ n < offset).all(axis=1)], fc, len(vc)).any()
+        assert np.array_equal(vc[: len(v)], v)
+        pv, pf = submesh(vc, fc, slice(None))
+        proof = prove(pv, pf)
+        ref = solid.trim_by_plane(normal, offset).volume() if offset > -20 else solid.volume()
+        assert proof["status"] == "NoError" and proof["shells"] == 1
+        assert signed_volumes(pv, pf)[0] == pytest.approx(ref, rel=1e-9)
+    vc, fc = v, f
+    for normal, offset in [((1, 0, 0), -3), ((-1, 0, 0), -14), ((0, 1, 0), -4), ((0, -1, 0), -5), ((0, 0, 1), -3), ((0, 0, -1), -7)]:
+        vc, fc, _ = cut_by_plane(vc, fc, normal, offset)
+    pv, pf = submesh(vc, fc, slice(None))
+    box = solid ^ m3.Manifold.cube((17, 9, 10)).translate((-3, -4, -3))
+    assert prove(pv, pf)["shells"] == 1 and signed_volumes(pv, pf)[0] == pytest.approx(box.volume(), rel=1e-9)
+
+
+def test_local_union_is_the_whole_solid_union(monkeypatch):
+    """Each slab is united with a patch of the solid around it and spliced in: the result
+    is the one the whole-solid union gives (same volume added, same faces kept, one
+    closed shell), and the faces away from the slab keep their vertices bit for bit."""
+    part = _fin_part(0.5)
+    v0, f0 = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 2.0)
+    st = {"passes": 1, "pitch_frac": 0.25}
+    v, f, local = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM, settings=st)
+    monkeypatch.setattr(thicken, "_unite_locally", lambda *a, **k: None)
+    vw, fw, whole = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM, settings=st)
+    assert local.changed and whole.changed
+    assert local.added_volume_mm3 == pytest.approx(whole.added_volume_mm3, rel=1e-9)
+    assert signed_volumes(v, f)[0] - signed_volumes(v0, f0)[0] == pytest.approx(local.added_volume_mm3, rel=1e-9)
+    assert np.array_equal(local.kept_faces, whole.kept_faces)
+    for vv, ff in ((v, f), (vw, fw)):
+        proof = prove(vv, ff)
+        assert proof["status"] == "NoError" and proof["shells"] == 1
+    far = np.abs(v0[f0][:, :, 1] - 15).min(axis=1) > 5
+    kept = np.unique(f0[far])
+    assert len(np.unique(np.vstack([np.unique(v, axis=0), v0[kept]]), axis=0)) == len(np.unique(v, axis=0))
 
 
 @pytest.mark.shared
