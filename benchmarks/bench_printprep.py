@@ -6,7 +6,8 @@ The head (../shared/data/meshes/hrtf_head.ply, 65,736 triangles, a real closed h
 ears) is subdivided 1:4 to ~1.05M triangles, repaired (fast path) and prepared as the
 pipeline does at the default order (100 mm, flat base):
 
-* thicken -- the base cut ahead of layout, then thin walls (the ears on sandstone) grown;
+* thicken -- the base cut ahead of layout (``layout.cut_flat_base``), then thin walls (the ears on
+  sandstone) grown (``thicken.thicken``: its own time is printed too);
 * relief  -- the gains of nine wrinkles (forehead, crow's feet, nasolabial-like lines laid
   on the face side of the head), with the wall limit measured by rays;
 * decimate -- after carving those wrinkles and the layout (not timed here: carving has
@@ -105,7 +106,8 @@ def main() -> int:
             rows["decimate"].append((time.perf_counter() - t, time.process_time() - c, pk))
     print(f"# head: {len(head.faces):,} triangles; load average {os.getloadavg()[0]:.1f} (shared machine)")
     print(f"# thicken: {tres.regions} region(s), {tres.thin_area_mm2:.0f} mm² thin before, +{tres.added_volume_mm3:.0f} mm³,"
-          f" {tres.triangles_in:,} -> {tres.triangles_out:,} triangles, {tres.rays:,} rays; {'; '.join(tres.notes)}")
+          f" {tres.triangles_in:,} -> {tres.triangles_out:,} triangles, {tres.rays:,} rays, {tres.seconds:.2f} s in"
+          f" thicken.thicken (the rest of the stage is layout's base cut and scale); {'; '.join(tres.notes)}")
     lo, hi = rres.gain_range()
     print(f"# relief: {len(rres.wrinkles)} wrinkles, gains x{lo:.2f}-{hi:.2f}")
     print(f"# carved {info['carved']:,} -> printed {len(info['printed'].faces):,} -> decimated {dres.triangles_out:,} "
