@@ -503,6 +503,10 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     used, inv = np.unique(F[cand], return_inverse=True)
     Vc, Fc = V[used], inv.reshape(-1, 3).astype(np.int64)
     for a in [ax] + [b for b in range(3) if b != ax]:
+        # a cut's cap needs only the faces across its plane: after the first axis, the faces
+        # that miss this axis' slab can go (the two cuts would drop them anyway)
+        lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
+        Fc = Fc[~(lo_side[Fc].all(axis=1) | hi_side[Fc].all(axis=1))]
         e = np.zeros(3)
         e[a] = 1.0
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
