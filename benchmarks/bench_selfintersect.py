@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from wrinkleproc.repair import self_intersecting_faces
-from wrinkleproc.repair.diagnose import _box_pairs, _crossing_pairs
+from wrinkleproc.repair.diagnose import _box_pairs, _crossing_pairs, contact_tolerance
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -34,7 +34,7 @@ def truth(v: np.ndarray, f: np.ndarray, chunk: int = 2000) -> np.ndarray:
     every = np.arange(len(f))
     for i in range(0, len(f), chunk):
         a, b = _box_pairs(v, f, every[i:i + chunk], every)
-        ha, hb = _crossing_pairs(v, f, a, b)
+        ha, hb = _crossing_pairs(v, f, a, b, contact_tolerance(v, f))
         out[ha] = True
         out[hb] = True
     return out

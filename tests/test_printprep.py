@@ -15,7 +15,7 @@ from wrinkleproc import decimate, inspect, layout, meshio, relief, repair, thick
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
-from wrinkleproc.meshops import faces_in, from_manifold, prove
+from wrinkleproc.meshops import faces_in, from_manifold, point_triangle_distance, prove
 
 PRINTERS = load_printers()
 SAND = PRINTERS["sandstone_color"]
@@ -226,6 +226,21 @@ def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
     assert res.hausdorff_mm <= res.max_deviation_mm * 1.5
     ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
     assert res.hausdorff_mm == pytest.approx(ref, rel=0.15, abs=1e-4)
+
+
+def test_surface_distance_is_exact_with_faces_far_larger_than_the_rest():
+    """The deviation's point-to-surface distance: the maximum equals brute force, with a
+    plinth-like pair of huge triangles among small ones (they are searched apart)."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    v = np.vstack([sphere.vertices, [[-200, -200, -12], [200, -200, -12], [200, 200, -12], [-200, 200, -12]]])
+    n = len(sphere.vertices)
+    f = np.vstack([sphere.faces, [[n, n + 1, n + 2], [n, n + 2, n + 3]]])
+    P = np.random.default_rng(5).uniform(-30, 30, (400, 3))
+    got, exact = decimate._surface_distance(P, v, f)
+    pi, fi = np.repeat(np.arange(len(P)), len(f)), np.tile(np.arange(len(f)), len(P))
+    brute = point_triangle_distance(P[pi], v[f[fi, 0]], v[f[fi, 1]], v[f[fi, 2]]).reshape(len(P), len(f)).min(axis=1)
+    assert exact and got.max() == pytest.approx(brute.max(), rel=1e-12)
+    assert (got >= brute - 1e-9).all()  # the others are upper bounds
 
 
 def test_decimation_not_needed_or_off():

@@ -458,3 +458,21 @@ def test_face_only_scan_is_refused_without_relief_and_closed_with_it(shared_mesh
     # the hrtf head is not face-only
     head = meshio.load_mesh(shared_meshes / "hrtf_head.ply")
     assert repair.face_only_rim(head.vertices, head.faces) is None
+
+
+@pytest.mark.parametrize("depth, crossing", [(1e-5, False), (1e-2, True)])
+def test_contacts_at_float_resolution_are_not_crossings_wherever_the_origin(depth, crossing):
+    """A pleat as a decimation leaves: a triangle through another at a grazing angle, passing
+    ``depth`` mm to either side of its plane, beside a 100 mm sphere.  10 nm is a contact (the
+    STL's float32 steps are 8 nm there), 10 µm a crossing; and the answer is the same with
+    stray unused vertices moving the float32 scene's origin."""
+    s = trimesh.creation.icosphere(3, radius=50.0)
+    t1 = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    t2 = [[0.1, 0.3, -depth], [0.7, 0.3, depth], [0.3, 0.6, -depth]]  # its edge 0-1 pierces t1 at (0.4, 0.3)
+    v = np.vstack([s.vertices, np.array(t1) + [0, 0, 60.0], np.array(t2) + [0, 0, 60.0]])
+    n = len(s.vertices)
+    f = np.vstack([s.faces, [[n, n + 1, n + 2], [n + 3, n + 4, n + 5]]])
+    bad = repair.self_intersecting_faces(v, f)
+    assert np.flatnonzero(bad).tolist() == ([len(f) - 2, len(f) - 1] if crossing else [])
+    stray = np.random.default_rng(3).uniform(-500, 2000, (len(v) // 2, 3))
+    assert np.array_equal(repair.self_intersecting_faces(np.vstack([v, stray]), f), bad)

@@ -129,14 +129,18 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     """(n,) distance from points P to the triangles F of V.  Every point gets the exact
     distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
     the largest bound down, points are measured exactly against every triangle that can be
-    closer (centroid within bound + the largest centroid-to-corner distance) until the
-    largest exact value exceeds every remaining bound: the maximum is exact, the other
-    values are upper bounds (after 4,096 refined points the maximum is an upper bound too:
-    the flag returned says whether it is exact)."""
+    closer (an ordinary triangle whose centroid lies within bound + the ordinary triangles'
+    largest centroid-to-corner distance, and every triangle far larger than the rest: a
+    plinth's, a cut's) until the largest exact value exceeds every remaining bound: the
+    maximum is exact, the other values are upper bounds (after 4,096 refined points the
+    maximum is an upper bound too: the flag returned says whether it is exact)."""
     if len(P) == 0 or len(F) == 0:
         return np.zeros(len(P)), True
     cen = V[F].mean(axis=1)
-    reach = float(np.linalg.norm(V[F] - cen[:, None, :], axis=2).max())
+    rad = np.linalg.norm(V[F] - cen[:, None, :], axis=2).max(axis=1)
+    reach = float(np.quantile(rad, 0.999))  # the few larger ones are searched apart
+    big = np.flatnonzero(rad > reach)
+    small = np.flatnonzero(rad <= reach)
     tree = cKDTree(cen)
     k = min(k, len(F))
     _, j = tree.query(P, k=k)
@@ -155,24 +159,31 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     cnt = stop - start
     pi = np.repeat(np.arange(len(P)), cnt)
     fi = srt[np.repeat(start, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)] // 3
-    tri = F[fi]
-    np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+    _closer(best, P, V, F, pi, fi)
     order = np.argsort(-best)
+    small_tree = cKDTree(cen[small]) if len(small) else None
     exact_max = 0.0
     exact = False
-    for b in range(0, min(len(P), 4096), 64):  # batches of the largest bounds (at most 64)
-        idx = order[b:b + 64]
+    for b in range(0, min(len(P), 4096), 256):  # batches of the largest bounds, each vectorised
+        idx = order[b:b + 256]
         if best[idx[0]] <= exact_max:
             exact = True
             break
-        for i in idx:  # 64 points per batch, few batches: not a loop over the mesh
-            cand = tree.query_ball_point(P[i], best[i] + reach)
-            if cand:
-                tri = F[cand]
-                pi = np.repeat(P[i][None], len(cand), axis=0)
-                best[i] = min(best[i], float(point_triangle_distance(pi, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]).min()))
+        pi, fi = [np.repeat(idx, len(big))], [np.tile(big, len(idx))]
+        if small_tree is not None:
+            lists = small_tree.query_ball_point(P[idx], best[idx] + reach)
+            n = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
+            pi.append(np.repeat(idx, n))
+            fi.append(small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
+        _closer(best, P, V, F, np.concatenate(pi), np.concatenate(fi))
         exact_max = max(exact_max, float(best[idx].max()))
     return best, exact or len(P) <= 4096
+
+
+def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: np.ndarray, fi: np.ndarray) -> None:
+    """best[pi] lowered to the exact distance from P[pi] to the triangles F[fi], in place."""
+    tri = F[fi]
+    np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
 
 
 def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float, bool]:

@@ -53,7 +53,8 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
         return out
     edges, _, inv = edge_counts(f)
     he, hf, rest = _edge_ray_hits(v, f, edges, _Rays.of(rays) if rays is not None else _Rays.build(v, f))
-    he, hf = _apart(f, edges, he, hf)
+    he, hf = _apart(f, edges, he, hf)  # most hits are the faces around an edge's own ends
+    he, hf = _apart(f, edges, *_with_ring(f, he, hf))
     if len(he):  # a ray passes only one of faces lying on each other (duplicates): it meets them all
         he, hf = _apart(f, edges, *_with_coincident(v, f, he, hf))
     # the faces on each hit edge (two on a closed mesh) against the face its ray met
@@ -68,10 +69,29 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
             out[A] = True  # unverifiable within the budget: reported (repair cuts them out and refills)
         else:
             pa, pb = np.concatenate([pa, got[0]]), np.concatenate([pb, got[1]])
-    ha, hb = _crossing_pairs(v, f, pa, pb)
+    ha, hb = _crossing_pairs(v, f, pa, pb, contact_tolerance(v, f))
     out[ha] = True
     out[hb] = True
     return out
+
+
+#: crossings shallower than this share of the mesh's size are contacts (see contact_tolerance)
+_CONTACT = 2.0 ** -20
+
+
+def contact_tolerance(v: np.ndarray, f: np.ndarray) -> float:
+    """How far a face must pass through another's plane, on both sides, to cross it: 2^-20 of
+    the size of the central 98 % of the mesh's vertices (0.14 µm for a 150 mm print; stray
+    far-away data does not widen it).  Shallower 'crossings' are contacts at float
+    resolution — the output STL stores float32 (8 nm steps at 100 mm), and a decimation's or
+    a boolean's collapses leave thousands of them, which float32 rays find or miss depending
+    on the scene's origin; no printer resolves them (layers are 16 µm and more)."""
+    used = np.zeros(len(v), dtype=bool)
+    used[f.ravel()] = True
+    if not used.any():
+        return 0.0
+    lo, hi = np.quantile(v[used], [0.01, 0.99], axis=0)
+    return _CONTACT * float((hi - lo).max())
 
 
 def _apart(f: np.ndarray, edges: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,6 +119,17 @@ def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray
     lists = tree.query_ball_point(centre[A], reach)
     near = small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if n.sum() else np.zeros(0, np.int64)
     return np.concatenate([np.repeat(A, n), np.repeat(A, len(big))]), np.concatenate([near, np.tile(big, len(A))])
+
+
+def _with_ring(f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hits (edge he[i] met face hf[i]) with every face sharing a vertex with a face met
+    added.  Where two edges cross (within float32 rounding: the skew edges of a fold, a pleat
+    a decimation left), the float32 ray may meet the neighbour across the edge or around the
+    vertex instead of the face it crosses in float64; the exact test then decides among them."""
+    if len(he) == 0:
+        return he, hf
+    rows, corners = _members(f.ravel(), f[hf].ravel())  # faces around each corner of each face met
+    return np.repeat(he, 3)[rows], corners // 3
 
 
 def _with_coincident(v: np.ndarray, f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,11 +245,12 @@ def _box_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, B: np.ndarray) -> tu
     return np.concatenate(pa), np.concatenate(pb)
 
 
-def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
+def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray, contact: float = 0.0,
                     chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
     """Of the face pairs (a[i], b[i]), those that cross: overlapping bounding boxes, no
-    shared vertex, each straddling the other's plane, an edge of one piercing the other's
-    interior (float64).  Cheap rejections first; the edge tests run on the few left."""
+    shared vertex, each straddling the other's plane by more than ``contact`` (a length), an
+    edge of one piercing the other's interior (float64).  Cheap rejections first; the edge
+    tests run on the few left."""
     ha, hb = [], []
     for i in range(0, len(a), chunk):  # chunks bound the memory
         pa, pb = a[i:i + chunk], b[i:i + chunk]
@@ -231,7 +263,7 @@ def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
             for y in range(3):
                 shared |= fa[:, x] == fb[:, y]
         pa, pb, ta, tb = pa[~shared], pb[~shared], ta[~shared], tb[~shared]
-        keep = _straddles(ta, tb) & _straddles(tb, ta)
+        keep = _straddles(ta, tb, contact) & _straddles(tb, ta, contact)
         pa, pb, ta, tb = pa[keep], pb[keep], ta[keep], tb[keep]
         if len(pa) == 0:
             continue
@@ -243,15 +275,16 @@ def _crossing_pairs(v: np.ndarray, f: np.ndarray, a: np.ndarray, b: np.ndarray,
     return np.concatenate(ha), np.concatenate(hb)
 
 
-def _straddles(t1: np.ndarray, t2: np.ndarray, rel: float = 1e-9) -> np.ndarray:
-    """(p,) bool: do the corners of t2[i] lie on both sides of t1[i]'s plane, beyond ``rel`` x
-    the pair's size?  Corners within that of the plane are on it: a face that only touches the
-    plane, or lies in it (the faces of a flat base, 1e-13 mm apart after a cut), does not cross."""
+def _straddles(t1: np.ndarray, t2: np.ndarray, contact: float = 0.0, rel: float = 1e-9) -> np.ndarray:
+    """(p,) bool: do the corners of t2[i] lie on both sides of t1[i]'s plane, beyond ``contact``
+    and ``rel`` x the pair's size?  Corners within that of the plane are on it: a face that only
+    touches the plane, or lies in it (the faces of a flat base, 1e-13 mm apart after a cut),
+    does not cross."""
     n = np.cross(t1[:, 1] - t1[:, 0], t1[:, 2] - t1[:, 0])
     nn = np.linalg.norm(n, axis=1)
     d = np.einsum("pkj,pj->pk", t2 - t1[:, :1, :], n) / np.where(nn > 0, nn, np.inf)[:, None]
     size = np.maximum(np.ptp(t1, axis=1).max(axis=1), np.ptp(t2, axis=1).max(axis=1))
-    tol = rel * size
+    tol = np.maximum(rel * size, contact)
     return (d.min(axis=1) < -tol) & (d.max(axis=1) > tol)
 
 
