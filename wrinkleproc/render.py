@@ -62,6 +62,22 @@ def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarra
     return face, pts, t
 
 
+def primary_hits(rmi: RayMeshIntersector, origins: np.ndarray, directions: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hit per ray straight from Embree, for images: (face (n,) int64, -1 for a miss;
+    t (n,), inf for a miss; barycentric coordinates (n, 3), zero for a miss).  Embree's own
+    distance and (u, v) in float32 instead of trimesh's float64 plane intersection and
+    barycentric solve (a third of a preview's time); measurements use :func:`first_hits`.
+    ``directions`` unit length."""
+    res = rmi._scene.run(origins, directions, output=1)  # trimesh's wrapper: scaled, float32
+    face = res["primID"].astype(np.int64)
+    hit = face >= 0
+    t = np.where(hit, res["tfar"].astype(np.float64) / rmi._scene.scale, np.inf)
+    u, v = res["u"].astype(np.float64), res["v"].astype(np.float64)
+    bary = np.where(hit[:, None], np.column_stack([1.0 - u - v, u, v]), 0.0)
+    return face, t, bary
+
+
 def smooth_normals_at(mesh: trimesh.Trimesh, face: np.ndarray, points: np.ndarray, bary: np.ndarray | None = None
                       ) -> np.ndarray:
     """(n, 3) interpolated vertex normals at ``points`` lying on faces ``face`` (all >= 0);
@@ -103,12 +119,13 @@ def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 
     ys, xs = np.mgrid[0:h * s, 0:w * s]
     px = np.column_stack([(xs.ravel() + 0.5) / s - 0.5, (ys.ravel() + 0.5) / s - 0.5])
     origins, dirs = camera.rays(px)
-    face, pts, t = first_hits(mesh, origins, dirs, rmi)
+    face, t, bary_all = primary_hits(rmi or intersector(mesh), origins, dirs)
     hit = face >= 0
-    bary = np.zeros((0, 3))
+    pts = np.full((len(face), 3), np.nan)
+    pts[hit] = origins[hit] + t[hit, None] * dirs[hit]
+    bary = bary_all[hit]
     n = np.zeros((0, 3))
     if hit.any():
-        bary = trimesh.triangles.points_to_barycentric(mesh.triangles[face[hit]], pts[hit])
         n = smooth_normals_at(mesh, face[hit], pts[hit], bary)
         # face the viewer: flip normals seen from behind (open scans, inside views)
         flip = np.einsum("ij,ij->i", n, dirs[hit]) > 0

@@ -130,7 +130,7 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
 
 def _png_bytes_from_fig(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110)
     return buf.getvalue()
 
 
@@ -154,7 +154,8 @@ def _plot_cross_section(data: dict, title: str, path: Path, fig=None) -> None:
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     ax.tick_params(labelsize=7)
-    fig.tight_layout()
+    # fixed margins, not tight_layout + a tight bounding box: each costs a full draw (9 plots: 2.9 -> 1.5 s)
+    fig.subplots_adjust(left=0.15, right=0.97, bottom=0.19, top=0.89)
     write_bytes(path, _png_bytes_from_fig(fig))
     if own:
         plt.close(fig)
