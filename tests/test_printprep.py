@@ -219,6 +219,8 @@ def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
     assert res.changed and res.triangles_out <= res.budget == int(15_000 * 0.95)
     proof = prove(v1, f1)
     assert proof["status"] == "NoError" and proof["shells"] == 1
+    # its last check ran the exact crossing test on the result (the inspection relies on it)
+    assert res.self_intersecting_faces == 0 == int(repair.self_intersecting_faces(v1, f1).sum())
     # protected faces are in the output with the same vertices
     key = {tuple(sorted(map(tuple, t))) for t in v1[f1]}
     assert all(tuple(sorted(map(tuple, t))) in key for t in v[f[prot]])

@@ -80,6 +80,9 @@ class DecimateResult:
     changed: bool = False
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
+    #: crossing faces anywhere in the result by the exact test (repair.self_intersecting_faces), run
+    #: on it as the last check; 0 lets the inspection skip repeating it (None: not run)
+    self_intersecting_faces: int | None = None
 
     def summary(self) -> str:
         if not self.changed:
@@ -294,8 +297,10 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         what = "folded the surface"
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
-            # rim): new faces crossing another face are faults too (the exact test, ~4 s at 1M)
-            crossing = new[self_intersecting_faces(V, F1)[new]]
+            # rim): new faces crossing another face are faults too (the exact test, ~10 s at 1.4M)
+            si = self_intersecting_faces(V, F1)
+            res.self_intersecting_faces = int(si.sum())
+            crossing = new[si[new]]
             faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
         if len(faults) == 0:
             break
@@ -307,6 +312,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             bad[F[ring].ravel()] = True
         excluded |= bad[F].any(axis=1)
     else:
+        res.self_intersecting_faces = None  # that of a mesh not returned
         res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
         res.seconds = time.perf_counter() - t0
         return V, F, res

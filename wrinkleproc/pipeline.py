@@ -249,10 +249,13 @@ def stage_inspect(run: CustomerRun) -> None:
     k, M = run.layout.scale, run.layout.scan_to_print
     items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
               "points3d": apply_transform(w.points, M)} for w in run.wrinkles3d]
-    # the repaired solid was proven free of self-intersections: only what changed since is tested
+    # the repaired solid was proven free of self-intersections: only what changed since is tested;
+    # a decimation's last check ran the same exact test on the final mesh itself
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
+    if run.decimate is not None and run.decimate.changed and run.decimate.self_intersecting_faces == 0:
+        proven = (np.asarray(run.printed.vertices), np.asarray(run.printed.faces))
     # the final mesh's Embree scene, built here before the budget forks the inspection: the
     # child inherits it (inspection's rays) and this process keeps it (the report's previews)
     intersector(run.printed).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
