@@ -500,8 +500,8 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
     below, above = V[:, ax] < lo[ax], V[:, ax] > hi[ax]
     cand = np.flatnonzero(~(below[F].all(axis=1) | above[F].all(axis=1)))
-    used, inv = np.unique(F[cand], return_inverse=True)
-    Vc, Fc = V[used], inv.reshape(-1, 3).astype(np.int64)
+    used, Fc = _compact(F[cand], len(V))
+    Vc = V[used]
     for a in [ax] + [b for b in range(3) if b != ax]:
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
@@ -512,6 +512,15 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
         Vc, Fc, _ = cut_by_plane(Vc, Fc, -e, -float(hi[a]))
     return Vc, Fc, cand, used
+
+
+def _compact(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the vertices the faces use, sorted; the faces renumbered to them): np.unique's
+    answer by a mark and a running count instead of a sort."""
+    mark = np.zeros(n, dtype=bool)
+    mark[faces.ravel()] = True
+    used = np.flatnonzero(mark)
+    return used, (np.cumsum(mark) - 1)[faces]
 
 
 def _boundary(faces: np.ndarray) -> np.ndarray:
@@ -539,8 +548,8 @@ def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Man
     Vc, Fc, cand, gv = _box_patch(V, F, lo, hi)
     if len(Fc) == 0:
         return None
-    used, inv = np.unique(Fc, return_inverse=True)
-    Vp, Fp = Vc[used], inv.reshape(-1, 3).astype(np.int64)
+    used, Fp = _compact(Fc, len(Vc))
+    Vp = Vc[used]
     n = len(V)
     used = np.where(used < len(gv), gv[np.minimum(used, len(gv) - 1)], n)  # patch vertex -> input vertex (n: on the box)
     patch = to_manifold64(Vp, Fp)
@@ -556,7 +565,8 @@ def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Man
     ilo, ihi = lo + 0.5 * margin, hi - 0.5 * margin
     inner_u = np.all((Vu > ilo) & (Vu < ihi), axis=1)
     Fu = Fu[inner_u[Fu].all(axis=1)]
-    inner = np.all((V > ilo) & (V < ihi), axis=1)
+    inner = np.zeros(len(V), dtype=bool)
+    inner[gv] = np.all((V[gv] > ilo) & (V[gv] < ihi), axis=1)
     R = cand[inner[F[cand]].all(axis=1)]  # the input's faces that may be replaced
     hit = match_rows(Vp, Vu)
     g = np.where(hit >= 0, used[np.maximum(hit, 0)], -1)  # output vertex -> input vertex (n: on the box, -1: new)
