@@ -21,7 +21,16 @@ from scipy import ndimage
 from skimage import measure
 
 from wrinkleproc.config import section
-from wrinkleproc.meshops import face_cross, from_manifold, from_manifold64, to_manifold, to_manifold64
+from wrinkleproc.meshops import (
+    closed_oriented,
+    cut_by_plane,
+    face_cross,
+    from_manifold,
+    from_manifold64,
+    submesh,
+    to_manifold,
+    to_manifold64,
+)
 
 
 def layout_settings(cfg: dict | None) -> dict:
@@ -250,8 +259,12 @@ def cut_flat_base(mesh: trimesh.Trimesh, *, base: str = "flat", up: np.ndarray |
         return mesh, None
     h = vr[:, 2]
     offset = float(h.min() + s["flat_cut_frac"] * np.ptp(h))
-    man = to_manifold64(v, f).trim_by_plane(tuple(float(x) for x in z), offset)
-    vo, fo = from_manifold64(man)
+    # a local cut (only the faces across the plane change; 0.2 s at 1M) rather than manifold3d's
+    # trim_by_plane, which rebuilds the whole solid (~5 s at 1M); the trim if the cut is not closed
+    vo, fo, _ = cut_by_plane(v, f, z, offset)
+    vo, fo = submesh(vo, fo, slice(None))
+    if not closed_oriented(fo):
+        vo, fo = from_manifold64(to_manifold64(v, f).trim_by_plane(tuple(float(x) for x in z), offset))
     return trimesh.Trimesh(vo, fo, process=False), f"cut a flat base {offset - h.min():.2f} scan mm above the lowest point"
 
 

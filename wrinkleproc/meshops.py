@@ -120,6 +120,17 @@ def directed_edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return counts, inv.reshape(-1)
 
 
+def closed_oriented(faces: np.ndarray) -> bool:
+    """Is every edge used by exactly two faces, once each way (closed, consistently oriented)?"""
+    d = edges_of(np.asarray(faces, dtype=np.int64))
+    k = np.sort(edge_key(d[:, 0], d[:, 1], directed=True))
+    if len(k) == 0 or (k[1:] == k[:-1]).any():
+        return False
+    r = edge_key(d[:, 1], d[:, 0], directed=True)
+    pos = np.minimum(np.searchsorted(k, r), len(k) - 1)
+    return bool((k[pos] == r).all())
+
+
 def duplicate_face_count(faces: np.ndarray) -> int:
     """Number of faces repeating another face's vertex set."""
     if len(faces) < 2:
