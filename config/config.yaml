@@ -61,7 +61,7 @@ autolandmarks:
   frame_rounds: 2             # view rounds (the 2nd aimed with the 1st round's face frame)
   max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
   synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
-  refine: [pronasale, subnasale]  # landmarks refined from the scan's geometry (also: pogonion)
+  refine: [pronasale, subnasale, alare]  # landmarks refined from the scan's geometry (scanrefine.py; also: pogonion)
 
 projection:
   max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting

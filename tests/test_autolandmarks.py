@@ -14,6 +14,7 @@ import trimesh
 
 from wrinkleproc import facemesh
 from wrinkleproc.facemesh import MODEL_FILES, ModelUnavailable, ensure_models
+from wrinkleproc.landmarks import RECOMMENDED
 
 FIXTURES = Path(__file__).parent / "fixtures" / "alignment"
 
@@ -243,6 +244,37 @@ def test_scan_landmarks_on_a_real_head_scan(shared_meshes, fm):
         assert err[n] < 3.0, (n, err)
     for p in res.problems:
         assert p.customer == "hrtf" and "annotation page" in p.fix
+
+
+def test_geometry_refines_nose_points_on_a_head_with_analytic_truth():
+    """Scan refinement (wrinkleproc.scanrefine) alone, no detector: the synthetic head's nose
+    points are defined by its geometry (alare = the lateral end of the alar lobe in its
+    crease, pronasale the tip, subnasale the columella-lip junction).  Started from points
+    where the detector puts them on such a head (alare 3-4 mm lateral and higher, the tip and
+    subnasale a few mm off), in an arbitrary orientation, each refined point lands within
+    the issue's limit (2 mm pronasale, 3 mm alare and subnasale) and nearer than it started."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import refine_scan_points
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    truth = {n: p @ R.T for n, p in truth.items()}
+    offset = {"alare_r": [-3.5, 3.8, 0.0], "alare_l": [3.0, 4.0, 0.0], "pronasale": [1.5, -2.0, 0.0],
+              "subnasale": [1.0, 3.0, 0.0]}
+    start = {n: p + np.asarray(offset.get(n, [0.0, 0.0, 0.0])) @ R.T for n, p in truth.items()}
+    frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
+    refined = refine_scan_points(mesh, start, frame, intersector(mesh), ("pronasale", "subnasale", "alare"))
+    limit = {"pronasale": 2.0, "subnasale": 3.0, "alare_r": 3.0, "alare_l": 3.0}
+    for n, lim in limit.items():
+        err, before = np.linalg.norm(refined[n] - truth[n]), np.linalg.norm(start[n] - truth[n])
+        assert err < lim and err < before, (n, err, before)
 
 
 def test_views_vote_and_disagreement_is_flagged():

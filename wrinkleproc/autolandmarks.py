@@ -16,8 +16,8 @@ Scan
     ``autolandmarks.views_yaw_deg`` (0, -15, +15 degrees); every view's 468 points are
     carried back onto the surface.  The views' agreement is each point's uncertainty (mm);
     a named landmark whose views disagree by more than ``max_view_disagreement_mm`` (3 mm)
-    makes the scan untrusted.  Pronasale and pogonion are then refined from the geometry
-    (the most anterior point of the nose tip, of the chin midline).
+    makes the scan untrusted.  Geometry then refines what it defines well
+    (:mod:`wrinkleproc.scanrefine`: pronasale, subnasale, alare).
 
 Results are :class:`AutoLandmarks` (one per side); :func:`place_automatically` returns both
 halves in the ``landmarks.json`` schema for the annotation page.
@@ -40,6 +40,8 @@ from wrinkleproc.facemesh import FaceLandmarks, FaceMesh, ModelUnavailable, Roi,
 from wrinkleproc.landmarks import RECOMMENDED
 from wrinkleproc.projection import front_hits
 from wrinkleproc.render import intersector, render
+from wrinkleproc.scanrefine import INPUTS as REFINE_INPUTS
+from wrinkleproc.scanrefine import refine_scan_points  # noqa: F401  (public: wrinkleproc.autolandmarks.refine_scan_points)
 
 #: Our names among MediaPipe's 468 (subject's right / left), checked on real faces
 #: (docs/landmarks.md "Which index is which").
@@ -373,77 +375,6 @@ def _snap(mesh: trimesh.Trimesh, cam: Camera, pts: np.ndarray, rmi) -> np.ndarra
     return out
 
 
-def _grid_hits(mesh, frame: dict, centre: np.ndarray, lat: np.ndarray, up: np.ndarray, rmi) -> np.ndarray:
-    """First hits of rays cast along -forward through ``centre + lat * L + up * U`` (arrays of
-    equal shape); NaN where a ray misses.  Origins start one eye distance in front."""
-    F, L, U = frame["forward_out"], frame["lateral"], frame["up"]
-    pts = centre + np.multiply.outer(lat.ravel(), L) + np.multiply.outer(up.ravel(), U)
-    o = pts + 1.5 * frame["eye_mm"] * F
-    d = np.broadcast_to(-F, o.shape).copy()
-    _, hit = front_hits(mesh, o, d, rmi=rmi)
-    return hit
-
-
-def _forward(frame: dict, pts: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    return (pts - origin) @ frame["forward_out"]
-
-
-def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], frame: dict, rmi,
-                       names=("pronasale", "subnasale")) -> dict[str, np.ndarray]:
-    """Geometry refines what it defines well, by rays cast along the face's forward axis:
-
-    pronasale : the most anterior point of the nose within 0.08 eye distance (e) of the
-                detected one (a 0.4 mm ray grid);
-    subnasale : on the midline profile (rays in the mid-sagittal plane, 0.25 mm apart), the
-                deepest point below the chord from pronasale to labrale superius;
-    pogonion  : (off by default, docs/landmarks.md) on the midline profile from 0.1 e above
-                to 0.12 e below the detected point, the most prominent point above the chord
-                joining the window's ends.
-    The midline is the plane through the mean of the midline landmarks, normal to the
-    lateral axis.  Returns the refined points only (a step that finds nothing is skipped).
-    """
-    e = frame["eye_mm"]
-    U = frame["up"]
-    out: dict[str, np.ndarray] = {}
-    have = lambda *ns: all(n in points and np.all(np.isfinite(points[n])) for n in ns)  # noqa: E731
-    if "pronasale" in names and have("pronasale"):
-        g = np.arange(-0.08 * e, 0.08 * e + 1e-9, 0.4)
-        gx, gy = np.meshgrid(g, g)
-        hit = _grid_hits(mesh, frame, points["pronasale"], gx, gy, rmi)
-        f = _forward(frame, hit, points["pronasale"])
-        if np.isfinite(f).any():
-            out["pronasale"] = hit[int(np.nanargmax(f))]
-    mids = [n for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius") if have(n)]
-    if not mids or not have("labrale_superius", "labrale_inferius"):
-        return out
-    mid = np.mean([points[n] for n in mids], axis=0)
-    y_of = lambda p: float((p - mid) @ U)  # noqa: E731
-    step = 0.25
-    if "subnasale" in names and have("pronasale"):
-        top = out.get("pronasale", points["pronasale"])
-        y0, y1 = y_of(points["labrale_superius"]), y_of(top)
-        ys = np.arange(y0, y1, step)
-        if len(ys) > 4:
-            hit = _grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
-            f = _forward(frame, hit, mid)
-            fa, fb = _forward(frame, points["labrale_superius"][None], mid)[0], _forward(frame, top[None], mid)[0]
-            chord = fa + (fb - fa) * (ys - y0) / (y1 - y0)
-            depth = chord - f
-            if np.isfinite(depth).any():
-                out["subnasale"] = hit[int(np.nanargmax(depth))]
-    if "pogonion" in names and have("pogonion"):
-        yp = y_of(points["pogonion"])
-        ys = np.arange(yp + 0.1 * e, yp - 0.12 * e, -step)
-        hit = _grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
-        f = _forward(frame, hit, mid)
-        ok = np.flatnonzero(np.isfinite(f))
-        if len(ok) > 4:
-            i0, i1 = ok[0], ok[-1]
-            chord = f[i0] + (f[i1] - f[i0]) * (ys - ys[i0]) / (ys[i1] - ys[i0])
-            out["pogonion"] = hit[int(np.nanargmax(f - chord))]
-    return out
-
-
 def detect_scan(mesh: trimesh.Trimesh, *, fm: FaceMesh | None = None, customer: str = "", file: str = "scan",
                 config: dict | None = None, rmi=None) -> AutoLandmarks:
     """Our 13 landmarks on a scan (its own coordinates, expected in mm)."""
@@ -503,10 +434,8 @@ def detect_scan(mesh: trimesh.Trimesh, *, fm: FaceMesh | None = None, customer: 
     frame = face_frame(pts, -front_cam.view_dir) or frame
     refined = refine_scan_points(mesh, pts, frame, rmi, tuple(cfg.get("refine") or ()))
     moved = {n: float(np.linalg.norm(refined[n] - pts[n])) if n in pts else None for n in refined}
-    inputs = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
-              "pogonion": ("pogonion", "labrale_inferius")}
     for n in refined:  # a refined point is as certain as the detected points it was found from
-        unc[n] = max(unc.get(k, np.inf) for k in inputs.get(n, (n,)))
+        unc[n] = max(unc.get(k, np.inf) for k in REFINE_INPUTS.get(n, (n,)))
     pts.update(refined)
     score = float(front["score"] * np.min(presences))
     conf = {n: float(score * max(0.0, 1.0 - unc[n] / tol)) for n in pts}

@@ -1,0 +1,183 @@
+"""Geometry refines the scan landmarks it defines well (issue 13, ``docs/landmarks.md``).
+
+The detector (:mod:`wrinkleproc.autolandmarks`) puts MediaPipe's points onto the scan; a few
+landmarks have a geometric definition that the surface itself answers better than a 2D
+detector trained on photos.  Everything here works in the face's own frame (``frame`` from
+:func:`wrinkleproc.autolandmarks.face_frame`: ``lateral`` subject's right -> left, ``up``,
+``forward_out`` out of the face, ``eye_mm`` the outer-eye-corner distance *e*) by casting
+rays along ``-forward_out``: a depth map of the face seen from the front.
+
+pronasale : the most anterior point of the nose within 0.08 e of the detected one;
+subnasale : on the midline profile, the deepest point below the chord from pronasale to
+            labrale superius (the columella-lip junction);
+alare     : the most lateral point of each alar wing: on every row of the nose base, the
+            junction of the wing with the cheek (the row's strongest concave bend lateral of
+            the nose), and of those junctions the most lateral;
+pogonion  : the most anterior point of the chin midline, below the mentolabial sulcus.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.ndimage import gaussian_filter1d
+
+from wrinkleproc.projection import front_hits
+
+#: the names :func:`refine_scan_points` knows
+REFINABLE = ("pronasale", "subnasale", "alare", "pogonion")
+
+#: which detected points a refined point was found from (its uncertainty is theirs)
+INPUTS = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
+          "alare_r": ("alare_r", "pronasale", "subnasale"), "alare_l": ("alare_l", "pronasale", "subnasale"),
+          "pogonion": ("pogonion", "labrale_inferius")}
+
+
+def grid_hits(mesh: trimesh.Trimesh, frame: dict, centre: np.ndarray, lat: np.ndarray, up: np.ndarray,
+              rmi) -> np.ndarray:
+    """First front-facing hits of rays cast along -forward through ``centre + lat * L + up * U``
+    (arrays of equal shape), shape ``lat.shape + (3,)``; NaN where a ray misses.  Origins start
+    1.5 eye distances in front."""
+    F, L, U = frame["forward_out"], frame["lateral"], frame["up"]
+    pts = centre + np.multiply.outer(lat.ravel(), L) + np.multiply.outer(up.ravel(), U)
+    o = pts + 1.5 * frame["eye_mm"] * F
+    d = np.broadcast_to(-F, o.shape).copy()
+    _, hit = front_hits(mesh, o, d, rmi=rmi)
+    return hit.reshape(np.shape(lat) + (3,))
+
+
+def forward_of(frame: dict, pts: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """How far in front of ``origin`` (mm, along forward_out) each point lies."""
+    return (pts - origin) @ frame["forward_out"]
+
+
+def _finite(points: dict, *names: str) -> bool:
+    return all(n in points and np.all(np.isfinite(points[n])) for n in names)
+
+
+def refine_pronasale(mesh, points: dict, frame: dict, rmi, step: float = 0.4) -> np.ndarray | None:
+    e = frame["eye_mm"]
+    g = np.arange(-0.08 * e, 0.08 * e + 1e-9, step)
+    gx, gy = np.meshgrid(g, g)
+    hit = grid_hits(mesh, frame, points["pronasale"], gx, gy, rmi)
+    f = forward_of(frame, hit, points["pronasale"])
+    return hit.reshape(-1, 3)[int(np.nanargmax(f))] if np.isfinite(f).any() else None
+
+
+def _midline(points: dict, frame: dict) -> np.ndarray:
+    """A point of the mid-sagittal plane (normal to the lateral axis): the mean of the midline
+    landmarks."""
+    mids = [points[n] for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius")
+            if _finite(points, n)]
+    return np.mean(mids, axis=0)
+
+
+def refine_subnasale(mesh, points: dict, frame: dict, rmi, top: np.ndarray, step: float = 0.25):
+    mid = _midline(points, frame)
+    U = frame["up"]
+    y0, y1 = float((points["labrale_superius"] - mid) @ U), float((top - mid) @ U)
+    ys = np.arange(y0, y1, step)
+    if len(ys) <= 4:
+        return None
+    hit = grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
+    f = forward_of(frame, hit, mid)
+    fa = forward_of(frame, points["labrale_superius"][None], mid)[0]
+    fb = forward_of(frame, top[None], mid)[0]
+    depth = fa + (fb - fa) * (ys - y0) / (y1 - y0) - f
+    return hit[int(np.nanargmax(depth))] if np.isfinite(depth).any() else None
+
+
+def refine_alare(mesh, points: dict, frame: dict, rmi, top: np.ndarray, bottom: np.ndarray,
+                 step: float = 0.3) -> dict[str, np.ndarray]:
+    """The most lateral point of each alar wing.
+
+    Rows from the subnasale's height to the pronasale's, each a depth profile f(x) from 0.08 e
+    to 0.32 e lateral of the midline (smoothed over 0.6 mm).  Where the wing meets the cheek
+    the profile bends concavely (f'' > 0), strongest at the alar-facial groove; above the wing
+    the same junction runs up the nose's side wall, nearer the midline, and below it curves in
+    to the wing's base, so the most lateral row-junction is the alare.  Only bends at least
+    half as strong as the strongest count (a shallow bend in the cheek is no wing)."""
+    e = frame["eye_mm"]
+    U = frame["up"]
+    mid = _midline(points, frame)
+    y_top, y_bot = float((top - mid) @ U), float((bottom - mid) @ U)
+    ys = np.arange(y_bot, y_top + 0.08 * e, step)
+    xs = np.arange(0.08 * e, 0.32 * e + 1e-9, step)
+    if len(ys) < 3:
+        return {}
+    out = {}
+    for name, sign in (("alare_r", -1.0), ("alare_l", 1.0)):
+        gx, gy = np.meshgrid(sign * xs, ys)
+        hit = grid_hits(mesh, frame, mid, gx, gy, rmi)
+        f = forward_of(frame, hit, mid)
+        if not np.isfinite(f).all(axis=1).any():
+            continue
+        f = np.where(np.isfinite(f), f, np.nan)
+        fs = gaussian_filter1d(np.nan_to_num(f, nan=np.nanmin(f)), 0.6 / step, axis=1)
+        bend = np.gradient(np.gradient(fs, step, axis=1), step, axis=1)
+        bend[~np.isfinite(f)] = np.nan
+        bend[:, :2] = bend[:, -2:] = np.nan
+        if not np.isfinite(bend).any():
+            continue
+        j = np.nanargmax(np.nan_to_num(bend, nan=-np.inf), axis=1)  # the row's junction (concave)
+        strength = bend[np.arange(len(ys)), j]
+        rows = np.flatnonzero(strength >= 0.5 * np.nanmax(strength))
+        w = j[rows]
+        k = int(np.argmax(xs[w]))
+        p = hit[rows[k], w[k]]
+        if np.all(np.isfinite(p)):
+            out[name] = p
+    return out
+
+
+def refine_pogonion(mesh, points: dict, frame: dict, rmi, step: float = 0.25) -> np.ndarray | None:
+    """The most anterior point of the chin midline: on the midline profile from labrale
+    inferius down 0.5 e, below the deepest point (the mentolabial sulcus)."""
+    e = frame["eye_mm"]
+    U = frame["up"]
+    mid = _midline(points, frame)
+    y0 = float((points["labrale_inferius"] - mid) @ U)
+    ys = np.arange(y0, y0 - 0.5 * e, -step)
+    hit = grid_hits(mesh, frame, mid, np.zeros_like(ys), ys, rmi)
+    f = forward_of(frame, hit, mid)
+    ok = np.flatnonzero(np.isfinite(f))
+    if len(ok) < 8:
+        return None
+    if not np.isfinite(f[ok[0]:ok[-1] + 1]).all():
+        return None  # a hole in the profile: no safe sulcus
+    f, hit, ys = f[ok[0]:ok[-1] + 1], hit[ok[0]:ok[-1] + 1], ys[ok[0]:ok[-1] + 1]
+    fs = gaussian_filter1d(f, 1.0 / step)
+    minima = np.flatnonzero((fs[1:-1] <= fs[:-2]) & (fs[1:-1] < fs[2:])) + 1
+    if not len(minima):
+        return None  # no sulcus below the lip
+    s = int(minima[0])
+    i = s + int(np.argmax(f[s:]))
+    if i == s or i == len(f) - 1:
+        return None  # the profile only falls, or still rises at the window's end
+    return hit[i]
+
+
+def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], frame: dict, rmi,
+                       names=("pronasale", "subnasale")) -> dict[str, np.ndarray]:
+    """The refined points among ``names`` (see the module doc; "alare" refines both sides).
+    Returns the refined points only: a step that finds nothing is skipped."""
+    out: dict[str, np.ndarray] = {}
+    if "pronasale" in names and _finite(points, "pronasale"):
+        p = refine_pronasale(mesh, points, frame, rmi)
+        if p is not None:
+            out["pronasale"] = p
+    if not _finite(points, "labrale_superius", "labrale_inferius"):
+        return out
+    top = out.get("pronasale", points.get("pronasale"))
+    if "subnasale" in names and _finite(points, "pronasale"):
+        p = refine_subnasale(mesh, points, frame, rmi, top)
+        if p is not None:
+            out["subnasale"] = p
+    sn = out.get("subnasale", points.get("subnasale"))
+    if "alare" in names and _finite(points, "pronasale") and sn is not None and np.all(np.isfinite(sn)):
+        out.update(refine_alare(mesh, points, frame, rmi, top, sn))
+    if "pogonion" in names and _finite(points, "pogonion"):
+        p = refine_pogonion(mesh, points, frame, rmi)
+        if p is not None:
+            out["pogonion"] = p
+    return out
