@@ -233,15 +233,28 @@ def test_scan_landmarks_do_not_depend_on_how_the_scan_is_oriented(ict, ict_scan,
 @pytest.mark.slow
 def test_scan_landmarks_on_a_real_head_scan(shared_meshes, fm):
     """hrtf_head.ply (a real person's scan, closed eyes; hand-placed truth on a render): the
-    nose, lips and chin within 3 mm.  (The eye corners and mouth corners differ from the hand
+    nose, lips and chin within 3 mm, the alae within 3 mm across the picture.  (The eye corners and mouth corners differ from the hand
     points by 4-9 mm in a consistent direction: docs/landmarks.md.)"""
     from wrinkleproc.autolandmarks import detect_scan
 
     mesh, truth, *_ = _hrtf(shared_meshes)
     res = detect_scan(mesh, fm=fm, customer="hrtf")
     err = {n: float(np.linalg.norm(res.points[n] - truth[n])) for n in truth if n in res.points}
-    for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion", "alare_r"):
+    for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion"):
         assert err[n] < 3.0, (n, err)
+    # hrtf's alar wings overhang the cheek in a 7-12 mm step; a hand point (the first hit of a
+    # picked pixel) on that silhouette lands on the wing or on the cheek behind it by chance
+    # (the left on the wing, the right on the cheek), so the alae are compared across the
+    # fixture camera's rays: within 3 mm in the picture's plane
+    doc = json.loads((FIXTURES / "hrtf_head_landmarks.json").read_text())
+    from wrinkleproc.camera import orbit_camera
+
+    cam = orbit_camera(mesh.bounds.mean(axis=0), 600.0, 0, front=(1, 0, 0), up=(0, 0, 1), focal_px=1600,
+                       width=640, height=640)
+    for n in ("alare_r", "alare_l"):
+        px = cam.project(res.points[n][None])[0]
+        depth = cam.to_camera(res.points[n][None])[0, 2]
+        assert np.linalg.norm(px - doc["render_px"][n]) * depth / cam.focal_px < 3.0, (n, px, doc["render_px"][n])
     for p in res.problems:
         assert p.customer == "hrtf" and "annotation page" in p.fix
 

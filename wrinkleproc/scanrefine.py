@@ -25,6 +25,7 @@ from scipy.ndimage import gaussian_filter1d
 from wrinkleproc.projection import front_hits
 
 #: the names :func:`refine_scan_points` knows
+STEP_MM = 2.0  # a depth jump between neighbouring rays: a step (the wing overhangs)
 REFINABLE = ("pronasale", "subnasale", "alare", "pogonion")
 
 #: which detected points a refined point was found from (its uncertainty is theirs)
@@ -122,9 +123,20 @@ def refine_alare(mesh, points: dict, frame: dict, rmi, top: np.ndarray, bottom: 
         j = np.nanargmax(np.nan_to_num(bend, nan=-np.inf), axis=1)  # the row's junction (concave)
         strength = bend[np.arange(len(ys)), j]
         rows = np.flatnonzero(strength >= 0.5 * np.nanmax(strength))
-        w = j[rows]
-        k = int(np.argmax(xs[w]))
-        p = hit[rows[k], w[k]]
+        # the most lateral junction; rows within one sample of it tie (a wing's edge runs
+        # vertically there): their middle one
+        xj = xs[j[rows]]
+        tied = rows[xj >= xj.max() - 1.5 * step]
+        r = int(tied[len(tied) // 2])
+        c = int(j[r])
+        # a wing that overhangs the cheek meets it in a step the rays do not resolve: the
+        # junction is then at the step's foot, on the cheek behind the wing; take the step's
+        # top, on the wing (a jump of more than STEP_MM between neighbouring rays)
+        lo = max(0, c - int(round(1.5 / step)))
+        jump = np.nan_to_num(f[r, lo:c] - f[r, lo + 1:c + 1], nan=0.0)
+        if len(jump) and jump.max() > STEP_MM:
+            c = lo + int(np.argmax(jump))
+        p = hit[r, c]
         if np.all(np.isfinite(p)):
             out[name] = p
     return out
