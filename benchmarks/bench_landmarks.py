@@ -12,7 +12,8 @@ Tables (medians; timings measured on a shared machine, the load average is print
    left out), hrtf_head.ply's hand-placed points (tests/fixtures/alignment), the samples'
    synthetic truth (samples/truth);
 3. photo landmarks on renders from known cameras (yaw 0/20/35 degrees, focal W and 3W), the
-   truth being the truth points projected: error in % of the eye distance, median over names;
+   truth being the truth points projected: error in % of the eye distance, median over names,
+   of the photo detector's points and of the scan's landmarks through the dense alignment;
 4. strokes without landmarks.json: both sides automatic, dense alignment; distance (mm) of
    the stroke points from where the true camera puts them, yaw 0/15/25, with and without EXIF.
 """
@@ -160,7 +161,14 @@ def main() -> None:
                 P = dict(zip(truth, cam.project(X)))
                 eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
                 e = [100 * np.linalg.norm(ph.points[n] - P[n]) / eye for n in truth if n in ph.points]
-                photo_rows.append([name, yaw, f"{f_mul}W", float(np.median(e)), float(np.max(e))])
+                row = [name, yaw, f"{f_mul}W", float(np.median(e)), float(np.max(e))]
+                for exif in (True, False):  # the scan's landmarks through the dense alignment
+                    res = al.align_automatic(ph, scan_res[name], (W, W), focal_px=cam.focal_px if exif else None,
+                                             focal_source="exif", check=False, mesh=mesh, fm=fm)
+                    proj = al.photo_from_scan(scan_res[name], res, (W, W))
+                    row.append(float(np.median([100 * np.linalg.norm(np.array(proj[n]) - P[n]) / eye
+                                                for n in truth if n in proj])))
+                photo_rows.append(row)
         scan = scan_res[name]
         for yaw in ((0, 25) if args.quick else (0, 15, 25)):
             for f_mul in (1, 3):
@@ -187,7 +195,10 @@ def main() -> None:
                                         f"{res.focal_px:.0f}" if res.focal_px else "–",
                                         float(np.median(err)), float(np.percentile(err, 95))])
     table("3. photo landmarks on renders from known cameras: error in % of the eye distance (issue 13: median "
-          "over names within 2 %)", ["head", "yaw", "focal", "median %", "max %"], photo_rows)
+          "over names within 2 %); the photo detector's own points, and the scan's landmarks through the dense "
+          "alignment (what landmarks.auto.json gives without landmarks.json)",
+          ["head", "yaw", "focal", "detector median %", "detector max %", "from scan, EXIF: median %",
+           "from scan, no EXIF: median %"], photo_rows)
     table("4. strokes without landmarks.json (issue 13: median within 0.5 mm)",
           ["head", "yaw", "focal", "EXIF", "focal used px", "median mm", "p95 mm"], stroke_rows)
     if stroke_rows:

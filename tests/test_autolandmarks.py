@@ -447,7 +447,8 @@ def test_untrusted_automatic_landmarks_reject_and_say_why(tmp_path, fm):
 def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     """The ICT head as the scan, its render from a turned camera as the photo, a forehead
     stroke, no landmarks.json: aligned from the automatic landmarks; landmarks.auto.json has
-    every name on both sides with a confidence; the alignment records the sources; the
+    every name on both sides with a confidence, its photo half from the scan through the dense
+    alignment (nearer the truth than the detector's own points); the alignment records the sources; the
     overlay shows the automatic landmarks (orange); the stroke lands where the true camera
     puts it (median < 1 mm).  Then a landmarks.json that places three photo names overrides
     just those."""
@@ -472,6 +473,13 @@ def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     auto = json.loads((out / "landmarks.auto.json").read_text())
     assert set(auto["photo"]) == set(auto["scan"]) == set(RECOMMENDED_NAMES)
     assert set(auto["confidence"]["scan"]) == set(RECOMMENDED_NAMES) and auto["trusted"]
+    # the photo half is the scan's landmarks through the dense alignment, within 2 % of the eye
+    # distance of the truth (median over names) and no further than the detector's own points
+    assert auto["photo_source"].startswith("scan") and set(auto["photo_detected"]) == set(RECOMMENDED_NAMES)
+    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    err = {k: np.median([np.linalg.norm(np.asarray(auto[k][n]) - P[n]) for n in truth]) * 100 / eye
+           for k in ("photo", "photo_detected")}
+    assert err["photo"] < 2.0 and err["photo"] <= err["photo_detected"], err
     aj = json.loads((out / "alignment.json").read_text())
     assert aj["landmark_source"]["mode"] == "automatic" and aj["dense"]["inliers"] > 100
     assert set(aj["landmark_source"]["source"]["photo"].values()) == {"auto"}

@@ -612,6 +612,13 @@ def align_and_project(image: np.ndarray, photo_path: Path | None, scan_mm: trime
     kw = dict(focal_px=focal, focal_source="exif" if focal else None, customer=customer, config=config)
     if ls.mode == "automatic" and method in (None, "auto"):
         res = autolandmarks.align_automatic(ls.photo_auto, ls.scan_auto, (w, h), mesh=scan_mm, **kw)
+        projected = autolandmarks.photo_from_scan(ls.scan_auto, res, (w, h))
+        if out_dir is not None and ls.auto_json is not None and projected:
+            # the photo half from the scan's landmarks through the dense alignment (nearer the
+            # truth than the detector's own points); the detector's kept beside it
+            ls.auto_json.update(photo=projected, photo_detected=ls.auto_json["photo"],
+                                photo_source="scan landmarks through the dense alignment")
+            write_json(Path(out_dir) / "landmarks.auto.json", ls.auto_json)
     else:
         res = align(ls.photo, ls.scan, ls.names, (w, h), method=method, **kw,
                     source=folder.LANDMARKS if ls.mode == "operator" else "landmarks.json / landmarks.auto.json")

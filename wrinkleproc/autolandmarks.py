@@ -511,6 +511,22 @@ def align_automatic(photo: AutoLandmarks, scan: AutoLandmarks, image_size: tuple
     return res
 
 
+def photo_from_scan(scan: AutoLandmarks, res: AlignmentResult, image_size: tuple[int, int]) -> dict[str, list[float]]:
+    """The named landmarks on the photo as the scan's (several views' consensus, refined by
+    the geometry) seen through the dense alignment's camera: ``{name: [x, y]}`` px, the ones
+    inside the image.  On renders with known cameras these lie nearer the truth than the
+    photo detector's own 13 points (ICT head: 1.2-1.7 % of the eye distance against 1.6-2.4 %;
+    turned 20 degrees the samples 1.5-2.5 % against 3.7-4.5 %; docs/landmarks.md): the camera
+    comes from ~400 correspondences, each name from several views and the surface."""
+    w, h = (int(v) for v in image_size)
+    names = [n for n in PHOTO_INDEX if n in scan.points]
+    if not names:
+        return {}
+    uv = res.project(np.array([scan.points[n] for n in names]))
+    return {n: [round(float(x), 2), round(float(y), 2)] for n, (x, y) in zip(names, uv)
+            if np.isfinite(x) and np.isfinite(y) and 0 <= x <= w and 0 <= y <= h}
+
+
 #: MediaPipe's face-oval contour: silhouette points that slide over the surface with the view
 FACE_OVAL = (10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378, 400, 377, 152, 148,
              176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21, 54, 103, 67, 109)
@@ -553,16 +569,32 @@ def synthesis_pairs(mesh: trimesh.Trimesh, photo: AutoLandmarks, camera: Camera,
 def place_automatically(image: np.ndarray, mesh: trimesh.Trimesh, *, mm_per_unit: float = 1.0,
                         config: dict | None = None) -> dict:
     """Both halves for the annotation page's "Place automatically": ``{"photo": {...},
-    "scan": {...} (in the scan's own units), "confidence": {"photo": {...}, "scan": {...}},
-    "problems": [...]}``.  ``mesh`` in the scan's own units; ``mm_per_unit`` converts."""
+    "photo_source", "photo_detected": {...}, "scan": {...} (in the scan's own units),
+    "confidence": {"photo": {...}, "scan": {...}}, "problems": [...]}``.  When both sides are
+    trusted the photo half is :func:`photo_from_scan` after the dense alignment (focal
+    estimated), else the photo detector's points (``photo_detected`` always).  ``mesh`` in the
+    scan's own units; ``mm_per_unit`` converts."""
     m = mesh
     if mm_per_unit != 1.0:
         m = mesh.copy()
         m.apply_scale(mm_per_unit)
-    photo = detect_photo(image, config=config)
-    scan = detect_scan(m, config=config)
+    fm = shared()
+    photo = detect_photo(image, fm=fm, config=config)
+    scan = detect_scan(m, fm=fm, config=config)
+    photo_half, source = photo.half(2), "photo detector"
+    if photo.trusted and scan.trusted:
+        # both found: the photo's points from the scan's through the dense alignment (nearer
+        # the truth than the photo detector's own; the focal estimated, the page has no EXIF)
+        rmi = intersector(m)
+        res = align_automatic(photo, scan, (image.shape[1], image.shape[0]), check=False, config=config, mesh=m,
+                              fm=fm, rmi=rmi)
+        projected = photo_from_scan(scan, res, (image.shape[1], image.shape[0]))
+        if len(projected) == len(photo_half):
+            photo_half, source = projected, "scan through the dense alignment"
     return {
-        "photo": photo.half(2),
+        "photo": photo_half,
+        "photo_source": source,
+        "photo_detected": photo.half(2),
         "scan": {n: [round(float(v) / mm_per_unit, 5) for v in p] for n, p in scan.points.items()},
         "confidence": {"photo": photo.confidence, "scan": scan.confidence},
         "problems": [p.to_json() for p in photo.problems + scan.problems],

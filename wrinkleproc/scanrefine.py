@@ -132,7 +132,7 @@ def refine_alare(mesh, points: dict, frame: dict, rmi, top: np.ndarray, bottom: 
         # a wing that overhangs the cheek meets it in a step the rays do not resolve: the
         # junction is then at the step's foot, on the cheek behind the wing; take the step's
         # top, on the wing (a jump of more than STEP_MM between neighbouring rays)
-        lo = max(0, c - int(round(1.5 / step)))
+        lo = max(0, c - round(1.5 / step))
         jump = np.nan_to_num(f[r, lo:c] - f[r, lo + 1:c + 1], nan=0.0)
         if len(jump) and jump.max() > STEP_MM:
             c = lo + int(np.argmax(jump))

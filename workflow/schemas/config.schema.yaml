@@ -96,7 +96,7 @@ properties:
       frame_rounds: {type: integer, minimum: 1}
       max_incidence_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
       synthesis_iterations: {type: integer, minimum: 0}
-      refine: {type: array, items: {enum: [pronasale, subnasale, pogonion]}}
+      refine: {type: array, items: {enum: [pronasale, subnasale, alare, pogonion]}}
   projection:
     type: object
     additionalProperties: false
