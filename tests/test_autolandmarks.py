@@ -505,6 +505,30 @@ def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     assert set(src["source"]["scan"].values()) == {"auto"}
 
 
+@pytest.mark.shared
+@pytest.mark.slow
+def test_place_automatically_fills_both_views_in_the_scans_units(ict, fm):
+    """The annotation page's "Place automatically" on a scan in cm (the ICT head as shipped):
+    the scan half comes back in cm, the photo half from the scan through the dense alignment,
+    within 2 % of the eye distance of the truth (median over names)."""
+    from wrinkleproc.autolandmarks import place_automatically
+    from wrinkleproc.render import render
+
+    mesh, truth, front, up = ict
+    X = np.array(list(truth.values()))
+    cam = _true_camera(X, front, up, 15, 2)
+    img = render(mesh, cam, supersample=2).image
+    cm = mesh.copy()
+    cm.apply_scale(0.1)
+    got = place_automatically(img, cm, mm_per_unit=10.0)
+    assert got["photo_source"].startswith("scan") and not got["problems"], got["problems"]
+    scan_err = [np.linalg.norm(np.asarray(got["scan"][n]) * 10.0 - truth[n]) for n in truth]
+    assert np.median(scan_err) < 2.0, scan_err
+    P = dict(zip(truth, cam.project(X)))
+    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    assert np.median([np.linalg.norm(np.asarray(got["photo"][n]) - P[n]) for n in truth]) * 100 / eye < 2.0
+
+
 RECOMMENDED_NAMES = ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l", "pronasale", "alare_r",
                      "alare_l", "subnasale", "cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius",
                      "pogonion")
