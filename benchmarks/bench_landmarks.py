@@ -13,7 +13,8 @@ Tables (medians; timings measured on a shared machine, the load average is print
    synthetic truth (samples/truth);
 3. photo landmarks on renders from known cameras (yaw 0/20/35 degrees, focal W and 3W), the
    truth being the truth points projected: error in % of the eye distance, median over names,
-   of the photo detector's points and of the scan's landmarks through the dense alignment;
+   of the photo detector's points and of the scan's landmarks through the dense alignment
+   (real heads; the full run adds the samples at yaw 0/20);
 4. strokes without landmarks.json: both sides automatic, dense alignment; distance (mm) of
    the stroke points from where the true camera puts them, yaw 0/15/25, with and without EXIF.
 """
@@ -151,9 +152,11 @@ def main() -> None:
 
     photo_rows, stroke_rows = [], []
     real = {k: v for k, v in cases.items() if not k.startswith("sample")}
-    for name, (mesh, truth, front, up) in real.items():
+    # photo table: the real heads, and (full run) the samples at yaw 0 / 20
+    photo_cases = cases if not args.quick else real
+    for name, (mesh, truth, front, up) in photo_cases.items():
         X = np.array(list(truth.values()))
-        for yaw in ((0, 20) if args.quick else (0, 20, 35)):
+        for yaw in ((0, 20) if args.quick or name.startswith("sample") else (0, 20, 35)):
             for f_mul in (1, 3):
                 cam = camera(X, front, up, yaw, f_mul)
                 img = render(mesh, cam, supersample=2).image
@@ -169,6 +172,8 @@ def main() -> None:
                     row.append(float(np.median([100 * np.linalg.norm(np.array(proj[n]) - P[n]) / eye
                                                 for n in truth if n in proj])))
                 photo_rows.append(row)
+    for name, (mesh, truth, front, up) in real.items():
+        X = np.array(list(truth.values()))
         scan = scan_res[name]
         for yaw in ((0, 25) if args.quick else (0, 15, 25)):
             for f_mul in (1, 3):
