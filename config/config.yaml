@@ -61,6 +61,7 @@ autolandmarks:
   frame_rounds: 2             # view rounds (the 2nd aimed with the 1st round's face frame)
   max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
   synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
+  synthesis_focal_relaxation: 2.5  # no EXIF: the next pass renders with the focal step x this (log focal; 1 = plain)
   refine: [pronasale, subnasale, alare]  # landmarks refined from the scan's geometry (scanrefine.py; also: pogonion)
 
 projection:

@@ -336,12 +336,14 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
     head from a known camera (yaw 0 / 25 degrees, focal known as EXIF or not), strokes drawn
     on the photo.  The pooled median of the stroke points' distance from where the true
     camera puts them is under 0.5 mm (measured 0.4-0.45 mm; docs/landmarks.md), each case
-    under 1.5 mm (measured 0.2-1.1 mm, the worst a long lens without EXIF)."""
+    under 1.5 mm (measured 0.2-1.1 mm, the worst a long lens without EXIF).  Without EXIF the
+    long lens's focal is found within 20 % (the synthesis passes over-relaxed in the focal:
+    measured 11-15 % short; 25-30 % short with plain passes)."""
     from wrinkleproc.autolandmarks import align_automatic, detect_photo, detect_scan
     from wrinkleproc.projection import front_hits, project_points, resample_polyline
     from wrinkleproc.render import render
 
-    errs, cases = [], {}
+    errs, cases, focals = [], {}, []
     for head in (_hrtf(shared_meshes), _ict(shared_meshes)):
         mesh, truth, front, up = head
         X = np.array(list(truth.values()))
@@ -367,8 +369,11 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
             e = np.linalg.norm(pe[ok] - pt[ok], axis=1)
             cases[(len(cases), yaw, f_mul, exif)] = float(np.median(e))
             errs.append(e)
+            if f_mul == 3 and not exif:  # a long lens without EXIF: the relaxed passes find its focal
+                focals.append(res.focal_px / cam.focal_px)
     assert np.median(np.concatenate(errs)) < 0.5, cases
     assert max(cases.values()) < 1.5, cases
+    assert all(0.8 < r < 1.2 for r in focals), focals
 
 
 # -------------------------------------------------------------------------------------- the folder contract

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from wrinkleproc.alignment import AlignmentResult, align
+from wrinkleproc.alignment import AlignmentResult, align, alignment_config
 from wrinkleproc.camera import Camera
 from wrinkleproc.facemesh import FaceMesh, roi_from_points, shared
 from wrinkleproc.photolandmarks import PHOTO_INDEX, AutoLandmarks, auto_config, face_points
@@ -53,15 +53,31 @@ def align_automatic(photo: AutoLandmarks, scan: AutoLandmarks, image_size: tuple
               "method": res.method}]
     if mesh is not None:
         rmi = rmi or intersector(mesh)
-        for _ in range(int(cfg["synthesis_iterations"])):
-            if res.camera is None:
+        render_cam, f_render = res.camera, res.focal_px
+        n_pass = int(cfg["synthesis_iterations"])
+        omega = float(cfg["synthesis_focal_relaxation"])
+        for k in range(n_pass):
+            if render_cam is None:
                 break  # weak perspective: no pinhole to render through
-            idx, P, S, _pres = synthesis_pairs(mesh, photo, res.camera, fm=fm, rmi=rmi)
+            idx, P, S, _pres = synthesis_pairs(mesh, photo, render_cam, fm=fm, rmi=rmi)
             if len(idx) < 20:
                 break
             res = align(P, S, [f"mp{i:03d}" for i in idx], image_size, check=False, **kw)
             steps.append({"pairs": int(len(idx)), "rms_px": float(res.dense["rms_inliers_px"]),
-                          "focal_px": res.focal_px, "method": res.method})
+                          "focal_px": res.focal_px, "method": res.method, "render_focal_px": f_render})
+            f_prev, render_cam, f_render = f_render, res.camera, res.focal_px
+            if focal_px is None and res.camera is not None and omega != 1.0 and k < n_pass - 1:
+                # the focal estimated on a render follows the render's own focal: each pass moves
+                # it only part of the way to the photo's (measured 20-45 % of the gap), so the
+                # next render is made with the step over-relaxed (in log focal, at most 2x per
+                # pass, within the searched range) and the pose refitted for that focal
+                f_next = float(f_prev * np.clip((res.focal_px / f_prev) ** omega, 0.5, 2.0))
+                lo, hi = (float(v) * max(image_size) for v in alignment_config(config)["focal_range"])
+                f_next = float(np.clip(f_next, lo, hi))
+                moved = align(P, S, [f"mp{i:03d}" for i in idx], image_size, check=False,
+                              **{**kw, "focal_px": f_next, "focal_source": "relaxed"}, method="perspective")
+                if moved.camera is not None:
+                    render_cam, f_render = moved.camera, f_next
         if check:
             res = align(P, S, [f"mp{i:03d}" for i in idx], image_size, check=True, **kw)
     res.dense["steps"] = steps
