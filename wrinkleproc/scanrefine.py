@@ -13,7 +13,9 @@ subnasale : on the midline profile, the deepest point below the chord from prona
 alare     : the most lateral point of each alar wing: on every row of the nose base, the
             junction of the wing with the cheek (the row's strongest concave bend lateral of
             the nose), and of those junctions the most lateral;
-pogonion  : the most anterior point of the chin midline, below the mentolabial sulcus.
+pogonion  : the most anterior point of the chin midline, below the mentolabial sulcus (off by
+            default: the face frame's forward axis is tilted ~15 degrees up from a head's
+            natural forward, which moves that point 5-9 mm up the chin; docs/landmarks.md).
 """
 
 from __future__ import annotations
@@ -24,9 +26,10 @@ from scipy.ndimage import gaussian_filter1d
 
 from wrinkleproc.projection import front_hits
 
-#: the names :func:`refine_scan_points` knows
-STEP_MM = 2.0  # a depth jump between neighbouring rays: a step (the wing overhangs)
+#: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``)
 REFINABLE = ("pronasale", "subnasale", "alare", "pogonion")
+#: a depth jump (mm) between neighbouring rays that makes a step: an alar wing overhanging the cheek
+STEP_MM = 2.0
 
 #: which detected points a refined point was found from (its uncertainty is theirs)
 INPUTS = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
@@ -92,12 +95,15 @@ def refine_alare(mesh, points: dict, frame: dict, rmi, top: np.ndarray, bottom: 
                  step: float = 0.3) -> dict[str, np.ndarray]:
     """The most lateral point of each alar wing.
 
-    Rows from the subnasale's height to the pronasale's, each a depth profile f(x) from 0.08 e
-    to 0.32 e lateral of the midline (smoothed over 0.6 mm).  Where the wing meets the cheek
-    the profile bends concavely (f'' > 0), strongest at the alar-facial groove; above the wing
-    the same junction runs up the nose's side wall, nearer the midline, and below it curves in
-    to the wing's base, so the most lateral row-junction is the alare.  Only bends at least
-    half as strong as the strongest count (a shallow bend in the cheek is no wing)."""
+    Rows 0.3 mm apart from the subnasale's height to 0.08 e above the pronasale's, each a
+    depth profile f(x) from 0.08 e to 0.32 e lateral of the midline (smoothed over 0.6 mm).
+    Where the wing meets the cheek the profile bends concavely (f'' > 0), strongest at the
+    alar-facial groove; above the wing the same junction runs up the nose's side wall, nearer
+    the midline, and below it curves in to the wing's base, so the most lateral row-junction
+    is the alare (rows tied within a sample: their middle one).  Only bends at least half as
+    strong as the strongest count (a shallow bend in the cheek is no wing).  A wing that
+    overhangs the cheek meets it in a depth jump (> ``STEP_MM`` between neighbouring rays):
+    the point is then the step's top, on the wing, not its foot on the cheek."""
     e = frame["eye_mm"]
     U = frame["up"]
     mid = _midline(points, frame)
