@@ -89,7 +89,7 @@ def photo_from_scan(scan: AutoLandmarks, res: AlignmentResult, image_size: tuple
     the geometry) seen through the dense alignment's camera: ``{name: [x, y]}`` px, the ones
     inside the image.  On renders with known cameras these lie nearer the truth than the
     photo detector's own 13 points (ICT head: 1.2-1.7 % of the eye distance against 1.6-2.4 %;
-    turned 20 degrees the samples 1.5-2.5 % against 3.7-4.5 %; docs/landmarks.md): the camera
+    turned 20 degrees the samples 1.3-2.5 % against 3.7-4.5 %; docs/landmarks.md): the camera
     comes from ~400 correspondences, each name from several views and the surface."""
     w, h = (int(v) for v in image_size)
     names = [n for n in PHOTO_INDEX if n in scan.points]
