@@ -14,6 +14,7 @@ import trimesh
 
 from wrinkleproc import facemesh
 from wrinkleproc.facemesh import MODEL_FILES, ModelUnavailable, ensure_models
+from wrinkleproc.landmarks import RECOMMENDED
 
 FIXTURES = Path(__file__).parent / "fixtures" / "alignment"
 
@@ -232,17 +233,61 @@ def test_scan_landmarks_do_not_depend_on_how_the_scan_is_oriented(ict, ict_scan,
 @pytest.mark.slow
 def test_scan_landmarks_on_a_real_head_scan(shared_meshes, fm):
     """hrtf_head.ply (a real person's scan, closed eyes; hand-placed truth on a render): the
-    nose, lips and chin within 3 mm.  (The eye corners and mouth corners differ from the hand
+    nose, lips and chin within 3 mm, the alae within 3 mm across the picture.  (The eye corners and mouth corners differ from the hand
     points by 4-9 mm in a consistent direction: docs/landmarks.md.)"""
     from wrinkleproc.autolandmarks import detect_scan
 
     mesh, truth, *_ = _hrtf(shared_meshes)
     res = detect_scan(mesh, fm=fm, customer="hrtf")
     err = {n: float(np.linalg.norm(res.points[n] - truth[n])) for n in truth if n in res.points}
-    for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion", "alare_r"):
+    for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion"):
         assert err[n] < 3.0, (n, err)
+    # hrtf's alar wings overhang the cheek in a 7-12 mm step; a hand point (the first hit of a
+    # picked pixel) on that silhouette lands on the wing or on the cheek behind it by chance
+    # (the left on the wing, the right on the cheek), so the alae are compared across the
+    # fixture camera's rays: within 3 mm in the picture's plane
+    doc = json.loads((FIXTURES / "hrtf_head_landmarks.json").read_text())
+    from wrinkleproc.camera import orbit_camera
+
+    cam = orbit_camera(mesh.bounds.mean(axis=0), 600.0, 0, front=(1, 0, 0), up=(0, 0, 1), focal_px=1600,
+                       width=640, height=640)
+    for n in ("alare_r", "alare_l"):
+        px = cam.project(res.points[n][None])[0]
+        depth = cam.to_camera(res.points[n][None])[0, 2]
+        assert np.linalg.norm(px - doc["render_px"][n]) * depth / cam.focal_px < 3.0, (n, px, doc["render_px"][n])
     for p in res.problems:
         assert p.customer == "hrtf" and "annotation page" in p.fix
+
+
+def test_geometry_refines_nose_points_on_a_head_with_analytic_truth():
+    """Scan refinement (wrinkleproc.scanrefine) alone, no detector: the synthetic head's nose
+    points are defined by its geometry (alare = the lateral end of the alar lobe in its
+    crease, pronasale the tip, subnasale the columella-lip junction).  Started from points
+    where the detector puts them on such a head (alare 3-4 mm lateral and higher, the tip and
+    subnasale a few mm off), in an arbitrary orientation, each refined point lands within
+    the issue's limit (2 mm pronasale, 3 mm alare and subnasale) and nearer than it started."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import refine_scan_points
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    truth = {n: p @ R.T for n, p in truth.items()}
+    offset = {"alare_r": [-3.5, 3.8, 0.0], "alare_l": [3.0, 4.0, 0.0], "pronasale": [1.5, -2.0, 0.0],
+              "subnasale": [1.0, 3.0, 0.0]}
+    start = {n: p + np.asarray(offset.get(n, [0.0, 0.0, 0.0])) @ R.T for n, p in truth.items()}
+    frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
+    refined = refine_scan_points(mesh, start, frame, intersector(mesh), ("pronasale", "subnasale", "alare"))
+    limit = {"pronasale": 2.0, "subnasale": 3.0, "alare_r": 3.0, "alare_l": 3.0}
+    for n, lim in limit.items():
+        err, before = np.linalg.norm(refined[n] - truth[n]), np.linalg.norm(start[n] - truth[n])
+        assert err < lim and err < before, (n, err, before)
 
 
 def test_views_vote_and_disagreement_is_flagged():
@@ -291,12 +336,14 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
     head from a known camera (yaw 0 / 25 degrees, focal known as EXIF or not), strokes drawn
     on the photo.  The pooled median of the stroke points' distance from where the true
     camera puts them is under 0.5 mm (measured 0.4-0.45 mm; docs/landmarks.md), each case
-    under 1.5 mm (measured 0.2-1.1 mm, the worst a long lens without EXIF)."""
+    under 1.5 mm (measured 0.2-1.1 mm, the worst a long lens without EXIF).  Without EXIF the
+    long lens's focal is found within 20 % (the synthesis passes over-relaxed in the focal:
+    measured 11-15 % short; 25-30 % short with plain passes)."""
     from wrinkleproc.autolandmarks import align_automatic, detect_photo, detect_scan
     from wrinkleproc.projection import front_hits, project_points, resample_polyline
     from wrinkleproc.render import render
 
-    errs, cases = [], {}
+    errs, cases, focals = [], {}, []
     for head in (_hrtf(shared_meshes), _ict(shared_meshes)):
         mesh, truth, front, up = head
         X = np.array(list(truth.values()))
@@ -322,8 +369,11 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
             e = np.linalg.norm(pe[ok] - pt[ok], axis=1)
             cases[(len(cases), yaw, f_mul, exif)] = float(np.median(e))
             errs.append(e)
+            if f_mul == 3 and not exif:  # a long lens without EXIF: the relaxed passes find its focal
+                focals.append(res.focal_px / cam.focal_px)
     assert np.median(np.concatenate(errs)) < 0.5, cases
     assert max(cases.values()) < 1.5, cases
+    assert all(0.8 < r < 1.2 for r in focals), focals
 
 
 # -------------------------------------------------------------------------------------- the folder contract
@@ -402,7 +452,8 @@ def test_untrusted_automatic_landmarks_reject_and_say_why(tmp_path, fm):
 def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     """The ICT head as the scan, its render from a turned camera as the photo, a forehead
     stroke, no landmarks.json: aligned from the automatic landmarks; landmarks.auto.json has
-    every name on both sides with a confidence; the alignment records the sources; the
+    every name on both sides with a confidence, its photo half from the scan through the dense
+    alignment (nearer the truth than the detector's own points); the alignment records the sources; the
     overlay shows the automatic landmarks (orange); the stroke lands where the true camera
     puts it (median < 1 mm).  Then a landmarks.json that places three photo names overrides
     just those."""
@@ -427,6 +478,13 @@ def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     auto = json.loads((out / "landmarks.auto.json").read_text())
     assert set(auto["photo"]) == set(auto["scan"]) == set(RECOMMENDED_NAMES)
     assert set(auto["confidence"]["scan"]) == set(RECOMMENDED_NAMES) and auto["trusted"]
+    # the photo half is the scan's landmarks through the dense alignment, within 2 % of the eye
+    # distance of the truth (median over names) and no further than the detector's own points
+    assert auto["photo_source"].startswith("scan") and set(auto["photo_detected"]) == set(RECOMMENDED_NAMES)
+    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    err = {k: np.median([np.linalg.norm(np.asarray(auto[k][n]) - P[n]) for n in truth]) * 100 / eye
+           for k in ("photo", "photo_detected")}
+    assert err["photo"] < 2.0 and err["photo"] <= err["photo_detected"], err
     aj = json.loads((out / "alignment.json").read_text())
     assert aj["landmark_source"]["mode"] == "automatic" and aj["dense"]["inliers"] > 100
     assert set(aj["landmark_source"]["source"]["photo"].values()) == {"auto"}
@@ -450,6 +508,30 @@ def test_customer_without_landmarks_json_end_to_end(tmp_path, ict, fm):
     assert src["mode"] == "mixed"
     assert {n for n, v in src["source"]["photo"].items() if v == "operator"} == set(over)
     assert set(src["source"]["scan"].values()) == {"auto"}
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_place_automatically_fills_both_views_in_the_scans_units(ict, fm):
+    """The annotation page's "Place automatically" on a scan in cm (the ICT head as shipped):
+    the scan half comes back in cm, the photo half from the scan through the dense alignment,
+    within 2 % of the eye distance of the truth (median over names)."""
+    from wrinkleproc.autolandmarks import place_automatically
+    from wrinkleproc.render import render
+
+    mesh, truth, front, up = ict
+    X = np.array(list(truth.values()))
+    cam = _true_camera(X, front, up, 15, 2)
+    img = render(mesh, cam, supersample=2).image
+    cm = mesh.copy()
+    cm.apply_scale(0.1)
+    got = place_automatically(img, cm, mm_per_unit=10.0)
+    assert got["photo_source"].startswith("scan") and not got["problems"], got["problems"]
+    scan_err = [np.linalg.norm(np.asarray(got["scan"][n]) * 10.0 - truth[n]) for n in truth]
+    assert np.median(scan_err) < 2.0, scan_err
+    P = dict(zip(truth, cam.project(X)))
+    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
+    assert np.median([np.linalg.norm(np.asarray(got["photo"][n]) - P[n]) for n in truth]) * 100 / eye < 2.0
 
 
 RECOMMENDED_NAMES = ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l", "pronasale", "alare_r",
