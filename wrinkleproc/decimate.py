@@ -150,8 +150,7 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     j = j.reshape(len(P), k)
     best = np.full(len(P), np.inf)
     for c in range(k):  # k candidates, vectorised over the points
-        tri = F[j[:, c]]
-        best = np.minimum(best, point_triangle_distance(P, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+        _closer(best, P, V, F, np.arange(len(P)), j[:, c])
     # and every triangle around the nearest vertex (long slivers have far centroids)
     verts = np.unique(F)
     _, nv = cKDTree(V[verts]).query(P)
@@ -183,10 +182,13 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -
     return best, exact or len(P) <= 4096
 
 
-def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: np.ndarray, fi: np.ndarray) -> None:
-    """best[pi] lowered to the exact distance from P[pi] to the triangles F[fi], in place."""
-    tri = F[fi]
-    np.minimum.at(best, pi, point_triangle_distance(P[pi], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: np.ndarray, fi: np.ndarray,
+            chunk: int = 500_000) -> None:
+    """best[pi] lowered to the exact distance from P[pi] to the triangles F[fi], in place, in
+    chunks of pairs (the distance's temporaries are ~25 floats a pair: 1.4 GB at 5M pairs)."""
+    for i in range(0, len(pi), chunk):
+        p, tri = pi[i:i + chunk], F[fi[i:i + chunk]]
+        np.minimum.at(best, p, point_triangle_distance(P[p], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
 
 
 def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float, bool]:
