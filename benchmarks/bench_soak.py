@@ -205,8 +205,10 @@ def main() -> int:
     first, second = runs
     stamps_ok = True
     # the second run: phase 1 had nothing to do, and no customer's summary.json is newer than the first run's end
-    parts = re.split(r"^\+ ", second["log"], flags=re.M)  # [before, unlock, phase 1, phase 2, report]
-    phase1 = parts[2] if len(parts) > 2 else second["log"]
+    # one Snakemake call per part ('+ snakemake ...'; an --unlock first only after a killed run):
+    # phase 1 is the one with --keep-going
+    parts = re.split(r"^\+ ", second["log"], flags=re.M)
+    phase1 = next((p for p in parts if "--keep-going" in p.split("\n", 1)[0]), second["log"])
     nothing = "Nothing to be done" in phase1
     jobs2 = [int(x) for x in re.findall(r"^(?:build|validate)\s+(\d+)$", phase1, flags=re.M)]
     t_first_end = time.time() - second["wall_s"]
