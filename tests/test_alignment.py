@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc.alignment import align, exif_focal_px
+from wrinkleproc.alignment import align
+from wrinkleproc.exif import exif_focal_px
 from wrinkleproc.pose import perspective_fit, procrustes_fit, umeyama, weak_perspective_fit
 from wrinkleproc.camera import Camera, intrinsics, orbit_camera, rotation_angle_deg
 from wrinkleproc.errors import InputError

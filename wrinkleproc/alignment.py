@@ -35,23 +35,21 @@ catch wrong scan units.
 from __future__ import annotations
 
 import argparse
-import json
-import logging
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import exifread
 import numpy as np
 import trimesh
-from PIL import ExifTags, Image
 
 from wrinkleproc import folder
 from wrinkleproc.camera import Camera, intrinsics
 from wrinkleproc.config import load_config, section
-from wrinkleproc.errors import InputError, Problem, WrinkleprocError, report_problems
+from wrinkleproc.errors import InputError, Problem, ProblemList, WrinkleprocError, report_problems
+from wrinkleproc.exif import exif_focal_px
 from wrinkleproc.fileio import write_json
+from wrinkleproc.jsonfiles import read_json
 from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of
 from wrinkleproc.overlay import draw_overlay, save_overlay
 from wrinkleproc.pose import estimate_focal, perspective_fit, procrustes_fit, weak_perspective_fit
@@ -216,76 +214,6 @@ class AlignmentResult:
             focal_estimate=d.get("focal_estimate"), dense=d.get("dense"), landmark_source=d.get("landmark_source"),
         )
 
-
-
-def exif_focal_px(photo_path: str | Path, image_size: tuple[int, int] | None = None) -> float | None:
-    """Focal length in px from the photo's EXIF, or None.
-
-    Uses FocalLength with FocalPlaneX/YResolution (exact sensor pixel pitch) when present,
-    otherwise FocalLengthIn35mmFilm scaled by the image diagonal (a 35 mm frame's diagonal
-    is 43.27 mm).  ``image_size`` (w, h) defaults to the image's own size.
-    """
-    tags = _read_exif(photo_path)
-    if not tags:
-        return None
-    if image_size is None:
-        image_size = folder.photo_size(photo_path)
-    w, h = image_size
-
-    def num(key):
-        v = tags.get(key)
-        if v is None:
-            return None
-        try:
-            v = getattr(v, "values", v)
-            while isinstance(v, (list, tuple)):  # exifread nests values in lists (and tuples)
-                v = v[0]
-            if hasattr(v, "num") and hasattr(v, "den"):
-                return float(v.num) / float(v.den) if float(v.den) else None
-            return float(v)
-        except (TypeError, ValueError, ZeroDivisionError):
-            return None
-
-    f_mm = num("FocalLength")
-    xres = num("FocalPlaneXResolution")
-    unit = num("FocalPlaneResolutionUnit")
-    px_w = num("ExifImageWidth")
-    if f_mm and xres and unit in (2, 3, 4, 5):
-        per_mm = {2: 1 / 25.4, 3: 0.1, 4: 1.0, 5: 1e3}[int(unit)]  # pixels per unit -> per mm (5 = um)
-        f = f_mm * xres * per_mm
-        px_h = num("ExifImageHeight") or num("ExifImageLength")  # exifread's name / PIL's name
-        if px_w and px_w > 0:
-            f *= max(w, h) / max(px_w, px_h or 0)  # photo resized since capture
-        if f > 0:
-            return float(f)
-    f35 = num("FocalLengthIn35mmFilm")
-    if f35 and f35 > 0:
-        return float(f35 * np.hypot(w, h) / 43.27)
-    return None
-
-
-def _read_exif(photo_path) -> dict:
-    """EXIF tags by plain name (exifread, PIL as fallback)."""
-    out: dict[str, Any] = {}
-    try:
-        logging.getLogger("exifread").setLevel(logging.ERROR)  # "no EXIF" is not news
-        with open(photo_path, "rb") as fh:
-            tags = exifread.process_file(fh, details=False)
-        for k, v in tags.items():
-            out[k.split(" ", 1)[-1]] = v
-        if out:
-            return out
-    except Exception:  # noqa: BLE001 - a broken EXIF block only means "no focal length"
-        pass
-    try:
-        with Image.open(photo_path) as im:
-            exif = im.getexif()
-            sub = exif.get_ifd(ExifTags.IFD.Exif)
-        for k, v in list(exif.items()) + list(sub.items()):
-            out[ExifTags.TAGS.get(k, str(k))] = v
-    except Exception:  # noqa: BLE001
-        pass
-    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -683,16 +611,15 @@ def align_customer(customer_dir, out_dir, *, config: dict | None = None, scan_me
     }
 
 
-def _read_json(path: Path, customer: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except FileNotFoundError:
+def _read_json(path: Path, customer: str) -> Any:
+    """A folder's JSON file by the validation's strict reader; InputError naming the file."""
+    if not path.exists():
         raise InputError(Problem(customer, path.name, f"{path.name} is missing.",
-                                 f"add {path.name} (save it from the annotation page)", "missing-file")) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(Problem(customer, path.name, f"{path.name} is not valid JSON ({exc}).",
-                                 f"save {path.name} again from the annotation page", "bad-json")) from None
+                                 f"add {path.name} (save it from the annotation page)", "missing-file"))
+    pl = ProblemList(customer)
+    data = read_json(pl, path.parent, path.name, f"save {path.name} again from the annotation page")
+    pl.raise_if_errors()
+    return data
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -38,7 +38,8 @@ import numpy as np
 from PIL import Image
 
 from wrinkleproc import folder as folder_rules
-from wrinkleproc.alignment import align_customer, exif_focal_px
+from wrinkleproc.alignment import align_customer
+from wrinkleproc.exif import exif_focal_px
 from wrinkleproc.annotate import live
 from wrinkleproc.annotate import view as views
 from wrinkleproc.config import load_config, load_printers, section
@@ -48,6 +49,7 @@ from wrinkleproc.landmarks import NAMES, OPTIONAL, RECOMMENDED, eye_distance
 from wrinkleproc.layout import head_frame
 from wrinkleproc.meshio import MeshFileError
 from wrinkleproc.render import intersector, render
+from wrinkleproc.jsonfiles import read_json
 from wrinkleproc.validate import (
     check_folder,
     check_landmarks,
@@ -55,7 +57,6 @@ from wrinkleproc.validate import (
     check_photo,
     check_scale,
     check_strokes,
-    read_json,
 )
 
 LANDMARKS, STROKES, READY = folder_rules.LANDMARKS, folder_rules.STROKES, folder_rules.READY

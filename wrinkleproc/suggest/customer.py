@@ -22,7 +22,8 @@ from wrinkleproc.suggest.detect import SuggestResult, suggest_strokes
 from wrinkleproc.suggest.draw import suggestions_png
 from wrinkleproc.suggest.face import point
 from wrinkleproc.synthetic import densify
-from wrinkleproc.validate import check_order, check_strokes, read_json
+from wrinkleproc.jsonfiles import read_json
+from wrinkleproc.validate import check_order, check_strokes
 
 SUGGESTED, STROKES, BACKUP_DIR = folder_rules.SUGGESTED, folder_rules.STROKES, folder_rules.BACKUP_DIR
 
