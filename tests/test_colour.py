@@ -16,11 +16,13 @@ import pytest
 import trimesh
 
 from tests.conftest import need_tool
-from wrinkleproc import colour
+from tests.helpers import small_folder
+from wrinkleproc import colour, meshio
 from wrinkleproc.camera import orbit_camera
 from wrinkleproc.config import load_config, section
 from wrinkleproc.render import render, texture_colour_fn
 from wrinkleproc.synthetic import HeadParams, head_mesh, surface_points, textured_head, vertex_colours
+from wrinkleproc.validate import load_customer
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "samples"))
@@ -70,6 +72,13 @@ def test_scan_colour_read_from_ply_vertex_colours_and_obj_texture(tmp_path, head
     plain = tmp_path / "plain.ply"
     make_samples.write_scan(SMALL, plain, "mm", None)
     assert colour.read_scan_colour(plain) is None
+    # validation's single load gives the same colour (file units) and the same welded mesh
+    for path, scale in ((ply, 1.0), (obj, 10.0)):
+        mesh, got = meshio.load_scan(path, colour=True)
+        pts, rgb, kind = colour.read_scan_colour(path, scale)
+        assert got[2] == kind and np.allclose(got[0] * scale, pts) and np.array_equal(got[1], rgb)
+        assert np.array_equal(mesh.faces, meshio.load_mesh(path).faces)
+    assert meshio.load_scan(plain, colour=True)[1] is None
 
 
 def test_photo_projected_back_agrees_with_the_texture_and_occlusion_holds(tmp_path, head, photo):
@@ -184,19 +193,27 @@ def test_ply_colour_format_round_trips(tmp_path):
         colour.write_colour(mesh, rgb, tmp_path, "vrml")
 
 
-def test_colour_stage_shades_the_invisible_wrinkle_and_writes_the_3mf(tmp_path, head, photo):
+@pytest.mark.parametrize("loaded", ["at validation", "from the file"])
+def test_colour_stage_shades_the_invisible_wrinkle_and_writes_the_3mf(tmp_path, head, photo, loaded):
     """stage_colour on a run's parts: a colour profile gets figurine.3mf; with shade_wrinkles the
-    wrinkle the inspection found invisible is darkened along its line, the visible one is not."""
+    wrinkle the inspection found invisible is darkened along its line, the visible one is not.
+    The scan's colour comes from validation's load (Customer.scan_colour) or, for a customer not
+    loaded by validation, from the file."""
     from wrinkleproc.carving import Wrinkle3D
     from wrinkleproc.pipeline import stage_colour
 
     cam, image, _ = photo
     make_samples.write_scan(SMALL, tmp_path / "scan.ply", "mm", "vertex")
     M = np.eye(4)
+    customer = types.SimpleNamespace(scan=tmp_path / "scan.ply", mm_per_unit=1.0, mesh=None, scan_colour=None)
+    if loaded == "at validation":
+        customer = load_customer(small_folder(tmp_path / "cust", (tmp_path / "scan.ply").read_bytes()))
+        assert customer.scan_colour is not None and customer.scan_colour[1].dtype == np.uint8
+        customer.scan.unlink()  # the stage must not need the file again
     pts = {i: colour_line(head, y) for i, y in (("fine", 24.0), ("deep", 34.0))}
     wr = [Wrinkle3D(id=i, points=p, depth_mm=0.3, width_mm=4.0) for i, p in pts.items()]
     run = types.SimpleNamespace(
-        profile={"colour_format": "3mf"}, customer=types.SimpleNamespace(scan=tmp_path / "scan.ply", mm_per_unit=1.0),
+        profile={"colour_format": "3mf"}, customer=customer,
         layout=types.SimpleNamespace(scale=1.0, scan_to_print=M.tolist()), order=types.SimpleNamespace(shade_wrinkles=True),
         inspection=types.SimpleNamespace(wrinkles=[{"id": "fine", "visible": False}, {"id": "deep", "visible": True}]),
         wrinkles3d=wr, printed=head, photo=image, alignment=_alignment(cam), solid_repaired=head, solid=head,

@@ -31,6 +31,8 @@ from __future__ import annotations
 import io
 import time
 import zipfile
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +43,7 @@ from lxml import etree
 from scipy.spatial import cKDTree
 from skimage.color import deltaE_ciede2000, rgb2lab
 
-from wrinkleproc import meshops
+from wrinkleproc import meshio, meshops
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.render import first_hits, intersector
 
@@ -92,24 +94,34 @@ class ColourResult:
 
 def read_scan_colour(path: Path, mm_per_unit: float = 1.0) -> tuple[np.ndarray, np.ndarray, str] | None:
     """The scan file's own colour: (points (k, 3) mm, rgb (k, 3) float in [0, 1], kind) or
-    None when the file has none.  meshio.load_mesh welds vertices and drops uv (repair
-    needs that), so the colour is read here, unwelded, and matched by position later."""
+    None when the file has none (:func:`wrinkleproc.meshio.vertex_colours`).  The pipeline
+    has it from validation already (``Customer.scan_colour``); this reads it again."""
     path = Path(path)
+    if path.suffix.lower() == ".stl" or (path.suffix.lower() == ".ply" and not _ply_has_colour(path)):
+        return None  # no colour to find: not worth loading 1M triangles again (0.4 s)
     try:
         m = trimesh.load(path, force="mesh", process=False)
     except Exception:  # noqa: BLE001 - the geometry was loaded already; no colour is not an error
         return None
-    kind = getattr(m.visual, "kind", None)
-    if kind == "texture":
-        if getattr(m.visual.material, "image", None) is None and getattr(m.visual.material, "baseColorTexture", None) is None:
-            return None
-        rgb = np.asarray(m.visual.to_color().vertex_colors)[:, :3]
-    elif kind in ("vertex", "face"):
-        rgb = np.asarray(m.visual.vertex_colors)[:, :3]
-    else:
-        return None
-    return np.asarray(m.vertices, float) * mm_per_unit, rgb.astype(float) / 255.0, \
-        "texture" if kind == "texture" else "vertex"
+    got = meshio.vertex_colours(m)
+    return None if got is None else (got[0] * mm_per_unit, got[1], got[2])
+
+
+def _ply_has_colour(path: Path) -> bool:
+    """Whether a PLY file's header declares colour properties or a texture (``red`` /
+    ``diffuse_red`` / ``texture_u`` / ``texcoord`` / a ``TextureFile`` comment): the header is
+    text up to ``end_header`` in every PLY encoding.  Unreadable headers say yes (the full
+    load decides)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(65536)
+    except OSError:
+        return True
+    end = head.find(b"end_header")
+    if end < 0:
+        return True
+    words = set(head[:end].lower().split())
+    return bool(words & {b"red", b"diffuse_red", b"r", b"texture_u", b"texcoord", b"s", b"texturefile"})
 
 
 def sample_image(image: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +263,8 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
         ref_pts = ref_pts[::max(1, len(ref_pts) // 200000)]
     tree = cKDTree(ref_pts)
     k = 4 if scan_colour is not None and len(ref_pts) >= 4 else 1  # 4 to interpolate colours, else a distance
-    dist, idx = tree.query(P, k=k, workers=-1)
+    # without scan colour only "farther than far_mm" matters: the search stops there (inf beyond)
+    dist, idx = tree.query(P, k=k, workers=-1, distance_upper_bound=np.inf if k > 1 else 2 * far)
     dist, idx = dist.reshape(n, k), idx.reshape(n, k)
     based = dist[:, 0] > far
     timings["nearest"] = time.perf_counter() - t0
@@ -339,23 +352,39 @@ def shade_wrinkle(colors: np.ndarray, V: np.ndarray, wrinkle: dict, strength: fl
 # --------------------------------------------------------------------------- writers
 
 
-def _rows(out: io.StringIO, fmt: str, a: np.ndarray, chunk: int = 65536) -> None:
-    """Write each row of ``a`` formatted by ``fmt``: one %-format call per chunk of rows (C
+def _rows(fmt: str, a: np.ndarray, chunk: int = 65536) -> Iterator[str]:
+    """Each chunk of rows of ``a`` formatted by ``fmt``: one %-format call per chunk (C
     speed; numpy.savetxt formats row by row in Python, 25 s for 1M triangles)."""
     for i in range(0, len(a), chunk):
         part = a[i:i + chunk]
-        out.write((fmt * len(part)) % tuple(part.ravel().tolist()))
+        yield (fmt * len(part)) % tuple(part.ravel().tolist())
+
+
+def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray) -> Iterator[str]:
+    """The 3D model part of a 3MF package, in pieces of a few MB (see :func:`export_3mf`)."""
+    yield ('<?xml version="1.0" encoding="UTF-8"?>\n'
+           f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
+           '<m:colorgroup id="1">\n')
+    yield "".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist())
+    yield (f'</m:colorgroup>\n<object id="2" type="model" pid="1" pindex="{int(inv[0]) if len(inv) else 0}">'
+           '\n<mesh>\n<vertices>\n')
+    yield from _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', V)
+    yield "</vertices>\n<triangles>\n"
+    # the triangles' pid is the object's (pid="1"): not repeated on each of them (8 bytes a triangle)
+    yield from _rows('<triangle v1="%d" v2="%d" v3="%d" p1="%d" p2="%d" p3="%d"/>\n', np.column_stack([F, inv[F]]))
+    yield '</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
 
 
 def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     """A 3MF package (millimetres) of ``mesh`` with one colour per vertex: the core
     ``mesh`` and a Materials extension ``m:colorgroup`` of the distinct colours, each
-    triangle's ``pid/p1/p2/p3`` naming its corners' colours (3MF core spec 1.3 §4,
+    triangle's ``p1/p2/p3`` naming its corners' colours in the object's ``pid`` group (3MF core spec 1.3 §4,
     Materials and Properties extension 1.2 §3).  Vertices are the mesh's values rounded to
     float32, as in the binary STL, printed with 9 significant digits (they read back to
     the same float32).  The elements are numbers only, so the XML is written as text
     (lxml element by element took 35 s for 112k triangles under load); :func:`read_3mf_colours`
-    parses it back with lxml."""
+    parses it back with lxml.  The text is formatted in pieces while a second thread
+    deflates the previous piece (zlib releases the GIL): 1M triangles 1.7 -> 1.1 s."""
     V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
     F = np.asarray(mesh.faces, np.int64)
     rgb = np.asarray(colors, np.uint8)[:, :3]
@@ -363,25 +392,29 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     ukey, inv = np.unique(key, return_inverse=True)  # one int per colour: unique(axis=0) sorts rows, 5x slower
     uniq = np.column_stack([ukey >> 16, (ukey >> 8) & 255, ukey & 255])
     inv = inv.ravel()
-    out = io.StringIO()
-    out.write('<?xml version="1.0" encoding="UTF-8"?>\n'
-              f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
-              '<m:colorgroup id="1">\n')
-    out.write("".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist()))
-    out.write(f'</m:colorgroup>\n<object id="2" type="model" pid="1" pindex="{int(inv[0]) if len(inv) else 0}">'
-              '\n<mesh>\n<vertices>\n')
-    _rows(out, '<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', V)
-    out.write("</vertices>\n<triangles>\n")
-    _rows(out, '<triangle v1="%d" v2="%d" v3="%d" pid="1" p1="%d" p2="%d" p3="%d"/>\n', np.column_stack([F, inv[F]]))
-    out.write('</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n')
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:  # level 5: 5x the time, 20 % smaller
-        for name, data in (("[Content_Types].xml", CONTENT_TYPES), ("_rels/.rels", RELS),
-                           ("3D/3dmodel.model", out.getvalue())):
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, data, compresslevel=1)
+        for name, data in (("[Content_Types].xml", CONTENT_TYPES), ("_rels/.rels", RELS)):
+            z.writestr(_zip_info(name), data, compresslevel=1)
+        with z.open(_zip_info("3D/3dmodel.model"), "w") as fh, \
+                ThreadPoolExecutor(1) as deflate:
+            pending = None
+            for text in _model_xml(V, F, uniq, inv):
+                data = text.encode("ascii")
+                if pending is not None:
+                    pending.result()
+                pending = deflate.submit(fh.write, data)
+            if pending is not None:
+                pending.result()
     return buf.getvalue()
+
+
+def _zip_info(name: str) -> zipfile.ZipInfo:
+    """A deflated zip entry with a fixed date (the same mesh gives the same bytes)."""
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info._compresslevel = 1  # used by ZipFile.open(info, "w"); Python 3.13 also reads it as compress_level
+    return info
 
 
 def read_3mf_colours(path_or_bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -39,9 +39,18 @@ class MeshFileError(ValueError):
 
 
 def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
-    """Read a mesh file as one triangle mesh with vertices merged by position.
+    """Read a mesh file as one triangle mesh with vertices merged by position (see
+    :func:`load_scan`, whose first half this is)."""
+    return load_scan(path)[0]
 
-    Returns a ``trimesh.Trimesh`` with (n, 3) float64 vertices and (m, 3) int64 faces.
+
+def load_scan(path: str | os.PathLike, *, colour: bool = False
+              ) -> tuple[trimesh.Trimesh, tuple[np.ndarray, np.ndarray, str] | None]:
+    """Read a mesh file as one triangle mesh with vertices merged by position, and with
+    ``colour=True`` the file's own colour (:func:`vertex_colours` of the unwelded mesh, or
+    None), read in the same pass: a 1M-triangle textured OBJ takes 3.6 s to parse.
+
+    Returns (``trimesh.Trimesh`` with (n, 3) float64 vertices and (m, 3) int64 faces, colour).
     Multi-object files (OBJ groups, scenes) are concatenated; quads are triangulated.
     Faces are kept as they are (no duplicate or degenerate removal: that is repair's job).
     Raises :class:`MeshFileError` when the file is missing, of an unknown format, empty or
@@ -76,7 +85,25 @@ def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     if faces.min() < 0 or faces.max() >= len(vertices):  # numpy would wrap -1 to the last vertex
         raise MeshFileError(path, "the mesh has faces that refer to vertices that do not exist (bad indices).",
                             "re-export the scan; the file is damaged.")
-    return weld(vertices, faces)
+    return weld(vertices, faces), (vertex_colours(loaded) if colour else None)
+
+
+def vertex_colours(loaded: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """A freshly loaded (unprocessed, unwelded) mesh's own colour: (points (k, 3) in the
+    file's units, rgb (k, 3) float in [0, 1], kind "texture" / "vertex"), or None when it has
+    none.  Welding drops uv, so the colour is taken before, per file vertex, and matched to
+    the final mesh by position later (wrinkleproc.colour)."""
+    kind = getattr(loaded.visual, "kind", None)
+    if kind == "texture":
+        mat = loaded.visual.material
+        if getattr(mat, "image", None) is None and getattr(mat, "baseColorTexture", None) is None:
+            return None
+        rgb = np.asarray(loaded.visual.to_color().vertex_colors)[:, :3]
+    elif kind in ("vertex", "face"):
+        rgb = np.asarray(loaded.visual.vertex_colors)[:, :3]
+    else:
+        return None
+    return np.asarray(loaded.vertices, float), rgb.astype(float) / 255.0, "texture" if kind == "texture" else "vertex"
 
 
 def weld(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:

@@ -41,7 +41,7 @@ from wrinkleproc.folder import (
 )
 from wrinkleproc.folder import entries as list_entries
 from wrinkleproc.landmarks import EYE_PAIR, MIRROR, NAMES
-from wrinkleproc.meshio import MeshFileError, load_mesh
+from wrinkleproc.meshio import MeshFileError, load_scan
 
 # Units an eye distance may betray (inch included: some scanners export it).
 _UNIT_GUESS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4}
@@ -67,6 +67,7 @@ class Customer:
     mm_per_unit: float
     warnings: list[Problem] = field(default_factory=list)
     mesh: Any = None  # the loaded trimesh (scan units), when kept
+    scan_colour: Any = None  # the scan file's own colour when kept: (points mm, rgb uint8, kind), see meshio.load_scan
 
     def to_json(self) -> dict:
         return {
@@ -227,19 +228,20 @@ def estimate_triangles(path: Path) -> int | None:
     return None
 
 
-def check_scan(pl: ProblemList, path: Path, limits: dict):
-    """Size limits from the header, then load; returns the mesh or None."""
+def check_scan(pl: ProblemList, path: Path, limits: dict, *, colour: bool = False):
+    """Size limits from the header, then load; returns (the mesh or None, the file's own
+    colour when ``colour`` and it has one, in file units, see meshio.load_scan)."""
 
     name = path.name
     size = path.stat().st_size
     if size == 0:
         pl.error(name, "is empty (0 bytes).", "copy the scan again; the transfer failed.", "empty-scan")
-        return None
+        return None, None
     max_tris = int(limits.get("max_triangles", 5_000_000))
     if size / 1e6 > float(limits.get("max_scan_mb", 1024)):
         pl.error(name, f"is {size / 1e6:.0f} MB, over the {limits.get('max_scan_mb')} MB limit.",
                  f"decimate the scan to at most {max_tris:,} triangles.", "scan-too-large")
-        return None
+        return None, None
     try:
         est = estimate_triangles(path)
     except (OSError, ValueError, struct.error):
@@ -247,44 +249,44 @@ def check_scan(pl: ProblemList, path: Path, limits: dict):
     if est is not None and est > max_tris:
         pl.error(name, f"has about {est:,} triangles, over the limit of {max_tris:,}.",
                  f"decimate the scan to at most {max_tris:,} triangles in the scanner software.", "scan-too-large")
-        return None
+        return None, None
     try:
-        mesh = load_mesh(path)
+        mesh, scan_colour = load_scan(path, colour=colour)
     except MeshFileError as exc:
         what = exc.what or "cannot be read."
         code = ("scan-no-faces" if "no triangles" in what else
                 "scan-nonfinite" if "NaN" in what or "infinite" in what else
                 "scan-bad-index" if "bad indices" in what else "scan-unreadable")
         pl.error(name, what[0].lower() + what[1:], exc.fix, code)
-        return None
+        return None, None
     except IndexError:  # the loader's welding indexes the faces: a face names a vertex that does not exist
         pl.error(name, "has faces that refer to vertices that do not exist.",
                  "re-export the scan; the file is damaged.", "scan-bad-index")
-        return None
+        return None, None
     except Exception as exc:  # any loader failure is bad input, not a crash
         pl.error(name, f"could not be read as a mesh ({type(exc).__name__}: {exc}).",
                  "re-export the scan from the scanner software as PLY or OBJ.", "scan-unreadable")
-        return None
+        return None, None
     v = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     if len(f) == 0:
         pl.error(name, "has no faces (a point cloud or empty mesh).",
                  "export the scan as a triangle mesh, not a point cloud.", "scan-no-faces")
-        return None
+        return None, None
     if len(f) > max_tris:
         pl.error(name, f"has {len(f):,} triangles, over the limit of {max_tris:,}.",
                  f"decimate the scan to at most {max_tris:,} triangles.", "scan-too-large")
-        return None
+        return None, None
     if not np.isfinite(v).all():
         bad = int((~np.isfinite(v).all(axis=1)).sum())
         pl.error(name, f"has {bad:,} vertices with non-finite coordinates (NaN or infinity).",
                  "re-export the scan; the file is damaged.", "scan-nonfinite")
-        return None
+        return None, None
     if f.min() < 0 or f.max() >= len(v):
         pl.error(name, "has faces that refer to vertices that do not exist.",
                  "re-export the scan; the file is damaged.", "scan-bad-index")
-        return None
-    return mesh
+        return None, None
+    return mesh, scan_colour
 
 
 # --------------------------------------------------------------------------- content
@@ -584,7 +586,7 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
     photo_path = _pick_one(pl, folder, entries, PHOTO_NAMES, "photo")
     photo_size = check_photo(pl, photo_path, limits) if photo_path else None
     scan_path = _pick_one(pl, folder, entries, SCAN_NAMES, "scan")
-    mesh = check_scan(pl, scan_path, limits) if scan_path else None
+    mesh, scan_colour = check_scan(pl, scan_path, limits, colour=keep_mesh) if scan_path else (None, None)
 
     landmarks = None
     parsed_landmarks = None
@@ -624,6 +626,8 @@ def check_folder(folder: str | Path, config: dict | None = None, *, keep_mesh: b
             id=cid, path=folder, ready=ready, photo=photo_path, scan=scan_path, photo_size=photo_size,
             landmarks=landmarks, wrinkles=wrinkles, order=order, mm_per_unit=mm_per_unit,
             warnings=pl.warnings, mesh=mesh if keep_mesh else None,
+            scan_colour=None if scan_colour is None else (scan_colour[0] * mm_per_unit,
+                                                          np.round(scan_colour[1] * 255).astype(np.uint8), scan_colour[2]),
         )
     return result
 
