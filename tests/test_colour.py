@@ -231,3 +231,12 @@ def test_colour_stage_shades_the_invisible_wrinkle_and_writes_the_3mf(tmp_path, 
 def colour_line(mesh, y: float) -> np.ndarray:
     """Points on the forehead at height y (face coordinates), x from -20 to 20 mm, 0.25 mm apart."""
     return surface_points(mesh, np.column_stack([np.linspace(-20, 20, 161), np.full(161, y)]))
+
+
+def test_vertex_adjacency_is_the_one_ring_mean_weighted_by_shared_faces():
+    """Two triangles (0, 1, 2), (0, 2, 3): vertex 0 shares the diagonal 0-2 with both faces, so its mean
+    is (x0 + x1 + 2 x2 + x3) / 5; vertex 1 (one face) (x1 + x0 + x2) / 3."""
+    x = np.array([1.0, 10.0, 100.0, 1000.0])
+    got = colour.vertex_adjacency(np.array([[0, 1, 2], [0, 2, 3]]), 4) @ x
+    want = [(1 + 10 + 200 + 1000) / 5, (10 + 1 + 100) / 3, (100 + 2 * 1 + 10 + 1000) / 5, (1000 + 1 + 100) / 3]
+    assert np.allclose(got, want, rtol=1e-12), (got, want)
