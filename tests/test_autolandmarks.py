@@ -290,6 +290,44 @@ def test_geometry_refines_nose_points_on_a_head_with_analytic_truth():
         assert err < lim and err < before, (n, err, before)
 
 
+def test_midline_points_move_onto_the_faces_mirror_plane():
+    """The "midline" refinement alone, no detector: the synthetic head is mirror-symmetric
+    about x = 0.  Its midline landmarks started 1-2 mm beside that plane (where the detector
+    puts them on the samples: 0.9-1.5 mm to the subject's left), with a face frame turned 3
+    degrees off (yaw and roll) and the head in an arbitrary orientation, the plane is found
+    within 1 degree and 0.3 mm and every midline point lands within 0.3 mm of it (it
+    started over 1 mm away); the points stay on the surface."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import MIDLINE, refine_scan_points, symmetry_plane
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    shift = {"pronasale": 1.2, "subnasale": 1.5, "labrale_superius": 1.8, "labrale_inferius": -1.4, "pogonion": 2.0}
+    start = {n: (p + [shift.get(n, 0.0), 0.0, 0.0]) @ R.T for n, p in truth.items()}
+    rmi = intersector(mesh)
+    frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
+    turn = Rotation.from_rotvec(np.radians(3.0) * (frame["up"] + frame["forward_out"]) / np.sqrt(2)).as_matrix()
+    frame = {**frame, "lateral": turn @ frame["lateral"], "up": turn @ frame["up"],
+             "forward_out": turn @ frame["forward_out"]}
+    x_axis = np.array([1.0, 0.0, 0.0]) @ R.T
+    q, n = symmetry_plane(mesh, start, frame, rmi)
+    assert np.degrees(np.arccos(abs(n @ x_axis))) < 1.0, n @ x_axis
+    assert abs(q @ x_axis) < 0.3, q @ x_axis  # the plane x = 0 (rotated)
+    refined = refine_scan_points(mesh, start, frame, rmi, ("midline",))
+    for name in MIDLINE:
+        assert abs(start[name] @ x_axis) > 1.0
+        assert abs(refined[name] @ x_axis) < 0.3, (name, refined[name] @ x_axis)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array([refined[k] for k in MIDLINE]))
+    assert dist.max() < 0.05
+
+
 def test_views_vote_and_disagreement_is_flagged():
     """Consensus of three views: one view off by 8 mm is outvoted (the two others agree);
     three views 8 mm apart do not agree and give an infinite disagreement."""

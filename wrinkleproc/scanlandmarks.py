@@ -9,7 +9,8 @@ mouth).  Then the face is rendered frontally and turned by ``autolandmarks.views
 (0, -15, +15 degrees); every view's 468 points are carried back onto the surface.  The
 views' agreement is each point's uncertainty (mm); a named landmark whose views disagree by
 more than ``max_view_disagreement_mm`` (3 mm) makes the scan untrusted.  Geometry then
-refines what it defines well (:mod:`wrinkleproc.scanrefine`: pronasale, subnasale, alare).
+refines what it defines well (:mod:`wrinkleproc.scanrefine`: the midline points onto the face's
+mirror plane, pronasale, subnasale, alare).
 Public names are re-exported by :mod:`wrinkleproc.autolandmarks`.
 """
 

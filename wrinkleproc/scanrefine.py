@@ -7,6 +7,10 @@ detector trained on photos.  Everything here works in the face's own frame (``fr
 ``forward_out`` out of the face, ``eye_mm`` the outer-eye-corner distance *e*) by casting
 rays along ``-forward_out``: a depth map of the face seen from the front.
 
+midline   : first, the face's mirror plane from the surface alone (:func:`symmetry_plane`: the
+            depth map mirrored onto itself); the midline landmarks (``MIDLINE``) are moved
+            across the face onto it (the detector's lie 0.4-1.5 mm beside it), and the steps
+            below then work on that plane;
 pronasale : the most anterior point of the nose within 0.08 e of the detected one;
 subnasale : on the midline profile, the deepest point below the chord from pronasale to
             labrale superius (the columella-lip junction);
@@ -22,12 +26,17 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
+from scipy.interpolate import RegularGridInterpolator
 from scipy.ndimage import gaussian_filter1d
+from scipy.optimize import least_squares
 
 from wrinkleproc.projection import front_hits
 
-#: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``)
-REFINABLE = ("pronasale", "subnasale", "alare", "pogonion")
+#: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``); "midline" is the
+#: symmetry plane step (it moves the midline landmarks, ``MIDLINE``, onto the face's mirror plane)
+REFINABLE = ("midline", "pronasale", "subnasale", "alare", "pogonion")
+#: the landmarks on the face's mid-sagittal plane that the "midline" step moves onto it
+MIDLINE = ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion")
 #: a depth jump (mm) between neighbouring rays that makes a step: an alar wing overhanging the cheek
 STEP_MM = 2.0
 
@@ -74,6 +83,63 @@ def _midline(points: dict, frame: dict) -> np.ndarray:
     mids = [points[n] for n in ("pronasale", "subnasale", "labrale_superius", "labrale_inferius")
             if _finite(points, n)]
     return np.mean(mids, axis=0)
+
+
+def symmetry_plane(mesh, points: dict, frame: dict, rmi, step: float = 1.0,
+                   max_turn_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The face's mirror plane, (point, unit normal along +lateral), from the surface alone.
+
+    A depth map of the face seen from the front (``step`` mm rays, 0.4 e either side of the
+    detected midline, from below the lower lip to above the inner eye corners) is mirrored
+    across a plane x = a + b y + c f of the face frame (x lateral, y up, f forward: offset,
+    roll and yaw) and compared with itself; the plane minimising the robust (soft L1, 0.5 mm)
+    depth difference is the face's mid-sagittal plane.  None when too little of the map is
+    seen, or when the fit turns the plane more than ``max_turn_deg`` from the frame's
+    lateral axis (the detector's pairs put it within a few degrees)."""
+    if not _finite(points, "labrale_inferius") or not any(_finite(points, n) for n in ("endocanthion_r",
+                                                                                        "endocanthion_l")):
+        return None
+    e = frame["eye_mm"]
+    L, U = frame["lateral"], frame["up"]
+    c = _midline(points, frame)
+    eyes = np.mean([points[n] for n in ("endocanthion_r", "endocanthion_l") if _finite(points, n)], axis=0)
+    y0, y1 = float((points["labrale_inferius"] - c) @ U) - 0.15 * e, float((eyes - c) @ U) + 0.1 * e
+    xs = np.arange(-0.4 * e, 0.4 * e + 1e-9, step)
+    ys = np.arange(y0, y1 + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys)
+    f = forward_of(frame, grid_hits(mesh, frame, c, gx, gy, rmi), c)
+    ok = np.isfinite(f)
+    if ok.sum() < 0.5 * f.size:
+        return None
+    depth = RegularGridInterpolator((ys, xs), f, bounds_error=False, fill_value=np.nan)
+    P = np.column_stack([gx[ok], gy[ok], f[ok]])  # (x, y, f) in the face frame, mm
+
+    def mirrored(q):
+        n = np.array([1.0, -q[1], -q[2]]) / np.sqrt(1.0 + q[1] ** 2 + q[2] ** 2)
+        d = (P - [q[0], 0.0, 0.0]) @ n
+        return P - 2.0 * d[:, None] * n
+
+    def residual(q):
+        m = mirrored(q)
+        r = m[:, 2] - depth(m[:, [1, 0]])
+        return np.where(np.isfinite(r), r, 0.0)
+
+    fit = least_squares(residual, np.zeros(3), loss="soft_l1", f_scale=0.5, x_scale=[1.0, 0.05, 0.05])
+    a, b, cc = fit.x
+    if not fit.success or np.degrees(np.arctan(np.hypot(b, cc))) > max_turn_deg:
+        return None
+    n = np.array([1.0, -b, -cc]) / np.sqrt(1.0 + b * b + cc * cc)
+    normal = n[0] * L + n[1] * U + n[2] * frame["forward_out"]
+    return c + a * L, normal / np.linalg.norm(normal)
+
+
+def onto_plane(mesh, frame: dict, plane: tuple[np.ndarray, np.ndarray], p: np.ndarray, rmi) -> np.ndarray | None:
+    """``p`` moved across the face (along the plane's normal) onto ``plane``, then onto the
+    surface along the frame's forward axis; None when that ray misses."""
+    q, n = plane
+    moved = p - float((p - q) @ n) * n
+    hit = grid_hits(mesh, frame, moved, np.zeros(1), np.zeros(1), rmi)[0]
+    return hit if np.all(np.isfinite(hit)) else None
 
 
 def refine_subnasale(mesh, points: dict, frame: dict, rmi, top: np.ndarray, step: float = 0.25):
@@ -180,6 +246,14 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
     """The refined points among ``names`` (see the module doc; "alare" refines both sides).
     Returns the refined points only: a step that finds nothing is skipped."""
     out: dict[str, np.ndarray] = {}
+    if "midline" in names:
+        plane = symmetry_plane(mesh, points, frame, rmi)
+        if plane is not None:
+            for n in MIDLINE:
+                p = onto_plane(mesh, frame, plane, points[n], rmi) if _finite(points, n) else None
+                if p is not None:
+                    out[n] = p
+            points = {**points, **out}
     if "pronasale" in names and _finite(points, "pronasale"):
         p = refine_pronasale(mesh, points, frame, rmi)
         if p is not None:
