@@ -296,7 +296,8 @@ def test_midline_points_move_onto_the_faces_mirror_plane():
     puts them on the samples: 0.9-1.5 mm to the subject's left), with a face frame turned 3
     degrees off (yaw and roll) and the head in an arbitrary orientation, the plane is found
     within 1 degree and 0.3 mm and every midline point lands within 0.3 mm of it (it
-    started over 1 mm away); the points stay on the surface."""
+    started over 1 mm away); eye corners shifted 1.3-1.5 mm alike ("eyes") end within 0.3 mm
+    of their truth across the face; the points stay on the surface."""
     from scipy.spatial.transform import Rotation
 
     from wrinkleproc import synthetic
@@ -309,7 +310,8 @@ def test_midline_points_move_onto_the_faces_mirror_plane():
     truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
     R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
     mesh.vertices = mesh.vertices @ R.T
-    shift = {"pronasale": 1.2, "subnasale": 1.5, "labrale_superius": 1.8, "labrale_inferius": -1.4, "pogonion": 2.0}
+    shift = {"pronasale": 1.2, "subnasale": 1.5, "labrale_superius": 1.8, "labrale_inferius": -1.4, "pogonion": 2.0,
+             "exocanthion_r": 1.5, "exocanthion_l": 1.5, "endocanthion_r": 1.3, "endocanthion_l": 1.3}
     start = {n: (p + [shift.get(n, 0.0), 0.0, 0.0]) @ R.T for n, p in truth.items()}
     rmi = intersector(mesh)
     frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
@@ -320,11 +322,17 @@ def test_midline_points_move_onto_the_faces_mirror_plane():
     q, n = symmetry_plane(mesh, start, frame, rmi)
     assert np.degrees(np.arccos(abs(n @ x_axis))) < 1.0, n @ x_axis
     assert abs(q @ x_axis) < 0.3, q @ x_axis  # the plane x = 0 (rotated)
-    refined = refine_scan_points(mesh, start, frame, rmi, ("midline",))
+    refined = refine_scan_points(mesh, start, frame, rmi, ("midline", "eyes"))
     for name in MIDLINE:
         assert abs(start[name] @ x_axis) > 1.0
         assert abs(refined[name] @ x_axis) < 0.3, (name, refined[name] @ x_axis)
-    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array([refined[k] for k in MIDLINE]))
+    # "eyes": both corners of a pair shifted alike (as the detector's are on the samples) are
+    # centred on the plane; each keeps its own height and depth
+    for name in ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l"):
+        before = (start[name] - truth[name] @ R.T) @ x_axis
+        after = (refined.get(name, start[name]) - truth[name] @ R.T) @ x_axis
+        assert abs(before) > 1.0 and abs(after) < 0.3, (name, before, after)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array([refined[k] for k in refined]))
     assert dist.max() < 0.05
 
 

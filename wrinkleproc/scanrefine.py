@@ -11,6 +11,9 @@ midline   : first, the face's mirror plane from the surface alone (:func:`symmet
             depth map mirrored onto itself); the midline landmarks (``MIDLINE``) are moved
             across the face onto it (the detector's lie 0.4-1.5 mm beside it), and the steps
             below then work on that plane;
+eyes      : (with midline; off by default, docs/landmarks.md) each eye-corner pair (exocanthion, endocanthion) moved across the
+            face, both corners alike, until its midpoint lies on that plane (the detector
+            shifts both corners of a pair the same way; each keeps its height and depth);
 pronasale : the most anterior point of the nose within 0.08 e of the detected one;
 subnasale : on the midline profile, the deepest point below the chord from pronasale to
             labrale superius (the columella-lip junction);
@@ -33,10 +36,14 @@ from scipy.optimize import least_squares
 from wrinkleproc.projection import front_hits
 
 #: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``); "midline" is the
-#: symmetry plane step (it moves the midline landmarks, ``MIDLINE``, onto the face's mirror plane)
-REFINABLE = ("midline", "pronasale", "subnasale", "alare", "pogonion")
+#: symmetry plane step (it moves the midline landmarks, ``MIDLINE``, onto the face's mirror plane),
+#: "eyes" (with "midline") centres the eye-corner pairs on that plane
+REFINABLE = ("midline", "eyes", "pronasale", "subnasale", "alare", "pogonion")
 #: the landmarks on the face's mid-sagittal plane that the "midline" step moves onto it
 MIDLINE = ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion")
+#: the pairs the "eyes" step centres on that plane (their midpoint moved onto it, both points by
+#: the same amount: each keeps its height, depth and the pair its width)
+EYE_PAIRS = (("exocanthion_r", "exocanthion_l"), ("endocanthion_r", "endocanthion_l"))
 #: a depth jump (mm) between neighbouring rays that makes a step: an alar wing overhanging the cheek
 STEP_MM = 2.0
 
@@ -253,6 +260,15 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
                 p = onto_plane(mesh, frame, plane, points[n], rmi) if _finite(points, n) else None
                 if p is not None:
                     out[n] = p
+            if "eyes" in names:
+                for a, b in EYE_PAIRS:
+                    if _finite(points, a, b):
+                        q, n = plane
+                        shift = float((0.5 * (points[a] + points[b]) - q) @ n)
+                        for k in (a, b):
+                            h = grid_hits(mesh, frame, points[k] - shift * n, np.zeros(1), np.zeros(1), rmi)[0]
+                            if np.all(np.isfinite(h)):
+                                out[k] = h
             points = {**points, **out}
     if "pronasale" in names and _finite(points, "pronasale"):
         p = refine_pronasale(mesh, points, frame, rmi)
