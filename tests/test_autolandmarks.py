@@ -194,7 +194,7 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     """The ICT mean head's own Multi-PIE landmark vertices are the truth (independent of us).
     Issue 13 asks 2 mm mean for the eyes, mouth and pronasale, 3 mm for subnasale; measured
     (docs/landmarks.md): endocanthion 1.3-1.7, cheilion 1.4-2.3, labrale 0.6-2.5, pronasale
-    0.3, subnasale 0.4-0.8, exocanthion 2.4-3.7 mm."""
+    0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8 before), exocanthion 2.4-3.7 mm."""
     mesh, truth, *_ = ict
     res = ict_scan
     assert res.trusted, [p.line() for p in res.problems]
@@ -205,6 +205,10 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     assert np.mean(core) < 2.0, err
     assert err["subnasale"] < 3.0 and err["pronasale"] < 1.5, err
     assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.0, err
+    # the midline points on the face's mirror plane (scanrefine "midline"): across the face
+    # (x) within 0.3 mm of the Multi-PIE vertices (measured 0.0-0.1; the detector's own 0.4-0.6)
+    for n in ("subnasale", "labrale_superius", "labrale_inferius"):
+        assert abs(res.points[n][0] - truth[n][0]) < 0.3, (n, res.points[n][0] - truth[n][0])
     # every point lies on the surface
     _, dist, _ = trimesh.proximity.closest_point(mesh, np.array(list(res.points.values())))
     assert dist.max() < 0.05
