@@ -102,7 +102,8 @@ def symmetry_plane(mesh, points: dict, frame: dict, rmi, step: float = 1.0,
     roll and yaw) and compared with itself; the plane minimising the robust (soft L1, 0.5 mm)
     depth difference is the face's mid-sagittal plane.  None when too little of the map is
     seen, or when the fit turns the plane more than ``max_turn_deg`` from the frame's
-    lateral axis (the detector's pairs put it within a few degrees)."""
+    lateral axis (the detector's pairs put it within a few degrees) or moves it 0.1 e or more
+    from the detected midline (both bound the fit)."""
     if not _finite(points, "labrale_inferius") or not any(_finite(points, n) for n in ("endocanthion_r",
                                                                                         "endocanthion_l")):
         return None
@@ -131,9 +132,12 @@ def symmetry_plane(mesh, points: dict, frame: dict, rmi, step: float = 1.0,
         r = m[:, 2] - depth(m[:, [1, 0]])
         return np.where(np.isfinite(r), r, 0.0)
 
-    fit = least_squares(residual, np.zeros(3), loss="soft_l1", f_scale=0.5, x_scale=[1.0, 0.05, 0.05])
+    # bounded: a mirror pushed off the map (its residuals zero there) is no better fit
+    t = np.tan(np.radians(max_turn_deg))
+    fit = least_squares(residual, np.zeros(3), loss="soft_l1", f_scale=0.5, x_scale=[1.0, 0.05, 0.05],
+                        bounds=([-0.1 * e, -t, -t], [0.1 * e, t, t]))
     a, b, cc = fit.x
-    if not fit.success or np.degrees(np.arctan(np.hypot(b, cc))) > max_turn_deg:
+    if not fit.success or np.degrees(np.arctan(np.hypot(b, cc))) > max_turn_deg or abs(a) >= 0.1 * e - 1e-6:
         return None
     n = np.array([1.0, -b, -cc]) / np.sqrt(1.0 + b * b + cc * cc)
     normal = n[0] * L + n[1] * U + n[2] * frame["forward_out"]
