@@ -194,7 +194,7 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     """The ICT mean head's own Multi-PIE landmark vertices are the truth (independent of us).
     Issue 13 asks 2 mm mean for the eyes, mouth and pronasale, 3 mm for subnasale; measured
     (docs/landmarks.md): endocanthion 1.3-1.7, cheilion 1.4-2.3, labrale 0.6-2.5, pronasale
-    0.3, subnasale 0.4-0.8, exocanthion 2.4-3.7 mm."""
+    0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8 before), exocanthion 2.4-3.7 mm."""
     mesh, truth, *_ = ict
     res = ict_scan
     assert res.trusted, [p.line() for p in res.problems]
@@ -205,6 +205,10 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     assert np.mean(core) < 2.0, err
     assert err["subnasale"] < 3.0 and err["pronasale"] < 1.5, err
     assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.0, err
+    # the midline points on the face's mirror plane (scanrefine "midline"): across the face
+    # (x) within 0.3 mm of the Multi-PIE vertices (measured 0.0-0.1; the detector's own 0.4-0.6)
+    for n in ("subnasale", "labrale_superius", "labrale_inferius"):
+        assert abs(res.points[n][0] - truth[n][0]) < 0.3, (n, res.points[n][0] - truth[n][0])
     # every point lies on the surface
     _, dist, _ = trimesh.proximity.closest_point(mesh, np.array(list(res.points.values())))
     assert dist.max() < 0.05
@@ -288,6 +292,52 @@ def test_geometry_refines_nose_points_on_a_head_with_analytic_truth():
     for n, lim in limit.items():
         err, before = np.linalg.norm(refined[n] - truth[n]), np.linalg.norm(start[n] - truth[n])
         assert err < lim and err < before, (n, err, before)
+
+
+def test_midline_points_move_onto_the_faces_mirror_plane():
+    """The "midline" refinement alone, no detector: the synthetic head is mirror-symmetric
+    about x = 0.  Its midline landmarks started 1-2 mm beside that plane (where the detector
+    puts them on the samples: 0.9-1.5 mm to the subject's left), with a face frame turned 3
+    degrees off (yaw and roll) and the head in an arbitrary orientation, the plane is found
+    within 1 degree and 0.3 mm and every midline point lands within 0.3 mm of it (it
+    started over 1 mm away); eye corners shifted 1.3-1.5 mm alike ("eyes") end within 0.3 mm
+    of their truth across the face; the points stay on the surface."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import MIDLINE, refine_scan_points, symmetry_plane
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    shift = {"pronasale": 1.2, "subnasale": 1.5, "labrale_superius": 1.8, "labrale_inferius": -1.4, "pogonion": 2.0,
+             "exocanthion_r": 1.5, "exocanthion_l": 1.5, "endocanthion_r": 1.3, "endocanthion_l": 1.3}
+    start = {n: (p + [shift.get(n, 0.0), 0.0, 0.0]) @ R.T for n, p in truth.items()}
+    rmi = intersector(mesh)
+    frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
+    turn = Rotation.from_rotvec(np.radians(3.0) * (frame["up"] + frame["forward_out"]) / np.sqrt(2)).as_matrix()
+    frame = {**frame, "lateral": turn @ frame["lateral"], "up": turn @ frame["up"],
+             "forward_out": turn @ frame["forward_out"]}
+    x_axis = np.array([1.0, 0.0, 0.0]) @ R.T
+    q, n = symmetry_plane(mesh, start, frame, rmi)
+    assert np.degrees(np.arccos(abs(n @ x_axis))) < 1.0, n @ x_axis
+    assert abs(q @ x_axis) < 0.3, q @ x_axis  # the plane x = 0 (rotated)
+    refined = refine_scan_points(mesh, start, frame, rmi, ("midline", "eyes"))
+    for name in MIDLINE:
+        assert abs(start[name] @ x_axis) > 1.0
+        assert abs(refined[name] @ x_axis) < 0.3, (name, refined[name] @ x_axis)
+    # "eyes": both corners of a pair shifted alike (as the detector's are on the samples) are
+    # centred on the plane; each keeps its own height and depth
+    for name in ("exocanthion_r", "exocanthion_l", "endocanthion_r", "endocanthion_l"):
+        before = (start[name] - truth[name] @ R.T) @ x_axis
+        after = (refined.get(name, start[name]) - truth[name] @ R.T) @ x_axis
+        assert abs(before) > 1.0 and abs(after) < 0.3, (name, before, after)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array([refined[k] for k in refined]))
+    assert dist.max() < 0.05
 
 
 def test_views_vote_and_disagreement_is_flagged():
