@@ -143,6 +143,7 @@ decimate:                     # the final mesh brought under the profile's trian
   protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
 report:                       # report.html / report.pdf
   supersample: 2              # rays per preview pixel along each axis in the large previews (2: 4 rays, smooth edges)
+  adaptive: true              # the s x s rays only where a pixel's centre ray meets an edge (silhouette, crease, groove wall)
 colour:                       # colour figurines (issue 19, docs/colour.md): profiles with colour_format only
   grazing_deg: [10.0, 35.0]   # photo weight 0 at this angle above the surface's tangent plane, 1 from the second
   visibility_tol_mm: 1.5      # a vertex is seen when the camera's ray hits the scan within this of it (scan mm)

@@ -118,3 +118,29 @@ def test_pdf_embeds_the_preview_pngs_as_they_are(tmp_path):
     n = int(re.search(rb"/Length (\d+)", exact[0]).group(1))
     decoded = Image.open(io.BytesIO(_png_from_stream(53, 37, pdf[start:start + n])))
     assert np.array_equal(np.asarray(decoded.convert("RGB")), rgb)
+
+
+def test_adaptive_supersampling_matches_the_full_grid_with_a_third_of_the_rays():
+    """report.adaptive: s x s rays only in pixels whose centre ray meets an edge (render.cast).  On the sample
+    head seen three-quarter (silhouette, ear, nose, lips, eyes), the image is the full 2 x 2 grid's to within 2
+    grey levels at the 99.9th percentile (one ray a pixel is more than ten times as far off there: the edges
+    are where it differs), and it casts at most 40 % of the rays."""
+    from tests.helpers import SMALL_HEAD
+    from wrinkleproc.render import cast, intersector, shade
+    from wrinkleproc.report import _view
+    from wrinkleproc.synthetic import head_mesh
+
+    head = head_mesh(SMALL_HEAD)
+    cam = _view(head, 35.0, 480, 620)
+    rmi = intersector(head)
+    full_hits, ada_hits = (cast(head, cam, rmi=rmi, supersample=2, adaptive=a) for a in (False, True))
+    full, ada = (shade(h, raking=0.9).image.astype(int) for h in (full_hits, ada_hits))
+    centre = shade(cast(head, cam, rmi=rmi, supersample=1), raking=0.9).image.astype(int)
+    diff = np.abs(ada - full).max(axis=2)
+    assert np.percentile(diff, 99.9) <= 2, np.percentile(diff, 99.9)
+    assert len(ada_hits.face) <= 0.4 * len(full_hits.face), (len(ada_hits.face), len(full_hits.face))
+
+    # one ray a pixel (what the adaptive cast does away from edges) is far off the full grid at the edges
+    off = np.abs(centre - full).max(axis=2)
+    assert np.percentile(off, 99.9) > 10 * max(1.0, np.percentile(diff, 99.9)), (np.percentile(off, 99.9),
+                                                                                np.percentile(diff, 99.9))

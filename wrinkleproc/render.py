@@ -97,7 +97,9 @@ class Hits:
 
     face, points, t : per ray (supersampled grid, row-major) as :func:`first_hits`;
     hit : face >= 0; dirs : (n, 3) ray directions; bary, normals : (k, 3) barycentric
-    coordinates and smooth normals (turned towards the viewer) at the k hits."""
+    coordinates and smooth normals (turned towards the viewer) at the k hits.
+    pixel, weight : (n,) the pixel (row-major index) each ray shades and its share of it,
+    for an adaptive cast (:func:`cast` with ``adaptive``); None for a full grid."""
 
     mesh: trimesh.Trimesh
     camera: Camera
@@ -109,17 +111,23 @@ class Hits:
     hit: np.ndarray
     bary: np.ndarray
     normals: np.ndarray
+    pixel: np.ndarray | None = None
+    weight: np.ndarray | None = None
+    centre: tuple | None = None  # adaptive: (face, t, points) of the pixel-centre rays, for the Render
 
 
-def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 1) -> Hits:
-    """Cast one primary ray per (sub)pixel of ``camera`` at ``mesh``: the geometry half of
-    :func:`render`."""
-    s = int(max(1, supersample))
-    w, h = camera.width, camera.height
-    ys, xs = np.mgrid[0:h * s, 0:w * s]
-    px = np.column_stack([(xs.ravel() + 0.5) / s - 0.5, (ys.ravel() + 0.5) / s - 0.5])
+#: adaptive supersampling: a pixel gets its s x s rays when its centre ray differs from a
+#: 4-neighbour's -- hit / miss, another depth by more than EDGE_DEPTH_PX pixel footprints,
+#: normals more than EDGE_NORMAL_DEG apart (silhouettes, occlusions, creases, groove walls)
+EDGE_DEPTH_PX = 3.0
+EDGE_NORMAL_DEG = 20.0
+
+
+def _rays_hits(mesh: trimesh.Trimesh, camera: Camera, px: np.ndarray, rmi) -> tuple:
+    """Primary rays through pixel positions ``px`` (k, 2): origins, dirs, face, t, hit,
+    points, bary and viewer-facing smooth normals at the hits."""
     origins, dirs = camera.rays(px)
-    face, t, bary_all = primary_hits(rmi or intersector(mesh), origins, dirs)
+    face, t, bary_all = primary_hits(rmi, origins, dirs)
     hit = face >= 0
     pts = np.full((len(face), 3), np.nan)
     pts[hit] = origins[hit] + t[hit, None] * dirs[hit]
@@ -130,7 +138,63 @@ def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 
         # face the viewer: flip normals seen from behind (open scans, inside views)
         flip = np.einsum("ij,ij->i", n, dirs[hit]) > 0
         n[flip] *= -1
-    return Hits(mesh, camera, s, face, pts, t, dirs, hit, bary, n)
+    return origins, dirs, face, t, hit, pts, bary, n
+
+
+def edge_pixels(hit: np.ndarray, t: np.ndarray, normals: np.ndarray, focal_px: float) -> np.ndarray:
+    """(h, w) bool: pixels whose centre ray differs from a 4-neighbour's (see EDGE_DEPTH_PX,
+    EDGE_NORMAL_DEG); ``hit``, ``t`` (h, w), ``normals`` (h, w, 3) (zero at misses)."""
+    edge = np.zeros(hit.shape, dtype=bool)
+    cos = np.cos(np.radians(EDGE_NORMAL_DEG))
+    tt = np.where(hit, t, 0.0)
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+                 ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        both = hit[a] & hit[b]
+        foot = EDGE_DEPTH_PX * np.maximum(tt[a], tt[b]) / focal_px  # a pixel's width at that depth, times 3
+        d = (hit[a] != hit[b]) | (both & (np.abs(tt[a] - tt[b]) > foot)) \
+            | (both & (np.einsum("ijk,ijk->ij", normals[a], normals[b]) < cos))
+        edge[a] |= d
+        edge[b] |= d
+    return edge
+
+
+def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 1, adaptive: bool = False) -> Hits:
+    """Cast one primary ray per (sub)pixel of ``camera`` at ``mesh``: the geometry half of
+    :func:`render`.
+
+    adaptive (with supersample s > 1): one ray through each pixel centre, then s x s rays
+    only in the pixels :func:`edge_pixels` finds (silhouettes, occlusions, creases, groove
+    walls), where the full grid's anti-aliasing shows; elsewhere the surface's shading is
+    smooth across a pixel and the centre ray stands for the s x s mean.  The report's large
+    previews: about a quarter of the rays of the full grid (issue 14)."""
+    s = int(max(1, supersample))
+    w, h = camera.width, camera.height
+    rmi = rmi or intersector(mesh)
+    if not adaptive or s == 1:
+        ys, xs = np.mgrid[0:h * s, 0:w * s]
+        px = np.column_stack([(xs.ravel() + 0.5) / s - 0.5, (ys.ravel() + 0.5) / s - 0.5])
+        _, dirs, face, t, hit, pts, bary, n = _rays_hits(mesh, camera, px, rmi)
+        return Hits(mesh, camera, s, face, pts, t, dirs, hit, bary, n)
+    ys, xs = np.mgrid[0:h, 0:w]
+    _, dirs, face, t, hit, pts, bary, n = _rays_hits(mesh, camera, np.column_stack([xs.ravel(), ys.ravel()]), rmi)
+    normals = np.zeros((h * w, 3))
+    normals[hit] = n
+    edge = edge_pixels(hit.reshape(h, w), t.reshape(h, w), normals.reshape(h, w, 3),
+                       float(camera.K[0, 0])).ravel()
+    ep = np.flatnonzero(edge)
+    if len(ep):
+        off = (np.arange(s) + 0.5) / s - 0.5
+        oy, ox = np.meshgrid(off, off, indexing="ij")
+        sub = np.column_stack([(xs.ravel()[ep, None] + ox.ravel()).ravel(), (ys.ravel()[ep, None] + oy.ravel()).ravel()])
+        _, d2, f2, t2, h2, p2, b2, n2 = _rays_hits(mesh, camera, sub, rmi)
+        keep = ~edge  # centre rays of smooth pixels, then every sub-ray of the edge pixels
+        pixel = np.concatenate([np.flatnonzero(keep), np.repeat(ep, s * s)])
+        weight = np.concatenate([np.ones(int(keep.sum())), np.full(len(ep) * s * s, 1.0 / (s * s))])
+        kh = keep[hit]  # of the centre rays' hits, those of kept pixels (bary and n are per hit)
+        return Hits(mesh, camera, s, np.concatenate([face[keep], f2]), np.concatenate([pts[keep], p2]),
+                    np.concatenate([t[keep], t2]), np.concatenate([dirs[keep], d2]), np.concatenate([hit[keep], h2]),
+                    np.concatenate([bary[kh], b2]), np.concatenate([n[kh], n2]), pixel, weight, (face, t, pts))
+    return Hits(mesh, camera, 1, face, pts, t, dirs, hit, bary, n)
 
 
 def render(mesh: trimesh.Trimesh, camera: Camera, *, raking: float = 0.6, key=None, rake=None,
@@ -177,6 +241,11 @@ def shade(hits: Hits, *, raking: float = 0.6, key=None, rake=None, colors: np.nd
         else:
             base = np.asarray(colors)[face[hit]]
         img[hit] = np.clip(base, 0, 1) if flat else np.clip(base * lam[:, None] + spec[:, None], 0, 1)
+    if hits.pixel is not None:  # adaptive: each pixel the weighted sum of its rays (weights sum to 1)
+        img = np.column_stack([np.bincount(hits.pixel, img[:, c] * hits.weight, minlength=h * w) for c in range(3)])
+        face, t, pts = hits.centre
+        return Render((img * 255 + 0.5).astype(np.uint8).reshape(h, w, 3), face.reshape(h, w),
+                      t.reshape(h, w), pts.reshape(h, w, 3))
     img = img.reshape(h * s, w * s, 3)
     if s > 1:  # the mean of each s x s block, as s² strided sums (a mean over two axes is 7x slower)
         acc = img[0::s, 0::s].copy()

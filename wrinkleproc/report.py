@@ -197,7 +197,9 @@ def write_previews(out_dir: Path, run) -> ReportImages:
     solid = run.solid
     reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
     rmi_p, rmi_r = intersector(printed), intersector(reference)
-    ss = int(section(getattr(run, "config", None), "report")["supersample"])  # the large previews' anti-aliasing
+    rcfg = section(getattr(run, "config", None), "report")
+    ss = int(rcfg["supersample"])  # the large previews' anti-aliasing
+    adaptive = bool(rcfg["adaptive"])  # ... cast only where a pixel meets an edge (render.cast)
     casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
     jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
 
@@ -237,7 +239,7 @@ def write_previews(out_dir: Path, run) -> ReportImages:
 
     def cast_and_shade(cast_key: tuple) -> None:
         mesh, cam, rmi, ss = casts[cast_key]
-        hits = cast(mesh, cam, rmi=rmi, supersample=ss)
+        hits = cast(mesh, cam, rmi=rmi, supersample=ss, adaptive=adaptive)
         for image_key, k, shading in jobs:
             if k == cast_key:
                 save_png(out_dir / f"previews/{image_key}.png", shade(hits, **shading).image)

@@ -193,6 +193,7 @@ properties:
     additionalProperties: false
     properties:
       supersample: {type: integer, minimum: 1, maximum: 4}
+      adaptive: {type: boolean}
   colour:
     type: object
     additionalProperties: false
