@@ -123,3 +123,38 @@ def test_hollow_with_plinth_keeps_escape_holes_open():
     rep = inspect.inspect_mesh(out, prof, self_intersections=False)
     assert res.hollow["removed_mm3"] > 0
     assert rep.check("sealed_voids").status == "pass" and rep.check("shells").status == "pass"
+
+
+def test_already_flat_solid_skips_manifold3d_with_the_same_result(monkeypatch):
+    """A closed solid that stands flat (no cut, no plinth, no hollowing) is laid out without a
+    manifold3d round trip: the same triangles, the float32 positions manifold3d would have stored
+    (the same set of vertex rows), the same volume; an open one still goes to manifold3d and is
+    refused with its reason."""
+    solid = trimesh.creation.cylinder(radius=30.0, height=80.0, sections=96)
+    fast, res = layout.layout_for_print(solid, height_mm=60.0, base="flat", up=(0, 0, 1), forward=(0, -1, 0))
+    calls = []
+    real = layout._manifold_layout
+    monkeypatch.setattr(layout, "_manifold_layout", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(layout, "closed_oriented", lambda f: False)  # force the manifold3d path
+    slow, res_slow = layout.layout_for_print(solid, height_mm=60.0, base="flat", up=(0, 0, 1), forward=(0, -1, 0))
+    assert calls and res.notes == res_slow.notes == []
+    assert len(fast.faces) == len(slow.faces)
+    rows = lambda m: np.unique(np.asarray(m.vertices), axis=0)  # noqa: E731 - manifold3d may reorder vertices
+    assert np.array_equal(rows(fast), rows(slow))
+    assert res.volume_mm3 == pytest.approx(res_slow.volume_mm3, rel=1e-6)
+    assert res.scan_to_print == res_slow.scan_to_print
+    monkeypatch.undo()
+    open_solid = trimesh.Trimesh(solid.vertices, solid.faces[1:], process=False)
+    with pytest.raises(layout.LayoutError, match="closed, outward-oriented"):
+        layout.layout_for_print(open_solid, height_mm=60.0, base="flat", up=(0, 0, 1), forward=(0, -1, 0))
+
+
+def test_closed_oriented_is_every_edge_twice_once_each_way():
+    from wrinkleproc.meshops import closed_oriented
+
+    F = np.asarray(trimesh.creation.icosphere(3).faces)
+    assert closed_oriented(F)
+    assert not closed_oriented(F[1:])                                  # a hole
+    assert not closed_oriented(np.vstack([F[:1, ::-1], F[1:]]))        # one face flipped
+    assert not closed_oriented(np.vstack([F, F[:1]]))                  # a face twice
+    assert closed_oriented(np.vstack([F, F + F.max() + 1]))

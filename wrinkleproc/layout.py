@@ -27,6 +27,7 @@ from wrinkleproc.meshops import (
     face_cross,
     from_manifold,
     from_manifold64,
+    signed_volumes,
     submesh,
     to_manifold,
     to_manifold64,
@@ -172,24 +173,17 @@ def layout_for_print(
     centre = 0.5 * (vr.min(axis=0) + vr.max(axis=0))
     t = np.array([-centre[0], -centre[1], -vr[:, 2].min()])
     vp = vr + t
-    man = to_manifold(vp, f)
-    if man.status() != m3.Error.NoError or man.volume() <= 0:
-        raise LayoutError(f"layout needs a closed, outward-oriented solid (manifold3d {man.status().name}, "
-                          f"volume {man.volume():.3g}): run repair first")
-    if base in ("flat", "plinth", "relief") and not _flat_bottom(vp, f, s):
-        zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
-        man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)
-        notes.append(f"cut a flat base {zcut:.2f} mm above the lowest point")
-    if base == "relief":
-        notes.append("printed as a relief: the flat back (towards +y) is the mounting face")
-    if base == "plinth":
-        man = _add_plinth(man, s)
-        notes.append(f"plinth {s['plinth_height_mm']:.1f} mm high")
-    hollow_info = None
-    if hollow:  # after the plinth, so the escape holes go through it
-        man, hollow_info = _hollow(man, profile or {}, s)
-        notes.append(hollow_info["note"])
-    vo, fo = from_manifold(man)
+    cut = base in ("flat", "plinth", "relief") and not _flat_bottom(vp, f, s)
+    if not (cut or base == "plinth" or hollow) and np.isfinite(vp).all() and closed_oriented(f) \
+            and signed_volumes(vp, f)[0] > 0:
+        # nothing for manifold3d to do (already flat, no plinth, no hollowing): the float32 positions it
+        # would store, the same triangles, without building and reading back a solid (1M: ~3 s)
+        vo, fo, hollow_info = vp.astype(np.float32).astype(np.float64), f, None
+        volume = float(signed_volumes(vo, fo)[0])
+        if base == "relief":
+            notes.append(RELIEF_NOTE)
+    else:
+        _, vo, fo, volume, hollow_info = _manifold_layout(vp, f, cut, base, hollow, profile, s, notes)
     shift = np.array([0.0, 0.0, -vo[:, 2].min()])
     lo, hi = vo.min(axis=0), vo.max(axis=0)
     shift[:2] = -0.5 * (lo[:2] + hi[:2])
@@ -204,7 +198,7 @@ def layout_for_print(
         height_mm=float(np.ptp(vo[:, 2])),
         extents_mm=np.ptp(vo, axis=0).tolist(),
         base=base,
-        volume_mm3=float(man.volume()),
+        volume_mm3=volume,
         triangles=int(len(fo)),
         up=up_vec.tolist(),
         forward=(-rot[1]).tolist(),
@@ -272,6 +266,34 @@ def apply_transform(points: np.ndarray, scan_to_print) -> np.ndarray:
     """Map (n, 3) scan points to print coordinates with a 4×4 matrix (nested list or array)."""
     m = np.asarray(scan_to_print, dtype=np.float64)
     return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+RELIEF_NOTE = "printed as a relief: the flat back (towards +y) is the mounting face"
+
+
+def _manifold_layout(vp: np.ndarray, f: np.ndarray, cut: bool, base: str, hollow: bool, profile: dict | None,
+                     s: dict, notes: list[str]) -> tuple:
+    """The solid through manifold3d: checked, cut flat (``cut``), plinth added, hollowed.
+    Returns (manifold, vertices, faces, volume mm³, hollow info or None); notes appended."""
+    man = to_manifold(vp, f)
+    if man.status() != m3.Error.NoError or man.volume() <= 0:
+        raise LayoutError(f"layout needs a closed, outward-oriented solid (manifold3d {man.status().name}, "
+                          f"volume {man.volume():.3g}): run repair first")
+    if cut:
+        zcut = s["flat_cut_frac"] * float(np.ptp(vp[:, 2]))
+        man = man.trim_by_plane((0.0, 0.0, 1.0), zcut)
+        notes.append(f"cut a flat base {zcut:.2f} mm above the lowest point")
+    if base == "relief":
+        notes.append(RELIEF_NOTE)
+    if base == "plinth":
+        man = _add_plinth(man, s)
+        notes.append(f"plinth {s['plinth_height_mm']:.1f} mm high")
+    hollow_info = None
+    if hollow:  # after the plinth, so the escape holes go through it
+        man, hollow_info = _hollow(man, profile or {}, s)
+        notes.append(hollow_info["note"])
+    vo, fo = from_manifold(man)
+    return man, vo, fo, float(man.volume()), hollow_info
 
 
 def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:

@@ -126,9 +126,9 @@ def closed_oriented(faces: np.ndarray) -> bool:
     k = np.sort(edge_key(d[:, 0], d[:, 1], directed=True))
     if len(k) == 0 or (k[1:] == k[:-1]).any():
         return False
-    r = edge_key(d[:, 1], d[:, 0], directed=True)
-    pos = np.minimum(np.searchsorted(k, r), len(k) - 1)
-    return bool((k[pos] == r).all())
+    # the directed edges are distinct: each one's reverse is among them iff the reversed keys,
+    # sorted, are the keys (a second sort: cache-friendly, unlike a searchsorted of 3m random keys)
+    return bool(np.array_equal(k, np.sort(edge_key(d[:, 1], d[:, 0], directed=True))))
 
 
 def duplicate_face_count(faces: np.ndarray) -> int:
