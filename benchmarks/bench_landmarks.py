@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of the automatic landmarks (issue 13) on real heads and the sample heads.
 
-    python benchmarks/bench_landmarks.py [--quick] [--repeat N]
+    python benchmarks/bench_landmarks.py [--quick] [--repeat N] [--refine midline,canthi,...]
 
 Tables (medians; timings measured on a shared machine, the load average is printed):
 
@@ -100,7 +100,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="the ICT head and one sample only, fewer cases")
     ap.add_argument("--repeat", type=int, default=3, help="timing repeats (median)")
     ap.add_argument("--samples", action="store_true", help="the sample heads only (tables 1 and 2)")
+    ap.add_argument("--refine", help="the scan refinements to run, comma-separated (config autolandmarks.refine; "
+                    "default: config/config.yaml's)")
     args = ap.parse_args()
+    config = {"autolandmarks": {"refine": [r for r in args.refine.split(",") if r]}} if args.refine is not None else None
+    if config:
+        print("refine:", ", ".join(config["autolandmarks"]["refine"]) or "none")
     print(f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} on {os.cpu_count()} cores")
     t = time.perf_counter()
     fm = facemesh.FaceMesh()
@@ -120,7 +125,7 @@ def main() -> None:
             photo = al.detect_photo(img, fm=fm)
             tp.append(time.perf_counter() - t)
             t = time.perf_counter()
-            scan = al.detect_scan(mesh, fm=fm)
+            scan = al.detect_scan(mesh, fm=fm, config=config)
             ts.append(time.perf_counter() - t)
             cpu.append(time.process_time() - c0)
             tf.append(scan.info.get("front_search_s", float("nan")))

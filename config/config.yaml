@@ -62,7 +62,7 @@ autolandmarks:
   max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
   synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
   synthesis_focal_relaxation: 2.5  # no EXIF: the next pass renders with the focal step x this (log focal; 1 = plain)
-  refine: [midline, pronasale, subnasale, alare]  # scan landmarks refined from the geometry (scanrefine.py; midline: onto the face's mirror plane; also: eyes, pogonion)
+  refine: [midline, canthi, pronasale, subnasale, alare]  # scan landmarks refined from the geometry (scanrefine.py; midline: onto the face's mirror plane; canthi: the eye corners where the lid slit ends; also: eyes, pogonion)
 
 projection:
   max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting

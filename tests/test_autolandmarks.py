@@ -193,8 +193,11 @@ def ict_scan(ict, fm):
 def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_scan):
     """The ICT mean head's own Multi-PIE landmark vertices are the truth (independent of us).
     Issue 13 asks 2 mm mean for the eyes, mouth and pronasale, 3 mm for subnasale; measured
-    (docs/landmarks.md): endocanthion 1.3-1.7, cheilion 1.4-2.3, labrale 0.6-2.5, pronasale
-    0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8 before), exocanthion 2.4-3.7 mm."""
+    (docs/landmarks.md): endocanthion 1.3 (where the lid slit ends; the detector's 1.0-1.6),
+    cheilion 1.4-2.3, labrale 0.6-2.5, pronasale 0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8
+    before), exocanthion 5.0-5.1 mm: its Multi-PIE vertices lie under the lid, 4.7-5.0 mm behind
+    the surface seen from the front (the nearest point of that surface 1.8 mm from them), and
+    the slit's end on the lid margins is 5 mm from them (the detector's own points 3.4-4.3)."""
     mesh, truth, *_ = ict
     res = ict_scan
     assert res.trusted, [p.line() for p in res.problems]
@@ -204,7 +207,7 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
                              "labrale_superius", "labrale_inferius")]
     assert np.mean(core) < 2.0, err
     assert err["subnasale"] < 3.0 and err["pronasale"] < 1.5, err
-    assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.0, err
+    assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.5, err
     # the midline points on the face's mirror plane (scanrefine "midline"): across the face
     # (x) within 0.3 mm of the Multi-PIE vertices (measured 0.0-0.1; the detector's own 0.4-0.6)
     for n in ("subnasale", "labrale_superius", "labrale_inferius"):
@@ -614,3 +617,67 @@ def test_enough_operator_landmarks_are_used_alone_when_the_detector_fails(tmp_pa
     assert info["landmarks"]["mode"] == "operator"
     assert any("no face found on the photo" in w and "used alone" in w for w in info["warnings"])
     assert (tmp_path / "out" / "landmarks.auto.json").exists()
+
+
+def test_eye_corners_move_to_where_the_fissure_ends():
+    """The "canthi" refinement alone, no detector: the synthetic head's eye corners are where
+    its lid margins meet (the samples' truth).  Started where the detector puts them on such a
+    head (2 mm below, 0.3-2 mm across: measured on the three samples), with the head in an
+    arbitrary orientation, each corner lands within issue 13's 2 mm of its truth (the outer
+    ones within 1 mm; measured 0.5-0.8 outer, 0.9-1.6 inner) and at least 0.5 mm nearer than it
+    started; without the step they stay 2.3-2.6 mm away.  On a sphere (no slit) nothing moves."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import CANTHI, refine_scan_points
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [20, -70, 35], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    # x lateral (subject's right -> left), y up: the detector's offsets on the samples
+    offset = {"exocanthion_r": [0.3, -2.1, 0.0], "exocanthion_l": [1.6, -2.0, 0.0],
+              "endocanthion_r": [0.5, -1.9, 0.0], "endocanthion_l": [2.0, -1.6, 0.0]}
+    start = {n: p @ R.T for n, p in truth.items()}
+    rmi = intersector(mesh)
+    for n, d in offset.items():  # the offset point, back on the surface along the view axis
+        o = (truth[n] + d + [0.0, 0.0, 50.0]) @ R.T
+        start[n] = rmi.intersects_location([o], [np.array([0.0, 0.0, -1.0]) @ R.T], multiple_hits=False)[0][0]
+    frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
+    refined = refine_scan_points(mesh, start, frame, rmi, ("canthi",))
+    for n in CANTHI:
+        before = np.linalg.norm(start[n] - truth[n] @ R.T)
+        err = np.linalg.norm(refined.get(n, start[n]) - truth[n] @ R.T)
+        assert before > 1.9, (n, before)
+        assert err < (1.0 if n.startswith("exo") else 2.0) and err < before - 0.5, (n, err, before)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.array([refined[k] for k in refined]))
+    assert dist.max() < 0.05
+    # a sphere the size of a head: no slit between lids, so no corner moves
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=90.0)
+    pts = {"exocanthion_r": [-45.0, 0.0, 75.0], "endocanthion_r": [-16.0, 0.0, 88.0],
+           "endocanthion_l": [16.0, 0.0, 88.0], "exocanthion_l": [45.0, 0.0, 75.0]}
+    pts = {n: np.asarray(p, float) * 90.0 / np.linalg.norm(p) for n, p in pts.items()}
+    ball_frame = {"lateral": np.array([1.0, 0, 0]), "up": np.array([0, 1.0, 0]), "forward_out": np.array([0, 0, 1.0]),
+                  "eye_mm": 90.0}
+    assert refine_scan_points(ball, pts, ball_frame, intersector(ball), ("canthi",)) == {}
+
+
+def test_fissure_track_follows_the_slit_and_ends_where_it_fades():
+    """The two pure steps of the "canthi" refinement on a made-up bend map: a slit that drifts
+    one row per column is followed (not the stronger groove 6 rows away), and its end is the
+    last column at 0.6 of its starting strength; a slit that never fades gives no end."""
+    from wrinkleproc.scanrefine import fissure_end, fissure_track
+
+    bend = np.zeros((20, 12))
+    rows = 5 + np.arange(12) // 3           # the slit drifts down slowly
+    strength = np.r_[np.full(7, 1.0), 0.7, 0.5, 0.3, 0.2, 0.1]
+    bend[rows, np.arange(12)] = strength
+    bend[rows[0] + 6:, 4:] = 2.0            # another groove further off, stronger
+    found, s = fissure_track(bend, 1)
+    assert np.array_equal(found, rows) and np.allclose(s, strength)
+    assert fissure_end(s, 4, 0.6) == 7
+    assert fissure_end(np.ones(12), 4, 0.6) is None
+    assert fissure_end(-np.ones(12), 4, 0.6) is None   # convex everywhere: no slit

@@ -14,6 +14,12 @@ midline   : first, the face's mirror plane from the surface alone (:func:`symmet
 eyes      : (with midline; off by default, docs/landmarks.md) each eye-corner pair (exocanthion, endocanthion) moved across the
             face, both corners alike, until its midpoint lies on that plane (the detector
             shifts both corners of a pair the same way; each keeps its height and depth);
+canthi    : each eye corner (exo- and endocanthion) where the palpebral fissure ends: the
+            fissure is the concave slit between the lids in the depth map; it is followed
+            column by column from inside the eye (0.045 e inward of the detected corner)
+            outwards, and the corner is the last column where the slit is still at least 0.6 of
+            its strength inside the eye (a corner whose slit does not end within 0.045 e beyond
+            the detected point is left as detected);
 pronasale : the most anterior point of the nose within 0.08 e of the detected one;
 subnasale : on the midline profile, the deepest point below the chord from pronasale to
             labrale superius (the columella-lip junction);
@@ -30,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 from scipy.interpolate import RegularGridInterpolator
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter, gaussian_filter1d
 from scipy.optimize import least_squares
 
 from wrinkleproc.projection import front_hits
@@ -38,19 +44,23 @@ from wrinkleproc.projection import front_hits
 #: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``); "midline" is the
 #: symmetry plane step (it moves the midline landmarks, ``MIDLINE``, onto the face's mirror plane),
 #: "eyes" (with "midline") centres the eye-corner pairs on that plane
-REFINABLE = ("midline", "eyes", "pronasale", "subnasale", "alare", "pogonion")
+REFINABLE = ("midline", "eyes", "canthi", "pronasale", "subnasale", "alare", "pogonion")
 #: the landmarks on the face's mid-sagittal plane that the "midline" step moves onto it
 MIDLINE = ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion")
 #: the pairs the "eyes" step centres on that plane (their midpoint moved onto it, both points by
 #: the same amount: each keeps its height, depth and the pair its width)
 EYE_PAIRS = (("exocanthion_r", "exocanthion_l"), ("endocanthion_r", "endocanthion_l"))
+#: each eye corner with the other corner of the same eye (the fissure runs between them)
+CANTHI = {"exocanthion_r": "endocanthion_r", "endocanthion_r": "exocanthion_r",
+          "exocanthion_l": "endocanthion_l", "endocanthion_l": "exocanthion_l"}
 #: a depth jump (mm) between neighbouring rays that makes a step: an alar wing overhanging the cheek
 STEP_MM = 2.0
 
 #: which detected points a refined point was found from (its uncertainty is theirs)
 INPUTS = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
           "alare_r": ("alare_r", "pronasale", "subnasale"), "alare_l": ("alare_l", "pronasale", "subnasale"),
-          "pogonion": ("pogonion", "labrale_inferius")}
+          "pogonion": ("pogonion", "labrale_inferius"),
+          **{k: (k, other) for k, other in CANTHI.items()}}
 
 
 def grid_hits(mesh: trimesh.Trimesh, frame: dict, centre: np.ndarray, lat: np.ndarray, up: np.ndarray,
@@ -150,6 +160,66 @@ def onto_plane(mesh, frame: dict, plane: tuple[np.ndarray, np.ndarray], p: np.nd
     q, n = plane
     moved = p - float((p - q) @ n) * n
     hit = grid_hits(mesh, frame, moved, np.zeros(1), np.zeros(1), rmi)[0]
+    return hit if np.all(np.isfinite(hit)) else None
+
+
+def fissure_track(bend: np.ndarray, jump_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """The slit followed across a (rows, columns) map of concave bend: in the first column its
+    strongest row, then in each next column the strongest row within ``jump_rows`` of the
+    previous one.  Returns (row per column, bend there)."""
+    rows = np.empty(bend.shape[1], int)
+    r = int(np.argmax(bend[:, 0]))
+    for c in range(bend.shape[1]):
+        lo = max(0, r - jump_rows)
+        r = lo + int(np.argmax(bend[lo:r + jump_rows + 1, c]))
+        rows[c] = r
+    return rows, bend[rows, np.arange(bend.shape[1])]
+
+
+def fissure_end(strength: np.ndarray, start: int, frac: float) -> int | None:
+    """Index of the last column, counted from the first, whose strength is at least ``frac`` of
+    the slit's strength in its first ``start`` columns; None when it never falls below (the slit
+    goes on past the window) or is no slit at all."""
+    ref = float(np.median(strength[:start]))
+    if not ref > 0:
+        return None
+    weak = np.flatnonzero(strength < frac * ref)
+    return int(weak[0]) - 1 if len(weak) and weak[0] > 0 else None
+
+
+def refine_canthus(mesh, points: dict, name: str, frame: dict, rmi, step: float = 0.25,
+                   reach: float = 0.045, half_up: float = 0.055, smooth_mm: float = 0.5,
+                   jump_mm: float = 0.5, frac: float = 0.6) -> np.ndarray | None:
+    """The eye corner ``name`` where the palpebral fissure ends (module doc).
+
+    A depth map (``step`` mm rays along -forward) from ``reach`` e inside the eye (towards the
+    other corner of the same eye) to ``reach`` e beyond the detected corner, ``half_up`` e above
+    and below it; its vertical concave bend (the depth's second derivative across the slit,
+    smoothed over ``smooth_mm``) marks the slit between the lids, a groove on a closed eye.  The
+    slit is followed outwards from inside the eye (:func:`fissure_track`, at most ``jump_mm``
+    up or down per column) and ends where its bend falls below ``frac`` of its strength over the
+    first 1.5 mm (:func:`fissure_end`); the corner is put there, onto the surface along the
+    forward axis.  None when the slit does not end in the window or a ray misses."""
+    p, other = points[name], points[CANTHI[name]]
+    e = frame["eye_mm"]
+    L = frame["lateral"]
+    inward = 1.0 if float((other - p) @ L) > 0 else -1.0
+    xs = inward * np.arange(reach * e, -reach * e - 1e-9, -step)  # from inside the eye outwards
+    ys = np.arange(-half_up * e, half_up * e + 1e-9, step)
+    gx, gy = np.meshgrid(xs, ys)
+    f = forward_of(frame, grid_hits(mesh, frame, p, gx, gy, rmi), p)
+    seen = np.isfinite(f)
+    if not seen.all(axis=0).any():
+        return None
+    fs = gaussian_filter(np.where(seen, f, np.nanmin(f)), smooth_mm / step)
+    bend = np.gradient(np.gradient(fs, step, axis=0), step, axis=0)
+    bend[~seen] = -np.inf
+    bend[:2] = bend[-2:] = -np.inf  # the window's own edges
+    rows, strength = fissure_track(bend, max(1, round(jump_mm / step)))
+    end = fissure_end(strength, max(1, round(1.5 / step)), frac)
+    if end is None:
+        return None
+    hit = grid_hits(mesh, frame, p, xs[end:end + 1], ys[rows[end]:rows[end] + 1], rmi)[0]
     return hit if np.all(np.isfinite(hit)) else None
 
 
@@ -274,6 +344,10 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
                             if np.all(np.isfinite(h)):
                                 out[k] = h
             points = {**points, **out}
+    if "canthi" in names:
+        found = {n: refine_canthus(mesh, points, n, frame, rmi) for n in CANTHI if _finite(points, n, CANTHI[n])}
+        out.update({n: p for n, p in found.items() if p is not None})
+        points = {**points, **out}
     if "pronasale" in names and _finite(points, "pronasale"):
         p = refine_pronasale(mesh, points, frame, rmi)
         if p is not None:
