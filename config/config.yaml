@@ -60,8 +60,9 @@ autolandmarks:
   max_view_disagreement_mm: 3.0  # a scan landmark on which no two views agree within this is untrusted
   frame_rounds: 2             # view rounds (the 2nd aimed with the 1st round's face frame)
   max_incidence_deg: 80.0     # a view meeting the surface more obliquely does not vote
-  synthesis_iterations: 4     # dense alignment: passes re-detecting on the scan rendered from the photo's camera
+  synthesis_iterations: 6     # dense alignment: passes re-detecting on the scan rendered from the photo's camera (4 with 224 px renders)
   synthesis_focal_relaxation: 2.5  # no EXIF: the next pass renders with the focal step x this (log focal; 1 = plain)
+  synthesis_px: 448           # dense alignment: side (px) of the scan's render over the photo's face crop (224: pairs biased ~0.8 px)
   refine: [midline, canthi, pronasale, subnasale, alare]  # scan landmarks refined from the geometry (scanrefine.py; midline: onto the face's mirror plane; canthi: the eye corners where the lid slit ends; also: eyes, pogonion)
 
 projection:

@@ -388,8 +388,8 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
     """Issue 13 acceptance 2 on real heads: both sides automatic, the photo a render of the
     head from a known camera (yaw 0 / 25 degrees, focal known as EXIF or not), strokes drawn
     on the photo.  The pooled median of the stroke points' distance from where the true
-    camera puts them is under 0.5 mm (measured 0.4-0.45 mm; docs/landmarks.md), each case
-    under 1.5 mm (measured 0.2-1.1 mm, the worst a long lens without EXIF).  Without EXIF the
+    camera puts them is under 0.5 mm (docs/landmarks.md: the bench's 24 cases pooled 0.31 mm),
+    each case under 1.5 mm (the bench's worst 0.74 mm, hrtf turned 25 degrees without EXIF).  Without EXIF the
     long lens's focal is found within 20 % (the synthesis passes over-relaxed in the focal:
     measured 11-15 % short; 25-30 % short with plain passes)."""
     from wrinkleproc.autolandmarks import align_automatic, detect_photo, detect_scan
@@ -427,6 +427,32 @@ def test_strokes_land_without_landmarks_json(shared_meshes, fm):
     assert np.median(np.concatenate(errs)) < 0.5, cases
     assert max(cases.values()) < 1.5, cases
     assert all(0.8 < r < 1.2 for r in focals), focals
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+def test_pairs_rendered_through_the_true_camera_carry_little_bias_of_their_own(ict, fm):
+    """Analysis by synthesis converges where the re-detected render's pairs agree with the
+    photo's; rendered through the *true* camera they should fit it.  On the ICT head turned
+    15 degrees on a long lens and 25 degrees on a wide one, the pairs' mean residual under the
+    true camera is under 0.8 px with the configured synthesis render (448 px: measured 0.37 /
+    0.17 px); the former 224 px window gives 1.33 / 1.29 px (the cases whose strokes were
+    0.7-0.8 mm off; docs/landmarks.md) and fails this."""
+    from wrinkleproc.autolandmarks import detect_photo, synthesis_pairs
+    from wrinkleproc.config import section
+    from wrinkleproc.render import intersector, render
+
+    mesh, truth, front, up = ict
+    X = np.array(list(truth.values()))
+    rmi = intersector(mesh)
+    px = int(section(None, "autolandmarks")["synthesis_px"])
+    for yaw, f_mul in ((15, 3), (25, 1)):
+        cam = _true_camera(X, front, up, yaw, f_mul)
+        photo = detect_photo(render(mesh, cam, supersample=2).image, fm=fm)
+        idx, P, S, _ = synthesis_pairs(mesh, photo, cam, fm=fm, rmi=rmi, px=px)
+        assert len(idx) > 300
+        bias = np.linalg.norm((cam.project(S) - P).mean(axis=0))
+        assert bias < 0.8, (yaw, f_mul, px, bias)
 
 
 # -------------------------------------------------------------------------------------- the folder contract

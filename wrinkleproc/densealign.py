@@ -59,7 +59,7 @@ def align_automatic(photo: AutoLandmarks, scan: AutoLandmarks, image_size: tuple
         for k in range(n_pass):
             if render_cam is None:
                 break  # weak perspective: no pinhole to render through
-            idx, P, S, _pres = synthesis_pairs(mesh, photo, render_cam, fm=fm, rmi=rmi)
+            idx, P, S, _pres = synthesis_pairs(mesh, photo, render_cam, fm=fm, rmi=rmi, px=int(cfg["synthesis_px"]))
             if len(idx) < 20:
                 break
             res = align(P, S, [f"mp{i:03d}" for i in idx], image_size, check=False, **kw)
@@ -119,12 +119,18 @@ def _window_camera(cam: Camera, center: np.ndarray, side: float, px: int) -> tup
 
 
 def synthesis_pairs(mesh: trimesh.Trimesh, photo: AutoLandmarks, camera: Camera, *, fm: FaceMesh | None = None,
-                    rmi=None, px: int = 224) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                    rmi=None, px: int = 448) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Correspondences seen from the photo's own viewpoint (analysis by synthesis): the scan is
     rendered through ``camera`` (the current alignment) over the photo's face crop, the face
     mesh runs on that render, and its points are carried onto the surface.  The detector's
     view-dependent errors are then the same on both sides and cancel.  Returns (index (k,),
-    photo (k, 2), scan (k, 3), presence); face-oval points are left out."""
+    photo (k, 2), scan (k, 3), presence); face-oval points are left out.
+
+    ``px``: the render's side over 1.15 x the photo's face crop (config
+    ``autolandmarks.synthesis_px``).  Rendered through the true camera, the pairs of a 224 px
+    window still carry a bias of their own (median 0.8 px on the real heads, up to 1.5 px: the
+    face mesh reads the coarse render a little differently from the photo); at 448 px 0.4 px
+    (384 px: 1.0; 224 px supersampled: 0.7).  docs/landmarks.md, "Dense alignment"."""
     fm = fm or shared()
     roi = photo.info["roi"]
     side = 1.15 * float(roi["side"])

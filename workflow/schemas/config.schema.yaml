@@ -97,6 +97,7 @@ properties:
       max_incidence_deg: {type: number, exclusiveMinimum: 0, maximum: 90}
       synthesis_iterations: {type: integer, minimum: 0}
       synthesis_focal_relaxation: {type: number, minimum: 1, maximum: 4}
+      synthesis_px: {type: integer, minimum: 64, maximum: 2048}
       refine: {type: array, items: {enum: [midline, eyes, canthi, pronasale, subnasale, alare, pogonion]}}
   projection:
     type: object
