@@ -198,7 +198,8 @@ def test_nightly_passes_snakemake_args_after_double_dash(tmp_path):
     log = (batch_dir / "nightly.log").read_text()
     commands = [line for line in log.splitlines() if line.startswith("+ ")]
     assert len(commands) == 3, commands  # phase 1, phase 2, report (no stale lock: no --unlock)
-    assert commands[0].endswith("--keep-going --rerun-incomplete --until validate"), commands[0]
+    assert commands[0].endswith("--keep-going --rerun-incomplete --max-jobs-per-timespan 1000/60s --until validate"), \
+        commands[0]  # the rate limit that keeps Snakemake's scheduler loop asleep (nightly.RATE_LIMIT), then ours
     assert not any("--until" in c for c in commands[1:]), commands
     assert (results / "dora-invalid" / "validation.json").is_file()
     assert not (results / "dora-invalid" / "summary.json").exists(), r.stdout + r.stderr

@@ -27,6 +27,14 @@ from wrinkleproc.config import REPO_ROOT, load_config
 
 EXIT_BUSY = 75
 
+#: phase 1's job-rate limit.  Snakemake's default (100/1s) makes its scheduler loop wake every
+#: second after each job event, and the wake-ups add up (each one schedules the next): with a
+#: queue of 100 customers its main process spent 5 of the first 16 minutes of CPU re-reading
+#: every ready job's inputs (JobScheduler.update_input_sizes).  1000 a minute never binds for
+#: a nightly and wakes the loop once a minute: Snakemake's CPU for 30 small customers 26.5 -> 8.6 s
+#: (README "Running nightly").  Arguments after ``--`` come later and win.
+RATE_LIMIT = ["--max-jobs-per-timespan", "1000/60s"]
+
 
 def _snakemake(args: list[str], cwd: Path, log) -> int:
     cmd = [sys.executable, "-m", "snakemake", *args]
@@ -71,7 +79,8 @@ def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path 
         out = sys.stdout if not quiet else log
         if stale_lock(Path(workdir)):  # a killed run's; each Snakemake start costs seconds, so only then
             _snakemake([*common, "--unlock"], workdir, log)
-        rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete", *(extra or [])],
+        rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete", *RATE_LIMIT,
+                          *(extra or [])],
                          workdir, log)
         target = str(Path(cfg["results"]) / "batches" / batch / "summary.html")
         rc2 = _snakemake([*common, "--cores", "1", "--rerun-incomplete", target], workdir, log)
