@@ -198,12 +198,21 @@ def test_nightly_passes_snakemake_args_after_double_dash(tmp_path):
     log = (batch_dir / "nightly.log").read_text()
     commands = [line for line in log.splitlines() if line.startswith("+ ")]
     assert len(commands) == 3, commands  # phase 1, phase 2, report (no stale lock: no --unlock)
-    assert commands[0].endswith("--keep-going --rerun-incomplete --max-jobs-per-timespan 1000/60s --until validate"), \
-        commands[0]  # the rate limit that keeps Snakemake's scheduler loop asleep (nightly.RATE_LIMIT), then ours
+    assert commands[0].endswith("--keep-going --rerun-incomplete --until validate"), commands[0]  # one folder: no rate limit
     assert not any("--until" in c for c in commands[1:]), commands
     assert (results / "dora-invalid" / "validation.json").is_file()
     assert not (results / "dora-invalid" / "summary.json").exists(), r.stdout + r.stderr
     assert (batch_dir / "summary.html").is_file()  # phase 2 ran as usual
+
+
+def test_phase_one_rate_limit_only_for_a_large_queue():
+    """nightly.RATE_LIMIT: a large queue gets the long job-rate timespan (Snakemake's scheduler wakes far
+    less often); a small one keeps Snakemake's default (its exit waits up to one timespan)."""
+    from wrinkleproc.nightly import RATE_LIMIT, RATE_LIMIT_QUEUE, rate_limit_args
+
+    assert rate_limit_args(RATE_LIMIT_QUEUE - 1) == []
+    assert rate_limit_args(RATE_LIMIT_QUEUE) == rate_limit_args(100) == RATE_LIMIT == ["--max-jobs-per-timespan",
+                                                                                       "1000/10s"]
 
 
 def test_second_nightly_refused_while_one_runs(batch):

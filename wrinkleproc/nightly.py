@@ -27,13 +27,21 @@ from wrinkleproc.config import REPO_ROOT, load_config
 
 EXIT_BUSY = 75
 
-#: phase 1's job-rate limit.  Snakemake's default (100/1s) makes its scheduler loop wake every
-#: second after each job event, and the wake-ups add up (each one schedules the next): with a
-#: queue of 100 customers its main process spent 5 of the first 16 minutes of CPU re-reading
-#: every ready job's inputs (JobScheduler.update_input_sizes).  1000 a minute never binds for
-#: a nightly and wakes the loop once a minute: Snakemake's CPU for 30 small customers 26.5 -> 8.6 s
-#: (README "Running nightly").  Arguments after ``--`` come later and win.
-RATE_LIMIT = ["--max-jobs-per-timespan", "1000/60s"]
+#: phase 1's job-rate limit on a large queue.  Snakemake's default (100/1s) makes its scheduler
+#: loop wake every second after each job event, and the wake-ups add up (each one schedules the
+#: next, a threading.Timer per wake): with a queue of 100 customers its main process spent 5 of
+#: the first 16 minutes of CPU re-reading every ready job's inputs (JobScheduler.update_input_sizes).
+#: A longer timespan wakes it that much less often (30 small customers, 1000/60s: Snakemake's CPU
+#: 26.5 -> 8.6 s) but Snakemake's exit waits for its last timer (they are not daemon threads):
+#: up to one timespan more per run.  So 1000/10s, and only from RATE_LIMIT_QUEUE ready folders on,
+#: where 10 s is nothing against the night (README "Running nightly").  Arguments after ``--`` win.
+RATE_LIMIT = ["--max-jobs-per-timespan", "1000/10s"]
+RATE_LIMIT_QUEUE = 20
+
+
+def rate_limit_args(ready: int) -> list[str]:
+    """Phase 1's job-rate arguments for a queue with ``ready`` READY folders (see RATE_LIMIT)."""
+    return list(RATE_LIMIT) if ready >= RATE_LIMIT_QUEUE else []
 
 
 def _snakemake(args: list[str], cwd: Path, log) -> int:
@@ -79,8 +87,9 @@ def nightly(*, cores: str = "all", configfile: str | None = None, workdir: Path 
         out = sys.stdout if not quiet else log
         if stale_lock(Path(workdir)):  # a killed run's; each Snakemake start costs seconds, so only then
             _snakemake([*common, "--unlock"], workdir, log)
-        rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete", *RATE_LIMIT,
-                          *(extra or [])],
+        ready = sum(1 for _ in Path(workdir, cfg["queue"]).glob("*/READY"))
+        rc1 = _snakemake([*common, "--cores", str(cores), "--keep-going", "--rerun-incomplete",
+                          *rate_limit_args(ready), *(extra or [])],
                          workdir, log)
         target = str(Path(cfg["results"]) / "batches" / batch / "summary.html")
         rc2 = _snakemake([*common, "--cores", "1", "--rerun-incomplete", target], workdir, log)
