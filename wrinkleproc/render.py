@@ -166,7 +166,7 @@ def cast(mesh: trimesh.Trimesh, camera: Camera, *, rmi=None, supersample: int = 
     only in the pixels :func:`edge_pixels` finds (silhouettes, occlusions, creases, groove
     walls), where the full grid's anti-aliasing shows; elsewhere the surface's shading is
     smooth across a pixel and the centre ray stands for the s x s mean.  The report's large
-    previews: about a quarter of the rays of the full grid (issue 14)."""
+    previews: about 30 % of the full grid's rays (issue 14)."""
     s = int(max(1, supersample))
     w, h = camera.width, camera.height
     rmi = rmi or intersector(mesh)
