@@ -108,6 +108,18 @@ def read_scan_colour(path: Path, mm_per_unit: float = 1.0) -> tuple[np.ndarray, 
     return None if got is None else (got[0] * mm_per_unit, got[1], got[2])
 
 
+def customer_scan_colour(customer) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """A validated customer's scan colour as :func:`read_scan_colour` gives it: the one
+    validation read with the scan (``Customer.scan_colour``, uint8: a textured OBJ parsed once,
+    not twice), or the file read now when validation did not keep the scan."""
+    if customer.mesh is None:
+        return read_scan_colour(customer.scan, customer.mm_per_unit)
+    if customer.scan_colour is None:
+        return None
+    pts, rgb, kind = customer.scan_colour
+    return pts, rgb / 255.0, kind
+
+
 def _ply_has_colour(path: Path) -> bool:
     """Whether a PLY file's header declares colour properties or a texture (``red`` /
     ``diffuse_red`` / ``texture_u`` / ``texcoord`` / a ``TextureFile`` comment): the header is

@@ -174,12 +174,12 @@ def layout_for_print(
     t = np.array([-centre[0], -centre[1], -vr[:, 2].min()])
     vp = vr + t
     cut = base in ("flat", "plinth", "relief") and not _flat_bottom(vp, f, s)
-    if not (cut or base == "plinth" or hollow) and np.isfinite(vp).all() and closed_oriented(f) \
-            and signed_volumes(vp, f)[0] > 0:
-        # nothing for manifold3d to do (already flat, no plinth, no hollowing): the float32 positions it
-        # would store, the same triangles, without building and reading back a solid (1M: ~3 s)
-        vo, fo, hollow_info = vp.astype(np.float32).astype(np.float64), f, None
-        volume = float(signed_volumes(vo, fo)[0])
+    # nothing for manifold3d to do (already flat, no plinth, no hollowing): the float32 positions it
+    # would store, the same triangles, without building and reading back a solid (1M: ~3 s)
+    vo = vp.astype(np.float32).astype(np.float64)
+    volume = float(signed_volumes(vo, f)[0]) if np.isfinite(vo).all() else 0.0
+    if not (cut or base == "plinth" or hollow) and volume > 0 and closed_oriented(f):
+        fo, hollow_info = f, None
         if base == "relief":
             notes.append(RELIEF_NOTE)
     else:

@@ -280,15 +280,8 @@ def stage_colour(run: CustomerRun) -> None:
     shade = [{"id": w["id"], "width_mm": by_id[w["id"]].width_mm * k,
               "points3d": apply_transform(by_id[w["id"]].points, run.layout.scan_to_print)}
              for w in invisible if w.get("id") in by_id]
-    if cust.mesh is None:  # not loaded by validation: read the file's colour now
-        scan_colour = colour.read_scan_colour(cust.scan, cust.mm_per_unit)
-    elif cust.scan_colour is not None:  # read with the scan at validation (a textured OBJ once, not twice)
-        pts, rgb, kind = cust.scan_colour
-        scan_colour = (pts, rgb / 255.0, kind)
-    else:
-        scan_colour = None
     run.colour = colour.colour_mesh(
-        run.printed, run.layout.scan_to_print, scan_colour=scan_colour,
+        run.printed, run.layout.scan_to_print, scan_colour=colour.customer_scan_colour(cust),
         photo=run.photo, alignment=run.alignment, occluder=run.solid_repaired if run.solid_repaired is not None else run.solid,
         settings=section(run.config, "colour"), wrinkles=shade)
     run.colour.format = fmt
