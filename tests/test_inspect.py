@@ -252,6 +252,18 @@ def test_restricted_self_intersection_test_equals_the_full_one():
         np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, proven), full)
     # without a proof it is the full test
     np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, None), full)
+    # faces proven by an earlier check (a decimation's new ones: here the carved region) are not
+    # tested again; a spike elsewhere is still found exactly, by the restricted path
+    verified = changed.copy()
+    for plants in ([outside], [outside, ((0.0, -70.0, -30.0), (0.0, 85.0, -30.0))]):
+        vv = v
+        for at, to in plants:
+            vv = _spike(vv, M, at, to)
+        full = repair.self_intersecting_faces(vv, f)
+        ok = verified & ~full  # only faces that truly cross nothing may be called verified
+        assert full.sum() >= 4 and ok.sum() > 0.9 * verified.sum()
+        np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, proven, verified=ok), full)
+        np.testing.assert_array_equal(inspect.self_intersecting_faces_since(vv, f, None, verified=ok), full)
 
 
 def test_carving_leaves_faces_outside_the_influence_region_bit_identical():

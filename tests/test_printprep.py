@@ -267,15 +267,43 @@ def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
     assert res.changed and res.triangles_out <= res.budget == int(15_000 * 0.95)
     proof = prove(v1, f1)
     assert proof["status"] == "NoError" and proof["shells"] == 1
-    # its last check ran the exact crossing test on the result (the inspection relies on it)
-    assert res.self_intersecting_faces == 0 == int(repair.self_intersecting_faces(v1, f1).sum())
+    # its last check ran the exact crossing test around its new faces: the faces it calls verified
+    # (the inspection skips them) cross nothing by the full test, and they include every new face
+    full = repair.self_intersecting_faces(v1, f1)
+    assert res.self_intersecting_faces == 0 == int(full.sum())
+    assert res.verified.shape == (len(f1),) and not full[res.verified].any()
+    old_keys = {tuple(sorted(map(tuple, t))) for t in v[f]}
+    is_new = np.array([tuple(sorted(map(tuple, t))) not in old_keys for t in v1[f1]])
+    assert is_new.sum() > 1000 and res.verified[is_new].all()
+    assert "verified" not in res.to_json() and "mesh" not in res.to_json()
     # protected faces are in the output with the same vertices
     key = {tuple(sorted(map(tuple, t))) for t in v1[f1]}
     assert all(tuple(sorted(map(tuple, t))) in key for t in v[f[prot]])
     # the deviation: within the bound, and pymeshlab's Hausdorff distance agrees
-    assert res.hausdorff_mm <= res.max_deviation_mm * 1.5
+    assert res.hausdorff_mm <= res.max_deviation_mm  # measured, and enforced where meshopt overshoots
     ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
     assert res.hausdorff_mm == pytest.approx(ref, rel=0.15, abs=1e-4)
+
+
+def test_decimation_holds_the_measured_deviation_where_the_simplifier_overshoots():
+    """meshopt's error is a quadric estimate: on a wavy sphere at a 0.05 mm bound it moves the
+    surface 0.084 mm.  The measured deviation is enforced (vertices kept where it is exceeded,
+    the simplifier's bound lowered): within the bound, checked by pymeshlab's Hausdorff distance
+    (without the enforcement: 0.085 mm, pymeshlab agreeing)."""
+    s = trimesh.creation.icosphere(subdivisions=6, radius=40.0)
+    v0 = np.asarray(s.vertices)
+    v = v0 * (1 + 0.03 * np.sin(v0[:, :1] * 0.7) * np.cos(v0[:, 1:2] * 0.9))
+    f = np.asarray(s.faces)
+    v1, f1, res = decimate.decimate(v, f, {"max_triangles": int(len(f) * 0.6), "max_file_mb": 64, "layer_mm": 0.1})
+    assert res.changed and res.triangles_out < 0.9 * len(f)
+    assert any("moved the surface more than" in n for n in res.notes)
+    assert res.hausdorff_mm <= res.max_deviation_mm == pytest.approx(0.05)
+    # pymeshlab samples face interiors densely (ours: removed vertices and new face centroids): its
+    # figure is higher, within a quarter of ours and below the printer's resolution (the layer, 0.1 mm;
+    # the bound is half of it for that reason)
+    ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
+    assert res.hausdorff_mm <= ref <= 1.25 * res.hausdorff_mm and ref < 0.1
+    assert prove(v1, f1)["status"] == "NoError"
 
 
 def test_surface_distance_is_exact_with_faces_far_larger_than_the_rest():

@@ -11,17 +11,24 @@ layout: plinth and hollowing counted) under ``max_triangles`` and the STL size u
 * **How.**  meshoptimizer's simplifier (``meshopt_simplify``: edge collapse under a
   quadric error, ``LockBorder`` keeps the edges shared with the protected faces fixed) on
   the unprotected faces.  It only collapses vertices onto existing ones, so every
-  remaining vertex keeps its exact position, and its error bound is absolute: the
-  deviation is held below ``max_deviation`` (default half the printer's layer height).
+  remaining vertex keeps its exact position, and its error bound is absolute.
   pymeshlab's quadric edge collapse with "selected faces only" does the same job but took
-  12-19 s for 150k collapses on a 1M head here (meshopt: ~2 s).
-* **Measured.**  The symmetric Hausdorff distance between the surfaces before and after,
-  from samples where they can differ (every removed vertex and old face centroid against
-  the new faces, every new face centroid against the old ones; exact point-triangle
-  distances).  pymeshlab's ``get_hausdorff_distance`` gives the same figure (tests) but
-  took 58 s on the decimated region of a 1M head.  The result must be closed and
-  consistently oriented (every edge twice, once each way), else the undecimated mesh is
-  kept and the result says so; the inspection then proves the final mesh with manifold3d.
+  12-19 s for 150k collapses on a 1M head here (meshopt: ~1 s).
+* **Measured and enforced.**  The symmetric Hausdorff distance between the surfaces before
+  and after, from samples where they can differ (every removed vertex against the new
+  faces, every new face centroid against the old ones; exact point-triangle distances, the
+  maximum exact).  meshopt's error is a quadric estimate, not this distance (a 1M head:
+  0.107 mm measured at a 0.05 mm bound): where the measured deviation exceeds
+  ``max_deviation`` (default half the printer's layer height, the resolution; pymeshlab's
+  denser sampling reads up to a quarter more, tests) the vertices are kept and the
+  simplifier's bound lowered, and the patch simplified again (up to three rounds).
+* **Proven.**  The result must be closed and consistently oriented (every edge twice, once
+  each way) and no new face may cross another (the exact test on the new faces and every
+  face that could touch them, on the mesh returned: its Embree scene then serves the
+  inspection and the report); where not, the vertices there are locked and the patch
+  simplified again; after four rounds the undecimated mesh is kept and the result says so.
+  The faces proven here (``verified``) are not tested again by the inspection, which proves
+  the final mesh with manifold3d.
 
 Core: :func:`decimate` (arrays) and :func:`decimate_mesh` (trimesh).
 """
@@ -30,7 +37,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, fields
 
 import meshoptimizer
 import numpy as np
@@ -41,7 +49,8 @@ from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
-from wrinkleproc.repair import self_intersecting_faces
+from wrinkleproc.render import intersector
+from wrinkleproc.repair import self_intersecting_faces_near
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
 
@@ -80,9 +89,16 @@ class DecimateResult:
     changed: bool = False
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
-    #: crossing faces anywhere in the result by the exact test (repair.self_intersecting_faces), run
-    #: on it as the last check; 0 lets the inspection skip repeating it (None: not run)
+    #: crossing faces the last check found by the exact test on the new faces and every face that
+    #: could touch them (repair.self_intersecting_faces_near; None: not run)
     self_intersecting_faces: int | None = None
+    #: (triangles_out,) bool: faces of the result proven to cross no face (the new ones; all of them
+    #: when the last check ran on the whole mesh and found none): the inspection need not test
+    #: them again; None when nothing changed.  Not in the JSON.
+    verified: np.ndarray | None = field(default=None, repr=False)
+    #: the result as a trimesh (its Embree scene built by the last check); None when nothing changed.
+    #: Not in the JSON.
+    mesh: trimesh.Trimesh | None = field(default=None, repr=False)
 
     def summary(self) -> str:
         if not self.changed:
@@ -91,7 +107,7 @@ class DecimateResult:
         return f"{_m(self.triangles_in)} to {_m(self.triangles_out)} triangles{h}"
 
     def to_json(self) -> dict:
-        return asdict(self)
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("verified", "mesh")}
 
 
 def _m(n: int) -> str:
@@ -128,82 +144,85 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
     return near_v[F].any(axis=1)
 
 
-def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4) -> tuple[np.ndarray, bool]:
+def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
+                      limit: int = 4096) -> tuple[np.ndarray, bool]:
     """(n,) distance from points P to the triangles F of V.  Every point gets the exact
     distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
     the largest bound down, points are measured exactly against every triangle that can be
-    closer (an ordinary triangle whose centroid lies within bound + the ordinary triangles'
-    largest centroid-to-corner distance, and every triangle far larger than the rest: a
-    plinth's, a cut's) until the largest exact value exceeds every remaining bound: the
-    maximum is exact, the other values are upper bounds (after 4,096 refined points the
-    maximum is an upper bound too: the flag returned says whether it is exact)."""
+    closer (a triangle whose centroid lies within the bound + its own centroid-to-corner
+    radius: the triangles are binned by that radius, one KD-tree a doubling of it, so that a
+    plinth's or a cut's few huge faces do not widen the search around every point) until the
+    largest exact value exceeds every remaining bound: the maximum is exact, the other values
+    are upper bounds (after ``limit`` refined points the maximum is an upper bound too: the
+    flag returned says whether it is exact)."""
     if len(P) == 0 or len(F) == 0:
         return np.zeros(len(P)), True
-    cen = V[F].mean(axis=1)
-    rad = np.linalg.norm(V[F] - cen[:, None, :], axis=2).max(axis=1)
-    reach = float(np.quantile(rad, 0.999))  # the few larger ones are searched apart
-    big = np.flatnonzero(rad > reach)
-    small = np.flatnonzero(rad <= reach)
-    tree = cKDTree(cen)
+    tri = V[F]
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None, :], axis=2).max(axis=1)
     k = min(k, len(F))
-    _, j = tree.query(P, k=k)
+    tree = cKDTree(cen, balanced_tree=False, compact_nodes=False)
+    _, j = tree.query(P, k=k, workers=2)
     j = j.reshape(len(P), k)
     best = np.full(len(P), np.inf)
+    rows = np.arange(len(P))
     for c in range(k):  # k candidates, vectorised over the points
-        _closer(best, P, V, F, np.arange(len(P)), j[:, c])
-    # and every triangle around the nearest vertex (long slivers have far centroids)
-    verts = np.unique(F)
-    _, nv = cKDTree(V[verts]).query(P)
-    nv = verts[nv]
-    flat = F.ravel()
-    srt = np.argsort(flat, kind="stable")
-    start, stop = np.searchsorted(flat[srt], nv), np.searchsorted(flat[srt], nv, side="right")
-    cnt = stop - start
-    pi = np.repeat(np.arange(len(P)), cnt)
-    fi = srt[np.repeat(start, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)] // 3
-    _closer(best, P, V, F, pi, fi)
+        _closer(best, P, V, F, rows, j[:, c], unique=True)
+    r0 = max(float(np.median(rad)), 1e-12)
+    level = np.floor(np.log2(np.maximum(rad, r0) / r0)).astype(np.int64)
+    # radius <= 2x the median (most faces): the tree above (it also returns some larger faces:
+    # measured too, harmlessly); the larger ones a tree per doubling
+    bins = [(np.arange(len(F)), tree, float(rad[level == 0].max()))]
+    for lv in np.unique(level[level > 0]):
+        members = np.flatnonzero(level == lv)
+        bins.append((members, cKDTree(cen[members]), float(rad[members].max())))
     order = np.argsort(-best)
-    small_tree = cKDTree(cen[small]) if len(small) else None
-    exact_max = 0.0
-    exact = False
-    for b in range(0, min(len(P), 4096), 256):  # batches of the largest bounds, each vectorised
+    exact_max, exact = 0.0, False
+    for b in range(0, min(len(P), limit), 256):  # batches of the largest bounds, each vectorised
         idx = order[b:b + 256]
         if best[idx[0]] <= exact_max:
             exact = True
             break
-        pi, fi = [np.repeat(idx, len(big))], [np.tile(big, len(idx))]
-        if small_tree is not None:
-            lists = small_tree.query_ball_point(P[idx], best[idx] + reach)
+        pi, fi = [], []
+        for members, tree, r in bins:
+            lists = tree.query_ball_point(P[idx], best[idx] + r)
             n = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(idx))
             pi.append(np.repeat(idx, n))
-            fi.append(small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
+            fi.append(members[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
         _closer(best, P, V, F, np.concatenate(pi), np.concatenate(fi))
         exact_max = max(exact_max, float(best[idx].max()))
-    return best, exact or len(P) <= 4096
+    return best, exact or len(P) <= limit
 
 
 def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: np.ndarray, fi: np.ndarray,
-            chunk: int = 500_000) -> None:
+            chunk: int = 500_000, unique: bool = False) -> None:
     """best[pi] lowered to the exact distance from P[pi] to the triangles F[fi], in place, in
-    chunks of pairs (the distance's temporaries are ~25 floats a pair: 1.4 GB at 5M pairs)."""
+    chunks of pairs (the distance's temporaries are ~25 floats a pair: 1.4 GB at 5M pairs).
+    ``unique``: no point repeats in ``pi`` (a plain minimum instead of ``np.minimum.at``)."""
     for i in range(0, len(pi), chunk):
         p, tri = pi[i:i + chunk], F[fi[i:i + chunk]]
-        np.minimum.at(best, p, point_triangle_distance(P[p], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]))
+        d = point_triangle_distance(P[p], V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
+        if unique:
+            best[p] = np.minimum(best[p], d)
+        else:
+            np.minimum.at(best, p, d)
 
 
-def _hausdorff(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[float, float, bool]:
-    """Symmetric Hausdorff (max, mean, exact) between two surfaces on the same vertices V that
-    differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3) faces tiling the
-    same holes.  Old -> new: every removed vertex against the new faces; new -> old: every
-    new face centroid against the old faces (the kept vertices lie on both surfaces, so
-    these samples carry the deviation; a closest point just outside a patch only makes the
-    figure larger)."""
+def _deviations(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The two sides of the symmetric Hausdorff distance between two surfaces on the same
+    vertices V that differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3)
+    faces tiling the same holes.  Old -> new: every removed vertex against the new faces
+    (len(gone),); new -> old: every new face centroid against the old faces (j,) (the kept
+    vertices lie on both surfaces, so these samples carry the deviation; a closest point just
+    outside a patch only makes the figure larger).  Their maximum is exact when the flag
+    returned is (:func:`_surface_distance`)."""
     if len(old) == 0 or len(new) == 0:
-        return 0.0, 0.0, True
-    d_a, ex_a = _surface_distance(V[gone], V, new)
-    d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old)
-    d = np.concatenate([d_a, d_b])
-    return float(d.max()), float(d.mean()), ex_a and ex_b
+        return np.zeros(len(gone)), np.zeros(len(new)), True
+    with ThreadPoolExecutor(2) as pool:  # numpy and the KD-trees release the GIL: the two directions at once
+        a = pool.submit(_surface_distance, V[gone], V, new)
+        d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old)
+        d_a, ex_a = a.result()
+    return d_a, d_b, ex_a and ex_b
 
 
 def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
@@ -267,13 +286,14 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         tries = [free]
     used_in = _used(F, len(V))
     excluded = np.zeros(len(F), dtype=bool)
+    err = tol  # the simplifier's bound: lowered where its estimate proved short
     for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo
         for patch in tries:  # at most two
             patch = patch[~excluded[patch]]
             sub = np.ascontiguousarray(F[patch].astype(np.uint32).ravel())
             dest = np.zeros_like(sub)
             n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, len(patch) - remove),
-                                       target_error=tol, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
+                                       target_error=err, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
                                        | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
             if len(F) - len(patch) + n // 3 <= budget:
                 break
@@ -297,10 +317,25 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         # final mesh with manifold3d
         faults = _patch_faults(F[old], F1[new])
         what = "folded the surface"
+        # meshopt's error is a quadric estimate, not the distance (docs/printing.md): where the
+        # measured deviation exceeds the bound, the vertices stay too (found with the folds: one
+        # round for both; not in the last round)
+        d_gone, d_new, exact = _deviations(V, F[old], F1[new], gone)
+        over = np.concatenate([gone[d_gone > tol], F1[new[d_new > tol]].ravel()])
+        if len(over) and attempt < 3:
+            err *= max(0.3, 0.9 * tol / float(max(d_gone.max(initial=0), d_new.max(initial=0))))
+            what = (f"{what} or moved the surface more than {tol:.3f} mm" if len(faults)
+                    else f"moved the surface more than {tol:.3f} mm")
+            faults = np.union1d(faults, over)
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
-            # rim): new faces crossing another face are faults too (the exact test, ~10 s at 1.4M)
-            si = self_intersecting_faces(V, F1)
+            # rim): new faces crossing another face are faults too (the exact test on the new
+            # faces and every face that could touch them; the rest of the mesh is as it came)
+            # (on the mesh to be returned: its Embree scene serves the inspection and the report)
+            is_new = np.zeros(len(F1), dtype=bool)
+            is_new[new] = True
+            mesh = trimesh.Trimesh(V[in_use], (np.cumsum(in_use) - 1)[F1], process=False)
+            si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, is_new, rays=intersector(mesh))
             res.self_intersecting_faces = int(si.sum())
             crossing = new[si[new]]
             faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
@@ -320,14 +355,15 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         return V, F, res
     if len(F1) > budget:
         res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
-    res.hausdorff_mm, res.hausdorff_mean_mm, exact = _hausdorff(V, F[old], F1[new], gone)
-    if res.hausdorff_mm > tol:  # meshopt's error is a quadric estimate, not the distance (docs/printing.md)
-        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the bound {tol:.3f} mm (the simplifier's "
-                         "error is an estimate)")
+    d = np.concatenate([d_gone, d_new])
+    res.hausdorff_mm, res.hausdorff_mean_mm = (float(d.max()), float(d.mean())) if len(d) else (0.0, 0.0)
+    if res.hausdorff_mm > tol:
+        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the bound {tol:.3f} mm after 3 rounds of "
+                         "locking where it was exceeded")
     if not exact:
         res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
-    remap = np.cumsum(in_use) - 1
-    V1, F1 = V[in_use], remap[F1]
+    res.mesh, res.verified = mesh, covered & ~si
+    V1, F1 = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     res.triangles_out = len(F1)
     res.changed = True
     res.seconds = time.perf_counter() - t0
@@ -342,10 +378,8 @@ def _used(F: np.ndarray, n: int) -> np.ndarray:
 
 def decimate_mesh(mesh: trimesh.Trimesh, profile: dict, **kw) -> tuple[trimesh.Trimesh, DecimateResult]:
     """:func:`decimate` on a trimesh; returns (trimesh built with process=False, result)."""
-    v, f, res = decimate(np.asarray(mesh.vertices), np.asarray(mesh.faces), profile, **kw)
-    if not res.changed:
-        return mesh, res
-    return trimesh.Trimesh(v, f, process=False), res
+    _, _, res = decimate(np.asarray(mesh.vertices), np.asarray(mesh.faces), profile, **kw)
+    return (res.mesh if res.changed else mesh), res
 
 
 def for_print(printed: trimesh.Trimesh, wrinkles: list, lay, profile: dict,

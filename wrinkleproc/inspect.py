@@ -29,9 +29,9 @@ from wrinkleproc import meshio
 from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
-from wrinkleproc.meshops import changed_faces, edge_counts, faces_near, to_manifold
+from wrinkleproc.meshops import changed_faces, edge_counts, to_manifold
 from wrinkleproc.render import intersector
-from wrinkleproc.repair import self_intersecting_faces
+from wrinkleproc.repair import self_intersecting_faces, self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
 _ORDER = {"pass": 0, "warn": 1, "fail": 2}
@@ -219,34 +219,32 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
 
 
 def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, proven: tuple | None, *,
-                                  rays=None) -> np.ndarray:
+                                  rays=None, verified: np.ndarray | None = None) -> np.ndarray:
     """Mask (m,) of self-intersecting faces of a mesh, given ``proven``: (vertices, faces) of
-    an earlier state in the same coordinates that had none (the repaired solid), or None.
+    an earlier state in the same coordinates that had none (the repaired solid), or None;
+    and ``verified``: (m,) faces of this mesh already proven to cross nothing (a decimation's
+    new faces, tested against every face that could touch them), or None.
 
-    A pair of faces that both stand unchanged since that state cannot cross, so only the
-    pairs with a changed face are tested: the faces moved, added or re-triangulated since
-    (by geometry: :func:`meshops.changed_faces`; the tolerance is float32 rounding, as the
-    layout passes through manifold3d's float32 mesh) and the faces near them.  Same answer as
-    the full test (tests/test_inspect.py).  The full test runs when half of the faces or
-    more changed (carving's refinement often makes most of them new): it is then cheaper than
-    finding the faces near the changed ones.  ``rays``: the mesh's Embree intersector, shared
-    by the full test (:func:`repair.self_intersecting_faces`)."""
-    if proven is None:
-        return self_intersecting_faces(vertices, faces, rays=rays)
+    A pair of faces that both stand unchanged since that state cannot cross, nor can a pair
+    with a verified face, so only the pairs with a changed, unverified face are tested: the
+    faces moved, added or re-triangulated since (by geometry: :func:`meshops.changed_faces`;
+    the tolerance is float32 rounding, as the layout passes through manifold3d's float32
+    mesh) against the faces near them (:func:`repair.self_intersecting_faces_near`).  Same
+    answer as the full test (tests/test_inspect.py).  The full test runs when half of the
+    faces or more are to be tested (carving's refinement often makes most of them new): it
+    is then cheaper than finding the faces near them.  ``rays``: the mesh's Embree
+    intersector, shared by the full test (:func:`repair.self_intersecting_faces`)."""
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
-    changed = changed_faces(v, f, proven[0], proven[1], tol)
-    if changed.mean() >= 0.5:
+    if proven is None:
+        todo = np.ones(len(f), dtype=bool)
+    else:
+        tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
+        todo = changed_faces(v, f, proven[0], proven[1], tol)
+    if verified is not None:
+        todo &= ~np.asarray(verified, dtype=bool)
+    if todo.mean() >= 0.5:
         return self_intersecting_faces(v, f, rays=rays)
-    sel = faces_near(v, f, changed)
-    if sel.mean() > 0.5:
-        return self_intersecting_faces(v, f, rays=rays)
-    out = np.zeros(len(f), dtype=bool)
-    if not sel.any():
-        return out
-    used, inv = np.unique(f[sel], return_inverse=True)
-    out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
-    return out
+    return self_intersecting_faces_near(v, f, todo, rays=rays)[0]
 
 
 def inspect_mesh(
@@ -259,6 +257,7 @@ def inspect_mesh(
     ignore_area_mm2: float = IGNORE_AREA_MM2,
     self_intersections: bool = True,
     proven: tuple | None = None,
+    verified: np.ndarray | None = None,
 ) -> InspectionReport:
     """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
 
@@ -266,6 +265,7 @@ def inspect_mesh(
     stl_path : the STL that will be sent (for the file-size check; estimated otherwise)
     proven : (vertices, faces) of an earlier state, same coordinates, free of self-intersections
              (the repaired solid): only what changed since is tested (:func:`self_intersecting_faces_since`)
+    verified : (m,) bool, faces of this mesh already proven to cross nothing (a decimation's new faces)
     Returns an :class:`InspectionReport`.
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -296,7 +296,7 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh)).sum())
+        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 

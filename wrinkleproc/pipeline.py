@@ -249,19 +249,18 @@ def stage_inspect(run: CustomerRun) -> None:
     k, M = run.layout.scale, run.layout.scan_to_print
     items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
               "points3d": apply_transform(w.points, M)} for w in run.wrinkles3d]
-    # the repaired solid was proven free of self-intersections: only what changed since is tested;
-    # a decimation's last check ran the same exact test on the final mesh itself
+    # the repaired solid was proven free of self-intersections: only what changed since is tested,
+    # less a decimation's new faces (its last check proved they cross nothing)
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
-    if run.decimate is not None and run.decimate.changed and run.decimate.self_intersecting_faces == 0:
-        proven = (np.asarray(run.printed.vertices), np.asarray(run.printed.faces))
+    verified = run.decimate.verified if run.decimate is not None else None
     # the final mesh's Embree scene, built here before the budget forks the inspection: the
     # child inherits it (inspection's rays) and this process keeps it (the report's previews)
     intersector(run.printed).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
     run.inspection = _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).run(
         inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
-        proven=proven, ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
+        proven=proven, verified=verified, ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
     write_json(run.out_dir / "inspection.json", run.inspection.to_json())
     with atomic_path(run.out_dir / "thickness.npy") as tmp:
         np.save(tmp, run.inspection.thickness.astype(np.float32))

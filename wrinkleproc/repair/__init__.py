@@ -52,11 +52,12 @@ from wrinkleproc.meshops import prove
 from wrinkleproc.repair.cli import add_arguments, run
 from wrinkleproc.repair.close import face_only_rim, fan_caps
 from wrinkleproc.repair.compare import Kept, compare_to_input
-from wrinkleproc.repair.diagnose import diagnose, self_intersecting_faces
+from wrinkleproc.repair.diagnose import diagnose, self_intersecting_faces, self_intersecting_faces_near
 from wrinkleproc.repair.result import RepairReport, repair_settings
 from wrinkleproc.repair.stage import repair_mesh
 from wrinkleproc.repair.units import HEAD_SIZE_MM, UNITS_MM, size_problem
 
 __all__ = ["HEAD_SIZE_MM", "UNITS_MM", "Kept", "RepairReport", "add_arguments", "compare_to_input", "diagnose",
            "face_only_rim", "fan_caps", "prove", "repair_mesh", "repair_settings", "run", "self_intersecting_faces",
+           "self_intersecting_faces_near",
            "size_problem"]

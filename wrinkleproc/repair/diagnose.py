@@ -8,6 +8,8 @@ edge–face hit in float64 (docs/printing.md "The self-intersection test").
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
@@ -20,12 +22,16 @@ from wrinkleproc.meshops import (
     edge_counts,
     face_areas,
     face_components,
+    faces_near,
     match_rows,
     signed_volumes,
 )
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
+
+#: ray batches at least twice this long are cast in two threads
+_THREAD_RAYS = 50_000
 
 #: how many surfaces one edge's ray may pass before its faces are tested against their neighbours
 _RAY_STEPS = 16
@@ -73,6 +79,34 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     out[ha] = True
     out[hb] = True
     return out
+
+
+def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
+                                 rays=None) -> tuple[np.ndarray, np.ndarray]:
+    """Crossing faces, tested where a face of ``mask`` takes part: the exact test
+    (:func:`self_intersecting_faces`) on the faces that could touch a masked face
+    (:func:`meshops.faces_near`, the masked ones included).  Every crossing pair with a masked
+    face is found; a pair of other faces only when both lie in that neighbourhood.  When the
+    neighbourhood is more than half the mesh the full test runs instead (then cheaper than the
+    subset's bookkeeping; ``rays``: the mesh's Embree intersector, shared by it).
+    Returns (crossing (m,), covered (m,)): the faces whose every possible crossing was tested
+    (``mask``, or all faces after the full test)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    mask = np.asarray(mask, dtype=bool)
+    out = np.zeros(len(f), dtype=bool)
+    if not mask.any():
+        return out, mask
+    # the neighbourhood's share estimated first on 1 face in 32 (finding all of it costs as much
+    # as a third of the full test: 3 s at 1M when a decimation's new faces are everywhere)
+    probe = np.zeros(len(f), dtype=bool)
+    probe[::32] = True
+    if (faces_near(v, f, mask, among=probe) & probe).mean() / probe.mean() > 0.5 or \
+            (sel := faces_near(v, f, mask)).mean() > 0.5:
+        return self_intersecting_faces(v, f, rays=rays), np.ones(len(f), dtype=bool)
+    used, inv = np.unique(f[sel], return_inverse=True)
+    out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
+    return out, mask
 
 
 #: crossings shallower than this share of the mesh's size are contacts (see contact_tolerance)
@@ -184,8 +218,21 @@ class _Rays:
         return 2e-5 * np.maximum(1.0, np.abs((p - self.origin) * self.scale).max(axis=1) / 100.0) / self.scale
 
     def cast(self, o: np.ndarray, d: np.ndarray, far: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        res = self.scene.run(((o - self.origin) * self.scale).astype(np.float32), d.astype(np.float32),
-                             dists=(np.maximum(far, 0.0) * self.scale).astype(np.float32), output=1)
+        """Large batches in two threads (Embree's run releases the GIL: 2.5 -> 1.1 s for 2M rays)."""
+        o = ((o - self.origin) * self.scale).astype(np.float32)
+        d = d.astype(np.float32)
+        far = (np.maximum(far, 0.0) * self.scale).astype(np.float32)
+        if len(o) < 2 * _THREAD_RAYS:
+            return self._run(o, d, far)
+        h = len(o) // 2
+        with ThreadPoolExecutor(2) as pool:
+            first = pool.submit(self._run, o[:h], d[:h], far[:h])
+            p2, t2 = self._run(o[h:], d[h:], far[h:])
+            p1, t1 = first.result()
+        return np.concatenate([p1, p2]), np.concatenate([t1, t2])
+
+    def _run(self, o: np.ndarray, d: np.ndarray, far: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        res = self.scene.run(o, d, dists=far, output=1)
         return res["primID"].astype(np.int64), res["tfar"].astype(np.float64) / self.scale
 
 
