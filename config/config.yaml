@@ -140,7 +140,7 @@ thicken:                      # walls thinner than the printer's minimum grown l
 decimate:                     # the final mesh brought under the profile's triangle / file-size limits
   mode: auto                  # auto | off
   margin: 0.05                # aim this fraction below the binding limit
-  deviation_frac: 0.5         # surface deviation held below this x the printer's layer height
+  deviation_frac: 0.5         # the simplifier's bound, this x the layer height (its error is an estimate); the measured deviation is held below the layer height
   protect_edges: 2.0          # wrinkle regions locked: influence radius + this many local edge lengths
 report:                       # report.html / report.pdf
   supersample: 2              # rays per preview pixel along each axis in the large previews (2: 4 rays, smooth edges)

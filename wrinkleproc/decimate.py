@@ -18,15 +18,19 @@ layout: plinth and hollowing counted) under ``max_triangles`` and the STL size u
   and after, from samples where they can differ (every removed vertex against the new
   faces, every new face centroid against the old ones; exact point-triangle distances, the
   maximum exact).  meshopt's error is a quadric estimate, not this distance (a 1M head:
-  0.107 mm measured at a 0.05 mm bound): where the measured deviation exceeds
-  ``max_deviation`` (default half the printer's layer height, the resolution; pymeshlab's
-  denser sampling reads up to a quarter more, tests) the vertices are kept and the
-  simplifier's bound lowered, and the patch simplified again (up to three rounds).
+  0.107 mm measured at a 0.05 mm bound), so it is given ``deviation_frac`` (0.5) x the
+  printer's layer height, and where the measured deviation exceeds the layer height (the
+  printer's resolution; pymeshlab's denser sampling reads up to a quarter more, tests) the
+  vertices are kept (the simplifier's bound lowered too from the second time) and the
+  patch simplified again (up to three rounds).
 * **Proven.**  The result must be closed and consistently oriented (every edge twice, once
   each way) and no new face may cross another (the exact test on the new faces and every
   face that could touch them, on the mesh returned: its Embree scene then serves the
-  inspection and the report); where not, the vertices there are locked and the patch
-  simplified again; after four rounds the undecimated mesh is kept and the result says so.
+  inspection and the report); where not, the vertices there are locked and their tiles
+  simplified again (the free surface is simplified in tiles of >= 60k faces, up to 16, each
+  with its border locked, so that a redo stays local: redoing the whole patch folded
+  elsewhere every time on a 1M head); after four rounds the undecimated mesh is kept and
+  the result says so.
   The faces proven here (``verified``) are not tested again by the inspection, which proves
   the final mesh with manifold3d.
 
@@ -84,6 +88,7 @@ class DecimateResult:
     triangles_out: int
     protected_faces: int = 0
     max_deviation_mm: float = 0.0    # the bound given to the simplifier
+    resolution_mm: float = 0.0       # the printer's layer height: the measured deviation is held below it
     hausdorff_mm: float | None = None       # symmetric Hausdorff distance, before vs after
     hausdorff_mean_mm: float | None = None
     changed: bool = False
@@ -260,8 +265,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     F = np.ascontiguousarray(faces, dtype=np.int64)
     limit = triangle_limit(profile)
     budget = int(limit * (1.0 - float(st["margin"]))) - int(reserve)
-    tol = float(st["deviation_frac"]) * float(profile.get("layer_mm") or 0.1)
-    res = DecimateResult(mode, limit, budget, len(F), len(F), max_deviation_mm=tol)
+    layer = float(profile.get("layer_mm") or 0.1)  # the printer's resolution: the deviation held below it
+    tol = float(st["deviation_frac"]) * layer       # the simplifier's bound (its error is an estimate)
+    res = DecimateResult(mode, limit, budget, len(F), len(F), max_deviation_mm=tol, resolution_mm=layer)
     if mode == "off" or len(F) <= limit - reserve:
         if mode != "off":
             res.notes.append("within the limits: nothing to do")
@@ -275,31 +281,48 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
         res.seconds = time.perf_counter() - t0
         return V, F, res
-    # work on the part of the free surface farthest from the protected faces first (a
-    # patch ~3x the triangles to remove: less work, the face left alone); all of it if needed
+    # the free surface in tiles (a grid of up to TILES cells), each simplified on its own with its border
+    # locked: where a round finds a fault only the tiles holding it are simplified again (simplifying
+    # the whole patch again folds elsewhere: a 1M head still folded after 4 rounds).  The tiles
+    # farthest from the protected faces first (~3x the triangles to remove: less work, the face
+    # left alone); all of them if that is not enough.
     pos = np.float32(V)
-    if prot.any() and len(free) > 4 * remove:
-        centre = V[F[prot].ravel()].mean(axis=0)
-        far = np.linalg.norm(V[F[free, 0]] - centre, axis=1)
-        tries = [free[np.argsort(-far)[: 3 * remove]], free]
-    else:
-        tries = [free]
+    tile = _tiles(V[F[free]].mean(axis=1), max(1, min(TILES, len(free) // TILE_FACES)))
+    n_tiles = int(tile.max()) + 1
+    centre = V[F[prot].ravel()].mean(axis=0) if prot.any() else V[F[free].ravel()].mean(axis=0)
+    t_far = np.bincount(tile, np.linalg.norm(V[F[free, 0]] - centre, axis=1), n_tiles) / np.maximum(
+        np.bincount(tile, minlength=n_tiles), 1)
+    by_far = np.argsort(-t_far)
+    t_size = np.bincount(tile, minlength=n_tiles)[by_far]
+    first = by_far[: int(np.searchsorted(np.cumsum(t_size), 3 * remove)) + 1] if prot.any() else by_far
+    active = np.zeros(n_tiles, dtype=bool)
+    active[first] = True
     used_in = _used(F, len(V))
     excluded = np.zeros(len(F), dtype=bool)
     err = tol  # the simplifier's bound: lowered where its estimate proved short
-    for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo
-        for patch in tries:  # at most two
-            patch = patch[~excluded[patch]]
-            sub = np.ascontiguousarray(F[patch].astype(np.uint32).ravel())
-            dest = np.zeros_like(sub)
-            n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, len(patch) - remove),
-                                       target_error=err, options=meshoptimizer.SIMPLIFY_LOCK_BORDER
-                                       | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
-            if len(F) - len(patch) + n // 3 <= budget:
-                break
+    simplified: dict[int, np.ndarray] = {}
+    redo = set(np.flatnonzero(active).tolist())
+    for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo there
+        for widen in (False, True):
+            if widen:  # not enough from the far tiles: all of them
+                in_patch = active[tile] & ~excluded[free]
+                if active.all() or len(F) - int(in_patch.sum()) + sum(
+                        len(simplified[t]) for t in np.flatnonzero(active)) <= budget:
+                    break
+                redo |= set(np.flatnonzero(~active).tolist())
+                active[:] = True
+            share = remove / max(int(active[tile].sum()), 1)
+            for t in sorted(redo):  # each tile its share of the removal (its locked faces counted)
+                faces_t = free[tile == t]
+                quota = share * len(faces_t)
+                faces_t = faces_t[~excluded[faces_t]]
+                simplified[t] = _simplify(F[faces_t], pos, int(round(len(faces_t) - quota)), err)
+            redo = set()
+        patch = free[active[tile]]
+        patch = patch[~excluded[patch]]
+        kept = np.concatenate([simplified[t] for t in np.flatnonzero(active)])
         rest = np.ones(len(F), dtype=bool)
         rest[patch] = False
-        kept = dest[:n].reshape(-1, 3).astype(np.int64)
         F1 = np.concatenate([F[rest], kept])
         in_use = np.zeros(len(V), dtype=bool)
         in_use[F1.ravel()] = True
@@ -318,14 +341,16 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         faults = _patch_faults(F[old], F1[new])
         what = "folded the surface"
         # meshopt's error is a quadric estimate, not the distance (docs/printing.md): where the
-        # measured deviation exceeds the bound, the vertices stay too (found with the folds: one
-        # round for both; not in the last round)
+        # measured deviation exceeds the layer height, the vertices stay too (found with the folds:
+        # one round for both; not in the last round), and from the second time on the simplifier's
+        # bound is lowered as well
         d_gone, d_new, exact = _deviations(V, F[old], F1[new], gone)
-        over = np.concatenate([gone[d_gone > tol], F1[new[d_new > tol]].ravel()])
+        over = np.concatenate([gone[d_gone > layer], F1[new[d_new > layer]].ravel()])
         if len(over) and attempt < 3:
-            err *= max(0.3, 0.9 * tol / float(max(d_gone.max(initial=0), d_new.max(initial=0))))
-            what = (f"{what} or moved the surface more than {tol:.3f} mm" if len(faults)
-                    else f"moved the surface more than {tol:.3f} mm")
+            if attempt > 0:
+                err *= max(0.5, 0.9 * layer / float(max(d_gone.max(initial=0), d_new.max(initial=0))))
+            what = (f"{what} or moved the surface more than the layer height ({layer:.3f} mm)" if len(faults)
+                    else f"moved the surface more than the layer height ({layer:.3f} mm)")
             faults = np.union1d(faults, over)
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
@@ -348,6 +373,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             ring = bad[F].any(axis=1)
             bad[F[ring].ravel()] = True
         excluded |= bad[F].any(axis=1)
+        redo = set(np.unique(tile[bad[F[free]].any(axis=1)]).tolist()) & set(np.flatnonzero(active).tolist())
     else:
         res.self_intersecting_faces = None  # that of a mesh not returned
         res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
@@ -357,9 +383,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
     d = np.concatenate([d_gone, d_new])
     res.hausdorff_mm, res.hausdorff_mean_mm = (float(d.max()), float(d.mean())) if len(d) else (0.0, 0.0)
-    if res.hausdorff_mm > tol:
-        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the bound {tol:.3f} mm after 3 rounds of "
-                         "locking where it was exceeded")
+    if res.hausdorff_mm > layer:
+        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the layer height {layer:.3f} mm after 3 rounds "
+                         "of locking where it was exceeded")
     if not exact:
         res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
     res.mesh, res.verified = mesh, covered & ~si
@@ -368,6 +394,35 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     res.changed = True
     res.seconds = time.perf_counter() - t0
     return V1, F1, res
+
+
+#: at most this many cells of the grid the free surface is simplified in, of about TILE_FACES faces
+#: each at least (a tile's locked border is ~2 % of its faces at 60k; see :func:`decimate`)
+TILES, TILE_FACES = 16, 60_000
+
+
+def _tiles(points: np.ndarray, n: int = TILES) -> np.ndarray:
+    """(k,) tile of each point: cells of a grid over the points' bounding box, about ``n`` of
+    them (cubes of the box's volume / n), numbered 0.. over the occupied ones."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    ext = np.maximum(hi - lo, 1e-12)
+    side = float(np.prod(ext) / n) ** (1.0 / 3.0)
+    dims = np.maximum(1, np.ceil(ext / side)).astype(np.int64)
+    cell = np.minimum(((points - lo) / side).astype(np.int64), dims - 1)
+    _, label = np.unique((cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2], return_inverse=True)
+    return label.reshape(-1)
+
+
+def _simplify(faces: np.ndarray, pos: np.ndarray, target: int, err: float) -> np.ndarray:
+    """meshopt's simplifier on ``faces`` (k, 3) of the float32 positions ``pos``, its border
+    locked, the error absolute: the faces it keeps (j, 3) int64."""
+    sub = np.ascontiguousarray(faces.astype(np.uint32).ravel())
+    if len(sub) == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    dest = np.zeros_like(sub)
+    n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, target), target_error=err,
+                               options=meshoptimizer.SIMPLIFY_LOCK_BORDER | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
+    return dest[:n].reshape(-1, 3).astype(np.int64)
 
 
 def _used(F: np.ndarray, n: int) -> np.ndarray:
