@@ -281,14 +281,16 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
         res.seconds = time.perf_counter() - t0
         return V, F, res
-    # the free surface in tiles (a grid of up to TILES cells), each simplified on its own with its border
-    # locked: where a round finds a fault only the tiles holding it are simplified again (simplifying
-    # the whole patch again folds elsewhere: a 1M head still folded after 4 rounds).  The tiles
-    # farthest from the protected faces first (~3x the triangles to remove: less work, the face
-    # left alone); all of them if that is not enough.
+    # the free surface in tiles (a grid of up to TILES cells), each simplified on its own with its
+    # border locked, so a tile's changes stay inside it: its folds, its deviation and its new faces
+    # are checked apart and kept while it is not simplified again, and where a round finds a fault
+    # only the tiles holding it are (simplifying the whole patch again folded elsewhere: a 1M head
+    # still folded after 4 rounds).  The tiles farthest from the protected faces first (~3x the
+    # triangles to remove: less work, the face left alone); all of them if that is not enough.
     pos = np.float32(V)
     tile = _tiles(V[F[free]].mean(axis=1), max(1, min(TILES, len(free) // TILE_FACES)))
     n_tiles = int(tile.max()) + 1
+    members = [free[tile == t] for t in range(n_tiles)]
     centre = V[F[prot].ravel()].mean(axis=0) if prot.any() else V[F[free].ravel()].mean(axis=0)
     t_far = np.bincount(tile, np.linalg.norm(V[F[free, 0]] - centre, axis=1), n_tiles) / np.maximum(
         np.bincount(tile, minlength=n_tiles), 1)
@@ -297,72 +299,56 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     first = by_far[: int(np.searchsorted(np.cumsum(t_size), 3 * remove)) + 1] if prot.any() else by_far
     active = np.zeros(n_tiles, dtype=bool)
     active[first] = True
-    used_in = _used(F, len(V))
     excluded = np.zeros(len(F), dtype=bool)
     err = tol  # the simplifier's bound: lowered where its estimate proved short
-    simplified: dict[int, np.ndarray] = {}
+    tiles: dict[int, _Tile] = {}
     redo = set(np.flatnonzero(active).tolist())
+    clean = np.zeros((0, 3), dtype=np.int64)  # new faces a crossing test found crossing nothing
+    si = covered = None
     for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo there
         for widen in (False, True):
             if widen:  # not enough from the far tiles: all of them
-                in_patch = active[tile] & ~excluded[free]
-                if active.all() or len(F) - int(in_patch.sum()) + sum(
-                        len(simplified[t]) for t in np.flatnonzero(active)) <= budget:
+                if active.all() or len(F) - sum(tiles[t].removed for t in np.flatnonzero(active)) <= budget:
                     break
                 redo |= set(np.flatnonzero(~active).tolist())
                 active[:] = True
             share = remove / max(int(active[tile].sum()), 1)
             for t in sorted(redo):  # each tile its share of the removal (its locked faces counted)
-                faces_t = free[tile == t]
-                quota = share * len(faces_t)
-                faces_t = faces_t[~excluded[faces_t]]
-                simplified[t] = _simplify(F[faces_t], pos, int(round(len(faces_t) - quota)), err)
+                tiles[t] = _Tile.simplify(V, F, pos, members[t], excluded, share * len(members[t]), err, layer)
             redo = set()
-        patch = free[active[tile]]
-        patch = patch[~excluded[patch]]
-        kept = np.concatenate([simplified[t] for t in np.flatnonzero(active)])
+        on = [tiles[t] for t in np.flatnonzero(active)]
+        patch = np.concatenate([x.faces for x in on])
         rest = np.ones(len(F), dtype=bool)
         rest[patch] = False
-        F1 = np.concatenate([F[rest], kept])
-        in_use = np.zeros(len(V), dtype=bool)
-        in_use[F1.ravel()] = True
-        gone = np.flatnonzero(~in_use & used_in)
-        is_gone = np.zeros(len(V), dtype=bool)
-        is_gone[gone] = True
-        old = np.flatnonzero(is_gone[F].any(axis=1))           # input faces replaced
-        touched = np.zeros(len(V), dtype=bool)
-        touched[F[old].ravel()] = True
-        cand = len(F) - len(patch) + np.flatnonzero(touched[kept].all(axis=1))  # output faces in the patches
-        near = np.flatnonzero(touched[F].all(axis=1))  # input faces there (replaced ones and neighbours)
-        new = cand[~faces_in(F1[cand], F[near], len(V))]
-        # closed and consistently oriented: the new faces tile exactly the holes the old ones
-        # leave (same directed boundary, no directed edge twice); the inspection proves the
-        # final mesh with manifold3d
-        faults = _patch_faults(F[old], F1[new])
+        F1 = np.concatenate([F[rest]] + [x.kept for x in on])
+        is_new = np.concatenate([np.zeros(int(rest.sum()), dtype=bool)] + [x.is_new for x in on])
+        in_use = _used(F1, len(V))
+        # closed and consistently oriented: in each tile the new faces tile exactly the holes the
+        # old ones leave; the deviation below the layer height (meshopt's error is a quadric
+        # estimate, not the distance: docs/printing.md; not enforced in the last round, and from
+        # the second time on the simplifier's bound is lowered as well)
+        faults = np.unique(np.concatenate([x.folds for x in on]))
+        over = np.unique(np.concatenate([x.over for x in on]))
         what = "folded the surface"
-        # meshopt's error is a quadric estimate, not the distance (docs/printing.md): where the
-        # measured deviation exceeds the layer height, the vertices stay too (found with the folds:
-        # one round for both; not in the last round), and from the second time on the simplifier's
-        # bound is lowered as well
-        d_gone, d_new, exact = _deviations(V, F[old], F1[new], gone)
-        over = np.concatenate([gone[d_gone > layer], F1[new[d_new > layer]].ravel()])
         if len(over) and attempt < 3:
             if attempt > 0:
-                err *= max(0.5, 0.9 * layer / float(max(d_gone.max(initial=0), d_new.max(initial=0))))
+                err *= max(0.5, 0.9 * layer / max(x.deviation for x in on))
             what = (f"{what} or moved the surface more than the layer height ({layer:.3f} mm)" if len(faults)
                     else f"moved the surface more than the layer height ({layer:.3f} mm)")
             faults = np.union1d(faults, over)
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
             # rim): new faces crossing another face are faults too (the exact test on the new
-            # faces and every face that could touch them; the rest of the mesh is as it came)
-            # (on the mesh to be returned: its Embree scene serves the inspection and the report)
-            is_new = np.zeros(len(F1), dtype=bool)
-            is_new[new] = True
+            # faces not proven in an earlier round and every face that could touch them, on the
+            # mesh to be returned: its Embree scene serves the inspection and the report)
             mesh = trimesh.Trimesh(V[in_use], (np.cumsum(in_use) - 1)[F1], process=False)
-            si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, is_new, rays=intersector(mesh))
+            todo = is_new & ~faces_in(F1, clean, len(V))
+            si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, todo, rays=intersector(mesh))
             res.self_intersecting_faces = int(si.sum())
-            crossing = new[si[new]]
+            ok = covered & ~si
+            clean = np.concatenate([clean, F1[ok & is_new]])
+            covered = ok | (is_new & ~todo)  # proven now or in an earlier round
+            crossing = np.flatnonzero(is_new & si)
             faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
         if len(faults) == 0:
             break
@@ -381,19 +367,59 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         return V, F, res
     if len(F1) > budget:
         res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
-    d = np.concatenate([d_gone, d_new])
-    res.hausdorff_mm, res.hausdorff_mean_mm = (float(d.max()), float(d.mean())) if len(d) else (0.0, 0.0)
+    res.hausdorff_mm = max(x.deviation for x in on)
+    n_samples = sum(x.samples for x in on)
+    res.hausdorff_mean_mm = sum(x.deviation_sum for x in on) / n_samples if n_samples else 0.0
     if res.hausdorff_mm > layer:
         res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the layer height {layer:.3f} mm after 3 rounds "
                          "of locking where it was exceeded")
-    if not exact:
-        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points)")
-    res.mesh, res.verified = mesh, covered & ~si
+    if not all(x.exact for x in on):
+        res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points in a tile)")
+    res.mesh, res.verified = mesh, covered
     V1, F1 = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     res.triangles_out = len(F1)
     res.changed = True
     res.seconds = time.perf_counter() - t0
     return V1, F1, res
+
+
+@dataclass
+class _Tile:
+    """One tile's simplification (see :func:`decimate`): the input faces it worked on, the faces
+    it kept, which of those are new, and its checks -- folds (vertices where its new faces do
+    not tile its holes) and the deviation (removed vertices against its new faces, new face
+    centroids against its replaced ones: an upper bound of the distance to the whole surface,
+    as the tile's border is locked) with the vertices over the layer height."""
+
+    faces: np.ndarray
+    kept: np.ndarray
+    is_new: np.ndarray
+    folds: np.ndarray
+    over: np.ndarray
+    deviation: float
+    deviation_sum: float
+    samples: int
+    exact: bool
+
+    @property
+    def removed(self) -> int:
+        return len(self.faces) - len(self.kept)
+
+    @classmethod
+    def simplify(cls, V: np.ndarray, F: np.ndarray, pos: np.ndarray, members: np.ndarray, excluded: np.ndarray,
+                 quota: float, err: float, layer: float) -> "_Tile":
+        faces = members[~excluded[members]]
+        src = F[faces]
+        kept = _simplify(src, pos, int(round(len(faces) - quota)), err)
+        is_new = ~faces_in(kept, src, len(V))
+        old = src[~faces_in(src, kept, len(V))]
+        new = kept[is_new]
+        gone = np.setdiff1d(np.unique(src), np.unique(kept), assume_unique=True)
+        d_gone, d_new, exact = _deviations(V, old, new, gone)
+        d = np.concatenate([d_gone, d_new])
+        over = np.concatenate([gone[d_gone > layer], new[d_new > layer].ravel()])
+        return cls(faces, kept, is_new, _patch_faults(old, new), over, float(d.max(initial=0.0)), float(d.sum()),
+                   len(d), exact)
 
 
 #: at most this many cells of the grid the free surface is simplified in, of about TILE_FACES faces
