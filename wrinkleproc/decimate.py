@@ -414,7 +414,10 @@ class _Tile:
         is_new = ~faces_in(kept, src, len(V))
         old = src[~faces_in(src, kept, len(V))]
         new = kept[is_new]
-        gone = np.setdiff1d(np.unique(src), np.unique(kept), assume_unique=True)
+        mark = np.zeros(len(V), dtype=bool)
+        mark[src.ravel()] = True
+        mark[kept.ravel()] = False
+        gone = np.flatnonzero(mark)
         d_gone, d_new, exact = _deviations(V, old, new, gone)
         d = np.concatenate([d_gone, d_new])
         over = np.concatenate([gone[d_gone > layer], new[d_new > layer].ravel()])

@@ -486,15 +486,12 @@ def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
     return out
 
 
-def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray,
-               among: np.ndarray | None = None) -> np.ndarray:
+def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(m,) bool: the faces that could touch a face in ``mask`` (those included), by
     bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
     cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
     included and searched around one by one, so the query radius stays that of ordinary
-    faces; ordinary faces are tested by their distance to the nearest masked centroid.
-    ``among``: (m,) bool, only these ordinary faces are tested (a sample, to estimate the
-    share cheaply); the others are in the answer only when masked or far larger."""
+    faces; ordinary faces are tested by their distance to the nearest masked centroid."""
     mask = np.asarray(mask, dtype=bool)
     out = mask.copy()
     if not mask.any() or mask.all():
@@ -504,7 +501,7 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray,
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     big = rad > 4.0 * float(np.percentile(rad, 99))  # refined regions make the median small: not a measure of "big"
     out |= big
-    small = np.flatnonzero(~big if among is None else ~big & np.asarray(among, dtype=bool))
+    small = np.flatnonzero(~big)
     if len(small) == 0:
         return out
     r_small = float(rad[small].max())

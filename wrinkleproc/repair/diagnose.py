@@ -97,12 +97,12 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     out = np.zeros(len(f), dtype=bool)
     if not mask.any():
         return out, mask
-    # the neighbourhood's share estimated first on 1 face in 32 (finding all of it costs as much
-    # as a third of the full test: 3 s at 1M when a decimation's new faces are everywhere)
-    probe = np.zeros(len(f), dtype=bool)
-    probe[::32] = True
-    if (faces_near(v, f, mask, among=probe) & probe).mean() / probe.mean() > 0.5 or \
-            (sel := faces_near(v, f, mask)).mean() > 0.5:
+    # the faces sharing a vertex with a masked one are among those near it (a vertex mark, ~50 ms
+    # at 1M): when they are most of the mesh already, the neighbourhood is not worth finding (that
+    # costs as much as a third of the full test when a decimation's new faces are everywhere)
+    ring = np.zeros(len(v), dtype=bool)
+    ring[f[mask].ravel()] = True
+    if ring[f].any(axis=1).mean() > 0.45 or (sel := faces_near(v, f, mask)).mean() > 0.5:
         return self_intersecting_faces(v, f, rays=rays), np.ones(len(f), dtype=bool)
     used, inv = np.unique(f[sel], return_inverse=True)
     out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
