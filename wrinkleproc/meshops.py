@@ -491,11 +491,16 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.
     bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
     cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
     included and searched around one by one, so the query radius stays that of ordinary
-    faces; ordinary faces are tested by their distance to the nearest masked centroid."""
+    faces; ordinary faces are tested by their distance to the nearest masked centroid (those
+    sharing a vertex with a masked face are near without a test: their spheres meet there)."""
     mask = np.asarray(mask, dtype=bool)
     out = mask.copy()
     if not mask.any() or mask.all():
         return out
+    faces = np.asarray(faces)
+    ring = np.zeros(len(vertices), dtype=bool)
+    ring[faces[mask].ravel()] = True
+    out |= ring[faces].any(axis=1)
     tri = vertices[faces]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
@@ -506,10 +511,11 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.
         return out
     r_small = float(rad[small].max())
     m_small = np.flatnonzero(mask & ~big)
-    if len(m_small):
+    ask = small[~out[small]]
+    if len(m_small) and len(ask):
         reach = float(rad[m_small].max()) + r_small
-        d, _ = cKDTree(centre[m_small]).query(centre[small], distance_upper_bound=reach)
-        out[small[np.isfinite(d)]] = True
+        d, _ = cKDTree(centre[m_small]).query(centre[ask], distance_upper_bound=reach)
+        out[ask[np.isfinite(d)]] = True
     m_big = np.flatnonzero(mask & big)
     if len(m_big):  # few (a plinth's, a cut's): their neighbourhoods one by one
         hits = cKDTree(centre[small]).query_ball_point(centre[m_big], rad[m_big] + r_small)
