@@ -87,8 +87,9 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     (:func:`self_intersecting_faces`) on the faces that could touch a masked face
     (:func:`meshops.faces_near`, the masked ones included).  Every crossing pair with a masked
     face is found; a pair of other faces only when both lie in that neighbourhood.  When the
-    neighbourhood is more than half the mesh the full test runs instead (then cheaper than the
-    subset's bookkeeping; ``rays``: the mesh's Embree intersector, shared by it).
+    neighbourhood is more than half the mesh (a third with ``rays``, the mesh's Embree intersector,
+    which the full test shares) the full test runs instead (then cheaper than the subset's
+    bookkeeping and its own scene).
     Returns (crossing (m,), covered (m,)): the faces whose every possible crossing was tested
     (``mask``, or all faces after the full test)."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -100,9 +101,11 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     # the faces sharing a vertex with a masked one are among those near it (a vertex mark, ~50 ms
     # at 1M): when they are most of the mesh already, the neighbourhood is not worth finding (that
     # costs as much as a third of the full test when a decimation's new faces are everywhere)
+    # with the mesh's own scene at hand the full test saves building one: it wins sooner
+    limit = 0.35 if rays is not None else 0.5
     ring = np.zeros(len(v), dtype=bool)
     ring[f[mask].ravel()] = True
-    if ring[f].any(axis=1).mean() > 0.45 or (sel := faces_near(v, f, mask)).mean() > 0.5:
+    if ring[f].any(axis=1).mean() > 0.9 * limit or (sel := faces_near(v, f, mask)).mean() > limit:
         return self_intersecting_faces(v, f, rays=rays), np.ones(len(f), dtype=bool)
     used, inv = np.unique(f[sel], return_inverse=True)
     out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
