@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import time
 
 import manifold3d as m3
@@ -125,13 +127,19 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
     topo_clean = (before["watertight"] and before["winding_consistent"] and before["shells"] == 1
                   and not before["duplicate_faces"] and not before["degenerate_faces"]
                   and (before["signed_volume"] or 0) > 0)
-    if topo_clean and s["check_self_intersections"]:  # only a clean solid can skip repair
+    man = None
+    if topo_clean and not relief_back:  # only a clean solid can skip repair: its manifold3d solid is
+        with ThreadPoolExecutor(1) as pool:  # built while the crossing test runs (both release the GIL)
+            building = pool.submit(to_manifold, v, f)
+            if s["check_self_intersections"]:
+                before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
+            man = building.result()
+    elif topo_clean and s["check_self_intersections"]:
         before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
     rep = RepairReport(customer, file, before=before)
     b = rep.before
     keep_side: list = []
-    if topo_clean and not b["self_intersecting_faces"] and not relief_back:
-        man = to_manifold(v, f)
+    if man is not None and not b["self_intersecting_faces"]:
         if man.status() == m3.Error.NoError and len(man.decompose()) == 1:
             rep.actions.append(UNCHANGED)
             v, f = from_manifold(man)
