@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -278,11 +277,7 @@ def inspect_mesh(
     checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,
                          "every edge joins exactly two triangles" if bad_edges == 0
                          else f"{bad_edges} open or non-manifold edge(s): run repair"))
-    with ThreadPoolExecutor(1) as pool:  # manifold3d's solid built while the crossing test runs (both release the GIL)
-        building = pool.submit(to_manifold, v, f)
-        n_si = (int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
-                if self_intersections else 0)
-        man = building.result()
+    man = to_manifold(v, f)
     status = man.status()
     ok = status == m3.Error.NoError
     checks.append(_check(MANIFOLD, "pass" if ok else "fail", status.name, "NoError",
@@ -301,6 +296,7 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
+        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 
