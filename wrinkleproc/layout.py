@@ -298,15 +298,16 @@ def _manifold_layout(vp: np.ndarray, f: np.ndarray, cut: bool, base: str, hollow
 
 def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
     """True when faces facing straight down at the lowest z cover enough of the footprint."""
-    tri = v[f]
+    zmin = v[:, 2].min()
+    tol = 1e-4 * float(np.ptp(v[:, 2]) or 1.0)
+    # only the faces with every corner at the lowest z can count: their normals and areas
+    # alone (a few faces instead of every face of a scan; the same sum)
+    f = f[(v[:, 2] <= zmin + tol)[f].all(axis=1)]
     cr = face_cross(v, f)
     area = 0.5 * np.linalg.norm(cr, axis=1)
     nz = np.divide(cr[:, 2], 2 * area, out=np.zeros(len(f)), where=area > 0)
-    zmin = v[:, 2].min()
-    tol = 1e-4 * float(np.ptp(v[:, 2]) or 1.0)
-    low = (tri[:, :, 2].max(axis=1) <= zmin + tol) & (nz < -0.9998)
     ext = np.ptp(v, axis=0)
-    return bool(area[low].sum() >= s["flat_min_area_frac"] * ext[0] * ext[1])
+    return bool(area[nz < -0.9998].sum() >= s["flat_min_area_frac"] * ext[0] * ext[1])
 
 
 def _add_plinth(man: m3.Manifold, s: dict) -> m3.Manifold:

@@ -26,8 +26,16 @@ KEY_MASK = (np.int64(1) << KEY_SHIFT) - 1
 
 def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m, 3) cross products (b − a) × (c − a): direction = face normal, length = 2 × area."""
-    tri = vertices[faces]
-    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    # np.cross's own products and differences, written out on the corners' columns: the same
+    # bits, without its (m, 3, 3) gather and axis shuffles (half the time at 1M faces)
+    a = vertices[faces[:, 0]]
+    u = vertices[faces[:, 1]] - a
+    w = vertices[faces[:, 2]] - a
+    out = np.empty_like(u)
+    out[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]
+    out[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    out[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    return out
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -317,9 +325,12 @@ def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
 
 def submesh(vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The faces selected by ``face_mask`` with only the vertices they use (renumbered)."""
-    f = faces[face_mask]
-    used, inv = np.unique(f, return_inverse=True)
-    return vertices[used], inv.reshape(-1, 3).astype(np.int64)
+    f = np.asarray(faces[face_mask], dtype=np.int64).reshape(-1, 3)
+    # np.unique's answer (the used vertices sorted, the faces renumbered) by a mark and a
+    # running count instead of a sort of 3m indices
+    mark = np.zeros(len(vertices), dtype=bool)
+    mark[f.ravel()] = True
+    return vertices[mark], (np.cumsum(mark) - 1)[f]
 
 
 def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:

@@ -39,6 +39,8 @@ import manifold3d as m3
 import numpy as np
 import scipy.sparse as sp
 import trimesh
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -46,7 +48,6 @@ from skimage import measure
 
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
-from wrinkleproc.inspect import face_thickness
 from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
                                  from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
 
@@ -108,7 +109,50 @@ class ThickenResult:
             "seconds", "notes")}
 
 
-def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float,
+def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
+    """The Embree scene of a mesh for :func:`_face_thickness`, straight from embreex with
+    trimesh's own transform (``trimesh.ray.ray_pyembree``: the vertices less their minimum,
+    times 100 / the diagonal of the used vertices' box, in float32), so every ray finds the
+    face ``inspect.face_thickness`` finds on the same mesh, without a ``trimesh.Trimesh``
+    and its (m, 3, 3) caches.  ``normals``, ``centres``: per face (unit normals; the corners'
+    mean, as trimesh's ``triangles_center``)."""
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    ext = V[used].max(axis=0) - V[used].min(axis=0)
+    diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
+    diag = diag if diag >= trimesh.tol.zero else 1.0
+    origin = V.min(axis=0)
+    k = 100.0 / diag
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene=scene, vertices=((V - origin) * k).astype(np.float32), indices=F.astype(np.int32))
+    return {"scene": scene, "origin": origin, "k": k, "diag": diag, "V": V, "F": F, "normals": normals,
+            "centres": centres}
+
+
+def _face_thickness(rs: dict, faces: np.ndarray | None = None, min_facing: float = 0.3) -> np.ndarray:
+    """``inspect.face_thickness`` on a :func:`_ray_scene` (the same rule and, ray for ray, the
+    same arithmetic as trimesh's ``intersects_location`` with one hit): (m,) scan mm, NaN
+    where no ray was cast, nothing was hit or the exit face does not look back along the ray."""
+    normals, centres = rs["normals"], rs["centres"]
+    m = len(rs["F"])
+    idx = np.arange(m) if faces is None else np.asarray(faces, dtype=np.int64)
+    origins = centres[idx] - normals[idx] * (1e-4 * rs["diag"])
+    dirs = trimesh.util.unitize(np.array(-normals[idx], dtype=np.float64))
+    hit = rs["scene"].run(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
+    ray = np.flatnonzero(hit != -1)
+    tri = hit[ray]
+    locs, valid = trimesh.intersections.planes_lines(plane_origins=rs["V"][rs["F"][tri, 0]], plane_normals=normals[tri],
+                                                     line_origins=origins[ray], line_directions=dirs[ray])
+    ray, tri = ray[valid], tri[valid]
+    out = np.full(m, np.nan)
+    if len(ray):
+        src = idx[ray]
+        ok = np.einsum("ij,ij->i", normals[tri], -normals[src]) >= min_facing
+        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
+    return out
+
+
+def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
                st: dict) -> tuple[np.ndarray, int, np.ndarray]:
     """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast; faces measured.
 
@@ -116,28 +160,28 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
     probe per ``probe_area_mm2`` of print surface), then from every face in the grid cells
     around a probe under 1.5 x ``limit``, then, as long as new faces read under ``limit``,
     from the cells around those (a flood over the thin regions and a band around them,
-    never the whole head).  One ray scene (``tm``'s) serves every call."""
-    m = len(tm.faces)
+    never the whole head).  One ray scene (``rs``, :func:`_ray_scene`) serves every call."""
+    m = len(rs["F"])
     if m <= int(st["probe_above"]):
-        return face_thickness(tm), m, np.ones(m, dtype=bool)
+        return _face_thickness(rs), m, np.ones(m, dtype=bool)
     probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
     rng = np.random.default_rng(0)
     probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
-    t = face_thickness(tm, faces=probes)
+    t = _face_thickness(rs, probes)
     rays = len(probes)
     seeds = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
     measured = np.zeros(m, dtype=bool)
     measured[probes] = True
     if len(seeds) == 0:
         return t, rays, measured
-    centres = np.asarray(tm.triangles_center)
+    centres = rs["centres"]
     grid = _grid(centres, 2.0 * math.sqrt(probe_area))  # a cell spans two probe spacings
     while len(seeds):  # a few rounds: each grows the measured band by a cell all round
         near = _grid_near(grid, centres[seeds])
         near = near[~measured[near]]
         if len(near) == 0:
             break
-        t[near] = face_thickness(tm, faces=near)[near]
+        t[near] = _face_thickness(rs, near)[near]
         measured[near] = True
         rays += len(near)
         seeds = near[np.isfinite(t[near]) & (t[near] < limit)]
@@ -334,15 +378,14 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
     normals, areas = face_normals_areas(V, F)
     areas0 = areas
-    tm = trimesh.Trimesh(V, F, face_normals=normals, process=False)  # one ray scene for the first round
-    centres = np.asarray(tm.triangles_center)
+    centres = V[F].mean(axis=1)
     orig = np.arange(len(F))  # per face: its index in the input, -1 for a new face
     rebuilt = False  # a round fell back to a whole-solid boolean (faces renumbered)
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
     added_volume = 0.0
     for rnd in range(int(st["passes"])):
         if new_faces is None:
-            t, rays, measured = _thickness(tm, areas, s, limit_s, st)
+            t, rays, measured = _thickness(_ray_scene(V, F, normals, centres), areas, s, limit_s, st)
             res.thickness_before = t * s
             known = np.where(measured, t, np.inf)  # the probes vouch for the faces not measured
         else:
@@ -357,8 +400,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
-            lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
-                                faces=np.searchsorted(local, around))
+            lt = _face_thickness(_ray_scene(lv, lf, normals[local], centres[local]), np.searchsorted(local, around))
             t = np.full(len(F), np.nan)
             t[local] = lt
             t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
