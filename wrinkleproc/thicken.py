@@ -39,14 +39,13 @@ import manifold3d as m3
 import numpy as np
 import scipy.sparse as sp
 import trimesh
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc import layout
+from wrinkleproc.embree import Scene
 from wrinkleproc.config import section, switch
 from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
                                  from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
@@ -110,12 +109,13 @@ class ThickenResult:
 
 
 def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
-    """The Embree scene of a mesh for :func:`_face_thickness`, straight from embreex with
-    trimesh's own transform (``trimesh.ray.ray_pyembree``: the vertices less their minimum,
-    times 100 / the diagonal of the used vertices' box, in float32), so every ray finds the
-    face ``inspect.face_thickness`` finds on the same mesh, without a ``trimesh.Trimesh``
-    and its (m, 3, 3) caches.  ``normals``, ``centres``: per face (unit normals; the corners'
-    mean, as trimesh's ``triangles_center``)."""
+    """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.Scene`: the
+    arrays handed to Embree as they are) with trimesh's own transform
+    (``trimesh.ray.ray_pyembree``: the vertices less their minimum, times 100 / the diagonal
+    of the used vertices' box, in float32), so every ray finds the face
+    ``inspect.face_thickness`` finds on the same mesh, without a ``trimesh.Trimesh``, its
+    (m, 3, 3) caches and embreex's copy element by element.  ``normals``, ``centres``: per
+    face (unit normals; the corners' mean, as trimesh's ``triangles_center``)."""
     used = np.zeros(len(V), dtype=bool)
     used[F.ravel()] = True
     ext = V[used].max(axis=0) - V[used].min(axis=0)
@@ -123,8 +123,7 @@ def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.nd
     diag = diag if diag >= trimesh.tol.zero else 1.0
     origin = V.min(axis=0)
     k = 100.0 / diag
-    scene = rtcore_scene.EmbreeScene()
-    TriangleMesh(scene=scene, vertices=((V - origin) * k).astype(np.float32), indices=F.astype(np.int32))
+    scene = Scene(((V - origin) * k).astype(np.float32), F)
     return {"scene": scene, "origin": origin, "k": k, "diag": diag, "V": V, "F": F, "normals": normals,
             "centres": centres}
 
@@ -138,7 +137,7 @@ def _face_thickness(rs: dict, faces: np.ndarray | None = None, min_facing: float
     idx = np.arange(m) if faces is None else np.asarray(faces, dtype=np.int64)
     origins = centres[idx] - normals[idx] * (1e-4 * rs["diag"])
     dirs = trimesh.util.unitize(np.array(-normals[idx], dtype=np.float64))
-    hit = rs["scene"].run(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
+    hit = rs["scene"].first_hit(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
     ray = np.flatnonzero(hit != -1)
     tri = hit[ray]
     locs, valid = trimesh.intersections.planes_lines(plane_origins=rs["V"][rs["F"][tri, 0]], plane_normals=normals[tri],
@@ -200,6 +199,20 @@ def _grid(points: np.ndarray, cell: float) -> dict:
     return {"cell": cell, "lo": lo, "dims": dims, "order": order, "keys": uk, "start": start, "count": count}
 
 
+def _unique_cells(ijk: np.ndarray) -> np.ndarray:
+    """``np.unique(ijk, axis=0)`` of integer cell indices (k, 3) by one int64 key per row (the
+    same rows in the same lexicographic order, without sorting rows as records)."""
+    if len(ijk) == 0:
+        return ijk.reshape(0, 3)
+    lo = ijk.min(axis=0)
+    span = ijk.max(axis=0) - lo + 1
+    r = ijk - lo
+    u = np.unique((r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2])
+    ij, k = np.divmod(u, span[2])
+    i, j = np.divmod(ij, span[1])
+    return np.column_stack([i, j, k]) + lo
+
+
 _NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
 
 
@@ -207,7 +220,7 @@ def _grid_near(g: dict, pts: np.ndarray, reach: int = 1) -> np.ndarray:
     """Indices of the grid's points in the cells within ``reach`` cells of each of ``pts``'
     cells (all points within ``reach`` cells of them, and some up to ``reach + 1`` away)."""
     dims = g["dims"]
-    ijk = np.unique(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"], axis=0)
+    ijk = _unique_cells(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"])
     r = np.arange(-reach, reach + 1)
     offs = _NEIGHBOURS if reach == 1 else np.array(np.meshgrid(r, r, r, indexing="ij")).reshape(3, -1).T
     nb = (ijk[:, None, :] + offs[None, :, :]).reshape(-1, 3)
@@ -268,8 +281,9 @@ def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> 
     band = np.flatnonzero(np.abs(dist.ravel()) < 2.0 * pitch)
     if len(band):
         pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
-        # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers)
-        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts)
+        # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers); the
+        # points are queried on every core (each answer on its own: the same)
+        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts, workers=-1)
         dist.ravel()[band] = exact - radius
     if dist.min() >= 0:
         return None, pitch
@@ -308,12 +322,12 @@ def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     if len(seeds) == 0:
         return np.zeros(0, dtype=np.int64)
     cell = 0.5 * radius  # thin the seeds to one per cell (the radius grows by the cell's diagonal)
-    seeds = np.unique(np.floor(seeds / cell), axis=0) * cell + 0.5 * cell
+    seeds = _unique_cells(np.floor(seeds / cell).astype(np.int64)).astype(np.float64) * cell + 0.5 * cell
     radius = radius + cell * math.sqrt(3.0)
     lo = seeds.min(axis=0) - radius
     hi = seeds.max(axis=0) + radius
     box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
-    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius)
+    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius, workers=-1)
     return box[np.isfinite(d)]
 
 

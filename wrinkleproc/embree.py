@@ -1,0 +1,164 @@
+"""Embree scenes straight from numpy arrays (thin-wall thickening's rays, issue 12).
+
+embreex's ``TriangleMesh`` copies a mesh into Embree one element at a time through Python
+indexing: 0.7 s for a 1M-triangle head on an idle core, 1.5-2.5 s when the machine is
+shared, more than Embree then needs to build its BVH and cast every ray of the stage.
+:class:`Scene` hands Embree the arrays themselves instead (``rtcSetSharedGeometryBuffer``,
+through ctypes on the ``libembree4`` that the embreex wheel ships and has loaded) and casts
+the rays sixteen at a time (``rtcIntersect16``), on two threads (ctypes lets go of the GIL).
+Same library, same scene flags (robust) and the same float32 input as embreex, so the same
+first hit per ray (tests/test_printprep.py compares the two on a real head).  Where that
+library cannot be found (another platform's wheel layout), :class:`Scene` is embreex's own
+scene, as before.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+import threading
+
+import embreex
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+# Embree 4 constants (include/embree4/rtcore_*.h)
+_SCENE_FLAG_ROBUST = 1 << 2  # embreex's scenes are robust
+_GEOMETRY_TYPE_TRIANGLE = 0
+_BUFFER_TYPE_INDEX, _BUFFER_TYPE_VERTEX = 0, 1
+_FORMAT_UINT3, _FORMAT_FLOAT3 = 0x5003, 0x9003
+_INVALID = 0xFFFFFFFF
+# RTCRayHit16, in rows of 16 four-byte lanes: org_x..z, tnear, dir_x..z, time, tfar, mask, id,
+# flags, then Ng_x..z, u, v, primID, geomID, instID[1] (and instPrimID in some builds)
+_ROW = {"org": 0, "dir": 4, "tfar": 8, "mask": 9, "primID": 17, "geomID": 18, "instID": 19}
+_PACKET_ROWS = 22  # 21 used at most, one spare: 1,408 bytes, a multiple of the 64-byte alignment
+_THREADS = max(1, min(2, os.cpu_count() or 1))
+
+_lib_state: dict = {}
+
+
+def _lib():
+    """The libembree4 embreex links (ctypes), its functions declared; None if not found."""
+    if "lib" in _lib_state:
+        return _lib_state["lib"]
+    lib = None
+    folder = os.path.join(os.path.dirname(embreex.__file__), os.pardir, "embreex.libs")
+    paths = sorted(glob.glob(os.path.join(folder, "libembree4*")))
+    vp, u32, size = ctypes.c_void_p, ctypes.c_uint, ctypes.c_size_t
+    signatures = {
+        "rtcNewDevice": (vp, [ctypes.c_char_p]), "rtcReleaseDevice": (None, [vp]),
+        "rtcGetDeviceError": (ctypes.c_int, [vp]),
+        "rtcNewScene": (vp, [vp]), "rtcSetSceneFlags": (None, [vp, ctypes.c_int]),
+        "rtcCommitScene": (None, [vp]), "rtcReleaseScene": (None, [vp]),
+        "rtcNewGeometry": (vp, [vp, ctypes.c_int]),
+        "rtcSetSharedGeometryBuffer": (None, [vp, ctypes.c_int, u32, ctypes.c_int, vp, size, size, size]),
+        "rtcCommitGeometry": (None, [vp]), "rtcAttachGeometry": (u32, [vp, vp]), "rtcReleaseGeometry": (None, [vp]),
+        "rtcIntersect16": (None, [vp, vp, vp, vp]),
+    }
+    if paths:
+        try:
+            lib = ctypes.CDLL(paths[0])
+            for name, (res, args) in signatures.items():
+                fn = getattr(lib, name)
+                fn.restype, fn.argtypes = res, args
+        except (OSError, AttributeError):
+            lib = None
+    _lib_state["lib"] = lib
+    return lib
+
+
+def _aligned(shape: tuple, dtype, align: int = 64) -> np.ndarray:
+    """A zeroed C-contiguous array whose data starts on an ``align``-byte boundary."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    raw = np.zeros(nbytes + align, dtype=np.uint8)
+    start = (-raw.ctypes.data) % align
+    return raw[start:start + nbytes].view(dtype).reshape(shape)
+
+
+class Scene:
+    """An Embree scene of float32 vertices (n, 3) and faces (m, 3), built once; the
+    arrays given to Embree are kept with it.  ``embreex=True``: embreex's own scene."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, embreex: bool = False):
+        v = np.ascontiguousarray(vertices, dtype=np.float32)
+        f = np.asarray(faces)
+        self._lib = None if embreex else _lib()
+        self._scene = self._device = None
+        if self._lib is None:
+            self._embreex = rtcore_scene.EmbreeScene()
+            TriangleMesh(scene=self._embreex, vertices=v, indices=f.astype(np.int32))
+            return
+        lib = self._lib
+        # vertices in rows of four floats (Embree reads the last one with a 16-byte load)
+        self._vb = np.zeros((len(v) + 1, 4), dtype=np.float32)
+        self._vb[:-1, :3] = v
+        self._ib = np.ascontiguousarray(f, dtype=np.uint32)
+        self._device = lib.rtcNewDevice(None)
+        self._scene = lib.rtcNewScene(self._device)
+        lib.rtcSetSceneFlags(self._scene, _SCENE_FLAG_ROBUST)
+        geom = lib.rtcNewGeometry(self._device, _GEOMETRY_TYPE_TRIANGLE)
+        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_TYPE_VERTEX, 0, _FORMAT_FLOAT3, self._vb.ctypes.data, 0, 16, len(v))
+        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_TYPE_INDEX, 0, _FORMAT_UINT3, self._ib.ctypes.data, 0, 12,
+                                       len(self._ib))
+        lib.rtcCommitGeometry(geom)
+        lib.rtcAttachGeometry(self._scene, geom)
+        lib.rtcReleaseGeometry(geom)
+        lib.rtcCommitScene(self._scene)  # the BVH (Embree's own threads)
+        err = lib.rtcGetDeviceError(self._device)
+        if err:
+            raise RuntimeError(f"Embree error {err} building a scene of {len(f)} triangles")
+
+    def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Index of the first face each ray hits (n,) int64, -1 for a miss (float32 rays;
+        embreex's ``run``: tnear 0, tfar 1e37, every mask bit)."""
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(directions, dtype=np.float32)
+        n = len(o)
+        if self._lib is None:
+            return self._embreex.run(o, d).astype(np.int64)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        k = -(-n // 16)  # packets
+        P = _aligned((k, _PACKET_ROWS, 16), np.float32)
+        lanes = np.zeros(16 * k, dtype=np.float32)
+        for row, x in ((_ROW["org"], o), (_ROW["dir"], d)):
+            for ax in range(3):
+                lanes[:n] = x[:, ax]
+                P[:, row + ax] = lanes.reshape(k, 16)
+        P[:, _ROW["tfar"]] = np.float32(1e37)
+        U = P.view(np.uint32)
+        U[:, _ROW["mask"]] = _INVALID
+        U[:, _ROW["primID"]:_ROW["instID"] + 1] = _INVALID
+        valid = _aligned((k, 16), np.int32)
+        valid.reshape(-1)[:n] = -1  # the last packet's spare lanes stay off
+        lib, scene = self._lib, self._scene
+        vbase, pbase, step = valid.ctypes.data, P.ctypes.data, P[0].nbytes
+
+        def cast(a: int, b: int) -> None:
+            for i in range(a, b):  # packets, not rays (ctypes lets go of the GIL in each call)
+                lib.rtcIntersect16(vbase + 64 * i, scene, pbase + step * i, None)
+
+        parts = _THREADS if k >= 256 else 1
+        cuts = np.linspace(0, k, parts + 1).astype(int)
+        if parts == 1:
+            cast(0, k)
+        else:
+            workers = [threading.Thread(target=cast, args=(int(cuts[j]), int(cuts[j + 1]))) for j in range(parts)]
+            for w in workers:
+                w.start()
+            for w in workers:
+                w.join()
+        prim = U[:, _ROW["primID"]].ravel()[:n].astype(np.int64)
+        prim[prim == _INVALID] = -1
+        return prim
+
+    def __del__(self):
+        lib = getattr(self, "_lib", None)
+        if lib is not None:
+            if self._scene:
+                lib.rtcReleaseScene(self._scene)
+            if self._device:
+                lib.rtcReleaseDevice(self._device)
