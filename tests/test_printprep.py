@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc import decimate, inspect, layout, meshio, relief, repair, thicken
+from wrinkleproc import decimate, embree, inspect, layout, meshio, meshops, relief, repair, thicken
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
@@ -213,6 +213,48 @@ def test_local_union_is_the_whole_solid_union(monkeypatch):
     far = np.abs(v0[f0][:, :, 1] - 15).min(axis=1) > 5
     kept = np.unique(f0[far])
     assert len(np.unique(np.vstack([np.unique(v, axis=0), v0[kept]]), axis=0)) == len(np.unique(v, axis=0))
+
+
+def _rays_through(mesh: trimesh.Trimesh, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """n rays (not a multiple of 16): half from inside the mesh's box, half from outside
+    aimed at it; some miss."""
+    rng = np.random.default_rng(seed)
+    lo, hi = mesh.bounds
+    o = np.vstack([rng.uniform(lo, hi, (n // 2, 3)), rng.uniform(lo - 20, hi + 20, (n - n // 2, 3))])
+    d = rng.normal(size=(n, 3))
+    d[n // 2:] = rng.uniform(lo, hi, (n - n // 2, 3)) - o[n // 2:] + rng.normal(scale=5.0, size=(n - n // 2, 3))
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def test_embree_scene_hits_what_embreex_hits():
+    """The scene handed to Embree as arrays (ctypes, packets of 16 on two threads) finds the
+    face embreex's own scene finds, ray for ray, hits and misses."""
+    part = _fin_part(0.5)
+    v, f = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 0.8)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    o, d = _rays_through(mesh, 20_011, 3)
+    fast, ref = embree.Scene(v, f), embree.Scene(v, f, embreex=True)
+    assert fast._lib is not None  # this platform has the library: the ctypes path is the one tested
+    hit = fast.first_hit(o, d)
+    assert np.array_equal(hit, ref.first_hit(o, d))
+    assert 0.1 < (hit < 0).mean() < 0.9 and len(np.unique(hit[hit >= 0])) > 1000
+    assert len(fast.first_hit(o[:0], d[:0])) == 0 and np.array_equal(fast.first_hit(o[:5], d[:5]), hit[:5])
+
+
+@pytest.mark.shared
+def test_thickening_rays_are_the_inspections(shared_meshes):
+    """Thickening's own rays (one scene from the arrays, trimesh's transform) read the wall
+    thickness ``inspect.face_thickness`` reads, face for face, bit for bit."""
+    for mesh in (_fin_part(0.5), meshio.load_mesh(shared_meshes / "hrtf_head.ply")):
+        v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+        normals, _ = meshops.face_normals_areas(v, f)
+        tm = trimesh.Trimesh(v, f, face_normals=normals, process=False)
+        ref = inspect.face_thickness(tm)
+        rs = thicken._ray_scene(v, f, normals, v[f].mean(axis=1))
+        np.testing.assert_array_equal(thicken._face_thickness(rs), ref)
+        some = np.arange(0, len(f), 7)
+        np.testing.assert_array_equal(thicken._face_thickness(rs, some), inspect.face_thickness(tm, faces=some))
+        assert np.isfinite(ref).mean() > 0.5
 
 
 @pytest.mark.shared
