@@ -302,7 +302,8 @@ def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
     tol = 1e-4 * float(np.ptp(v[:, 2]) or 1.0)
     # only the faces with every corner at the lowest z can count: their normals and areas
     # alone (a few faces instead of every face of a scan; the same sum)
-    f = f[(v[:, 2] <= zmin + tol)[f].all(axis=1)]
+    low = v[:, 2] <= zmin + tol
+    f = f[low[f[:, 0]] & low[f[:, 1]] & low[f[:, 2]]]
     cr = face_cross(v, f)
     area = 0.5 * np.linalg.norm(cr, axis=1)
     nz = np.divide(cr[:, 2], 2 * area, out=np.zeros(len(f)), where=area > 0)

@@ -564,7 +564,7 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     F = np.asarray(faces, dtype=np.int64)
     n = unit_vector(normal)
     h = V @ n  # every vertex, used or not (cheaper than finding the used ones)
-    tol = 1e-12 * max(1.0, float(np.abs(V).max()) if len(V) else 1.0)
+    tol = 1e-12 * max(1.0, max(float(V.max()), -float(V.min())) if len(V) else 1.0)  # max |V| without an |V| copy
     offset = float(offset)
     for _ in range(8):
         if not (np.abs(h - offset) <= tol).any():
@@ -573,7 +573,7 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     d = h - offset
     pos = d > 0
     fp = pos[F]
-    npos = fp.sum(axis=1)
+    npos = fp[:, 0].astype(np.int64) + fp[:, 1] + fp[:, 2]  # fp.sum(axis=1), by columns (3x faster)
     keep = F[npos == 3]
     across = np.flatnonzero((npos == 1) | (npos == 2))
     if len(across) == 0:

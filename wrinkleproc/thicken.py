@@ -213,6 +213,26 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     return np.column_stack([i, j, k]) + lo
 
 
+def _all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: all three corners of each face in ``mask`` (``mask[F].all(axis=1)`` by
+    columns: numpy reduces a short last axis slowly, 3-4x the time at 1M faces)."""
+    return mask[F[:, 0]] & mask[F[:, 1]] & mask[F[:, 2]]
+
+
+def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: ``mask[F].any(axis=1)`` by columns."""
+    return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
+
+
+def _in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
+    """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns."""
+    out = np.ones(len(P), dtype=bool)
+    for ax in range(3):
+        c = P[:, ax]
+        out &= (c > lo[ax]) & (c < hi[ax]) if strict else (c >= lo[ax]) & (c <= hi[ax])
+    return out
+
+
 _NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
 
 
@@ -326,7 +346,7 @@ def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     radius = radius + cell * math.sqrt(3.0)
     lo = seeds.min(axis=0) - radius
     hi = seeds.max(axis=0) + radius
-    box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+    box = np.flatnonzero(_in_box(centres, lo, hi))
     d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius, workers=-1)
     return box[np.isfinite(d)]
 
@@ -408,8 +428,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # thick before still is); rays cast into the faces nearby only (a thickness above
             # limit_s does not matter, so a scene limit_s around suffices)
             nc = centres[new_faces]
-            box = np.flatnonzero(np.all((centres >= nc.min(axis=0) - 5.0 * limit_s)
-                                        & (centres <= nc.max(axis=0) + 5.0 * limit_s), axis=1))  # all that can matter
+            box = np.flatnonzero(_in_box(centres, nc.min(axis=0) - 5.0 * limit_s,
+                                         nc.max(axis=0) + 5.0 * limit_s))  # all that can matter
             near = box[_near(centres[box], nc, 2.0 * limit_s)]
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
@@ -435,9 +455,9 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             grow = np.zeros(len(V), dtype=bool)
             grow[F[fix].ravel()] = True
             for _ in range(2):
-                ring = cand[grow[F[cand]].any(axis=1)]
+                ring = cand[_any_of(grow, F[cand])]
                 grow[F[ring].ravel()] = True
-            fix = cand[grow[F[cand]].any(axis=1)]
+            fix = cand[_any_of(grow, F[cand])]
         if len(fix) == 0:
             if rnd == 0:
                 res.notes.append("no wall thinner than the target")
@@ -474,7 +494,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                     failed = True
                     break
                 Vn, Fn, gain, filled = step
-                is_new = (match_rows(V, Vn) < 0)[Fn].any(axis=1)
+                is_new = _any_of(match_rows(V, Vn) < 0, Fn)
                 V, F = Vn, Fn
                 normals, areas = face_normals_areas(V, F)
                 centres = V[F].mean(axis=1)
@@ -537,7 +557,8 @@ def _edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifo
     lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
     c = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo) + 0.1 * float(np.max(hi - lo))
-    near = np.flatnonzero(np.all(np.abs(V - c) <= r, axis=1))
+    near = np.flatnonzero((np.abs(V[:, 0] - c[0]) <= r[0]) & (np.abs(V[:, 1] - c[1]) <= r[1])
+                          & (np.abs(V[:, 2] - c[2]) <= r[2]))  # by columns (see _all_of)
     if len(near) == 0:
         return 0.0
     mark = np.zeros(len(V), dtype=bool)
@@ -555,14 +576,14 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     inside = [(V[:, ax] >= lo[ax]) & (V[:, ax] <= hi[ax]) for ax in range(3)]
     ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
     below, above = V[:, ax] < lo[ax], V[:, ax] > hi[ax]
-    cand = np.flatnonzero(~(below[F].all(axis=1) | above[F].all(axis=1)))
+    cand = np.flatnonzero(~(_all_of(below, F) | _all_of(above, F)))
     used, Fc = _compact(F[cand], len(V))
     Vc = V[used]
     for a in [ax] + [b for b in range(3) if b != ax]:
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
         lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
-        Fc = Fc[~(lo_side[Fc].all(axis=1) | hi_side[Fc].all(axis=1))]
+        Fc = Fc[~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))]
         e = np.zeros(3)
         e[a] = 1.0
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
@@ -619,11 +640,10 @@ def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Man
         return None
     Vu, Fu = from_manifold64(out)
     ilo, ihi = lo + 0.5 * margin, hi - 0.5 * margin
-    inner_u = np.all((Vu > ilo) & (Vu < ihi), axis=1)
-    Fu = Fu[inner_u[Fu].all(axis=1)]
+    Fu = Fu[_all_of(_in_box(Vu, ilo, ihi, strict=True), Fu)]
     inner = np.zeros(len(V), dtype=bool)
-    inner[gv] = np.all((V[gv] > ilo) & (V[gv] < ihi), axis=1)
-    R = cand[inner[F[cand]].all(axis=1)]  # the input's faces that may be replaced
+    inner[gv] = _in_box(V[gv], ilo, ihi, strict=True)
+    R = cand[_all_of(inner, F[cand])]  # the input's faces that may be replaced
     hit = match_rows(Vp, Vu)
     g = np.where(hit >= 0, used[np.maximum(hit, 0)], -1)  # output vertex -> input vertex (n: on the box, -1: new)
     if (g[Fu] >= n).any():  # a point the box cut made is inside: the rim did not hold
