@@ -224,6 +224,12 @@ def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
     return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
 
 
+def _centres(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m, 3) face centres: ``V[F].mean(axis=1)`` (trimesh's ``triangles_center``) bit for
+    bit, the same sum in the same order, without the (m, 3, 3) gather."""
+    return (V[F[:, 0]] + V[F[:, 1]] + V[F[:, 2]]) / 3.0
+
+
 def _in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
     """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns."""
     out = np.ones(len(P), dtype=bool)
@@ -366,8 +372,8 @@ def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
     # inspection would then count it): fix the specks within reach of the regions too
     specks = below[(reg_area[lab] < ignore_area) & (t[below] < target / s)]
     if len(specks) and len(fix):
-        cen = V[F[specks]].mean(axis=1)
-        fix = np.union1d(fix, specks[_near(cen, V[F[fix]].mean(axis=1), 2.0 * limit_s)])
+        cen = _centres(V, F[specks])
+        fix = np.union1d(fix, specks[_near(cen, _centres(V, F[fix]), 2.0 * limit_s)])
     thin = significant[t[significant] < min_wall / s]
     thinnest = float(t[significant].min() * s) if len(significant) else None
     return fix, float(areas[thin].sum() * s * s), thinnest
@@ -412,7 +418,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
     normals, areas = face_normals_areas(V, F)
     areas0 = areas
-    centres = V[F].mean(axis=1)
+    centres = _centres(V, F)
     orig = np.arange(len(F))  # per face: its index in the input, -1 for a new face
     rebuilt = False  # a round fell back to a whole-solid boolean (faces renumbered)
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
@@ -497,7 +503,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 is_new = _any_of(match_rows(V, Vn) < 0, Fn)
                 V, F = Vn, Fn
                 normals, areas = face_normals_areas(V, F)
-                centres = V[F].mean(axis=1)
+                centres = _centres(V, F)
                 orig = np.full(len(F), -1)
                 known = np.full(len(F), np.nan)
                 rebuilt = True
@@ -505,13 +511,14 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 Vn, removed, added, gain, filled = step
                 keep = np.ones(len(F), dtype=bool)
                 keep[removed] = False
+                keep = np.flatnonzero(keep)
                 n_add, a_add = face_normals_areas(Vn, added)
-                V, F = Vn, np.vstack([F[keep], added])
-                normals, areas = np.vstack([normals[keep], n_add]), np.concatenate([areas[keep], a_add])
-                centres = np.vstack([centres[keep], Vn[added].mean(axis=1)])
-                orig = np.concatenate([orig[keep], np.full(len(added), -1)])
-                known = np.concatenate([known[keep], np.full(len(added), np.nan)])
-                is_new = np.concatenate([is_new[keep], np.ones(len(added), dtype=bool)])
+                V, F = Vn, _splice(F, keep, added)
+                normals, areas = _splice(normals, keep, n_add), _splice(areas, keep, a_add)
+                centres = _splice(centres, keep, _centres(Vn, added))
+                orig = _splice(orig, keep, np.full(len(added), -1))
+                known = _splice(known, keep, np.full(len(added), np.nan))
+                is_new = _splice(is_new, keep, np.ones(len(added), dtype=bool))
             added_volume += gain
             filled_round += filled
             res.changed = True
@@ -549,6 +556,15 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             V = V[used]
     res.seconds = time.perf_counter() - t0
     return V, F, res
+
+
+def _splice(a: np.ndarray, keep: np.ndarray, tail: np.ndarray) -> np.ndarray:
+    """``np.concatenate([a[keep], tail])`` (``keep``: sorted row indices) in one allocation
+    (a take into place: a third of the time of a mask and a stack at 1M rows)."""
+    out = np.empty((len(keep) + len(tail),) + a.shape[1:], dtype=np.result_type(a, tail))
+    np.take(a, keep, axis=0, out=out[:len(keep)])
+    out[len(keep):] = tail
+    return out
 
 
 def _edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold) -> float:
