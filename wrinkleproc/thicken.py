@@ -416,7 +416,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     if up is not None:
         upv = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
-    normals, areas = face_normals_areas(V, F)
+    normals, areas = face_normals_areas(V, F)  # the first round's; later ones per face set (row by row: the same)
     areas0 = areas
     centres = _centres(V, F)
     orig = np.arange(len(F))  # per face: its index in the input, -1 for a new face
@@ -440,7 +440,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
-            lt = _face_thickness(_ray_scene(lv, lf, normals[local], centres[local]), np.searchsorted(local, around))
+            lt = _face_thickness(_ray_scene(lv, lf, face_normals_areas(V, F[local])[0], centres[local]),
+                                 np.searchsorted(local, around))
             t = np.full(len(F), np.nan)
             t[local] = lt
             t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
@@ -470,8 +471,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             break
         slabs, pitches = [], []
         for g in _groups(V, F, fix, 0.5 * target_s + 3 * pitch0):  # one grid per group (ears, nose, ...)
-            slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
-                                int(st["max_voxels"]))
+            slab, pitch = _slab(_mid_samples(V, F[g], face_normals_areas(V, F[g])[0], t[g], 0.5 * pitch0),
+                                0.5 * target_s, pitch0, int(st["max_voxels"]))
             if slab is not None and floor is not None:
                 slab = slab.trim_by_plane(*floor)
             if slab is not None and not slab.is_empty():
@@ -502,7 +503,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 Vn, Fn, gain, filled = step
                 is_new = _any_of(match_rows(V, Vn) < 0, Fn)
                 V, F = Vn, Fn
-                normals, areas = face_normals_areas(V, F)
+                areas = face_normals_areas(V, F)[1]
                 centres = _centres(V, F)
                 orig = np.full(len(F), -1)
                 known = np.full(len(F), np.nan)
@@ -512,9 +513,9 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 keep = np.ones(len(F), dtype=bool)
                 keep[removed] = False
                 keep = np.flatnonzero(keep)
-                n_add, a_add = face_normals_areas(Vn, added)
+                a_add = face_normals_areas(Vn, added)[1]
                 V, F = Vn, _splice(F, keep, added)
-                normals, areas = _splice(normals, keep, n_add), _splice(areas, keep, a_add)
+                areas = _splice(areas, keep, a_add)
                 centres = _splice(centres, keep, _centres(Vn, added))
                 orig = _splice(orig, keep, np.full(len(added), -1))
                 known = _splice(known, keep, np.full(len(added), np.nan))
