@@ -100,7 +100,8 @@ class Scene:
         self._scene = lib.rtcNewScene(self._device)
         lib.rtcSetSceneFlags(self._scene, _SCENE_FLAG_ROBUST)
         geom = lib.rtcNewGeometry(self._device, _GEOMETRY_TYPE_TRIANGLE)
-        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_TYPE_VERTEX, 0, _FORMAT_FLOAT3, self._vb.ctypes.data, 0, 16, len(v))
+        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_TYPE_VERTEX, 0, _FORMAT_FLOAT3, self._vb.ctypes.data, 0, 16,
+                                       len(v))
         lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_TYPE_INDEX, 0, _FORMAT_UINT3, self._ib.ctypes.data, 0, 12,
                                        len(self._ib))
         lib.rtcCommitGeometry(geom)

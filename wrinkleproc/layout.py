@@ -232,7 +232,7 @@ def print_scale(mesh: trimesh.Trimesh, *, height_mm: float | None = None, scale:
     f = np.asarray(mesh.faces, dtype=np.int64)
     rot = frame(_unit(up) if up is not None else infer_up(v, f), None)
     vr = v @ rot.T
-    return _scale(vr, f, np.ptp(vr, axis=0), height_mm, scale, base, s)
+    return _scale(vr, f, _ptp_columns(vr), height_mm, scale, base, s)
 
 
 def cut_flat_base(mesh: trimesh.Trimesh, *, base: str = "flat", up: np.ndarray | None = None,
@@ -296,6 +296,12 @@ def _manifold_layout(vp: np.ndarray, f: np.ndarray, cut: bool, base: str, hollow
     return man, vo, fo, float(man.volume()), hollow_info
 
 
+def _ptp_columns(v: np.ndarray) -> np.ndarray:
+    """``np.ptp(v, axis=0)`` column by column (the same values; numpy reduces the long axis
+    of a C-ordered (n, 3) array several times slower)."""
+    return np.array([np.ptp(v[:, j]) for j in range(v.shape[1])])
+
+
 def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
     """True when faces facing straight down at the lowest z cover enough of the footprint."""
     zmin = v[:, 2].min()
@@ -307,7 +313,7 @@ def _flat_bottom(v: np.ndarray, f: np.ndarray, s: dict) -> bool:
     cr = face_cross(v, f)
     area = 0.5 * np.linalg.norm(cr, axis=1)
     nz = np.divide(cr[:, 2], 2 * area, out=np.zeros(len(f)), where=area > 0)
-    ext = np.ptp(v, axis=0)
+    ext = _ptp_columns(v)
     return bool(area[nz < -0.9998].sum() >= s["flat_min_area_frac"] * ext[0] * ext[1])
 
 

@@ -108,6 +108,17 @@ class ThickenResult:
             "seconds", "notes")}
 
 
+def _lo(P: np.ndarray) -> np.ndarray:
+    """``P.min(axis=0)`` of an (n, k) array, column by column (numpy reduces the long axis
+    of a C-ordered (n, 3) array 6-10x slower; min and max are exact, so the same values)."""
+    return np.array([P[:, j].min() for j in range(P.shape[1])])
+
+
+def _hi(P: np.ndarray) -> np.ndarray:
+    """``P.max(axis=0)``, column by column (see :func:`_lo`)."""
+    return np.array([P[:, j].max() for j in range(P.shape[1])])
+
+
 def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
     """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.Scene`: the
     arrays handed to Embree as they are) with trimesh's own transform
@@ -118,10 +129,10 @@ def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.nd
     face (unit normals; the corners' mean, as trimesh's ``triangles_center``)."""
     used = np.zeros(len(V), dtype=bool)
     used[F.ravel()] = True
-    ext = V[used].max(axis=0) - V[used].min(axis=0)
+    ext = _hi(V[used]) - _lo(V[used])
     diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
     diag = diag if diag >= trimesh.tol.zero else 1.0
-    origin = V.min(axis=0)
+    origin = _lo(V)
     k = 100.0 / diag
     scene = Scene(((V - origin) * k).astype(np.float32), F)
     return {"scene": scene, "origin": origin, "k": k, "diag": diag, "V": V, "F": F, "normals": normals,
@@ -190,9 +201,9 @@ def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
 def _grid(points: np.ndarray, cell: float) -> dict:
     """Points bucketed in cubic cells of side ``cell`` (one sort): for :func:`_grid_near`."""
     ijk = np.floor(points / cell).astype(np.int64)
-    lo = ijk.min(axis=0) - 1
+    lo = _lo(ijk) - 1
     ijk -= lo
-    dims = ijk.max(axis=0) + 2
+    dims = _hi(ijk) + 2
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     order = np.argsort(key, kind="stable")
     uk, start, count = np.unique(key[order], return_index=True, return_counts=True)
@@ -204,8 +215,8 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     same rows in the same lexicographic order, without sorting rows as records)."""
     if len(ijk) == 0:
         return ijk.reshape(0, 3)
-    lo = ijk.min(axis=0)
-    span = ijk.max(axis=0) - lo + 1
+    lo = _lo(ijk)
+    span = _hi(ijk) - lo + 1
     r = ijk - lo
     u = np.unique((r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2])
     ij, k = np.divmod(u, span[2])
@@ -282,8 +293,8 @@ def _mid_samples(v: np.ndarray, f: np.ndarray, normals: np.ndarray, t: np.ndarra
 def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> tuple[m3.Manifold | None, float]:
     """Closed solid {x : dist(x, samples) <= radius} by EDT + marching cubes; (solid, pitch)."""
     pad = radius + 3.0 * pitch
-    lo = samples.min(axis=0) - pad
-    hi = samples.max(axis=0) + pad
+    lo = _lo(samples) - pad
+    hi = _hi(samples) + pad
     ext = hi - lo
     while np.prod(np.ceil(ext / pitch) + 1) > max_voxels:
         pitch *= 1.25
@@ -350,8 +361,8 @@ def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     cell = 0.5 * radius  # thin the seeds to one per cell (the radius grows by the cell's diagonal)
     seeds = _unique_cells(np.floor(seeds / cell).astype(np.int64)).astype(np.float64) * cell + 0.5 * cell
     radius = radius + cell * math.sqrt(3.0)
-    lo = seeds.min(axis=0) - radius
-    hi = seeds.max(axis=0) + radius
+    lo = _lo(seeds) - radius
+    hi = _hi(seeds) + radius
     box = np.flatnonzero(_in_box(centres, lo, hi))
     d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius, workers=-1)
     return box[np.isfinite(d)]
@@ -434,8 +445,8 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # thick before still is); rays cast into the faces nearby only (a thickness above
             # limit_s does not matter, so a scene limit_s around suffices)
             nc = centres[new_faces]
-            box = np.flatnonzero(_in_box(centres, nc.min(axis=0) - 5.0 * limit_s,
-                                         nc.max(axis=0) + 5.0 * limit_s))  # all that can matter
+            # all that can matter
+            box = np.flatnonzero(_in_box(centres, _lo(nc) - 5.0 * limit_s, _hi(nc) + 5.0 * limit_s))
             near = box[_near(centres[box], nc, 2.0 * limit_s)]
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
