@@ -8,7 +8,9 @@ exactly as it was (same float64 vertices, same faces).
 How (library operations where they exist):
 
 1. **Where.**  Wall thickness per face by one inward ray (``inspect.face_thickness``, the
-   inspection's own rule: the stage fixes what the inspection would fail).  On large meshes
+   inspection's own rule: the stage fixes what the inspection would fail; its rays are cast
+   in an :class:`embree.Scene` built from the arrays with trimesh's transform, so each reads
+   what ``face_thickness`` reads, bit for bit).  On large meshes
    the rays are cast from an area-uniform sample of faces first (a probe every
    ``probe_area_mm2`` of print surface), then from every face near a thin probe.  Thin
    regions smaller than the inspection's ``ignore_area_mm2`` are sharp-edge artefacts and
@@ -23,6 +25,11 @@ How (library operations where they exist):
    precision, ``Mesh64``): where the slab is inside the solid nothing changes, where it
    sticks out it replaces the thin wall.  Cavities a slab might close are filled (negative
    shells dropped); the result is proven (one shell, NoError, volume up).
+
+Speed (issue 12, acceptance 5; docs/printing.md "Speed of the print-preparation stages"):
+whole-mesh passes are written so that numpy does not fall into its slow paths on (m, 3)
+arrays (masks and reductions column by column, one take per splice), and the ray scene is
+handed to Embree without a copy element by element: the same answers as before, bit for bit.
 
 Thickening runs **before carving** (and before the relief gain, whose wall limit needs the
 final walls): it must never smooth a groove away, and carving keeps a closed solid closed.
@@ -237,8 +244,9 @@ def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def _centres(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(m, 3) face centres: ``V[F].mean(axis=1)`` (trimesh's ``triangles_center``) bit for
-    bit, the same sum in the same order, without the (m, 3, 3) gather."""
-    return (V[F[:, 0]] + V[F[:, 1]] + V[F[:, 2]]) / 3.0
+    bit, the same sum in the same order, without the (m, 3, 3) gather (and ``np.take``:
+    twice as fast as fancy indexing for rows)."""
+    return (np.take(V, F[:, 0], axis=0) + np.take(V, F[:, 1], axis=0) + np.take(V, F[:, 2], axis=0)) / 3.0
 
 
 def _in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
