@@ -582,7 +582,7 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     pos = d > 0
     fp = pos[F]
     npos = fp[:, 0].astype(np.int64) + fp[:, 1] + fp[:, 2]  # fp.sum(axis=1), by columns (3x faster)
-    keep = F[npos == 3]
+    keep = np.take(F, np.flatnonzero(npos == 3), axis=0)  # F[npos == 3], twice as fast
     across = np.flatnonzero((npos == 1) | (npos == 2))
     if len(across) == 0:
         return V, keep, offset

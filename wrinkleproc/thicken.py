@@ -619,7 +619,7 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
         lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
-        Fc = Fc[~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))]
+        Fc = np.take(Fc, np.flatnonzero(~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))), axis=0)
         e = np.zeros(3)
         e[a] = 1.0
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
