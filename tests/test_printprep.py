@@ -193,6 +193,25 @@ def test_cut_by_plane_is_manifold3d_trim_and_touches_only_the_faces_across():
     assert prove(pv, pf)["shells"] == 1 and signed_volumes(pv, pf)[0] == pytest.approx(box.volume(), rel=1e-9)
 
 
+def test_box_patch_is_the_solid_inside_the_box():
+    """The union's patch (six plane cuts of a strip, the faces no cut needs dropped first) is
+    the solid inside the box: one closed shell with manifold3d's volume of solid ∩ box, the
+    input's faces strictly inside the box kept as they are."""
+    solid = m3.Manifold.sphere(10, 96) + m3.Manifold.sphere(6, 64).translate((12, 0, 0))
+    v, f = from_manifold64(solid)
+    lo, hi = np.array([4.0, -3.1, -2.7]), np.array([15.3, 4.9, 4.1])
+    assert thicken._never_cut(v, f, lo, hi, [0, 1, 2]).mean() > 0.25  # the shortcut is exercised
+    vc, fc, _, used = thicken._box_patch(v, f, lo, hi)
+    pv, pf = submesh(vc, fc, slice(None))
+    proof = prove(pv, pf)
+    box = solid ^ m3.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+    assert proof["status"] == "NoError" and proof["shells"] == 1
+    assert signed_volumes(pv, pf)[0] == pytest.approx(box.volume(), rel=1e-9)
+    inner = np.all((v[f] > lo) & (v[f] < hi), axis=(1, 2))
+    g = np.where(fc < len(used), used[np.minimum(fc, len(used) - 1)], -1)  # patch faces in input vertices
+    assert inner.any() and faces_in(f[inner], g, len(v)).all()
+
+
 def test_local_union_is_the_whole_solid_union(monkeypatch):
     """Each slab is united with a patch of the solid around it and spliced in: the result
     is the one the whole-solid union gives (same volume added, same faces kept, one

@@ -615,7 +615,9 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     cand = np.flatnonzero(~(_all_of(below, F) | _all_of(above, F)))
     used, Fc = _compact(F[cand], len(V))
     Vc = V[used]
-    for a in [ax] + [b for b in range(3) if b != ax]:
+    order = [ax] + [b for b in range(3) if b != ax]
+    Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order)]
+    for a in order:
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
         lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
@@ -625,6 +627,25 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
         Vc, Fc, _ = cut_by_plane(Vc, Fc, -e, -float(hi[a]))
     return Vc, Fc, cand, used
+
+
+def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: list) -> np.ndarray:
+    """(k,) bool: the faces of a strip that :func:`_box_patch`'s six cuts (axes in ``order``)
+    would drop without ever splitting them or capping with them: strictly inside the first
+    axis' slab (both of its cuts keep them as they are: a cut's plane only moves outwards)
+    and then wholly outside the second axis' slab, or strictly inside it and wholly outside
+    the third's.  Dropping them first leaves every cut's loops, caps and face order as they
+    were, and the first cuts work on the box's neighbourhood instead of the whole strip."""
+    def inside(a):
+        c = Vc[:, a]
+        return _all_of((c > lo[a]) & (c < hi[a]), Fc)
+
+    def outside(a):
+        c = Vc[:, a]
+        return _all_of(c < lo[a], Fc) | _all_of(c > hi[a], Fc)
+
+    a, b, c = order
+    return inside(a) & (outside(b) | (inside(b) & outside(c)))
 
 
 def _compact(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
