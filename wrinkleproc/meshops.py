@@ -159,6 +159,11 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     # than faces and vertices, 2.5x faster at 1M faces); the components numbered in the order
     # of their first face, as a graph of faces and vertices would number them
     f = np.asarray(faces, dtype=np.int64)
+    if 6 * m < n_vertices:  # a few faces of a large mesh: a graph of the vertices they use only
+        mark = np.zeros(n_vertices, dtype=bool)
+        mark[f.ravel()] = True
+        f = (np.cumsum(mark) - 1)[f]
+        n_vertices = int(f.max()) + 1
     g = sp.coo_matrix((np.ones(2 * m, dtype=np.int32), (np.concatenate([f[:, 0], f[:, 1]]),
                                                          np.concatenate([f[:, 1], f[:, 2]]))),
                       shape=(n_vertices, n_vertices))
