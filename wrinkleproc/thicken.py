@@ -52,8 +52,8 @@ from scipy.spatial import cKDTree
 from skimage import measure
 
 from wrinkleproc import layout
-from wrinkleproc.embree import Scene
 from wrinkleproc.config import section, switch
+from wrinkleproc.embree import Scene
 from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
                                  from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
 
