@@ -8,7 +8,9 @@ exactly as it was (same float64 vertices, same faces).
 How (library operations where they exist):
 
 1. **Where.**  Wall thickness per face by one inward ray (``inspect.face_thickness``, the
-   inspection's own rule: the stage fixes what the inspection would fail).  On large meshes
+   inspection's own rule: the stage fixes what the inspection would fail; its rays are cast
+   in an :class:`embree.Scene` built from the arrays with trimesh's transform, so each reads
+   what ``face_thickness`` reads, bit for bit).  On large meshes
    the rays are cast from an area-uniform sample of faces first (a probe every
    ``probe_area_mm2`` of print surface), then from every face near a thin probe.  Thin
    regions smaller than the inspection's ``ignore_area_mm2`` are sharp-edge artefacts and
@@ -23,6 +25,11 @@ How (library operations where they exist):
    precision, ``Mesh64``): where the slab is inside the solid nothing changes, where it
    sticks out it replaces the thin wall.  Cavities a slab might close are filled (negative
    shells dropped); the result is proven (one shell, NoError, volume up).
+
+Speed (issue 12, acceptance 5; docs/printing.md "Speed of the print-preparation stages"):
+whole-mesh passes are written so that numpy does not fall into its slow paths on (m, 3)
+arrays (masks and reductions column by column, one take per splice), and the ray scene is
+handed to Embree without a copy element by element: the same answers as before, bit for bit.
 
 Thickening runs **before carving** (and before the relief gain, whose wall limit needs the
 final walls): it must never smooth a groove away, and carving keeps a closed solid closed.
@@ -46,7 +53,7 @@ from skimage import measure
 
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
-from wrinkleproc.inspect import face_thickness
+from wrinkleproc.embree import Scene
 from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
                                  from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
 
@@ -108,7 +115,61 @@ class ThickenResult:
             "seconds", "notes")}
 
 
-def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: float,
+def _lo(P: np.ndarray) -> np.ndarray:
+    """``P.min(axis=0)`` of an (n, k) array, column by column (numpy reduces the long axis
+    of a C-ordered (n, 3) array 6-10x slower; min and max are exact, so the same values)."""
+    return np.array([P[:, j].min() for j in range(P.shape[1])])
+
+
+def _hi(P: np.ndarray) -> np.ndarray:
+    """``P.max(axis=0)``, column by column (see :func:`_lo`)."""
+    return np.array([P[:, j].max() for j in range(P.shape[1])])
+
+
+def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
+    """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.Scene`: the
+    arrays handed to Embree as they are) with trimesh's own transform
+    (``trimesh.ray.ray_pyembree``: the vertices less their minimum, times 100 / the diagonal
+    of the used vertices' box, in float32), so every ray finds the face
+    ``inspect.face_thickness`` finds on the same mesh, without a ``trimesh.Trimesh``, its
+    (m, 3, 3) caches and embreex's copy element by element.  ``normals``, ``centres``: per
+    face (unit normals; the corners' mean, as trimesh's ``triangles_center``)."""
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    ext = _hi(V[used]) - _lo(V[used])
+    diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
+    diag = diag if diag >= trimesh.tol.zero else 1.0
+    origin = _lo(V)
+    k = 100.0 / diag
+    scene = Scene(((V - origin) * k).astype(np.float32), F)
+    return {"scene": scene, "origin": origin, "k": k, "diag": diag, "V": V, "F": F, "normals": normals,
+            "centres": centres}
+
+
+def _face_thickness(rs: dict, faces: np.ndarray | None = None, min_facing: float = 0.3) -> np.ndarray:
+    """``inspect.face_thickness`` on a :func:`_ray_scene` (the same rule and, ray for ray, the
+    same arithmetic as trimesh's ``intersects_location`` with one hit): (m,) scan mm, NaN
+    where no ray was cast, nothing was hit or the exit face does not look back along the ray."""
+    normals, centres = rs["normals"], rs["centres"]
+    m = len(rs["F"])
+    idx = np.arange(m) if faces is None else np.asarray(faces, dtype=np.int64)
+    origins = centres[idx] - normals[idx] * (1e-4 * rs["diag"])
+    dirs = trimesh.util.unitize(np.array(-normals[idx], dtype=np.float64))
+    hit = rs["scene"].first_hit(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
+    ray = np.flatnonzero(hit != -1)
+    tri = hit[ray]
+    locs, valid = trimesh.intersections.planes_lines(plane_origins=rs["V"][rs["F"][tri, 0]], plane_normals=normals[tri],
+                                                     line_origins=origins[ray], line_directions=dirs[ray])
+    ray, tri = ray[valid], tri[valid]
+    out = np.full(m, np.nan)
+    if len(ray):
+        src = idx[ray]
+        ok = np.einsum("ij,ij->i", normals[tri], -normals[src]) >= min_facing
+        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
+    return out
+
+
+def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
                st: dict) -> tuple[np.ndarray, int, np.ndarray]:
     """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast; faces measured.
 
@@ -116,28 +177,28 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
     probe per ``probe_area_mm2`` of print surface), then from every face in the grid cells
     around a probe under 1.5 x ``limit``, then, as long as new faces read under ``limit``,
     from the cells around those (a flood over the thin regions and a band around them,
-    never the whole head).  One ray scene (``tm``'s) serves every call."""
-    m = len(tm.faces)
+    never the whole head).  One ray scene (``rs``, :func:`_ray_scene`) serves every call."""
+    m = len(rs["F"])
     if m <= int(st["probe_above"]):
-        return face_thickness(tm), m, np.ones(m, dtype=bool)
+        return _face_thickness(rs), m, np.ones(m, dtype=bool)
     probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
     rng = np.random.default_rng(0)
     probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
-    t = face_thickness(tm, faces=probes)
+    t = _face_thickness(rs, probes)
     rays = len(probes)
     seeds = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
     measured = np.zeros(m, dtype=bool)
     measured[probes] = True
     if len(seeds) == 0:
         return t, rays, measured
-    centres = np.asarray(tm.triangles_center)
+    centres = rs["centres"]
     grid = _grid(centres, 2.0 * math.sqrt(probe_area))  # a cell spans two probe spacings
     while len(seeds):  # a few rounds: each grows the measured band by a cell all round
         near = _grid_near(grid, centres[seeds])
         near = near[~measured[near]]
         if len(near) == 0:
             break
-        t[near] = face_thickness(tm, faces=near)[near]
+        t[near] = _face_thickness(rs, near)[near]
         measured[near] = True
         rays += len(near)
         seeds = near[np.isfinite(t[near]) & (t[near] < limit)]
@@ -147,13 +208,54 @@ def _thickness(tm: trimesh.Trimesh, areas: np.ndarray, scale: float, limit: floa
 def _grid(points: np.ndarray, cell: float) -> dict:
     """Points bucketed in cubic cells of side ``cell`` (one sort): for :func:`_grid_near`."""
     ijk = np.floor(points / cell).astype(np.int64)
-    lo = ijk.min(axis=0) - 1
+    lo = _lo(ijk) - 1
     ijk -= lo
-    dims = ijk.max(axis=0) + 2
+    dims = _hi(ijk) + 2
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     order = np.argsort(key, kind="stable")
     uk, start, count = np.unique(key[order], return_index=True, return_counts=True)
     return {"cell": cell, "lo": lo, "dims": dims, "order": order, "keys": uk, "start": start, "count": count}
+
+
+def _unique_cells(ijk: np.ndarray) -> np.ndarray:
+    """``np.unique(ijk, axis=0)`` of integer cell indices (k, 3) by one int64 key per row (the
+    same rows in the same lexicographic order, without sorting rows as records)."""
+    if len(ijk) == 0:
+        return ijk.reshape(0, 3)
+    lo = _lo(ijk)
+    span = _hi(ijk) - lo + 1
+    r = ijk - lo
+    u = np.unique((r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2])
+    ij, k = np.divmod(u, span[2])
+    i, j = np.divmod(ij, span[1])
+    return np.column_stack([i, j, k]) + lo
+
+
+def _all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: all three corners of each face in ``mask`` (``mask[F].all(axis=1)`` by
+    columns: numpy reduces a short last axis slowly, 3-4x the time at 1M faces)."""
+    return mask[F[:, 0]] & mask[F[:, 1]] & mask[F[:, 2]]
+
+
+def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: ``mask[F].any(axis=1)`` by columns."""
+    return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
+
+
+def _centres(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m, 3) face centres: ``V[F].mean(axis=1)`` (trimesh's ``triangles_center``) bit for
+    bit, the same sum in the same order, without the (m, 3, 3) gather (and ``np.take``:
+    twice as fast as fancy indexing for rows)."""
+    return (np.take(V, F[:, 0], axis=0) + np.take(V, F[:, 1], axis=0) + np.take(V, F[:, 2], axis=0)) / 3.0
+
+
+def _in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
+    """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns."""
+    out = np.ones(len(P), dtype=bool)
+    for ax in range(3):
+        c = P[:, ax]
+        out &= (c > lo[ax]) & (c < hi[ax]) if strict else (c >= lo[ax]) & (c <= hi[ax])
+    return out
 
 
 _NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
@@ -163,7 +265,7 @@ def _grid_near(g: dict, pts: np.ndarray, reach: int = 1) -> np.ndarray:
     """Indices of the grid's points in the cells within ``reach`` cells of each of ``pts``'
     cells (all points within ``reach`` cells of them, and some up to ``reach + 1`` away)."""
     dims = g["dims"]
-    ijk = np.unique(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"], axis=0)
+    ijk = _unique_cells(np.floor(pts / g["cell"]).astype(np.int64) - g["lo"])
     r = np.arange(-reach, reach + 1)
     offs = _NEIGHBOURS if reach == 1 else np.array(np.meshgrid(r, r, r, indexing="ij")).reshape(3, -1).T
     nb = (ijk[:, None, :] + offs[None, :, :]).reshape(-1, 3)
@@ -199,8 +301,8 @@ def _mid_samples(v: np.ndarray, f: np.ndarray, normals: np.ndarray, t: np.ndarra
 def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> tuple[m3.Manifold | None, float]:
     """Closed solid {x : dist(x, samples) <= radius} by EDT + marching cubes; (solid, pitch)."""
     pad = radius + 3.0 * pitch
-    lo = samples.min(axis=0) - pad
-    hi = samples.max(axis=0) + pad
+    lo = _lo(samples) - pad
+    hi = _hi(samples) + pad
     ext = hi - lo
     while np.prod(np.ceil(ext / pitch) + 1) > max_voxels:
         pitch *= 1.25
@@ -224,8 +326,9 @@ def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> 
     band = np.flatnonzero(np.abs(dist.ravel()) < 2.0 * pitch)
     if len(band):
         pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
-        # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers)
-        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts)
+        # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers); the
+        # points are queried on every core (each answer on its own: the same)
+        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts, workers=-1)
         dist.ravel()[band] = exact - radius
     if dist.min() >= 0:
         return None, pitch
@@ -264,12 +367,12 @@ def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     if len(seeds) == 0:
         return np.zeros(0, dtype=np.int64)
     cell = 0.5 * radius  # thin the seeds to one per cell (the radius grows by the cell's diagonal)
-    seeds = np.unique(np.floor(seeds / cell), axis=0) * cell + 0.5 * cell
+    seeds = _unique_cells(np.floor(seeds / cell).astype(np.int64)).astype(np.float64) * cell + 0.5 * cell
     radius = radius + cell * math.sqrt(3.0)
-    lo = seeds.min(axis=0) - radius
-    hi = seeds.max(axis=0) + radius
-    box = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
-    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius)
+    lo = _lo(seeds) - radius
+    hi = _hi(seeds) + radius
+    box = np.flatnonzero(_in_box(centres, lo, hi))
+    d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius, workers=-1)
     return box[np.isfinite(d)]
 
 
@@ -288,8 +391,8 @@ def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
     # inspection would then count it): fix the specks within reach of the regions too
     specks = below[(reg_area[lab] < ignore_area) & (t[below] < target / s)]
     if len(specks) and len(fix):
-        cen = V[F[specks]].mean(axis=1)
-        fix = np.union1d(fix, specks[_near(cen, V[F[fix]].mean(axis=1), 2.0 * limit_s)])
+        cen = _centres(V, F[specks])
+        fix = np.union1d(fix, specks[_near(cen, _centres(V, F[fix]), 2.0 * limit_s)])
     thin = significant[t[significant] < min_wall / s]
     thinnest = float(t[significant].min() * s) if len(significant) else None
     return fix, float(areas[thin].sum() * s * s), thinnest
@@ -332,17 +435,16 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     if up is not None:
         upv = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
         floor = (tuple(float(x) for x in upv), float((V @ upv).min()))
-    normals, areas = face_normals_areas(V, F)
+    normals, areas = face_normals_areas(V, F)  # the first round's; later ones per face set (row by row: the same)
     areas0 = areas
-    tm = trimesh.Trimesh(V, F, face_normals=normals, process=False)  # one ray scene for the first round
-    centres = np.asarray(tm.triangles_center)
+    centres = _centres(V, F)
     orig = np.arange(len(F))  # per face: its index in the input, -1 for a new face
     rebuilt = False  # a round fell back to a whole-solid boolean (faces renumbered)
     new_faces = None  # faces added by the previous pass (None: first pass, measure everywhere)
     added_volume = 0.0
     for rnd in range(int(st["passes"])):
         if new_faces is None:
-            t, rays, measured = _thickness(tm, areas, s, limit_s, st)
+            t, rays, measured = _thickness(_ray_scene(V, F, normals, centres), areas, s, limit_s, st)
             res.thickness_before = t * s
             known = np.where(measured, t, np.inf)  # the probes vouch for the faces not measured
         else:
@@ -351,14 +453,14 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # thick before still is); rays cast into the faces nearby only (a thickness above
             # limit_s does not matter, so a scene limit_s around suffices)
             nc = centres[new_faces]
-            box = np.flatnonzero(np.all((centres >= nc.min(axis=0) - 5.0 * limit_s)
-                                        & (centres <= nc.max(axis=0) + 5.0 * limit_s), axis=1))  # all that can matter
+            # all that can matter
+            box = np.flatnonzero(_in_box(centres, _lo(nc) - 5.0 * limit_s, _hi(nc) + 5.0 * limit_s))
             near = box[_near(centres[box], nc, 2.0 * limit_s)]
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
-            lt = face_thickness(trimesh.Trimesh(lv, lf, face_normals=normals[local], process=False),
-                                faces=np.searchsorted(local, around))
+            lt = _face_thickness(_ray_scene(lv, lf, face_normals_areas(V, F[local])[0], centres[local]),
+                                 np.searchsorted(local, around))
             t = np.full(len(F), np.nan)
             t[local] = lt
             t[t >= limit_s] = np.inf  # beyond the local scene's reach: thick enough
@@ -379,17 +481,17 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             grow = np.zeros(len(V), dtype=bool)
             grow[F[fix].ravel()] = True
             for _ in range(2):
-                ring = cand[grow[F[cand]].any(axis=1)]
+                ring = cand[_any_of(grow, F[cand])]
                 grow[F[ring].ravel()] = True
-            fix = cand[grow[F[cand]].any(axis=1)]
+            fix = cand[_any_of(grow, F[cand])]
         if len(fix) == 0:
             if rnd == 0:
                 res.notes.append("no wall thinner than the target")
             break
         slabs, pitches = [], []
         for g in _groups(V, F, fix, 0.5 * target_s + 3 * pitch0):  # one grid per group (ears, nose, ...)
-            slab, pitch = _slab(_mid_samples(V, F[g], normals[g], t[g], 0.5 * pitch0), 0.5 * target_s, pitch0,
-                                int(st["max_voxels"]))
+            slab, pitch = _slab(_mid_samples(V, F[g], face_normals_areas(V, F[g])[0], t[g], 0.5 * pitch0),
+                                0.5 * target_s, pitch0, int(st["max_voxels"]))
             if slab is not None and floor is not None:
                 slab = slab.trim_by_plane(*floor)
             if slab is not None and not slab.is_empty():
@@ -418,10 +520,10 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                     failed = True
                     break
                 Vn, Fn, gain, filled = step
-                is_new = (match_rows(V, Vn) < 0)[Fn].any(axis=1)
+                is_new = _any_of(match_rows(V, Vn) < 0, Fn)
                 V, F = Vn, Fn
-                normals, areas = face_normals_areas(V, F)
-                centres = V[F].mean(axis=1)
+                areas = face_normals_areas(V, F)[1]
+                centres = _centres(V, F)
                 orig = np.full(len(F), -1)
                 known = np.full(len(F), np.nan)
                 rebuilt = True
@@ -429,13 +531,14 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                 Vn, removed, added, gain, filled = step
                 keep = np.ones(len(F), dtype=bool)
                 keep[removed] = False
-                n_add, a_add = face_normals_areas(Vn, added)
-                V, F = Vn, np.vstack([F[keep], added])
-                normals, areas = np.vstack([normals[keep], n_add]), np.concatenate([areas[keep], a_add])
-                centres = np.vstack([centres[keep], Vn[added].mean(axis=1)])
-                orig = np.concatenate([orig[keep], np.full(len(added), -1)])
-                known = np.concatenate([known[keep], np.full(len(added), np.nan)])
-                is_new = np.concatenate([is_new[keep], np.ones(len(added), dtype=bool)])
+                keep = np.flatnonzero(keep)
+                a_add = face_normals_areas(Vn, added)[1]
+                V, F = Vn, _splice(F, keep, added)
+                areas = _splice(areas, keep, a_add)
+                centres = _splice(centres, keep, _centres(Vn, added))
+                orig = _splice(orig, keep, np.full(len(added), -1))
+                known = _splice(known, keep, np.full(len(added), np.nan))
+                is_new = _splice(is_new, keep, np.ones(len(added), dtype=bool))
             added_volume += gain
             filled_round += filled
             res.changed = True
@@ -475,13 +578,23 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     return V, F, res
 
 
+def _splice(a: np.ndarray, keep: np.ndarray, tail: np.ndarray) -> np.ndarray:
+    """``np.concatenate([a[keep], tail])`` (``keep``: sorted row indices) in one allocation
+    (a take into place: a third of the time of a mask and a stack at 1M rows)."""
+    out = np.empty((len(keep) + len(tail),) + a.shape[1:], dtype=np.result_type(a, tail))
+    np.take(a, keep, axis=0, out=out[:len(keep)])
+    out[len(keep):] = tail
+    return out
+
+
 def _edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold) -> float:
     """The size of the largest ordinary face near a slab (scan mm): the patch around it
     must be wider than a face, so that the faces split at its rim stay away from the slab."""
     lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
     c = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo) + 0.1 * float(np.max(hi - lo))
-    near = np.flatnonzero(np.all(np.abs(V - c) <= r, axis=1))
+    near = np.flatnonzero((np.abs(V[:, 0] - c[0]) <= r[0]) & (np.abs(V[:, 1] - c[1]) <= r[1])
+                          & (np.abs(V[:, 2] - c[2]) <= r[2]))  # by columns (see _all_of)
     if len(near) == 0:
         return 0.0
     mark = np.zeros(len(V), dtype=bool)
@@ -499,19 +612,40 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     inside = [(V[:, ax] >= lo[ax]) & (V[:, ax] <= hi[ax]) for ax in range(3)]
     ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
     below, above = V[:, ax] < lo[ax], V[:, ax] > hi[ax]
-    cand = np.flatnonzero(~(below[F].all(axis=1) | above[F].all(axis=1)))
+    cand = np.flatnonzero(~(_all_of(below, F) | _all_of(above, F)))
     used, Fc = _compact(F[cand], len(V))
     Vc = V[used]
-    for a in [ax] + [b for b in range(3) if b != ax]:
+    order = [ax] + [b for b in range(3) if b != ax]
+    Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order)]
+    for a in order:
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
         lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
-        Fc = Fc[~(lo_side[Fc].all(axis=1) | hi_side[Fc].all(axis=1))]
+        Fc = np.take(Fc, np.flatnonzero(~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))), axis=0)
         e = np.zeros(3)
         e[a] = 1.0
         Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
         Vc, Fc, _ = cut_by_plane(Vc, Fc, -e, -float(hi[a]))
     return Vc, Fc, cand, used
+
+
+def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: list) -> np.ndarray:
+    """(k,) bool: the faces of a strip that :func:`_box_patch`'s six cuts (axes in ``order``)
+    would drop without ever splitting them or capping with them: strictly inside the first
+    axis' slab (both of its cuts keep them as they are: a cut's plane only moves outwards)
+    and then wholly outside the second axis' slab, or strictly inside it and wholly outside
+    the third's.  Dropping them first leaves every cut's loops, caps and face order as they
+    were, and the first cuts work on the box's neighbourhood instead of the whole strip."""
+    def inside(a):
+        c = Vc[:, a]
+        return _all_of((c > lo[a]) & (c < hi[a]), Fc)
+
+    def outside(a):
+        c = Vc[:, a]
+        return _all_of(c < lo[a], Fc) | _all_of(c > hi[a], Fc)
+
+    a, b, c = order
+    return inside(a) & (outside(b) | (inside(b) & outside(c)))
 
 
 def _compact(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -563,11 +697,10 @@ def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Man
         return None
     Vu, Fu = from_manifold64(out)
     ilo, ihi = lo + 0.5 * margin, hi - 0.5 * margin
-    inner_u = np.all((Vu > ilo) & (Vu < ihi), axis=1)
-    Fu = Fu[inner_u[Fu].all(axis=1)]
+    Fu = Fu[_all_of(_in_box(Vu, ilo, ihi, strict=True), Fu)]
     inner = np.zeros(len(V), dtype=bool)
-    inner[gv] = np.all((V[gv] > ilo) & (V[gv] < ihi), axis=1)
-    R = cand[inner[F[cand]].all(axis=1)]  # the input's faces that may be replaced
+    inner[gv] = _in_box(V[gv], ilo, ihi, strict=True)
+    R = cand[_all_of(inner, F[cand])]  # the input's faces that may be replaced
     hit = match_rows(Vp, Vu)
     g = np.where(hit >= 0, used[np.maximum(hit, 0)], -1)  # output vertex -> input vertex (n: on the box, -1: new)
     if (g[Fu] >= n).any():  # a point the box cut made is inside: the rim did not hold
