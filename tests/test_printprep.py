@@ -16,7 +16,7 @@ from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
 from wrinkleproc.meshops import (cut_by_plane, faces_in, from_manifold, from_manifold64, point_triangle_distance, prove,
-                                 signed_volumes, submesh)
+                                 signed_volumes, submesh, to_manifold64)
 
 PRINTERS = load_printers()
 SAND = PRINTERS["sandstone_color"]
@@ -210,6 +210,23 @@ def test_box_patch_is_the_solid_inside_the_box():
     inner = np.all((v[f] > lo) & (v[f] < hi), axis=(1, 2))
     g = np.where(fc < len(used), used[np.minimum(fc, len(used) - 1)], -1)  # patch faces in input vertices
     assert inner.any() and faces_in(f[inner], g, len(v)).all()
+
+
+def test_box_patch_with_a_vertex_on_a_box_plane():
+    """A vertex a hair beyond a box plane (an icosphere's at x = -5 - 9e-16): cut_by_plane moves
+    the plane off it, outwards, so the faces around it reach the cut; the strip must hold them
+    (it raised, its section not closed, before).  One closed shell with the volume of solid ∩ box."""
+    s = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    for lo, hi in (([-5.0, -5, -5], [5.0, 5, 5]), ([0.0, 0, 0], [10.0, 10, 10])):
+        lo, hi = np.array(lo), np.array(hi)
+        vc, fc, _, _ = thicken._box_patch(v, f, lo, hi)
+        pv, pf = submesh(vc, fc, slice(None))
+        box = to_manifold64(v, f) ^ m3.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
+        assert prove(pv, pf)["shells"] == 1 and signed_volumes(pv, pf)[0] == pytest.approx(box.volume(), rel=1e-9)
+    across = np.flatnonzero((v[f][:, :, 0] > 0.1).any(axis=1) & (v[f][:, :, 0] < -0.1).any(axis=1))
+    with pytest.raises(ValueError, match="not closed loops"):  # open at the plane: a clear error, no garbage
+        cut_by_plane(v, np.delete(f, across[0], axis=0), np.array([1.0, 0, 0]), 0.0)
 
 
 def test_local_union_is_the_whole_solid_union(monkeypatch):

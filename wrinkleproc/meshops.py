@@ -583,7 +583,8 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     Returns (vertices (n + k, 3): the input's followed by the k points on the plane, faces
     (m', 3) int64 indexing them (unused input vertices are left in place), offset used).
     A vertex within 1e-12 of the solid's size from the plane would make a zero-length
-    edge: the plane is moved that much towards the removed side until none is.
+    edge: the plane is moved that much towards the removed side until none is.  Raises
+    ValueError when the section is not closed loops (an open or pinched mesh at the plane).
     """
     V = np.asarray(vertices, dtype=np.float64)
     F = np.asarray(faces, dtype=np.int64)
@@ -619,8 +620,10 @@ def cut_by_plane(vertices: np.ndarray, faces: np.ndarray, normal, offset: float)
     # cap edges run against the kept faces' section edges: one outgoing edge per new point
     src = np.where(one, pca, pab) - base
     dst = np.where(one, pab, pca) - base
-    succ = np.empty(len(P), dtype=np.int64)
+    succ = np.full(len(P), -1, dtype=np.int64)
     succ[src] = dst
+    if (succ < 0).any() or len(src) != len(P):  # not one closed section (an open or pinched input)
+        raise ValueError("cut_by_plane: the section is not closed loops (the mesh is open or pinched at the plane)")
     cyc, rank = successor_cycles(succ)
     order = np.lexsort((rank, cyc))
     starts = np.flatnonzero(np.r_[True, np.diff(cyc[order]) != 0])

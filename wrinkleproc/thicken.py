@@ -611,16 +611,20 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     ``len(used)`` vertices; the rest are the new points on the box)."""
     inside = [(V[:, ax] >= lo[ax]) & (V[:, ax] <= hi[ax]) for ax in range(3)]
     ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
-    below, above = V[:, ax] < lo[ax], V[:, ax] > hi[ax]
+    # "beyond a plane" with a slack: cut_by_plane moves a plane up to 32e-12 x the mesh's size outwards
+    # off a vertex lying on it, so a face beyond the plane by less can still reach the cut (its section
+    # would lack that face: a sphere in an integer box did)
+    slack = 1e-10 * max(1.0, float(np.abs(V).max(initial=0.0)))
+    below, above = V[:, ax] < lo[ax] - slack, V[:, ax] > hi[ax] + slack
     cand = np.flatnonzero(~(_all_of(below, F) | _all_of(above, F)))
     used, Fc = _compact(F[cand], len(V))
     Vc = V[used]
     order = [ax] + [b for b in range(3) if b != ax]
-    Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order)]
+    Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order, slack)]
     for a in order:
         # a cut's cap needs only the faces across its plane: after the first axis, the faces
         # that miss this axis' slab can go (the two cuts would drop them anyway)
-        lo_side, hi_side = Vc[:, a] < lo[a], Vc[:, a] > hi[a]
+        lo_side, hi_side = Vc[:, a] < lo[a] - slack, Vc[:, a] > hi[a] + slack
         Fc = np.take(Fc, np.flatnonzero(~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))), axis=0)
         e = np.zeros(3)
         e[a] = 1.0
@@ -629,7 +633,7 @@ def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     return Vc, Fc, cand, used
 
 
-def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: list) -> np.ndarray:
+def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: list, slack: float = 0.0) -> np.ndarray:
     """(k,) bool: the faces of a strip that :func:`_box_patch`'s six cuts (axes in ``order``)
     would drop without ever splitting them or capping with them: strictly inside the first
     axis' slab (both of its cuts keep them as they are: a cut's plane only moves outwards)
@@ -640,9 +644,9 @@ def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, o
         c = Vc[:, a]
         return _all_of((c > lo[a]) & (c < hi[a]), Fc)
 
-    def outside(a):
+    def outside(a):  # beyond a plane by more than the slack a cut may move it outwards
         c = Vc[:, a]
-        return _all_of(c < lo[a], Fc) | _all_of(c > hi[a], Fc)
+        return _all_of(c < lo[a] - slack, Fc) | _all_of(c > hi[a] + slack, Fc)
 
     a, b, c = order
     return inside(a) & (outside(b) | (inside(b) & outside(c)))
@@ -679,7 +683,10 @@ def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Man
     the whole solid)."""
     lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
     lo, hi = lo - margin, hi + margin
-    Vc, Fc, cand, gv = _box_patch(V, F, lo, hi)
+    try:
+        Vc, Fc, cand, gv = _box_patch(V, F, lo, hi)
+    except ValueError:  # a cut whose section is not closed loops (cut_by_plane): the whole union instead
+        return None
     if len(Fc) == 0:
         return None
     used, Fp = _compact(Fc, len(Vc))
