@@ -275,6 +275,13 @@ def test_embree_scene_hits_what_embreex_hits():
     assert np.array_equal(hit, ref.first_hit(o, d))
     assert 0.1 < (hit < 0).mean() < 0.9 and len(np.unique(hit[hit >= 0])) > 1000
     assert len(fast.first_hit(o[:0], d[:0])) == 0 and np.array_equal(fast.first_hit(o[:5], d[:5]), hit[:5])
+    # cut off at a distance per ray (the self-intersection test's edge rays): the same face and
+    # distance as embreex's run(dists=..., output=1); a miss keeps its far end
+    far = np.random.default_rng(4).uniform(0.1, 20.0, len(o)).astype(np.float32)
+    prim, tfar = fast.cast(o, d, far)
+    ref_prim, ref_tfar = ref.cast(o, d, far)
+    assert np.array_equal(prim, ref_prim) and np.array_equal(tfar, ref_tfar)
+    assert 0.1 < (prim >= 0).mean() < (hit >= 0).mean() and np.array_equal(tfar[prim < 0], far[prim < 0])
 
 
 @pytest.mark.shared

@@ -115,13 +115,23 @@ class Scene:
     def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Index of the first face each ray hits (n,) int64, -1 for a miss (float32 rays;
         embreex's ``run``: tnear 0, tfar 1e37, every mask bit)."""
+        return self.cast(origins, directions)[0]
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray,
+             far: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """First hit of each ray within ``far`` (n,) (default 1e37): (face (n,) int64, -1 for
+        a miss; the distance along the ray (n,) float32, ``far`` for a miss), as embreex's
+        ``run(..., dists=far, output=1)`` gives ``primID`` and ``tfar``."""
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(o)
+        tf = (np.full(n, 1e37, dtype=np.float32) if far is None
+              else np.ascontiguousarray(far, dtype=np.float32).reshape(n))
         if self._lib is None:
-            return self._embreex.run(o, d).astype(np.int64)
+            res = self._embreex.run(o, d, dists=tf.copy(), output=1)
+            return res["primID"].astype(np.int64), np.asarray(res["tfar"], dtype=np.float32)
         if n == 0:
-            return np.zeros(0, dtype=np.int64)
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
         k = -(-n // 16)  # packets
         P = _aligned((k, _PACKET_ROWS, 16), np.float32)
         lanes = np.zeros(16 * k, dtype=np.float32)
@@ -129,7 +139,9 @@ class Scene:
             for ax in range(3):
                 lanes[:n] = x[:, ax]
                 P[:, row + ax] = lanes.reshape(k, 16)
-        P[:, _ROW["tfar"]] = np.float32(1e37)
+        lanes[:n] = tf
+        lanes[n:] = np.float32(1e37)
+        P[:, _ROW["tfar"]] = lanes.reshape(k, 16)
         U = P.view(np.uint32)
         U[:, _ROW["mask"]] = _INVALID
         U[:, _ROW["primID"]:_ROW["instID"] + 1] = _INVALID
@@ -138,23 +150,23 @@ class Scene:
         lib, scene = self._lib, self._scene
         vbase, pbase, step = valid.ctypes.data, P.ctypes.data, P[0].nbytes
 
-        def cast(a: int, b: int) -> None:
+        def run(a: int, b: int) -> None:
             for i in range(a, b):  # packets, not rays (ctypes lets go of the GIL in each call)
                 lib.rtcIntersect16(vbase + 64 * i, scene, pbase + step * i, None)
 
         parts = _THREADS if k >= 256 else 1
         cuts = np.linspace(0, k, parts + 1).astype(int)
         if parts == 1:
-            cast(0, k)
+            run(0, k)
         else:
-            workers = [threading.Thread(target=cast, args=(int(cuts[j]), int(cuts[j + 1]))) for j in range(parts)]
+            workers = [threading.Thread(target=run, args=(int(cuts[j]), int(cuts[j + 1]))) for j in range(parts)]
             for w in workers:
                 w.start()
             for w in workers:
                 w.join()
         prim = U[:, _ROW["primID"]].ravel()[:n].astype(np.int64)
         prim[prim == _INVALID] = -1
-        return prim
+        return prim, P[:, _ROW["tfar"]].ravel()[:n].copy()
 
     def __del__(self):
         lib = getattr(self, "_lib", None)

@@ -11,10 +11,9 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
 from scipy.spatial import cKDTree
 
+from wrinkleproc.embree import Scene
 from wrinkleproc.meshops import (
     boundary_loops,
     directed_edge_counts,
@@ -205,9 +204,9 @@ class _Rays:
         across: stray far-away data does not cost the rest its float32 precision."""
         lo, centre, hi = np.quantile(v, [0.01, 0.5, 0.99], axis=0)
         scale = 100.0 / max(float((hi - lo).max()), 1e-300)
-        scene = rtcore_scene.EmbreeScene(robust=True)
-        TriangleMesh(scene=scene, vertices=((v - centre) * scale).astype(np.float32), indices=f.astype(np.int32))
-        return cls(scene, centre, scale)
+        # embree.Scene: the arrays handed to Embree (embreex's TriangleMesh copies them one element
+        # at a time, 0.7-2.5 s at 1M); robust, the same hits (tests/test_printprep.py)
+        return cls(Scene(((v - centre) * scale).astype(np.float32), f), centre, scale)
 
     @classmethod
     def of(cls, rays) -> "_Rays":
@@ -225,6 +224,9 @@ class _Rays:
         o = ((o - self.origin) * self.scale).astype(np.float32)
         d = d.astype(np.float32)
         far = (np.maximum(far, 0.0) * self.scale).astype(np.float32)
+        if isinstance(self.scene, Scene):  # casts on two threads itself
+            prim, tfar = self.scene.cast(o, d, far)
+            return prim, tfar.astype(np.float64) / self.scale
         if len(o) < 2 * _THREAD_RAYS:
             return self._run(o, d, far)
         h = len(o) // 2
