@@ -240,3 +240,18 @@ def test_vertex_adjacency_is_the_one_ring_mean_weighted_by_shared_faces():
     got = colour.vertex_adjacency(np.array([[0, 1, 2], [0, 2, 3]]), 4) @ x
     want = [(1 + 10 + 200 + 1000) / 5, (10 + 1 + 100) / 3, (100 + 2 * 1 + 10 + 1000) / 5, (1000 + 1 + 100) / 3]
     assert np.allclose(got, want, rtol=1e-12), (got, want)
+
+
+def test_float_cells_are_pythons_9_digit_text_and_read_back_to_the_float32():
+    """The 3MF writer's vectorised number text is byte for byte ``"%.9g" % v``: random float32
+    values over the printing range and far beyond, exact ties of the 10th digit (round half to
+    even), powers of ten, the ends of %g's positional range, zeros of both signs, inf / nan."""
+    rng = np.random.default_rng(4)
+    v = np.concatenate([rng.uniform(-300, 300, 20000), 10.0 ** rng.uniform(-12, 12, 20000) * rng.choice([-1, 1], 20000),
+                        [0.0, -0.0, 1048575.875, 1048575.625, -2097151.25, 1e-4, 9.9999997e-5, 1e9, 999999999.0, 1.0,
+                         10.0, 0.1, 99999999.5, 3.4e38, 1.4e-45, np.inf, -np.inf, np.nan]]).astype(np.float32)
+    cells = colour.float_cells(v.astype(np.float64))
+    text = [c.tobytes().replace(b"\0", b"").decode() for c in cells]
+    assert text == ["%.9g" % x for x in v.astype(np.float64)]
+    finite = np.isfinite(v)
+    assert np.array_equal(np.array(text, dtype=np.float64).astype(np.float32)[finite], v[finite])

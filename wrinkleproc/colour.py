@@ -371,29 +371,125 @@ def shade_wrinkle(colors: np.ndarray, V: np.ndarray, wrinkle: dict, strength: fl
 
 
 # --------------------------------------------------------------------------- writers
+#
+# The 3MF model is ~100 MB of XML at 1M triangles, numbers only.  It is laid out by numpy as
+# fixed-width ASCII cells, NUL where a number is shorter than its cell, and the NULs dropped
+# with one ``bytes.translate`` per piece (C speed, ~1 ns a byte): 1M triangles 1.4 -> 0.45 s
+# against ``%``-formatting the same text (issue 19).
 
 
-def _rows(fmt: str, a: np.ndarray, chunk: int = 65536) -> Iterator[str]:
-    """Each chunk of rows of ``a`` formatted by ``fmt``: one %-format call per chunk (C
-    speed; numpy.savetxt formats row by row in Python, 25 s for 1M triangles)."""
-    for i in range(0, len(a), chunk):
-        part = a[i:i + chunk]
-        yield (fmt * len(part)) % tuple(part.ravel().tolist())
+def _uint_table(n: int) -> tuple[np.ndarray, int]:
+    """The decimal digits of 0 .. n-1 as an (n,) array of w-byte cells (numpy void ``Vw``,
+    w the digits of n-1), right-aligned with NUL before them; and w."""
+    w = len(str(max(n - 1, 0)))
+    i = np.arange(n, dtype=np.int64)[:, None]
+    p = 10 ** np.arange(w - 1, -1, -1, dtype=np.int64)
+    cells = np.where((i < p) & (p > 1), 0, i // p % 10 + 48).astype(np.uint8)
+    return cells.view(f"V{w}").ravel(), w
 
 
-def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray) -> Iterator[str]:
+_DIGITS3 = _uint_table(1000)[0].view(np.uint8).reshape(1000, 3).copy()
+_DIGITS3[:, :2] = np.maximum(_DIGITS3[:, :2], 48)            # 0 .. 999 with leading zeros: "007"
+_DIGITS3 = _DIGITS3.view("V3").ravel()
+_POW10 = 10.0 ** np.arange(-70, 71)                           # _POW10[70 + k] = 10^k
+_FLOAT_W = 24
+
+
+def _float_templates() -> tuple[np.ndarray, np.ndarray]:
+    """For each sign s, decimal exponent e in [-4, 8] and last significant digit L in [0, 8]
+    of a 9-digit mantissa: the constant characters of its ``%.9g`` cell (sign, ``0.`` and
+    leading zeros for e < 0, the point after digit e when digits follow it) and the mask of
+    the digit places kept (trailing zeros dropped).  Cell: 6 places of sign and leading
+    part, then digit j at 6 + 2 j, a point place after each digit."""
+    tpl = np.zeros((2, 13, 9, _FLOAT_W), np.uint8)
+    keep = np.zeros((2, 13, 9, _FLOAT_W), np.uint8)
+    j = np.arange(9)
+    for s in range(2):
+        for e in range(-4, 9):
+            for last in range(9):
+                t, k = tpl[s, e + 4, last], keep[s, e + 4, last]
+                t[0] = ord("-") * s
+                if e < 0:
+                    t[1:2 - e] = np.frombuffer(b"0." + b"0" * (-e - 1), np.uint8)
+                k[6 + 2 * j[j <= max(last, e)]] = 255
+                if 0 <= e < last:
+                    t[7 + 2 * e] = ord(".")
+    return tpl.reshape(-1, _FLOAT_W).view(f"V{_FLOAT_W}").ravel(), keep.reshape(-1, _FLOAT_W).view(f"V{_FLOAT_W}").ravel()
+
+
+_FLOAT_TPL, _FLOAT_KEEP = _float_templates()
+
+
+def float_cells(x: np.ndarray) -> np.ndarray:
+    """``"%.9g" % v`` for each value of ``x`` (float32 values), as (k,) cells of 24 bytes
+    (``V24``) with NUL in the unused places: byte for byte Python's text once the NULs are
+    dropped.  9 significant digits read back to the same float32 (float32 needs 9).
+
+    For 1e-4 <= |v| < 1e9 (%g's positional range) the 9-digit mantissa m = rint(|v| 10^(8-e))
+    is exact: |v| 10^k for a float32 and k <= 12 is exact in float64 (24 + 28 bits), so rint's
+    half-to-even is the correctly rounded decimal, as Python's; its digits come from a table
+    of 000 .. 999.  Zeros and the rare values outside that range (and inf / nan) are
+    formatted by Python."""
+    x = np.asarray(x, np.float64)
+    k = len(x)
+    a = np.abs(x)
+    finite = np.isfinite(a) & (a > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.clip(np.floor(np.log10(np.where(finite, a, 1.0))), -60, 60).astype(np.int64)
+    m = np.rint(a * _POW10[78 - e])
+    e += (m >= 1e9).view(np.int8) - ((m < 1e8) & finite).view(np.int8)   # log10's floor off by one, or 9.99..95 -> 10
+    regular = finite & (e >= -4) & (e <= 8)
+    m = np.where(regular, np.rint(a * _POW10[78 - e]), 1e8).astype(np.int64)
+    e = np.where(regular, e, 0)
+    hi = m // 1000000
+    mid = (m - hi * 1000000) // 1000
+    digits = _DIGITS3[np.column_stack([hi, mid, m - hi * 1000000 - mid * 1000])].view(np.uint8).reshape(k, 9)
+    last = 8 - np.argmax(digits[:, ::-1] != 48, axis=1)
+    t = (np.signbit(x) * 13 + e + 4) * 9 + last
+    cells = np.zeros((k, _FLOAT_W), np.uint8)
+    cells[:, 6::2] = digits
+    cells &= _FLOAT_KEEP[t].view(np.uint8).reshape(k, _FLOAT_W)
+    cells |= _FLOAT_TPL[t].view(np.uint8).reshape(k, _FLOAT_W)
+    for i in np.flatnonzero(~regular):
+        s = ("%.9g" % x[i]).encode("ascii")
+        cells[i] = 0
+        cells[i, :len(s)] = np.frombuffer(s, np.uint8)
+    return cells.view(f"V{_FLOAT_W}").ravel()
+
+
+def _ascii_rows(parts: list) -> bytes:
+    """Rows of text from columns: ``parts`` are constant bytes or (k,) arrays of fixed-width
+    cells (numpy void), side by side in each row; NULs dropped."""
+    k = next(len(p) for p in parts if not isinstance(p, bytes))
+    dt = np.dtype([(f"f{i}", f"V{len(p)}" if isinstance(p, bytes) else p.dtype) for i, p in enumerate(parts)])
+    out = np.empty(k, dt)
+    for i, p in enumerate(parts):
+        out[f"f{i}"] = np.void(p) if isinstance(p, bytes) else p
+    return out.tobytes().translate(None, b"\0")
+
+
+def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray, chunk: int = 65536) -> Iterator[bytes]:
     """The 3D model part of a 3MF package, in pieces of a few MB (see :func:`export_3mf`)."""
     yield ('<?xml version="1.0" encoding="UTF-8"?>\n'
            f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
-           '<m:colorgroup id="1">\n')
-    yield "".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist())
+           '<m:colorgroup id="1">\n').encode("ascii")
+    yield "".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist()).encode("ascii")
     yield (f'</m:colorgroup>\n<object id="2" type="model" pid="1" pindex="{int(inv[0]) if len(inv) else 0}">'
-           '\n<mesh>\n<vertices>\n')
-    yield from _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', V)
-    yield "</vertices>\n<triangles>\n"
+           '\n<mesh>\n<vertices>\n').encode("ascii")
+    for i in range(0, len(V), chunk):
+        v = V[i:i + chunk]
+        yield _ascii_rows([b'<vertex x="', float_cells(v[:, 0]), b'" y="', float_cells(v[:, 1]),
+                           b'" z="', float_cells(v[:, 2]), b'"/>\n'])
+    yield b"</vertices>\n<triangles>\n"
     # the triangles' pid is the object's (pid="1"): not repeated on each of them (8 bytes a triangle)
-    yield from _rows('<triangle v1="%d" v2="%d" v3="%d" p1="%d" p2="%d" p3="%d"/>\n', np.column_stack([F, inv[F]]))
-    yield '</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
+    vi, _ = _uint_table(len(V))
+    ci, _ = _uint_table(len(uniq))
+    for i in range(0, len(F), chunk):
+        f = F[i:i + chunk]
+        p = inv[f]
+        yield _ascii_rows([b'<triangle v1="', vi[f[:, 0]], b'" v2="', vi[f[:, 1]], b'" v3="', vi[f[:, 2]],
+                           b'" p1="', ci[p[:, 0]], b'" p2="', ci[p[:, 1]], b'" p3="', ci[p[:, 2]], b'"/>\n'])
+    yield b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
 
 
 def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
@@ -401,11 +497,12 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     ``mesh`` and a Materials extension ``m:colorgroup`` of the distinct colours, each
     triangle's ``p1/p2/p3`` naming its corners' colours in the object's ``pid`` group (3MF core spec 1.3 §4,
     Materials and Properties extension 1.2 §3).  Vertices are the mesh's values rounded to
-    float32, as in the binary STL, printed with 9 significant digits (they read back to
-    the same float32).  The elements are numbers only, so the XML is written as text
-    (lxml element by element took 35 s for 112k triangles under load); :func:`read_3mf_colours`
-    parses it back with lxml.  The text is formatted in pieces while a second thread
-    deflates the previous piece (zlib releases the GIL): 1M triangles 1.7 -> 1.1 s."""
+    float32, as in the binary STL, printed with 9 significant digits (``%.9g``: they read back
+    to the same float32).  The elements are numbers only, so the XML is laid out by numpy as
+    text (:func:`float_cells`, :func:`_ascii_rows`; lxml element by element took 35 s for 112k
+    triangles under load, ``%``-formatting 1.4 s for 1M); :func:`read_3mf_colours` parses it
+    back with lxml.  The text is made in pieces while a second thread deflates the previous
+    piece (zlib releases the GIL)."""
     V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
     F = np.asarray(mesh.faces, np.int64)
     rgb = np.asarray(colors, np.uint8)[:, :3]
@@ -420,8 +517,7 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
         with z.open(_zip_info("3D/3dmodel.model"), "w") as fh, \
                 ThreadPoolExecutor(1) as deflate:
             pending = None
-            for text in _model_xml(V, F, uniq, inv):
-                data = text.encode("ascii")
+            for data in _model_xml(V, F, uniq, inv):
                 if pending is not None:
                     pending.result()
                 pending = deflate.submit(fh.write, data)
