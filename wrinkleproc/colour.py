@@ -46,7 +46,7 @@ from skimage.color import deltaE_ciede2000, rgb2lab
 
 from wrinkleproc import meshio, meshops
 from wrinkleproc.fileio import write_bytes
-from wrinkleproc.render import first_hits, intersector
+from wrinkleproc.render import intersector, primary_hits
 
 SOURCES = ("scan", "photo", "fill", "base")
 FORMATS = ("3mf", "ply")
@@ -204,11 +204,20 @@ def normals_and_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
 
 
 def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: trimesh.Trimesh, *,
-                  grazing_deg: tuple[float, float], tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+                  grazing_deg: tuple[float, float], tol_mm: float,
+                  to_occluder: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pixel (k, 2) of each point in the photo and its weight in [0, 1]: 0 where the camera
     does not see it (occluded: the first hit of its ray is nearer than the point by more than
     ``tol_mm``, or outside the photo), ramping from 0 at ``grazing_deg[0]`` to 1 at
-    ``grazing_deg[1]`` degrees above the surface's tangent plane."""
+    ``grazing_deg[1]`` degrees above the surface's tangent plane.
+
+    Rays are cast only for the points that can take the photo (inside it, facing the camera
+    above ``grazing_deg[0]``: about half of a head), with Embree's own hit distance
+    (:func:`wrinkleproc.render.primary_hits`, float32: ~1e-4 mm at a metre against the
+    millimetre tolerance).  ``to_occluder``: a similarity (4, 4) from the points' frame to the
+    occluder's when they differ (the final mesh in print coordinates: its Embree scene is the
+    one the pipeline built for the inspection); the rays are mapped there and the hit
+    distances back."""
     px = alignment.project(points)
     cam = getattr(alignment, "camera", None)
     if cam is not None:  # perspective: the ray from the camera centre through the point (no unprojection)
@@ -218,16 +227,25 @@ def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: 
         d = d / np.maximum(expected, 1e-12)[:, None]
     else:
         o, d = alignment.rays(px)
+        d = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
         expected = np.einsum("ij,ij->i", points - o, d)
-    face, _, t = first_hits(occluder, o, d, intersector(occluder))
-    seen = (face >= 0) & (t >= expected - tol_mm)
-    seen |= face < 0  # the ray missed the scan: the point is outside it (plinth, thickened shell)
     cos = -np.einsum("ij,ij->i", normals, d)
     lo, hi = np.sin(np.radians(grazing_deg[0])), np.sin(np.radians(grazing_deg[1]))
     s = np.clip((cos - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
-    w = s * s * (3 - 2 * s) * seen
+    w = s * s * (3 - 2 * s)
     W, H = alignment.image_size
     w *= (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] <= H - 1)
+    cast = np.flatnonzero(w > 0)
+    oc, dc = o[cast], d[cast]
+    scale = 1.0
+    if to_occluder is not None:
+        T = np.asarray(to_occluder, float)
+        scale = float(np.cbrt(np.linalg.det(T[:3, :3])))
+        oc, dc = oc @ T[:3, :3].T + T[:3, 3], dc @ T[:3, :3].T / scale
+    face, t, _ = primary_hits(intersector(occluder), oc, dc)
+    # seen: the first hit is the point's own surface, or the ray missed the scan (the point is
+    # outside it: plinth, thickened shell)
+    w[cast] *= (face < 0) | (t / scale >= expected[cast] - tol_mm)
     return px, w
 
 
