@@ -255,3 +255,19 @@ def test_float_cells_are_pythons_9_digit_text_and_read_back_to_the_float32():
     assert text == ["%.9g" % x for x in v.astype(np.float64)]
     finite = np.isfinite(v)
     assert np.array_equal(np.array(text, dtype=np.float64).astype(np.float32)[finite], v[finite])
+
+
+def test_within_is_the_exact_nearest_distance_test():
+    """colour.within (grid cells, then a KD search of the undecided) says what a full KD search
+    says: points on and near a surface, beyond its box, and at the radius's edge, several radii."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(6)
+    ref = np.asarray(head_mesh(SMALL).vertices)[::3]
+    pts = np.vstack([ref[rng.integers(0, len(ref), 4000)] + rng.normal(0, 3, (4000, 3)),
+                     rng.uniform(-150, 150, (3000, 3)), ref[:50] + [0.0, 0.0, 6.0]])
+    for radius in (0.0, 0.5, 6.0, 40.0):
+        d, _ = cKDTree(ref).query(pts)
+        got = colour.within(pts, ref, radius)
+        assert np.array_equal(got, d <= radius), radius
+        assert 0 < got.mean() < 1 or radius == 0.0
