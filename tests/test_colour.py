@@ -271,3 +271,28 @@ def test_within_is_the_exact_nearest_distance_test():
         got = colour.within(pts, ref, radius)
         assert np.array_equal(got, d <= radius), radius
         assert 0 < got.mean() < 1 or radius == 0.0
+
+
+@pytest.mark.debian
+def test_3mf_deflated_in_many_pieces_reads_back_in_prusaslicer_trimesh_and_zipfile(tmp_path, monkeypatch):
+    """The model's text deflated piece by piece (here 300 elements a piece: 9 vertex and 18
+    triangle pieces) is one deflate stream every reader takes: zipfile (CRC checked), our spec
+    reader, trimesh, PrusaSlicer (miniz)."""
+    import zipfile
+
+    exe = need_tool("prusa-slicer")
+    monkeypatch.setattr(colour, "PIECE_ROWS", 300)
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=31.5)
+    rgb = np.random.default_rng(7).integers(0, 256, (len(mesh.vertices), 3), dtype=np.uint8)
+    path = colour.write_colour(mesh, rgb, tmp_path, "3mf")
+    with zipfile.ZipFile(path) as z:
+        assert z.testzip() is None
+        assert [i.filename for i in z.infolist()] == ["[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"]
+        text = z.read("3D/3dmodel.model")
+    assert text.count(b"<triangle ") == len(mesh.faces)
+    V, F, C = colour.read_3mf_colours(path)
+    assert np.array_equal(V, np.asarray(mesh.vertices, np.float32)) and np.array_equal(F, mesh.faces)
+    assert np.array_equal(C, rgb)
+    assert len(trimesh.load(path, force="mesh", process=False).faces) == len(F)
+    info = subprocess.run([exe, "--info", str(path)], capture_output=True, text=True, timeout=120).stdout
+    assert "manifold = yes" in info and f"number_of_facets = {len(F)}" in info, info

@@ -29,8 +29,10 @@ values written exactly (``repr`` of float32), so both files have the same geomet
 from __future__ import annotations
 
 import io
+import struct
 import time
 import zipfile
+import zlib
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -344,7 +346,7 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     # distance to the scan surface (nearest scan point), scan mm: the plinth is "base"
     if scan_colour is not None:  # the 4 nearest scan points, to interpolate their colours
         k = max(1, min(4, len(scan_colour[0])))
-        dist, idx = cKDTree(scan_colour[0]).query(P, k=k, workers=-1)
+        dist, idx = cKDTree(scan_colour[0], balanced_tree=False).query(P, k=k, workers=-1)  # sliding midpoint: builds in half the time
         dist, idx = dist.reshape(n, k), idx.reshape(n, k)
         based = dist[:, 0] > far
     else:  # only "farther than far_mm" is asked: ~200k scan vertices are dense enough (scans: 0.2-2 mm apart)
@@ -455,6 +457,7 @@ _DIGITS3[:, :2] = np.maximum(_DIGITS3[:, :2], 48)            # 0 .. 999 with lea
 _DIGITS3 = _DIGITS3.view("V3").ravel()
 _POW10 = 10.0 ** np.arange(-70, 71)                           # _POW10[70 + k] = 10^k
 _FLOAT_W = 24
+PIECE_ROWS = 65536  # vertices or triangles per piece of the model's text (4-5 MB), deflated on its own
 
 
 def _float_templates() -> tuple[np.ndarray, np.ndarray]:
@@ -530,8 +533,10 @@ def _ascii_rows(parts: list) -> bytes:
     return out.tobytes().translate(None, b"\0")
 
 
-def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray, chunk: int = 65536) -> Iterator[bytes]:
-    """The 3D model part of a 3MF package, in pieces of a few MB (see :func:`export_3mf`)."""
+def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray) -> Iterator[bytes]:
+    """The 3D model part of a 3MF package, in pieces of ``PIECE_ROWS`` elements (a few MB, see
+    :func:`export_3mf`)."""
+    chunk = PIECE_ROWS
     yield ('<?xml version="1.0" encoding="UTF-8"?>\n'
            f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
            '<m:colorgroup id="1">\n').encode("ascii")
@@ -572,28 +577,53 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     ukey, inv = np.unique(key, return_inverse=True)  # one int per colour: unique(axis=0) sorts rows, 5x slower
     uniq = np.column_stack([ukey >> 16, (ukey >> 8) & 255, ukey & 255])
     inv = inv.ravel()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:  # level 5: 5x the time, 20 % smaller
-        for name, data in (("[Content_Types].xml", CONTENT_TYPES), ("_rels/.rels", RELS)):
-            z.writestr(_zip_info(name), data, compresslevel=1)
-        with z.open(_zip_info("3D/3dmodel.model"), "w") as fh, \
-                ThreadPoolExecutor(1) as deflate:
-            pending = None
-            for data in _model_xml(V, F, uniq, inv):
-                if pending is not None:
-                    pending.result()
-                pending = deflate.submit(fh.write, data)
-            if pending is not None:
-                pending.result()
-    return buf.getvalue()
+    parts = [("[Content_Types].xml", [CONTENT_TYPES.encode("ascii")]), ("_rels/.rels", [RELS.encode("ascii")]),
+             ("3D/3dmodel.model", _model_xml(V, F, uniq, inv))]
+    return zip_package(parts)
 
 
-def _zip_info(name: str) -> zipfile.ZipInfo:
-    """A deflated zip entry with a fixed date (the same mesh gives the same bytes)."""
-    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-    info.compress_type = zipfile.ZIP_DEFLATED
-    info._compresslevel = 1  # used by ZipFile.open(info, "w"); Python 3.13 also reads it as compress_level
-    return info
+DEFLATE_LEVEL = 1  # zlib level 1: 0.7 s a 100 MB model; level 5 5x the time for 20 % less
+
+
+def zip_package(entries: list[tuple[str, Iterator[bytes]]], *, workers: int = 2) -> bytes:
+    """A zip file (the container of a 3MF package: OPC, ZIP_DEFLATED entries, fixed 1980
+    dates, so the same input gives the same bytes) of ``entries``: (name, pieces of its
+    bytes).  Each piece is deflated on its own by ``workers`` threads (zlib releases the GIL)
+    while the caller's generator makes the next ones; the pieces' raw deflate streams end in
+    a sync flush (a byte-aligned empty stored block) but the last, so joined they are one
+    valid deflate stream (as pigz writes them; each piece starts without the previous one's
+    window: at pieces of a few MB no measurable size).  Entries and the whole file below
+    4 GiB (no zip64: a 3MF of 1M triangles is 0.1 GB of XML)."""
+    local, central = [], []
+    offset = 0
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        for name, pieces in entries:
+            crc, size, pending, chunks = 0, 0, [], []
+            for piece in pieces:
+                crc, size = zlib.crc32(piece, crc), size + len(piece)
+                pending.append(pool.submit(_deflate_piece, piece, False))
+                while len(pending) > workers + 1:  # bounded: the text is made no faster than it is deflated
+                    chunks.append(pending.pop(0).result())
+            chunks.extend(f.result() for f in pending)
+            chunks.append(_deflate_piece(b"", True))
+            data = b"".join(chunks)
+            if max(size, offset + len(data)) >= 0xFFFFFFFF:
+                raise ValueError(f"{name}: {size} bytes, more than a zip without zip64 holds")
+            fields = struct.pack("<HHHHHIIIH", 20, 0, 8, 0, 0x21, crc, len(data), size, len(name))
+            header = b"PK\x03\x04" + fields + b"\0\0" + name.encode("ascii")
+            central.append(b"PK\x01\x02" + struct.pack("<H", 20) + fields + struct.pack("<HHHHII", 0, 0, 0, 0, 0, offset)
+                           + name.encode("ascii"))
+            local += [header, data]
+            offset += len(header) + len(data)
+    directory = b"".join(central)
+    end = b"PK\x05\x06" + struct.pack("<HHHHIIH", 0, 0, len(central), len(central), len(directory), offset, 0)
+    return b"".join(local) + directory + end
+
+
+def _deflate_piece(data: bytes, last: bool) -> bytes:
+    """One piece of a raw deflate stream (see :func:`zip_package`)."""
+    c = zlib.compressobj(DEFLATE_LEVEL, zlib.DEFLATED, -15)
+    return c.compress(data) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
 
 
 def read_3mf_colours(path_or_bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
