@@ -296,3 +296,30 @@ def test_3mf_deflated_in_many_pieces_reads_back_in_prusaslicer_trimesh_and_zipfi
     assert len(trimesh.load(path, force="mesh", process=False).faces) == len(F)
     info = subprocess.run([exe, "--info", str(path)], capture_output=True, text=True, timeout=120).stdout
     assert "manifold = yes" in info and f"number_of_facets = {len(F)}" in info, info
+
+
+def test_rays_on_the_final_mesh_in_print_coordinates_see_what_rays_on_the_scan_see(head, photo):
+    """rays_on_final: the visibility rays cast on the final mesh (print coordinates, scaled and
+    moved) give the colours the scan's rays give; a ball hiding part of the face hides the
+    same vertices in either frame."""
+    cam, image, _ = photo
+    M = np.diag([0.4, 0.4, 0.4, 1.0])
+    M[:3, 3] = [10.0, -5.0, 80.0]
+    final = head.copy()
+    final.apply_transform(M)
+    a = colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head, settings=SETTINGS)
+    b = colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head, settings=SETTINGS,
+                           rays_on_final=True)
+    assert 0.1 < a.shares["photo"] < 0.6
+    assert np.array_equal(a.source, b.source) and np.abs(a.colors.astype(int) - b.colors).max() <= 1
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=15.0)
+    ball.apply_translation(cam.center + 0.55 * (np.array([0.0, -38.0, 95.0]) - cam.center))
+    both = trimesh.util.concatenate([head, ball])
+    both_print = both.copy()
+    both_print.apply_transform(M)
+    args = (np.asarray(head.vertices), head.vertex_normals, _alignment(cam))
+    _, w = colour.photo_weights(*args, both, grazing_deg=(10, 35), tol_mm=1.5)
+    _, w2 = colour.photo_weights(*args, both_print, grazing_deg=(10, 35), tol_mm=1.5, to_occluder=M)
+    _, w0 = colour.photo_weights(*args, head, grazing_deg=(10, 35), tol_mm=1.5)
+    hidden = (w0 > 0) & (w == 0)
+    assert hidden.sum() > 20 and np.array_equal(w2 == 0, w == 0) and np.allclose(w, w2)

@@ -322,11 +322,16 @@ def apply_gamut(rgb: np.ndarray, gamut: dict | None) -> np.ndarray:
 
 def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, photo: np.ndarray | None = None,
                 alignment=None, occluder: trimesh.Trimesh | None = None, settings: dict,
-                wrinkles: list[dict] | None = None) -> ColourResult:
+                wrinkles: list[dict] | None = None, rays_on_final: bool = False) -> ColourResult:
     """Colour per vertex of ``final`` (print coordinates).  ``scan_colour``: the output of
     :func:`read_scan_colour` (scan mm); ``alignment`` / ``photo``: the photo source;
     ``occluder``: the surface that hides parts from the camera (scan mm); ``wrinkles``:
-    to shade, dicts with ``points3d`` (print coordinates) and ``width_mm`` (printed)."""
+    to shade, dicts with ``points3d`` (print coordinates) and ``width_mm`` (printed).
+    ``rays_on_final``: the camera's rays are cast on ``final`` itself (print coordinates)
+    instead of ``occluder`` (still the scan the plinth is told from): the same visibility
+    within the tolerance (carving and decimation move the surface by less), and an Embree
+    scene the pipeline has built already for the inspection, where the occluder's costs
+    ~1 s to build at 1M triangles."""
     t0 = time.perf_counter()
     timings = {}
     V = np.asarray(final.vertices, float)
@@ -359,8 +364,9 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     # with scan colour the photo is only compared with it: a spread subsample of vertices is enough
     sub = np.arange(0, n, max(1, int(np.ceil(n / 40000)))) if scan_colour is not None else slice(None)
     if alignment is not None and photo is not None and occluder is not None:
-        px, w = photo_weights(P[sub], N[sub], alignment, occluder, grazing_deg=tuple(settings["grazing_deg"]),
-                              tol_mm=float(settings["visibility_tol_mm"]))
+        px, w = photo_weights(P[sub], N[sub], alignment, final if rays_on_final else occluder,
+                              grazing_deg=tuple(settings["grazing_deg"]), tol_mm=float(settings["visibility_tol_mm"]),
+                              to_occluder=M if rays_on_final else None)
         photo_rgb, _ = sample_image(photo, px)
     if w is not None and scan_colour is None:  # the photo colours the mesh: blend its seam
         S = vertex_adjacency(F, n)
