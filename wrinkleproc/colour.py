@@ -10,7 +10,8 @@ Sources, in order of trust (``SOURCES``):
    take the colour of the scan surface they came from.
 2. **photo** — the portrait projected by the alignment's camera onto the surface it sees:
    a vertex is seen when the first hit of the ray from the camera (Embree, against the
-   repaired scan) is the vertex's own surface; the weight falls to 0 at grazing angles
+   repaired scan, or the final mesh itself: ``rays_on_final``) is the vertex's own surface;
+   the weight falls to 0 at grazing angles
    (``colour.grazing_deg``) and is smoothed over the mesh so the seam to the fill is a blend.
 3. **fill** — a skin tone sampled from the photo (the cheeks, between the eye corners and
    the mouth corners) for what neither covers (the back of the head).
@@ -22,8 +23,11 @@ colour (order ``shade_wrinkles: true``): a darkened line of the wrinkle's printe
 
 Output: ``figurine.3mf`` (``colour_format: 3mf`` in config/printers.yaml), the 3MF core
 mesh with the Materials and Properties extension's ``m:colorgroup`` (one colour per vertex,
-triangles' ``pid/p1/p2/p3``), written with lxml; its vertices are the STL's float32
-values written exactly (``repr`` of float32), so both files have the same geometry.
+triangles' ``pid/p1/p2/p3``), its text laid out by numpy and deflated in pieces by two
+threads (:func:`export_3mf`, :func:`zip_package`), read back with lxml
+(:func:`read_3mf_colours`); its vertices are the STL's float32 values written with 9
+significant digits (``%.9g``: they read back to the same float32), so both files have the
+same geometry.
 """
 
 from __future__ import annotations
