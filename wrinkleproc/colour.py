@@ -51,6 +51,7 @@ from scipy.spatial import cKDTree
 from skimage.color import deltaE_ciede2000, rgb2lab
 
 from wrinkleproc import meshio, meshops
+from wrinkleproc.camera import RAY_ROWS
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.render import intersector, primary_hits
 
@@ -141,6 +142,22 @@ def _ply_has_colour(path: Path) -> bool:
         return True
     words = set(head[:end].lower().split())
     return bool(words & {b"red", b"diffuse_red", b"r", b"texture_u", b"texcoord", b"s", b"texturefile"})
+
+
+def _by_rows(fn, X: np.ndarray, *args) -> np.ndarray:
+    """``fn(X, *args)`` for a function of each row of a tall ``X`` (matrix products by 3 x 3:
+    projections, frames), evaluated ``camera.RAY_ROWS`` rows at a time: each product stays on
+    the calling thread (OpenBLAS wakes its thread pool past 4 * 65536 multiply-adds, which on
+    a loaded 2-core machine made a 500k x 3 @ 3 x 3 take 0.12 s of wall and CPU instead of 5 ms,
+    its threads spinning on after it).  The same rows as one call."""
+    if len(X) <= RAY_ROWS:
+        return fn(X, *args)
+    return np.concatenate([fn(X[i:i + RAY_ROWS], *args) for i in range(0, len(X), RAY_ROWS)])
+
+
+def _affine(X: np.ndarray, A: np.ndarray, b=0.0) -> np.ndarray:
+    """X @ A.T + b for (k, 3) rows (see :func:`_by_rows`)."""
+    return _by_rows(lambda x: x @ A.T + b, X)
 
 
 def sample_image(image: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -271,7 +288,7 @@ def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: 
     occluder's when they differ (the final mesh in print coordinates: its Embree scene is the
     one the pipeline built for the inspection); the rays are mapped there and the hit
     distances back."""
-    px = alignment.project(points)
+    px = _by_rows(alignment.project, points)
     cam = getattr(alignment, "camera", None)
     if cam is not None:  # perspective: the ray from the camera centre through the point (no unprojection)
         o = np.broadcast_to(cam.center, points.shape)
@@ -294,7 +311,7 @@ def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: 
     if to_occluder is not None:
         T = np.asarray(to_occluder, float)
         scale = float(np.cbrt(np.linalg.det(T[:3, :3])))
-        oc, dc = oc @ T[:3, :3].T + T[:3, 3], dc @ T[:3, :3].T / scale
+        oc, dc = _affine(oc, T[:3, :3], T[:3, 3]), _affine(dc, T[:3, :3] / scale)
     face, t, _ = primary_hits(intersector(occluder), oc, dc)
     # seen: the first hit is the point's own surface, or the ray missed the scan (the point is
     # outside it: plinth, thickened shell)
@@ -343,10 +360,10 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     n = len(V)
     M = np.asarray(scan_to_print, float)
     A = M[:3, :3]
-    P = (V - M[:3, 3]) @ np.linalg.inv(A).T          # back to scan coordinates (mm)
+    P = _affine(V - M[:3, 3], np.linalg.inv(A))      # back to scan coordinates (mm)
     R = A / np.cbrt(np.linalg.det(A))                 # rotation part (uniform scale)
     Np, area = normals_and_areas(V, F)
-    N = Np @ R                                        # normals in scan coordinates
+    N = _affine(Np, R.T)                              # normals in scan coordinates
     base_rgb = np.asarray(settings["base_rgb"], float)
     far = float(settings["far_mm"])
     colors = np.zeros((n, 3))
