@@ -323,3 +323,21 @@ def test_rays_on_the_final_mesh_in_print_coordinates_see_what_rays_on_the_scan_s
     _, w0 = colour.photo_weights(*args, head, grazing_deg=(10, 35), tol_mm=1.5)
     hidden = (w0 > 0) & (w == 0)
     assert hidden.sum() > 20 and np.array_equal(w2 == 0, w == 0) and np.allclose(w, w2)
+
+
+def test_colours_do_not_depend_on_the_row_chunks_of_the_products(head, photo, monkeypatch):
+    """The stage's 3 x 3 products and projections run camera.RAY_ROWS rows at a time (OpenBLAS
+    stays on the calling thread): chunks of 1,000 rows give the colours of one product."""
+    cam, image, _ = photo
+    M = np.diag([0.4, 0.4, 0.4, 1.0])
+    M[:3, 3] = [10.0, -5.0, 80.0]
+    final = head.copy()
+    final.apply_transform(M)
+    run = lambda: colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head,  # noqa: E731
+                                     settings=SETTINGS, rays_on_final=True)
+    monkeypatch.setattr(colour, "RAY_ROWS", 10 ** 9)
+    whole = run()
+    monkeypatch.setattr(colour, "RAY_ROWS", 1000)
+    chunked = run()
+    assert len(head.vertices) > 5000 and whole.shares["photo"] > 0.1
+    assert np.array_equal(whole.colors, chunked.colors) and np.array_equal(whole.source, chunked.source)
