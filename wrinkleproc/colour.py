@@ -372,7 +372,8 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     # distance to the scan surface (nearest scan point), scan mm: the plinth is "base"
     if scan_colour is not None:  # the 4 nearest scan points, to interpolate their colours
         k = max(1, min(4, len(scan_colour[0])))
-        dist, idx = cKDTree(scan_colour[0], balanced_tree=False).query(P, k=k, workers=-1)  # sliding midpoint: builds in half the time
+        tree = cKDTree(scan_colour[0], balanced_tree=False)  # sliding midpoint: builds in half the time
+        dist, idx = tree.query(P, k=k, workers=-1)
         dist, idx = dist.reshape(n, k), idx.reshape(n, k)
         based = dist[:, 0] > far
     else:  # only "farther than far_mm" is asked: ~200k scan vertices are dense enough (scans: 0.2-2 mm apart)
@@ -506,7 +507,8 @@ def _float_templates() -> tuple[np.ndarray, np.ndarray]:
                 k[6 + 2 * j[j <= max(last, e)]] = 255
                 if 0 <= e < last:
                     t[7 + 2 * e] = ord(".")
-    return tpl.reshape(-1, _FLOAT_W).view(f"V{_FLOAT_W}").ravel(), keep.reshape(-1, _FLOAT_W).view(f"V{_FLOAT_W}").ravel()
+    cell = f"V{_FLOAT_W}"
+    return tpl.reshape(-1, _FLOAT_W).view(cell).ravel(), keep.reshape(-1, _FLOAT_W).view(cell).ravel()
 
 
 _FLOAT_TPL, _FLOAT_KEEP = _float_templates()
@@ -638,8 +640,8 @@ def zip_package(entries: list[tuple[str, Iterator[bytes]]], *, workers: int = 2)
                 raise ValueError(f"{name}: {size} bytes, more than a zip without zip64 holds")
             fields = struct.pack("<HHHHHIIIH", 20, 0, 8, 0, 0x21, crc, len(data), size, len(name))
             header = b"PK\x03\x04" + fields + b"\0\0" + name.encode("ascii")
-            central.append(b"PK\x01\x02" + struct.pack("<H", 20) + fields + struct.pack("<HHHHII", 0, 0, 0, 0, 0, offset)
-                           + name.encode("ascii"))
+            central.append(b"PK\x01\x02" + struct.pack("<H", 20) + fields
+                           + struct.pack("<HHHHII", 0, 0, 0, 0, 0, offset) + name.encode("ascii"))
             local += [header, data]
             offset += len(header) + len(data)
     directory = b"".join(central)
