@@ -240,3 +240,104 @@ def test_vertex_adjacency_is_the_one_ring_mean_weighted_by_shared_faces():
     got = colour.vertex_adjacency(np.array([[0, 1, 2], [0, 2, 3]]), 4) @ x
     want = [(1 + 10 + 200 + 1000) / 5, (10 + 1 + 100) / 3, (100 + 2 * 1 + 10 + 1000) / 5, (1000 + 1 + 100) / 3]
     assert np.allclose(got, want, rtol=1e-12), (got, want)
+
+
+def test_float_cells_are_pythons_9_digit_text_and_read_back_to_the_float32():
+    """The 3MF writer's vectorised number text is byte for byte ``"%.9g" % v``: random float32
+    values over the printing range and far beyond, exact ties of the 10th digit (round half to
+    even), powers of ten, the ends of %g's positional range, zeros of both signs, inf / nan."""
+    rng = np.random.default_rng(4)
+    v = np.concatenate([rng.uniform(-300, 300, 20000), 10.0 ** rng.uniform(-12, 12, 20000) * rng.choice([-1, 1], 20000),
+                        [0.0, -0.0, 1048575.875, 1048575.625, -2097151.25, 1e-4, 9.9999997e-5, 1e9, 999999999.0, 1.0,
+                         10.0, 0.1, 99999999.5, 3.4e38, 1.4e-45, np.inf, -np.inf, np.nan]]).astype(np.float32)
+    cells = colour.float_cells(v.astype(np.float64))
+    text = [c.tobytes().replace(b"\0", b"").decode() for c in cells]
+    assert text == ["%.9g" % x for x in v.astype(np.float64)]
+    finite = np.isfinite(v)
+    assert np.array_equal(np.array(text, dtype=np.float64).astype(np.float32)[finite], v[finite])
+
+
+def test_within_is_the_exact_nearest_distance_test():
+    """colour.within (grid cells, then a KD search of the undecided) says what a full KD search
+    says: points on and near a surface, beyond its box, and at the radius's edge, several radii."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(6)
+    ref = np.asarray(head_mesh(SMALL).vertices)[::3]
+    pts = np.vstack([ref[rng.integers(0, len(ref), 4000)] + rng.normal(0, 3, (4000, 3)),
+                     rng.uniform(-150, 150, (3000, 3)), ref[:50] + [0.0, 0.0, 6.0]])
+    for radius in (0.0, 0.5, 6.0, 40.0):
+        d, _ = cKDTree(ref).query(pts)
+        got = colour.within(pts, ref, radius)
+        assert np.array_equal(got, d <= radius), radius
+        assert 0 < got.mean() < 1 or radius == 0.0
+
+
+@pytest.mark.debian
+def test_3mf_deflated_in_many_pieces_reads_back_in_prusaslicer_trimesh_and_zipfile(tmp_path, monkeypatch):
+    """The model's text deflated piece by piece (here 300 elements a piece: 9 vertex and 18
+    triangle pieces) is one deflate stream every reader takes: zipfile (CRC checked), our spec
+    reader, trimesh, PrusaSlicer (miniz)."""
+    import zipfile
+
+    exe = need_tool("prusa-slicer")
+    monkeypatch.setattr(colour, "PIECE_ROWS", 300)
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=31.5)
+    rgb = np.random.default_rng(7).integers(0, 256, (len(mesh.vertices), 3), dtype=np.uint8)
+    path = colour.write_colour(mesh, rgb, tmp_path, "3mf")
+    with zipfile.ZipFile(path) as z:
+        assert z.testzip() is None
+        assert [i.filename for i in z.infolist()] == ["[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"]
+        text = z.read("3D/3dmodel.model")
+    assert text.count(b"<triangle ") == len(mesh.faces)
+    V, F, C = colour.read_3mf_colours(path)
+    assert np.array_equal(V, np.asarray(mesh.vertices, np.float32)) and np.array_equal(F, mesh.faces)
+    assert np.array_equal(C, rgb)
+    assert len(trimesh.load(path, force="mesh", process=False).faces) == len(F)
+    info = subprocess.run([exe, "--info", str(path)], capture_output=True, text=True, timeout=120).stdout
+    assert "manifold = yes" in info and f"number_of_facets = {len(F)}" in info, info
+
+
+def test_rays_on_the_final_mesh_in_print_coordinates_see_what_rays_on_the_scan_see(head, photo):
+    """rays_on_final: the visibility rays cast on the final mesh (print coordinates, scaled and
+    moved) give the colours the scan's rays give; a ball hiding part of the face hides the
+    same vertices in either frame."""
+    cam, image, _ = photo
+    M = np.diag([0.4, 0.4, 0.4, 1.0])
+    M[:3, 3] = [10.0, -5.0, 80.0]
+    final = head.copy()
+    final.apply_transform(M)
+    a = colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head, settings=SETTINGS)
+    b = colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head, settings=SETTINGS,
+                           rays_on_final=True)
+    assert 0.1 < a.shares["photo"] < 0.6
+    assert np.array_equal(a.source, b.source) and np.abs(a.colors.astype(int) - b.colors).max() <= 1
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=15.0)
+    ball.apply_translation(cam.center + 0.55 * (np.array([0.0, -38.0, 95.0]) - cam.center))
+    both = trimesh.util.concatenate([head, ball])
+    both_print = both.copy()
+    both_print.apply_transform(M)
+    args = (np.asarray(head.vertices), head.vertex_normals, _alignment(cam))
+    _, w = colour.photo_weights(*args, both, grazing_deg=(10, 35), tol_mm=1.5)
+    _, w2 = colour.photo_weights(*args, both_print, grazing_deg=(10, 35), tol_mm=1.5, to_occluder=M)
+    _, w0 = colour.photo_weights(*args, head, grazing_deg=(10, 35), tol_mm=1.5)
+    hidden = (w0 > 0) & (w == 0)
+    assert hidden.sum() > 20 and np.array_equal(w2 == 0, w == 0) and np.allclose(w, w2)
+
+
+def test_colours_do_not_depend_on_the_row_chunks_of_the_products(head, photo, monkeypatch):
+    """The stage's 3 x 3 products and projections run camera.RAY_ROWS rows at a time (OpenBLAS
+    stays on the calling thread): chunks of 1,000 rows give the colours of one product."""
+    cam, image, _ = photo
+    M = np.diag([0.4, 0.4, 0.4, 1.0])
+    M[:3, 3] = [10.0, -5.0, 80.0]
+    final = head.copy()
+    final.apply_transform(M)
+    run = lambda: colour.colour_mesh(final, M, photo=image, alignment=_alignment(cam), occluder=head,  # noqa: E731
+                                     settings=SETTINGS, rays_on_final=True)
+    monkeypatch.setattr(colour, "RAY_ROWS", 10 ** 9)
+    whole = run()
+    monkeypatch.setattr(colour, "RAY_ROWS", 1000)
+    chunked = run()
+    assert len(head.vertices) > 5000 and whole.shares["photo"] > 0.1
+    assert np.array_equal(whole.colors, chunked.colors) and np.array_equal(whole.source, chunked.source)

@@ -10,7 +10,8 @@ Sources, in order of trust (``SOURCES``):
    take the colour of the scan surface they came from.
 2. **photo** — the portrait projected by the alignment's camera onto the surface it sees:
    a vertex is seen when the first hit of the ray from the camera (Embree, against the
-   repaired scan) is the vertex's own surface; the weight falls to 0 at grazing angles
+   repaired scan, or the final mesh itself: ``rays_on_final``) is the vertex's own surface;
+   the weight falls to 0 at grazing angles
    (``colour.grazing_deg``) and is smoothed over the mesh so the seam to the fill is a blend.
 3. **fill** — a skin tone sampled from the photo (the cheeks, between the eye corners and
    the mouth corners) for what neither covers (the back of the head).
@@ -22,15 +23,20 @@ colour (order ``shade_wrinkles: true``): a darkened line of the wrinkle's printe
 
 Output: ``figurine.3mf`` (``colour_format: 3mf`` in config/printers.yaml), the 3MF core
 mesh with the Materials and Properties extension's ``m:colorgroup`` (one colour per vertex,
-triangles' ``pid/p1/p2/p3``), written with lxml; its vertices are the STL's float32
-values written exactly (``repr`` of float32), so both files have the same geometry.
+triangles' ``pid/p1/p2/p3``), its text laid out by numpy and deflated in pieces by two
+threads (:func:`export_3mf`, :func:`zip_package`), read back with lxml
+(:func:`read_3mf_colours`); its vertices are the STL's float32 values written with 9
+significant digits (``%.9g``: they read back to the same float32), so both files have the
+same geometry.
 """
 
 from __future__ import annotations
 
 import io
+import struct
 import time
 import zipfile
+import zlib
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -45,8 +51,9 @@ from scipy.spatial import cKDTree
 from skimage.color import deltaE_ciede2000, rgb2lab
 
 from wrinkleproc import meshio, meshops
+from wrinkleproc.camera import RAY_ROWS
 from wrinkleproc.fileio import write_bytes
-from wrinkleproc.render import first_hits, intersector
+from wrinkleproc.render import intersector, primary_hits
 
 SOURCES = ("scan", "photo", "fill", "base")
 FORMATS = ("3mf", "ply")
@@ -137,6 +144,22 @@ def _ply_has_colour(path: Path) -> bool:
     return bool(words & {b"red", b"diffuse_red", b"r", b"texture_u", b"texcoord", b"s", b"texturefile"})
 
 
+def _by_rows(fn, X: np.ndarray, *args) -> np.ndarray:
+    """``fn(X, *args)`` for a function of each row of a tall ``X`` (matrix products by 3 x 3:
+    projections, frames), evaluated ``camera.RAY_ROWS`` rows at a time: each product stays on
+    the calling thread (OpenBLAS wakes its thread pool past 4 * 65536 multiply-adds, which on
+    a loaded 2-core machine made a 500k x 3 @ 3 x 3 take 0.12 s of wall and CPU instead of 5 ms,
+    its threads spinning on after it).  The same rows as one call."""
+    if len(X) <= RAY_ROWS:
+        return fn(X, *args)
+    return np.concatenate([fn(X[i:i + RAY_ROWS], *args) for i in range(0, len(X), RAY_ROWS)])
+
+
+def _affine(X: np.ndarray, A: np.ndarray, b=0.0) -> np.ndarray:
+    """X @ A.T + b for (k, 3) rows (see :func:`_by_rows`)."""
+    return _by_rows(lambda x: x @ A.T + b, X)
+
+
 def sample_image(image: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear samples (k, 3) float in [0, 1] of an (h, w, 3) uint8 image at pixel centres
     ``px`` (k, 2) (x, y); and the mask of samples inside the image."""
@@ -203,13 +226,69 @@ def normals_and_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     return meshops.unit(vn), area
 
 
+def within(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
+    """(k,) bool: whether each point has a ``ref`` point within ``radius`` (exactly).
+
+    On a grid of cells of edge radius / sqrt 3 (any two points in a cell are within radius):
+    a point in a cell holding a ref point is near, a point 2 cells or more beyond the ref
+    points' box is not, and only the others (the plinth, an inner shell: nearly all of a final
+    mesh's vertices lie on the scan) are searched, in a KD tree of the ref points within 2
+    cells of theirs (1M triangles: 0.45 -> 0.1 s against one search of all)."""
+    points, ref = np.asarray(points, float), np.asarray(ref, float)
+    near = np.zeros(len(points), bool)
+    if len(ref) == 0 or len(points) == 0:
+        return near
+    h = radius / np.sqrt(3.0) * (1 - 1e-9) if radius > 0 else 0.0
+    lo = ref.min(axis=0) - 2 * h
+    shape = np.floor((ref.max(axis=0) + 2 * h - lo) / max(h, 1e-300)).astype(np.int64) + 1 if h else None
+    if h == 0 or np.prod(shape.astype(float)) > 1 << 24:  # no grid (a 16 MB one at most): search all
+        d, _ = cKDTree(ref).query(points, workers=-1, distance_upper_bound=2 * radius + 1e-9)
+        return d <= radius
+
+    def cells(p):
+        c = (p - lo) * (1.0 / h)
+        c = np.floor(c, out=c).astype(np.int64)
+        u = c.view(np.uint64)  # negative indices wrap to huge: one comparison per axis
+        ok = (u[:, 0] < shape[0]) & (u[:, 1] < shape[1]) & (u[:, 2] < shape[2])
+        return np.where(ok, (c[:, 0] * shape[1] + c[:, 1]) * shape[2] + c[:, 2], 0), ok
+
+    ref_cell, _ = cells(ref)
+    occupied = np.zeros(int(np.prod(shape)), bool)
+    occupied[ref_cell] = True
+    cell, ok = cells(points)
+    near[ok] = occupied[cell[ok]]
+    rest = np.flatnonzero(ok & ~near)
+    if len(rest):
+        todo = np.zeros(shape, bool)
+        todo.ravel()[cell[rest]] = True
+        for axis in range(3):  # a ref point within radius is at most 2 cells away along each axis
+            t = np.moveaxis(todo, axis, 0)
+            src = t.copy()
+            for k in (1, 2):
+                t[k:] |= src[:-k]
+                t[:-k] |= src[k:]
+        d, _ = cKDTree(ref[todo.ravel()[ref_cell]]).query(points[rest], workers=-1,
+                                                           distance_upper_bound=2 * radius + 1e-9)
+        near[rest] = d <= radius
+    return near
+
+
 def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: trimesh.Trimesh, *,
-                  grazing_deg: tuple[float, float], tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+                  grazing_deg: tuple[float, float], tol_mm: float,
+                  to_occluder: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pixel (k, 2) of each point in the photo and its weight in [0, 1]: 0 where the camera
     does not see it (occluded: the first hit of its ray is nearer than the point by more than
     ``tol_mm``, or outside the photo), ramping from 0 at ``grazing_deg[0]`` to 1 at
-    ``grazing_deg[1]`` degrees above the surface's tangent plane."""
-    px = alignment.project(points)
+    ``grazing_deg[1]`` degrees above the surface's tangent plane.
+
+    Rays are cast only for the points that can take the photo (inside it, facing the camera
+    above ``grazing_deg[0]``: about half of a head), with Embree's own hit distance
+    (:func:`wrinkleproc.render.primary_hits`, float32: ~1e-4 mm at a metre against the
+    millimetre tolerance).  ``to_occluder``: a similarity (4, 4) from the points' frame to the
+    occluder's when they differ (the final mesh in print coordinates: its Embree scene is the
+    one the pipeline built for the inspection); the rays are mapped there and the hit
+    distances back."""
+    px = _by_rows(alignment.project, points)
     cam = getattr(alignment, "camera", None)
     if cam is not None:  # perspective: the ray from the camera centre through the point (no unprojection)
         o = np.broadcast_to(cam.center, points.shape)
@@ -218,16 +297,25 @@ def photo_weights(points: np.ndarray, normals: np.ndarray, alignment, occluder: 
         d = d / np.maximum(expected, 1e-12)[:, None]
     else:
         o, d = alignment.rays(px)
+        d = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
         expected = np.einsum("ij,ij->i", points - o, d)
-    face, _, t = first_hits(occluder, o, d, intersector(occluder))
-    seen = (face >= 0) & (t >= expected - tol_mm)
-    seen |= face < 0  # the ray missed the scan: the point is outside it (plinth, thickened shell)
     cos = -np.einsum("ij,ij->i", normals, d)
     lo, hi = np.sin(np.radians(grazing_deg[0])), np.sin(np.radians(grazing_deg[1]))
     s = np.clip((cos - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
-    w = s * s * (3 - 2 * s) * seen
+    w = s * s * (3 - 2 * s)
     W, H = alignment.image_size
     w *= (px[:, 0] >= 0) & (px[:, 1] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] <= H - 1)
+    cast = np.flatnonzero(w > 0)
+    oc, dc = o[cast], d[cast]
+    scale = 1.0
+    if to_occluder is not None:
+        T = np.asarray(to_occluder, float)
+        scale = float(np.cbrt(np.linalg.det(T[:3, :3])))
+        oc, dc = _affine(oc, T[:3, :3], T[:3, 3]), _affine(dc, T[:3, :3] / scale)
+    face, t, _ = primary_hits(intersector(occluder), oc, dc)
+    # seen: the first hit is the point's own surface, or the ray missed the scan (the point is
+    # outside it: plinth, thickened shell)
+    w[cast] *= (face < 0) | (t / scale >= expected[cast] - tol_mm)
     return px, w
 
 
@@ -255,11 +343,16 @@ def apply_gamut(rgb: np.ndarray, gamut: dict | None) -> np.ndarray:
 
 def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, photo: np.ndarray | None = None,
                 alignment=None, occluder: trimesh.Trimesh | None = None, settings: dict,
-                wrinkles: list[dict] | None = None) -> ColourResult:
+                wrinkles: list[dict] | None = None, rays_on_final: bool = False) -> ColourResult:
     """Colour per vertex of ``final`` (print coordinates).  ``scan_colour``: the output of
     :func:`read_scan_colour` (scan mm); ``alignment`` / ``photo``: the photo source;
     ``occluder``: the surface that hides parts from the camera (scan mm); ``wrinkles``:
-    to shade, dicts with ``points3d`` (print coordinates) and ``width_mm`` (printed)."""
+    to shade, dicts with ``points3d`` (print coordinates) and ``width_mm`` (printed).
+    ``rays_on_final``: the camera's rays are cast on ``final`` itself (print coordinates)
+    instead of ``occluder`` (still the scan the plinth is told from): the same visibility
+    within the tolerance (carving and decimation move the surface by less), and an Embree
+    scene the pipeline has built already for the inspection, where the occluder's costs
+    ~1 s to build at 1M triangles."""
     t0 = time.perf_counter()
     timings = {}
     V = np.asarray(final.vertices, float)
@@ -267,27 +360,25 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     n = len(V)
     M = np.asarray(scan_to_print, float)
     A = M[:3, :3]
-    P = (V - M[:3, 3]) @ np.linalg.inv(A).T          # back to scan coordinates (mm)
+    P = _affine(V - M[:3, 3], np.linalg.inv(A))      # back to scan coordinates (mm)
     R = A / np.cbrt(np.linalg.det(A))                 # rotation part (uniform scale)
     Np, area = normals_and_areas(V, F)
-    N = Np @ R                                        # normals in scan coordinates
+    N = _affine(Np, R.T)                              # normals in scan coordinates
     base_rgb = np.asarray(settings["base_rgb"], float)
     far = float(settings["far_mm"])
     colors = np.zeros((n, 3))
     source = np.full(n, SOURCES.index("fill"), np.int8)
 
     # distance to the scan surface (nearest scan point), scan mm: the plinth is "base"
-    if scan_colour is not None:
-        ref_pts = scan_colour[0]
+    if scan_colour is not None:  # the 4 nearest scan points, to interpolate their colours
+        k = max(1, min(4, len(scan_colour[0])))
+        tree = cKDTree(scan_colour[0], balanced_tree=False)  # sliding midpoint: builds in half the time
+        dist, idx = tree.query(P, k=k, workers=-1)
+        dist, idx = dist.reshape(n, k), idx.reshape(n, k)
+        based = dist[:, 0] > far
     else:  # only "farther than far_mm" is asked: ~200k scan vertices are dense enough (scans: 0.2-2 mm apart)
         ref_pts = np.asarray(occluder.vertices) if occluder is not None else P
-        ref_pts = ref_pts[::max(1, len(ref_pts) // 200000)]
-    tree = cKDTree(ref_pts)
-    k = 4 if scan_colour is not None and len(ref_pts) >= 4 else 1  # 4 to interpolate colours, else a distance
-    # without scan colour only "farther than far_mm" matters: the search stops there (inf beyond)
-    dist, idx = tree.query(P, k=k, workers=-1, distance_upper_bound=np.inf if k > 1 else 2 * far)
-    dist, idx = dist.reshape(n, k), idx.reshape(n, k)
-    based = dist[:, 0] > far
+        based = ~within(P, ref_pts[::max(1, len(ref_pts) // 200000)], far)
     timings["nearest"] = time.perf_counter() - t0
 
     t = time.perf_counter()
@@ -295,8 +386,9 @@ def colour_mesh(final: trimesh.Trimesh, scan_to_print, *, scan_colour=None, phot
     # with scan colour the photo is only compared with it: a spread subsample of vertices is enough
     sub = np.arange(0, n, max(1, int(np.ceil(n / 40000)))) if scan_colour is not None else slice(None)
     if alignment is not None and photo is not None and occluder is not None:
-        px, w = photo_weights(P[sub], N[sub], alignment, occluder, grazing_deg=tuple(settings["grazing_deg"]),
-                              tol_mm=float(settings["visibility_tol_mm"]))
+        px, w = photo_weights(P[sub], N[sub], alignment, final if rays_on_final else occluder,
+                              grazing_deg=tuple(settings["grazing_deg"]), tol_mm=float(settings["visibility_tol_mm"]),
+                              to_occluder=M if rays_on_final else None)
         photo_rgb, _ = sample_image(photo, px)
     if w is not None and scan_colour is None:  # the photo colours the mesh: blend its seam
         S = vertex_adjacency(F, n)
@@ -371,29 +463,129 @@ def shade_wrinkle(colors: np.ndarray, V: np.ndarray, wrinkle: dict, strength: fl
 
 
 # --------------------------------------------------------------------------- writers
+#
+# The 3MF model is ~100 MB of XML at 1M triangles, numbers only.  It is laid out by numpy as
+# fixed-width ASCII cells, NUL where a number is shorter than its cell, and the NULs dropped
+# with one ``bytes.translate`` per piece (C speed, ~1 ns a byte): 1M triangles 1.4 -> 0.45 s
+# against ``%``-formatting the same text (issue 19).
 
 
-def _rows(fmt: str, a: np.ndarray, chunk: int = 65536) -> Iterator[str]:
-    """Each chunk of rows of ``a`` formatted by ``fmt``: one %-format call per chunk (C
-    speed; numpy.savetxt formats row by row in Python, 25 s for 1M triangles)."""
-    for i in range(0, len(a), chunk):
-        part = a[i:i + chunk]
-        yield (fmt * len(part)) % tuple(part.ravel().tolist())
+def _uint_table(n: int) -> tuple[np.ndarray, int]:
+    """The decimal digits of 0 .. n-1 as an (n,) array of w-byte cells (numpy void ``Vw``,
+    w the digits of n-1), right-aligned with NUL before them; and w."""
+    w = len(str(max(n - 1, 0)))
+    i = np.arange(n, dtype=np.int64)[:, None]
+    p = 10 ** np.arange(w - 1, -1, -1, dtype=np.int64)
+    cells = np.where((i < p) & (p > 1), 0, i // p % 10 + 48).astype(np.uint8)
+    return cells.view(f"V{w}").ravel(), w
 
 
-def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray) -> Iterator[str]:
-    """The 3D model part of a 3MF package, in pieces of a few MB (see :func:`export_3mf`)."""
+_DIGITS3 = _uint_table(1000)[0].view(np.uint8).reshape(1000, 3).copy()
+_DIGITS3[:, :2] = np.maximum(_DIGITS3[:, :2], 48)            # 0 .. 999 with leading zeros: "007"
+_DIGITS3 = _DIGITS3.view("V3").ravel()
+_POW10 = 10.0 ** np.arange(-70, 71)                           # _POW10[70 + k] = 10^k
+_FLOAT_W = 24
+PIECE_ROWS = 65536  # vertices or triangles per piece of the model's text (4-5 MB), deflated on its own
+
+
+def _float_templates() -> tuple[np.ndarray, np.ndarray]:
+    """For each sign s, decimal exponent e in [-4, 8] and last significant digit L in [0, 8]
+    of a 9-digit mantissa: the constant characters of its ``%.9g`` cell (sign, ``0.`` and
+    leading zeros for e < 0, the point after digit e when digits follow it) and the mask of
+    the digit places kept (trailing zeros dropped).  Cell: 6 places of sign and leading
+    part, then digit j at 6 + 2 j, a point place after each digit."""
+    tpl = np.zeros((2, 13, 9, _FLOAT_W), np.uint8)
+    keep = np.zeros((2, 13, 9, _FLOAT_W), np.uint8)
+    j = np.arange(9)
+    for s in range(2):
+        for e in range(-4, 9):
+            for last in range(9):
+                t, k = tpl[s, e + 4, last], keep[s, e + 4, last]
+                t[0] = ord("-") * s
+                if e < 0:
+                    t[1:2 - e] = np.frombuffer(b"0." + b"0" * (-e - 1), np.uint8)
+                k[6 + 2 * j[j <= max(last, e)]] = 255
+                if 0 <= e < last:
+                    t[7 + 2 * e] = ord(".")
+    cell = f"V{_FLOAT_W}"
+    return tpl.reshape(-1, _FLOAT_W).view(cell).ravel(), keep.reshape(-1, _FLOAT_W).view(cell).ravel()
+
+
+_FLOAT_TPL, _FLOAT_KEEP = _float_templates()
+
+
+def float_cells(x: np.ndarray) -> np.ndarray:
+    """``"%.9g" % v`` for each value of ``x`` (float32 values), as (k,) cells of 24 bytes
+    (``V24``) with NUL in the unused places: byte for byte Python's text once the NULs are
+    dropped.  9 significant digits read back to the same float32 (float32 needs 9).
+
+    For 1e-4 <= |v| < 1e9 (%g's positional range) the 9-digit mantissa m = rint(|v| 10^(8-e))
+    is exact: |v| 10^k for a float32 and k <= 12 is exact in float64 (24 + 28 bits), so rint's
+    half-to-even is the correctly rounded decimal, as Python's; its digits come from a table
+    of 000 .. 999.  Zeros and the rare values outside that range (and inf / nan) are
+    formatted by Python."""
+    x = np.asarray(x, np.float64)
+    k = len(x)
+    a = np.abs(x)
+    finite = np.isfinite(a) & (a > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.clip(np.floor(np.log10(np.where(finite, a, 1.0))), -60, 60).astype(np.int64)
+    m = np.rint(a * _POW10[78 - e])
+    e += (m >= 1e9).view(np.int8) - ((m < 1e8) & finite).view(np.int8)   # log10's floor off by one, or 9.99..95 -> 10
+    regular = finite & (e >= -4) & (e <= 8)
+    m = np.where(regular, np.rint(a * _POW10[78 - e]), 1e8).astype(np.int64)
+    e = np.where(regular, e, 0)
+    hi = m // 1000000
+    mid = (m - hi * 1000000) // 1000
+    digits = _DIGITS3[np.column_stack([hi, mid, m - hi * 1000000 - mid * 1000])].view(np.uint8).reshape(k, 9)
+    last = 8 - np.argmax(digits[:, ::-1] != 48, axis=1)
+    t = (np.signbit(x) * 13 + e + 4) * 9 + last
+    cells = np.zeros((k, _FLOAT_W), np.uint8)
+    cells[:, 6::2] = digits
+    cells &= _FLOAT_KEEP[t].view(np.uint8).reshape(k, _FLOAT_W)
+    cells |= _FLOAT_TPL[t].view(np.uint8).reshape(k, _FLOAT_W)
+    for i in np.flatnonzero(~regular):
+        s = ("%.9g" % x[i]).encode("ascii")
+        cells[i] = 0
+        cells[i, :len(s)] = np.frombuffer(s, np.uint8)
+    return cells.view(f"V{_FLOAT_W}").ravel()
+
+
+def _ascii_rows(parts: list) -> bytes:
+    """Rows of text from columns: ``parts`` are constant bytes or (k,) arrays of fixed-width
+    cells (numpy void), side by side in each row; NULs dropped."""
+    k = next(len(p) for p in parts if not isinstance(p, bytes))
+    dt = np.dtype([(f"f{i}", f"V{len(p)}" if isinstance(p, bytes) else p.dtype) for i, p in enumerate(parts)])
+    out = np.empty(k, dt)
+    for i, p in enumerate(parts):
+        out[f"f{i}"] = np.void(p) if isinstance(p, bytes) else p
+    return out.tobytes().translate(None, b"\0")
+
+
+def _model_xml(V: np.ndarray, F: np.ndarray, uniq: np.ndarray, inv: np.ndarray) -> Iterator[bytes]:
+    """The 3D model part of a 3MF package, in pieces of ``PIECE_ROWS`` elements (a few MB, see
+    :func:`export_3mf`)."""
+    chunk = PIECE_ROWS
     yield ('<?xml version="1.0" encoding="UTF-8"?>\n'
            f'<model xmlns="{NS_CORE}" xmlns:m="{NS_MAT}" unit="millimeter" xml:lang="en-US">\n<resources>\n'
-           '<m:colorgroup id="1">\n')
-    yield "".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist())
+           '<m:colorgroup id="1">\n').encode("ascii")
+    yield "".join('<m:color color="#%02X%02X%02XFF"/>\n' % tuple(c) for c in uniq.tolist()).encode("ascii")
     yield (f'</m:colorgroup>\n<object id="2" type="model" pid="1" pindex="{int(inv[0]) if len(inv) else 0}">'
-           '\n<mesh>\n<vertices>\n')
-    yield from _rows('<vertex x="%.9g" y="%.9g" z="%.9g"/>\n', V)
-    yield "</vertices>\n<triangles>\n"
+           '\n<mesh>\n<vertices>\n').encode("ascii")
+    for i in range(0, len(V), chunk):
+        v = V[i:i + chunk]
+        yield _ascii_rows([b'<vertex x="', float_cells(v[:, 0]), b'" y="', float_cells(v[:, 1]),
+                           b'" z="', float_cells(v[:, 2]), b'"/>\n'])
+    yield b"</vertices>\n<triangles>\n"
     # the triangles' pid is the object's (pid="1"): not repeated on each of them (8 bytes a triangle)
-    yield from _rows('<triangle v1="%d" v2="%d" v3="%d" p1="%d" p2="%d" p3="%d"/>\n', np.column_stack([F, inv[F]]))
-    yield '</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
+    vi, _ = _uint_table(len(V))
+    ci, _ = _uint_table(len(uniq))
+    for i in range(0, len(F), chunk):
+        f = F[i:i + chunk]
+        p = inv[f]
+        yield _ascii_rows([b'<triangle v1="', vi[f[:, 0]], b'" v2="', vi[f[:, 1]], b'" v3="', vi[f[:, 2]],
+                           b'" p1="', ci[p[:, 0]], b'" p2="', ci[p[:, 1]], b'" p3="', ci[p[:, 2]], b'"/>\n'])
+    yield b'</triangles>\n</mesh>\n</object>\n</resources>\n<build>\n<item objectid="2"/>\n</build>\n</model>\n'
 
 
 def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
@@ -401,11 +593,12 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     ``mesh`` and a Materials extension ``m:colorgroup`` of the distinct colours, each
     triangle's ``p1/p2/p3`` naming its corners' colours in the object's ``pid`` group (3MF core spec 1.3 §4,
     Materials and Properties extension 1.2 §3).  Vertices are the mesh's values rounded to
-    float32, as in the binary STL, printed with 9 significant digits (they read back to
-    the same float32).  The elements are numbers only, so the XML is written as text
-    (lxml element by element took 35 s for 112k triangles under load); :func:`read_3mf_colours`
-    parses it back with lxml.  The text is formatted in pieces while a second thread
-    deflates the previous piece (zlib releases the GIL): 1M triangles 1.7 -> 1.1 s."""
+    float32, as in the binary STL, printed with 9 significant digits (``%.9g``: they read back
+    to the same float32).  The elements are numbers only, so the XML is laid out by numpy as
+    text (:func:`float_cells`, :func:`_ascii_rows`; lxml element by element took 35 s for 112k
+    triangles under load, ``%``-formatting 1.4 s for 1M); :func:`read_3mf_colours` parses it
+    back with lxml.  The text is made in pieces while a second thread deflates the previous
+    piece (zlib releases the GIL)."""
     V = np.asarray(mesh.vertices, np.float32).astype(np.float64)
     F = np.asarray(mesh.faces, np.int64)
     rgb = np.asarray(colors, np.uint8)[:, :3]
@@ -413,29 +606,53 @@ def export_3mf(mesh: trimesh.Trimesh, colors: np.ndarray) -> bytes:
     ukey, inv = np.unique(key, return_inverse=True)  # one int per colour: unique(axis=0) sorts rows, 5x slower
     uniq = np.column_stack([ukey >> 16, (ukey >> 8) & 255, ukey & 255])
     inv = inv.ravel()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:  # level 5: 5x the time, 20 % smaller
-        for name, data in (("[Content_Types].xml", CONTENT_TYPES), ("_rels/.rels", RELS)):
-            z.writestr(_zip_info(name), data, compresslevel=1)
-        with z.open(_zip_info("3D/3dmodel.model"), "w") as fh, \
-                ThreadPoolExecutor(1) as deflate:
-            pending = None
-            for text in _model_xml(V, F, uniq, inv):
-                data = text.encode("ascii")
-                if pending is not None:
-                    pending.result()
-                pending = deflate.submit(fh.write, data)
-            if pending is not None:
-                pending.result()
-    return buf.getvalue()
+    parts = [("[Content_Types].xml", [CONTENT_TYPES.encode("ascii")]), ("_rels/.rels", [RELS.encode("ascii")]),
+             ("3D/3dmodel.model", _model_xml(V, F, uniq, inv))]
+    return zip_package(parts)
 
 
-def _zip_info(name: str) -> zipfile.ZipInfo:
-    """A deflated zip entry with a fixed date (the same mesh gives the same bytes)."""
-    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-    info.compress_type = zipfile.ZIP_DEFLATED
-    info._compresslevel = 1  # used by ZipFile.open(info, "w"); Python 3.13 also reads it as compress_level
-    return info
+DEFLATE_LEVEL = 1  # zlib level 1: 0.7 s a 100 MB model; level 5 5x the time for 20 % less
+
+
+def zip_package(entries: list[tuple[str, Iterator[bytes]]], *, workers: int = 2) -> bytes:
+    """A zip file (the container of a 3MF package: OPC, ZIP_DEFLATED entries, fixed 1980
+    dates, so the same input gives the same bytes) of ``entries``: (name, pieces of its
+    bytes).  Each piece is deflated on its own by ``workers`` threads (zlib releases the GIL)
+    while the caller's generator makes the next ones; the pieces' raw deflate streams end in
+    a sync flush (a byte-aligned empty stored block) but the last, so joined they are one
+    valid deflate stream (as pigz writes them; each piece starts without the previous one's
+    window: at pieces of a few MB no measurable size).  Entries and the whole file below
+    4 GiB (no zip64: a 3MF of 1M triangles is 0.1 GB of XML)."""
+    local, central = [], []
+    offset = 0
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        for name, pieces in entries:
+            crc, size, pending, chunks = 0, 0, [], []
+            for piece in pieces:
+                crc, size = zlib.crc32(piece, crc), size + len(piece)
+                pending.append(pool.submit(_deflate_piece, piece, False))
+                while len(pending) > workers + 1:  # bounded: the text is made no faster than it is deflated
+                    chunks.append(pending.pop(0).result())
+            chunks.extend(f.result() for f in pending)
+            chunks.append(_deflate_piece(b"", True))
+            data = b"".join(chunks)
+            if max(size, offset + len(data)) >= 0xFFFFFFFF:
+                raise ValueError(f"{name}: {size} bytes, more than a zip without zip64 holds")
+            fields = struct.pack("<HHHHHIIIH", 20, 0, 8, 0, 0x21, crc, len(data), size, len(name))
+            header = b"PK\x03\x04" + fields + b"\0\0" + name.encode("ascii")
+            central.append(b"PK\x01\x02" + struct.pack("<H", 20) + fields
+                           + struct.pack("<HHHHII", 0, 0, 0, 0, 0, offset) + name.encode("ascii"))
+            local += [header, data]
+            offset += len(header) + len(data)
+    directory = b"".join(central)
+    end = b"PK\x05\x06" + struct.pack("<HHHHIIH", 0, 0, len(central), len(central), len(directory), offset, 0)
+    return b"".join(local) + directory + end
+
+
+def _deflate_piece(data: bytes, last: bool) -> bytes:
+    """One piece of a raw deflate stream (see :func:`zip_package`)."""
+    c = zlib.compressobj(DEFLATE_LEVEL, zlib.DEFLATED, -15)
+    return c.compress(data) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
 
 
 def read_3mf_colours(path_or_bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
