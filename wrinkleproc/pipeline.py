@@ -282,7 +282,8 @@ def stage_colour(run: CustomerRun) -> None:
     run.colour = colour.colour_mesh(
         run.printed, run.layout.scan_to_print, scan_colour=colour.customer_scan_colour(cust),
         photo=run.photo, alignment=run.alignment, occluder=run.solid_repaired if run.solid_repaired is not None else run.solid,
-        settings=section(run.config, "colour"), wrinkles=shade)
+        settings=section(run.config, "colour"), wrinkles=shade,
+        rays_on_final=True)  # the final mesh's Embree scene is built (inspection): the scan's would cost ~1 s at 1M
     run.colour.format = fmt
     run.colour.path = colour.write_colour(run.printed, run.colour.colors, run.out_dir, fmt)
 
