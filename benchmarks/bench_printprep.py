@@ -111,7 +111,7 @@ def main() -> int:
     lo, hi = rres.gain_range()
     print(f"# relief: {len(rres.wrinkles)} wrinkles, gains x{lo:.2f}-{hi:.2f}")
     print(f"# carved {info['carved']:,} -> printed {len(info['printed'].faces):,} -> decimated {dres.triangles_out:,} "
-          f"(budget {dres.budget:,}), Hausdorff {dres.hausdorff_mm} mm (bound {dres.max_deviation_mm} mm), "
+          f"(budget {dres.budget:,}), Hausdorff {dres.hausdorff_mm:.4f} mm (held below the layer, {dres.resolution_mm} mm; the simplifier given {dres.max_deviation_mm} mm), "
           f"{dres.protected_faces:,} faces locked; {'; '.join(dres.notes)}")
     print(f"{'stage':>10} {'median s':>9} {'cpu s':>7} {'peak MB':>8}")
     for k, r in rows.items():
