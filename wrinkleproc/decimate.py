@@ -27,10 +27,10 @@ layout: plinth and hollowing counted) under ``max_triangles`` and the STL size u
   each way) and no new face may cross another (the exact test on the new faces and every
   face that could touch them, on the mesh returned: its Embree scene then serves the
   inspection and the report); where not, the vertices there are locked and their tiles
-  simplified again (the free surface is simplified in tiles of >= 60k faces, up to 16, each
-  with its border locked, so that a redo stays local: redoing the whole patch folded
-  elsewhere every time on a 1M head); after four rounds the undecimated mesh is kept and
-  the result says so.
+  simplified again (the free surface is simplified in tiles: a grid of about one cube per
+  60k faces, at most 16 cubes, over its box; each with its border locked, so that a redo
+  stays local: redoing the whole patch folded elsewhere every time on a 1M head); after four
+  rounds the undecimated mesh is kept and the result says so.
   The faces proven here (``verified``) are not tested again by the inspection, which proves
   the final mesh with manifold3d.
 
@@ -281,12 +281,13 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         res.notes.append(f"the wrinkle regions alone ({res.protected_faces} triangles) exceed the budget")
         res.seconds = time.perf_counter() - t0
         return V, F, res
-    # the free surface in tiles (a grid of up to TILES cells), each simplified on its own with its
-    # border locked, so a tile's changes stay inside it: its folds, its deviation and its new faces
-    # are checked apart and kept while it is not simplified again, and where a round finds a fault
-    # only the tiles holding it are (simplifying the whole patch again folded elsewhere: a 1M head
-    # still folded after 4 rounds).  The tiles farthest from the protected faces first (~3x the
-    # triangles to remove: less work, the face left alone); all of them if that is not enough.
+    # the free surface in tiles (a grid of about len(free) / TILE_FACES cubes, at most TILES, over
+    # its box), each simplified on its own with its border locked, so a tile's changes stay inside
+    # it: its folds, its deviation and its new faces are checked apart and kept while it is not
+    # simplified again, and where a round finds a fault only the tiles holding it are (simplifying
+    # the whole patch again folded elsewhere: a 1M head still folded after 4 rounds).  The tiles
+    # farthest from the protected faces first (~3x the triangles to remove: less work, the face
+    # left alone); all of them if that is not enough.
     pos = np.float32(V)
     tile = _tiles(V[F[free]].mean(axis=1), max(1, min(TILES, len(free) // TILE_FACES)))
     n_tiles = int(tile.max()) + 1
