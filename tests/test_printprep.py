@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from wrinkleproc import decimate, embree, inspect, layout, meshio, meshops, relief, repair, thicken
+from wrinkleproc import boxunion, decimate, embree, inspect, layout, meshio, meshops, relief, repair, thicken
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
@@ -200,8 +200,8 @@ def test_box_patch_is_the_solid_inside_the_box():
     solid = m3.Manifold.sphere(10, 96) + m3.Manifold.sphere(6, 64).translate((12, 0, 0))
     v, f = from_manifold64(solid)
     lo, hi = np.array([4.0, -3.1, -2.7]), np.array([15.3, 4.9, 4.1])
-    assert thicken._never_cut(v, f, lo, hi, [0, 1, 2]).mean() > 0.25  # the shortcut is exercised
-    vc, fc, _, used = thicken._box_patch(v, f, lo, hi)
+    assert boxunion._never_cut(v, f, lo, hi, [0, 1, 2]).mean() > 0.25  # the shortcut is exercised
+    vc, fc, _, used = boxunion.box_patch(v, f, lo, hi)
     pv, pf = submesh(vc, fc, slice(None))
     proof = prove(pv, pf)
     box = solid ^ m3.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
@@ -220,7 +220,7 @@ def test_box_patch_with_a_vertex_on_a_box_plane():
     v, f = np.asarray(s.vertices), np.asarray(s.faces)
     for lo, hi in (([-5.0, -5, -5], [5.0, 5, 5]), ([0.0, 0, 0], [10.0, 10, 10])):
         lo, hi = np.array(lo), np.array(hi)
-        vc, fc, _, _ = thicken._box_patch(v, f, lo, hi)
+        vc, fc, _, _ = boxunion.box_patch(v, f, lo, hi)
         pv, pf = submesh(vc, fc, slice(None))
         box = to_manifold64(v, f) ^ m3.Manifold.cube(tuple(hi - lo)).translate(tuple(lo))
         assert prove(pv, pf)["shells"] == 1 and signed_volumes(pv, pf)[0] == pytest.approx(box.volume(), rel=1e-9)
@@ -237,7 +237,7 @@ def test_local_union_is_the_whole_solid_union(monkeypatch):
     v0, f0 = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 2.0)
     st = {"passes": 1, "pitch_frac": 0.25}
     v, f, local = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM, settings=st)
-    monkeypatch.setattr(thicken, "_unite_locally", lambda *a, **k: None)
+    monkeypatch.setattr(thicken, "unite_locally", lambda *a, **k: None)
     vw, fw, whole = thicken.thicken(v0, f0, scale=1.0, profile=PROFILE_2MM, settings=st)
     assert local.changed and whole.changed
     assert local.added_volume_mm3 == pytest.approx(whole.added_volume_mm3, rel=1e-9)

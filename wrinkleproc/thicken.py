@@ -24,7 +24,9 @@ How (library operations where they exist):
 3. **Union.**  manifold3d's exact boolean union of the solid and the slabs (in double
    precision, ``Mesh64``): where the slab is inside the solid nothing changes, where it
    sticks out it replaces the thin wall.  Cavities a slab might close are filled (negative
-   shells dropped); the result is proven (one shell, NoError, volume up).
+   shells dropped); the result is proven (one shell, NoError, volume up).  Each slab is
+   united with the patch of the solid in a box around it (:mod:`wrinkleproc.boxunion`),
+   the whole solid only where the patch cannot be used.
 
 Speed (issue 12, acceptance 5; docs/printing.md "Speed of the print-preparation stages"):
 whole-mesh passes are written so that numpy does not fall into its slow paths on (m, 3)
@@ -53,9 +55,10 @@ from skimage import measure
 
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
+from wrinkleproc.boxunion import edge_scale, in_box, unite_locally, unite_whole
 from wrinkleproc.embree import Scene
-from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, face_components, face_normals_areas, faces_in,
-                                 from_manifold64, match_rows, signed_volumes, submesh, to_manifold64)
+from wrinkleproc.meshops import (face_components, face_normals_areas, faces_in, match_rows, signed_volumes, submesh,
+                                 to_manifold64)
 
 
 def _defaults() -> dict:
@@ -231,12 +234,6 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     return np.column_stack([i, j, k]) + lo
 
 
-def _all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(m,) bool: all three corners of each face in ``mask`` (``mask[F].all(axis=1)`` by
-    columns: numpy reduces a short last axis slowly, 3-4x the time at 1M faces)."""
-    return mask[F[:, 0]] & mask[F[:, 1]] & mask[F[:, 2]]
-
-
 def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(m,) bool: ``mask[F].any(axis=1)`` by columns."""
     return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
@@ -247,15 +244,6 @@ def _centres(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     bit, the same sum in the same order, without the (m, 3, 3) gather (and ``np.take``:
     twice as fast as fancy indexing for rows)."""
     return (np.take(V, F[:, 0], axis=0) + np.take(V, F[:, 1], axis=0) + np.take(V, F[:, 2], axis=0)) / 3.0
-
-
-def _in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
-    """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns."""
-    out = np.ones(len(P), dtype=bool)
-    for ax in range(3):
-        c = P[:, ax]
-        out &= (c > lo[ax]) & (c < hi[ax]) if strict else (c >= lo[ax]) & (c <= hi[ax])
-    return out
 
 
 _NEIGHBOURS = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
@@ -371,7 +359,7 @@ def _near(centres: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     radius = radius + cell * math.sqrt(3.0)
     lo = _lo(seeds) - radius
     hi = _hi(seeds) + radius
-    box = np.flatnonzero(_in_box(centres, lo, hi))
+    box = np.flatnonzero(in_box(centres, lo, hi))
     d, _ = cKDTree(seeds).query(centres[box], distance_upper_bound=radius, workers=-1)
     return box[np.isfinite(d)]
 
@@ -410,7 +398,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     Up to ``passes`` rounds: a later round measures only around the slabs just added (where
     a slab meets the old surface at a shallow angle it can leave a sliver thinner than the
     target) and thickens what is still thin there.
-    Each slab is united with the part of the solid in a box around it (:func:`_unite_locally`),
+    Each slab is united with the part of the solid in a box around it (:func:`unite_locally`),
     and that patch is replaced in the arrays: the rest of the mesh is never rebuilt.
     """
     t0 = time.perf_counter()
@@ -454,7 +442,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # limit_s does not matter, so a scene limit_s around suffices)
             nc = centres[new_faces]
             # all that can matter
-            box = np.flatnonzero(_in_box(centres, _lo(nc) - 5.0 * limit_s, _hi(nc) + 5.0 * limit_s))
+            box = np.flatnonzero(in_box(centres, _lo(nc) - 5.0 * limit_s, _hi(nc) + 5.0 * limit_s))
             near = box[_near(centres[box], nc, 2.0 * limit_s)]
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
@@ -511,11 +499,11 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         for slab, pitch in slabs:
             step = None
             for k in (1.0, 2.0):  # a wider box once if the patch's rim was touched
-                step = _unite_locally(V, F, areas, slab, k * (2.0 * pitch + 3.0 * _edge_scale(V, F, areas, slab)))
+                step = unite_locally(V, F, areas, slab, k * (2.0 * pitch + 3.0 * edge_scale(V, F, areas, slab)))
                 if step is not None:
                     break
             if step is None:  # the whole solid, as manifold3d sees it (slower, always right)
-                step = _unite_whole(V, F, slab)
+                step = unite_whole(V, F, slab)
                 if step is None:
                     failed = True
                     break
@@ -585,172 +573,6 @@ def _splice(a: np.ndarray, keep: np.ndarray, tail: np.ndarray) -> np.ndarray:
     np.take(a, keep, axis=0, out=out[:len(keep)])
     out[len(keep):] = tail
     return out
-
-
-def _edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold) -> float:
-    """The size of the largest ordinary face near a slab (scan mm): the patch around it
-    must be wider than a face, so that the faces split at its rim stay away from the slab."""
-    lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
-    c = 0.5 * (lo + hi)
-    r = 0.5 * (hi - lo) + 0.1 * float(np.max(hi - lo))
-    near = np.flatnonzero((np.abs(V[:, 0] - c[0]) <= r[0]) & (np.abs(V[:, 1] - c[1]) <= r[1])
-                          & (np.abs(V[:, 2] - c[2]) <= r[2]))  # by columns (see _all_of)
-    if len(near) == 0:
-        return 0.0
-    mark = np.zeros(len(V), dtype=bool)
-    mark[near] = True
-    f = mark[F[:, 0]]  # faces by their first corner: plenty for a size
-    a = areas[f] if f.any() else areas
-    return float(math.sqrt(2.0 * np.percentile(a, 99.5)))
-
-
-def _box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The solid inside the box [lo, hi], closed by caps on the box's faces: six plane cuts
-    (:func:`meshops.cut_by_plane`) of the faces that reach the box's slab along one axis.
-    Returns (vertices, faces, the input faces used, the input vertex of each of the first
-    ``len(used)`` vertices; the rest are the new points on the box)."""
-    inside = [(V[:, ax] >= lo[ax]) & (V[:, ax] <= hi[ax]) for ax in range(3)]
-    ax = int(np.argmin([m.sum() for m in inside]))  # the axis whose slab holds the fewest vertices
-    # "beyond a plane" with a slack: cut_by_plane moves a plane up to 32e-12 x the mesh's size outwards
-    # off a vertex lying on it, so a face beyond the plane by less can still reach the cut (its section
-    # would lack that face: a sphere in an integer box did)
-    slack = 1e-10 * max(1.0, float(np.abs(V).max(initial=0.0)))
-    below, above = V[:, ax] < lo[ax] - slack, V[:, ax] > hi[ax] + slack
-    cand = np.flatnonzero(~(_all_of(below, F) | _all_of(above, F)))
-    used, Fc = _compact(F[cand], len(V))
-    Vc = V[used]
-    order = [ax] + [b for b in range(3) if b != ax]
-    Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order, slack)]
-    for a in order:
-        # a cut's cap needs only the faces across its plane: after the first axis, the faces
-        # that miss this axis' slab can go (the two cuts would drop them anyway)
-        lo_side, hi_side = Vc[:, a] < lo[a] - slack, Vc[:, a] > hi[a] + slack
-        Fc = np.take(Fc, np.flatnonzero(~(_all_of(lo_side, Fc) | _all_of(hi_side, Fc))), axis=0)
-        e = np.zeros(3)
-        e[a] = 1.0
-        Vc, Fc, _ = cut_by_plane(Vc, Fc, e, float(lo[a]))
-        Vc, Fc, _ = cut_by_plane(Vc, Fc, -e, -float(hi[a]))
-    return Vc, Fc, cand, used
-
-
-def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, order: list, slack: float = 0.0) -> np.ndarray:
-    """(k,) bool: the faces of a strip that :func:`_box_patch`'s six cuts (axes in ``order``)
-    would drop without ever splitting them or capping with them: strictly inside the first
-    axis' slab (both of its cuts keep them as they are: a cut's plane only moves outwards)
-    and then wholly outside the second axis' slab, or strictly inside it and wholly outside
-    the third's.  Dropping them first leaves every cut's loops, caps and face order as they
-    were, and the first cuts work on the box's neighbourhood instead of the whole strip."""
-    def inside(a):
-        c = Vc[:, a]
-        return _all_of((c > lo[a]) & (c < hi[a]), Fc)
-
-    def outside(a):  # beyond a plane by more than the slack a cut may move it outwards
-        c = Vc[:, a]
-        return _all_of(c < lo[a] - slack, Fc) | _all_of(c > hi[a] + slack, Fc)
-
-    a, b, c = order
-    return inside(a) & (outside(b) | (inside(b) & outside(c)))
-
-
-def _compact(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(the vertices the faces use, sorted; the faces renumbered to them): np.unique's
-    answer by a mark and a running count instead of a sort."""
-    mark = np.zeros(n, dtype=bool)
-    mark[faces.ravel()] = True
-    used = np.flatnonzero(mark)
-    return used, (np.cumsum(mark) - 1)[faces]
-
-
-def _boundary(faces: np.ndarray) -> np.ndarray:
-    """Sorted directed keys of a face set's open edges (those whose reverse is not in it)."""
-    d = edges_of(faces)
-    fw = edge_key(d[:, 0], d[:, 1], directed=True)
-    bw = edge_key(d[:, 1], d[:, 0], directed=True)
-    return np.sort(fw[~np.isin(fw, bw)])
-
-
-def _unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold, margin: float):
-    """Union of the solid (V, F) and a slab, computed on the patch of the solid in a box
-    around the slab only.
-
-    The patch (the solid cut by the box ``margin`` around the slab, capped) and the slab go
-    through manifold3d's exact union; its faces strictly inside the box shrunk by
-    ``margin / 2`` replace the input's faces there.  That is a closed solid again when the
-    replaced faces and the new ones have the same open rim (checked): then the rim faces
-    were out of the slab's reach and the union left them as they were.  Returns (vertices:
-    V followed by the new ones, indices of the faces removed, the faces added, volume
-    added, cavities filled), or None when the patch cannot be used (the caller then unites
-    the whole solid)."""
-    lo, hi = np.split(np.asarray(slab.bounding_box(), dtype=np.float64), 2)
-    lo, hi = lo - margin, hi + margin
-    try:
-        Vc, Fc, cand, gv = _box_patch(V, F, lo, hi)
-    except ValueError:  # a cut whose section is not closed loops (cut_by_plane): the whole union instead
-        return None
-    if len(Fc) == 0:
-        return None
-    used, Fp = _compact(Fc, len(Vc))
-    Vp = Vc[used]
-    n = len(V)
-    used = np.where(used < len(gv), gv[np.minimum(used, len(gv) - 1)], n)  # patch vertex -> input vertex (n: on the box)
-    patch = to_manifold64(Vp, Fp)
-    if patch.status() != m3.Error.NoError or patch.volume() <= 0:
-        return None
-    out, filled = _union([patch, slab])
-    if out is None:
-        return None
-    gain = out.volume() - patch.volume()
-    if gain <= 0:
-        return None
-    Vu, Fu = from_manifold64(out)
-    ilo, ihi = lo + 0.5 * margin, hi - 0.5 * margin
-    Fu = Fu[_all_of(_in_box(Vu, ilo, ihi, strict=True), Fu)]
-    inner = np.zeros(len(V), dtype=bool)
-    inner[gv] = _in_box(V[gv], ilo, ihi, strict=True)
-    R = cand[_all_of(inner, F[cand])]  # the input's faces that may be replaced
-    hit = match_rows(Vp, Vu)
-    g = np.where(hit >= 0, used[np.maximum(hit, 0)], -1)  # output vertex -> input vertex (n: on the box, -1: new)
-    if (g[Fu] >= n).any():  # a point the box cut made is inside: the rim did not hold
-        return None
-    fresh = np.flatnonzero((g < 0) & (np.bincount(Fu.ravel(), minlength=len(Vu)) > 0))
-    g[fresh] = n + np.arange(len(fresh))
-    Fg = g[Fu]
-    total = n + len(fresh)
-    same = faces_in(Fg, F[R], total)
-    added = Fg[~same]
-    removed = R[~faces_in(F[R], Fg, total)]
-    if len(added) == 0 and len(removed) == 0:
-        return None
-    if not np.array_equal(_boundary(F[removed]), _boundary(added)):
-        return None
-    return np.vstack([V, Vu[fresh]]), removed, added, gain, filled
-
-
-def _union(parts: list) -> tuple[m3.Manifold | None, int]:
-    """manifold3d's union; cavities it closes (negative shells) are filled; None unless it
-    is a valid solid.  (solid, cavities filled)."""
-    out = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
-    if out.status() != m3.Error.NoError:
-        return None, 0
-    shells = out.decompose()
-    vols = np.array([p.volume() for p in shells])
-    filled = int((vols < 0).sum())
-    if filled:
-        out = m3.Manifold.batch_boolean([p for p, vo in zip(shells, vols) if vo > 0], m3.OpType.Add)
-        if out.status() != m3.Error.NoError:
-            return None, 0
-    return out, filled
-
-
-def _unite_whole(V: np.ndarray, F: np.ndarray, slab: m3.Manifold):
-    """The union of the whole solid and a slab (the fallback of :func:`_unite_locally`):
-    (vertices, faces, volume added, cavities filled) or None unless one solid, bigger."""
-    solid = to_manifold64(V, F)
-    out, filled = _union([solid, slab])
-    if out is None or len(out.decompose()) != 1 or out.volume() <= solid.volume():
-        return None
-    Vn, Fn = from_manifold64(out)
-    return Vn, Fn, out.volume() - solid.volume(), filled
 
 
 def _kept_faces(V: np.ndarray, F: np.ndarray, Vo: np.ndarray, Fo: np.ndarray) -> np.ndarray:
