@@ -363,7 +363,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         redo = set(np.unique(tile[bad[F[free]].any(axis=1)]).tolist()) & set(np.flatnonzero(active).tolist())
     else:
         res.self_intersecting_faces = None  # that of a mesh not returned
-        res.notes.append("decimated mesh is not closed and consistently oriented: kept the original")
+        res.notes.append(f"after 4 rounds the simplifier still {what}: kept the original")
         res.seconds = time.perf_counter() - t0
         return V, F, res
     if len(F1) > budget:
