@@ -16,7 +16,7 @@ import math
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, faces_in, from_manifold64, match_rows,
+from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, faces_in_each_other, from_manifold64, match_rows,
                                  to_manifold64)
 
 
@@ -164,9 +164,9 @@ def unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Mani
     g[fresh] = n + np.arange(len(fresh))
     Fg = g[Fu]
     total = n + len(fresh)
-    same = faces_in(Fg, F[R], total)
+    same, kept = faces_in_each_other(Fg, F[R], total)  # every index >= 0 here
     added = Fg[~same]
-    removed = R[~faces_in(F[R], Fg, total)]
+    removed = R[~kept]
     if len(added) == 0 and len(removed) == 0:
         return None
     if not np.array_equal(_boundary(F[removed]), _boundary(added)):

@@ -52,7 +52,8 @@ from scipy.spatial import cKDTree
 from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import edge_key, edges_of, faces_in, key_vertices, point_triangle_distance
+from wrinkleproc.meshops import (edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
+                                 point_triangle_distance)
 from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -412,8 +413,8 @@ class _Tile:
         faces = members[~excluded[members]]
         src = F[faces]
         kept = _simplify(src, pos, int(round(len(faces) - quota)), err)
-        is_new = ~faces_in(kept, src, len(V))
-        old = src[~faces_in(src, kept, len(V))]
+        kept_in, src_in = faces_in_each_other(kept, src, len(V))
+        is_new, old = ~kept_in, src[~src_in]
         new = kept[is_new]
         mark = np.zeros(len(V), dtype=bool)
         mark[src.ravel()] = True

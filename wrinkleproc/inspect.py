@@ -31,7 +31,7 @@ from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import changed_faces, edge_counts, to_manifold
 from wrinkleproc.render import intersector
-from wrinkleproc.repair import self_intersecting_faces, self_intersecting_faces_near
+from wrinkleproc.repair import self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
 _ORDER = {"pass": 0, "warn": 1, "fail": 2}
@@ -230,9 +230,9 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     faces moved, added or re-triangulated since (by geometry: :func:`meshops.changed_faces`;
     the tolerance is float32 rounding, as the layout passes through manifold3d's float32
     mesh) against the faces near them (:func:`repair.self_intersecting_faces_near`).  Same
-    answer as the full test (tests/test_inspect.py).  The full test runs when half of the
-    faces or more are to be tested (carving's refinement often makes most of them new): it
-    is then cheaper than finding the faces near them.  ``rays``: the mesh's Embree
+    answer as the full test (tests/test_inspect.py).  The full test runs when the faces to
+    test and their neighbours are most of the mesh (carving's refinement often makes most of
+    them new): it is then cheaper than finding the faces near them.  ``rays``: the mesh's Embree
     intersector, shared by the full test (:func:`repair.self_intersecting_faces`)."""
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     if proven is None:
@@ -242,8 +242,6 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
         todo = changed_faces(v, f, proven[0], proven[1], tol)
     if verified is not None:
         todo &= ~np.asarray(verified, dtype=bool)
-    if todo.mean() >= 0.5:
-        return self_intersecting_faces(v, f, rays=rays)
     return self_intersecting_faces_near(v, f, todo, rays=rays)[0]
 
 

@@ -390,15 +390,24 @@ def from_manifold64(man: m3.Manifold) -> tuple[np.ndarray, np.ndarray]:
 def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarray:
     """(m,) bool: rows of ``faces`` whose vertex set is a row of ``other`` (indices into the
     same vertex array of ``n_vertices``; rows with a negative index never match)."""
-    def key(a):
-        a = np.sort(np.asarray(a, dtype=np.int64).reshape(-1, 3), axis=1)
-        if n_vertices < 2**21:  # three 21-bit indices in one int64
-            return (a[:, 0] * n_vertices + a[:, 1]) * n_vertices + a[:, 2]
-        return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
-
     other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
     other = other[(other >= 0).all(axis=1)]
-    return np.isin(key(faces), key(other))
+    return np.isin(_face_keys(faces, n_vertices), _face_keys(other, n_vertices))
+
+
+def faces_in_each_other(a: np.ndarray, b: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`faces_in` (a, b), :func:`faces_in` (b, a)) with each side's keys made once
+    (for rows without negative indices: those are not dropped here)."""
+    ka, kb = _face_keys(a, n_vertices), _face_keys(b, n_vertices)
+    return np.isin(ka, kb), np.isin(kb, ka)
+
+
+def _face_keys(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """One key per face for its vertex set (order-free)."""
+    a = np.sort(np.asarray(faces, dtype=np.int64).reshape(-1, 3), axis=1)
+    if n_vertices < 2**21:  # three 21-bit indices in one int64
+        return (a[:, 0] * n_vertices + a[:, 1]) * n_vertices + a[:, 2]
+    return np.ascontiguousarray(a).view(np.dtype((np.void, 24))).ravel()
 
 
 def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
