@@ -63,7 +63,7 @@ autolandmarks:
   synthesis_iterations: 6     # dense alignment: passes re-detecting on the scan rendered from the photo's camera (4 with 224 px renders)
   synthesis_focal_relaxation: 2.5  # no EXIF: the next pass renders with the focal step x this (log focal; 1 = plain)
   synthesis_px: 448           # dense alignment: side (px) of the scan's render over the photo's face crop (224: pairs biased ~0.8 px)
-  refine: [midline, canthi, pronasale, subnasale, alare]  # scan landmarks refined from the geometry (scanrefine.py; midline: onto the face's mirror plane; canthi: the eye corners where the lid slit ends; also: eyes, pogonion)
+  refine: [midline, canthi, cheilion, pronasale, subnasale, alare]  # scan landmarks refined from the geometry (scanrefine.py; midline: onto the face's mirror plane; canthi / cheilion: the eye / mouth corners where the lid / lip slit ends; also: eyes, pogonion)
 
 projection:
   max_step_px: 1.0            # strokes are resampled at this step (px) before ray casting

@@ -194,7 +194,7 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     """The ICT mean head's own Multi-PIE landmark vertices are the truth (independent of us).
     Issue 13 asks 2 mm mean for the eyes, mouth and pronasale, 3 mm for subnasale; measured
     (docs/landmarks.md): endocanthion 1.3 (where the lid slit ends; the detector's 1.0-1.6),
-    cheilion 1.4-2.3, labrale 0.6-2.5, pronasale 0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8
+    cheilion 0.6-0.8 (where the lip slit ends; the detector's 1.0-1.5), labrale 0.6-2.5, pronasale 0.2, subnasale 0.1 (on the mirror plane; 0.4-0.8
     before), exocanthion 5.0-5.1 mm: its Multi-PIE vertices lie under the lid, 4.7-5.0 mm behind
     the surface seen from the front (the nearest point of that surface 1.8 mm from them), and
     the slit's end on the lid margins is 5 mm from them (the detector's own points 3.4-4.3)."""
@@ -208,6 +208,9 @@ def test_scan_landmarks_on_the_ict_head_against_its_multipie_vertices(ict, ict_s
     assert np.mean(core) < 2.0, err
     assert err["subnasale"] < 3.0 and err["pronasale"] < 1.5, err
     assert np.mean([err["exocanthion_r"], err["exocanthion_l"]]) < 5.5, err
+    # the mouth corners where the lip slit ends (scanrefine "cheilion"): measured 0.83 / 0.59 mm
+    # (the detector's own 1.03 / 1.48)
+    assert max(err["cheilion_r"], err["cheilion_l"]) < 1.2, err
     # the midline points on the face's mirror plane (scanrefine "midline"): across the face
     # (x) within 0.3 mm of the Multi-PIE vertices (measured 0.0-0.1; the detector's own 0.4-0.6)
     for n in ("subnasale", "labrale_superius", "labrale_inferius"):
@@ -689,6 +692,47 @@ def test_eye_corners_move_to_where_the_fissure_ends():
     ball_frame = {"lateral": np.array([1.0, 0, 0]), "up": np.array([0, 1.0, 0]), "forward_out": np.array([0, 0, 1.0]),
                   "eye_mm": 90.0}
     assert refine_scan_points(ball, pts, ball_frame, intersector(ball), ("canthi",)) == {}
+
+
+def test_mouth_corners_move_to_where_the_lip_slit_ends():
+    """The "cheilion" step on the synthetic head in an arbitrary orientation: mouth corners
+    started 2.5 mm inside the mouth or 2 mm beyond its corner (and 1 mm off its line; 2.2-4.0 mm
+    from the truth on the surface) end within 1.2 mm of where the oral fissure ends (the truth),
+    at least 1 mm nearer than they started (measured 0.24-0.29 from inside, 0.86-1.06 from
+    beyond: the synthetic slit fades 0.5-0.9 mm past its corner); on a ball (no mouth) nothing
+    moves."""
+    from scipy.spatial.transform import Rotation
+
+    from wrinkleproc import synthetic
+    from wrinkleproc.autolandmarks import face_frame
+    from wrinkleproc.render import intersector
+    from wrinkleproc.scanrefine import CHEILIA, refine_scan_points
+
+    mesh = synthetic.head_mesh()
+    names = [n for n in synthetic.LANDMARKS_XY if n in RECOMMENDED]
+    truth = dict(zip(names, synthetic.surface_points(mesh, [synthetic.LANDMARKS_XY[n] for n in names])))
+    R = Rotation.from_euler("xyz", [-25, 50, 15], degrees=True).as_matrix()
+    mesh.vertices = mesh.vertices @ R.T
+    rmi = intersector(mesh)
+    start = {n: p @ R.T for n, p in truth.items()}
+    for offset in ({"cheilion_r": [2.5, 1.0, 0.0], "cheilion_l": [-2.5, -1.0, 0.0]},
+                   {"cheilion_r": [-2.0, -1.0, 0.0], "cheilion_l": [2.0, 1.0, 0.0]}):
+        pts = dict(start)
+        for n, d in offset.items():  # the offset point, back on the surface along the view axis
+            o = (truth[n] + d + [0.0, 0.0, 50.0]) @ R.T
+            pts[n] = rmi.intersects_location([o], [np.array([0.0, 0.0, -1.0]) @ R.T], multiple_hits=False)[0][0]
+        frame = face_frame(pts, np.array([0.0, 0.0, 1.0]) @ R.T)
+        refined = refine_scan_points(mesh, pts, frame, rmi, ("cheilion",))
+        for n in CHEILIA:
+            before = np.linalg.norm(pts[n] - start[n])
+            err = np.linalg.norm(refined.get(n, pts[n]) - start[n])
+            assert before > 2.0 and err < 1.2 and err < before - 1.0, (offset, n, err, before)
+    ball = trimesh.creation.icosphere(subdivisions=5, radius=90.0)
+    pts = {"cheilion_r": np.array([-25.0, -50.0, 70.0]), "cheilion_l": np.array([25.0, -50.0, 70.0])}
+    pts = {n: p * 90.0 / np.linalg.norm(p) for n, p in pts.items()}
+    ball_frame = {"lateral": np.array([1.0, 0, 0]), "up": np.array([0, 1.0, 0]), "forward_out": np.array([0, 0, 1.0]),
+                  "eye_mm": 90.0}
+    assert refine_scan_points(ball, pts, ball_frame, intersector(ball), ("cheilion",)) == {}
 
 
 def test_fissure_track_follows_the_slit_and_ends_where_it_fades():

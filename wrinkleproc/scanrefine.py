@@ -44,7 +44,7 @@ from wrinkleproc.projection import front_hits
 #: the names :func:`refine_scan_points` knows (config ``autolandmarks.refine``); "midline" is the
 #: symmetry plane step (it moves the midline landmarks, ``MIDLINE``, onto the face's mirror plane),
 #: "eyes" (with "midline") centres the eye-corner pairs on that plane
-REFINABLE = ("midline", "eyes", "canthi", "pronasale", "subnasale", "alare", "pogonion")
+REFINABLE = ("midline", "eyes", "canthi", "cheilion", "pronasale", "subnasale", "alare", "pogonion")
 #: the landmarks on the face's mid-sagittal plane that the "midline" step moves onto it
 MIDLINE = ("pronasale", "subnasale", "labrale_superius", "labrale_inferius", "pogonion")
 #: the pairs the "eyes" step centres on that plane (their midpoint moved onto it, both points by
@@ -53,6 +53,10 @@ EYE_PAIRS = (("exocanthion_r", "exocanthion_l"), ("endocanthion_r", "endocanthio
 #: each eye corner with the other corner of the same eye (the fissure runs between them)
 CANTHI = {"exocanthion_r": "endocanthion_r", "endocanthion_r": "exocanthion_r",
           "exocanthion_l": "endocanthion_l", "endocanthion_l": "exocanthion_l"}
+#: each mouth corner with the other (the oral fissure runs between them)
+CHEILIA = {"cheilion_r": "cheilion_l", "cheilion_l": "cheilion_r"}
+#: the mouth corner's window (fractions of the eye distance e) and slit test, :func:`refine_fissure_end`
+CHEILION_WINDOW = dict(reach=0.06, half_up=0.06, smooth_mm=0.6, jump_mm=0.5, frac=0.4)
 #: a depth jump (mm) between neighbouring rays that makes a step: an alar wing overhanging the cheek
 STEP_MM = 2.0
 
@@ -60,7 +64,7 @@ STEP_MM = 2.0
 INPUTS = {"pronasale": ("pronasale",), "subnasale": ("pronasale", "labrale_superius"),
           "alare_r": ("alare_r", "pronasale", "subnasale"), "alare_l": ("alare_l", "pronasale", "subnasale"),
           "pogonion": ("pogonion", "labrale_inferius"),
-          **{k: (k, other) for k, other in CANTHI.items()}}
+          **{k: (k, other) for k, other in {**CANTHI, **CHEILIA}.items()}}
 
 
 def grid_hits(mesh: trimesh.Trimesh, frame: dict, centre: np.ndarray, lat: np.ndarray, up: np.ndarray,
@@ -187,24 +191,23 @@ def fissure_end(strength: np.ndarray, start: int, frac: float) -> int | None:
     return int(weak[0]) - 1 if len(weak) and weak[0] > 0 else None
 
 
-def refine_canthus(mesh, points: dict, name: str, frame: dict, rmi, step: float = 0.25,
-                   reach: float = 0.045, half_up: float = 0.055, smooth_mm: float = 0.5,
-                   jump_mm: float = 0.5, frac: float = 0.6) -> np.ndarray | None:
-    """The eye corner ``name`` where the palpebral fissure ends (module doc).
+def refine_fissure_end(mesh, p: np.ndarray, other: np.ndarray, frame: dict, rmi, step: float = 0.25,
+                       reach: float = 0.045, half_up: float = 0.055, smooth_mm: float = 0.5,
+                       jump_mm: float = 0.5, frac: float = 0.6) -> np.ndarray | None:
+    """Where a horizontal slit of the face (the palpebral or the oral fissure) ends near its
+    detected corner ``p``, the slit running towards ``other`` (its other corner).
 
-    A depth map (``step`` mm rays along -forward) from ``reach`` e inside the eye (towards the
-    other corner of the same eye) to ``reach`` e beyond the detected corner, ``half_up`` e above
-    and below it; its vertical concave bend (the depth's second derivative across the slit,
-    smoothed over ``smooth_mm``) marks the slit between the lids, a groove on a closed eye.  The
-    slit is followed outwards from inside the eye (:func:`fissure_track`, at most ``jump_mm``
+    A depth map (``step`` mm rays along -forward) from ``reach`` e inside the slit (towards
+    ``other``) to ``reach`` e beyond ``p``, ``half_up`` e above and below it; its vertical concave
+    bend (the depth's second derivative across the slit, smoothed over ``smooth_mm``) marks the
+    slit.  The slit is followed outwards from inside (:func:`fissure_track`, at most ``jump_mm``
     up or down per column) and ends where its bend falls below ``frac`` of its strength over the
     first 1.5 mm (:func:`fissure_end`); the corner is put there, onto the surface along the
     forward axis.  None when the slit does not end in the window or a ray misses."""
-    p, other = points[name], points[CANTHI[name]]
     e = frame["eye_mm"]
     L = frame["lateral"]
     inward = 1.0 if float((other - p) @ L) > 0 else -1.0
-    xs = inward * np.arange(reach * e, -reach * e - 1e-9, -step)  # from inside the eye outwards
+    xs = inward * np.arange(reach * e, -reach * e - 1e-9, -step)  # from inside the slit outwards
     ys = np.arange(-half_up * e, half_up * e + 1e-9, step)
     gx, gy = np.meshgrid(xs, ys)
     f = forward_of(frame, grid_hits(mesh, frame, p, gx, gy, rmi), p)
@@ -221,6 +224,19 @@ def refine_canthus(mesh, points: dict, name: str, frame: dict, rmi, step: float 
         return None
     hit = grid_hits(mesh, frame, p, xs[end:end + 1], ys[rows[end]:rows[end] + 1], rmi)[0]
     return hit if np.all(np.isfinite(hit)) else None
+
+
+def refine_canthus(mesh, points: dict, name: str, frame: dict, rmi, **kw) -> np.ndarray | None:
+    """The eye corner ``name`` where the palpebral fissure (the slit between the lids, a groove
+    on a closed eye) ends: :func:`refine_fissure_end` towards the other corner of that eye."""
+    return refine_fissure_end(mesh, points[name], points[CANTHI[name]], frame, rmi, **kw)
+
+
+def refine_cheilion(mesh, points: dict, name: str, frame: dict, rmi, **kw) -> np.ndarray | None:
+    """The mouth corner ``name`` where the oral fissure (between the lips) ends:
+    :func:`refine_fissure_end` towards the other corner, in a window scaled to the mouth."""
+    kw = {**CHEILION_WINDOW, **kw}
+    return refine_fissure_end(mesh, points[name], points[CHEILIA[name]], frame, rmi, **kw)
 
 
 def refine_subnasale(mesh, points: dict, frame: dict, rmi, top: np.ndarray, step: float = 0.25):
@@ -346,6 +362,10 @@ def refine_scan_points(mesh: trimesh.Trimesh, points: dict[str, np.ndarray], fra
             points = {**points, **out}
     if "canthi" in names:
         found = {n: refine_canthus(mesh, points, n, frame, rmi) for n in CANTHI if _finite(points, n, CANTHI[n])}
+        out.update({n: p for n, p in found.items() if p is not None})
+        points = {**points, **out}
+    if "cheilion" in names:
+        found = {n: refine_cheilion(mesh, points, n, frame, rmi) for n in CHEILIA if _finite(points, n, CHEILIA[n])}
         out.update({n: p for n, p in found.items() if p is not None})
         points = {**points, **out}
     if "pronasale" in names and _finite(points, "pronasale"):

@@ -98,7 +98,7 @@ properties:
       synthesis_iterations: {type: integer, minimum: 0}
       synthesis_focal_relaxation: {type: number, minimum: 1, maximum: 4}
       synthesis_px: {type: integer, minimum: 64, maximum: 2048}
-      refine: {type: array, items: {enum: [midline, eyes, canthi, pronasale, subnasale, alare, pogonion]}}
+      refine: {type: array, items: {enum: [midline, eyes, canthi, cheilion, pronasale, subnasale, alare, pogonion]}}
   projection:
     type: object
     additionalProperties: false
