@@ -15,7 +15,7 @@ from PIL import Image
 
 from wrinkleproc.config import ConfigError, load_config
 from wrinkleproc.inspect import MIN_WALL, Check, InspectionReport
-from wrinkleproc.report import write_previews
+from wrinkleproc.report import SectionPlot, write_previews
 
 RED = np.array([0.85, 0.10, 0.10]) * 255
 
@@ -144,3 +144,27 @@ def test_adaptive_supersampling_matches_the_full_grid_with_a_third_of_the_rays()
     off = np.abs(centre - full).max(axis=2)
     assert np.percentile(off, 99.9) > 10 * max(1.0, np.percentile(diff, 99.9)), (np.percentile(off, 99.9),
                                                                                 np.percentile(diff, 99.9))
+
+
+def test_section_plots_on_one_figure_do_not_carry_over(tmp_path):
+    """The report draws every cross-section on one reused figure (report.SectionPlot): a plot
+    drawn after others (a different scale, a face curve and then none, measured points missing)
+    is pixel for pixel the plot drawn first on a fresh figure, and each curve's data is its own."""
+    x = np.linspace(-3.0, 3.0, 121)
+    plain = {"offsets_mm": x, "analytic_mm": -0.3 * np.exp(-x**2), "measured_mm": -0.3 * np.exp(-x**2) + 0.01,
+             "face_mm": None}
+    gained = {"offsets_mm": 2 * x, "analytic_mm": -2.0 * np.exp(-x**2), "measured_mm": np.where(x > 0, np.nan, -1.0),
+              "face_mm": -0.5 * np.exp(-x**2)}
+    first = SectionPlot()
+    first.draw(plain, "w: section", tmp_path / "first.png")
+    first.close()
+    plot = SectionPlot()
+    for i, d in enumerate((gained, plain, gained, plain)):
+        plot.draw(d, "w: section", tmp_path / f"{i}.png")
+        assert plot.face.get_visible() == (d["face_mm"] is not None)
+        assert np.array_equal(plot.carved.get_ydata(), d["analytic_mm"])
+    plot.close()
+    a = np.asarray(Image.open(tmp_path / "first.png"))
+    assert np.array_equal(a, np.asarray(Image.open(tmp_path / "3.png")))
+    assert np.array_equal(a, np.asarray(Image.open(tmp_path / "1.png")))
+    assert not np.array_equal(a, np.asarray(Image.open(tmp_path / "2.png")))  # a different plot differs

@@ -290,9 +290,20 @@ def texture_colour_fn(mesh: trimesh.Trimesh):
     return colour
 
 
+#: zlib level of every PNG the pipeline writes (previews, overlay, suggestions, section plots;
+#: the PDF embeds the same bytes).  Measured on a sample customer's 30 PNGs: level 6 4.05 s of
+#: encoding for 3.7 MB, level 3 1.51 s for 4.1 MB, level 1 1.30 s for 4.4 MB (PIL, loaded machine)
+PNG_COMPRESS_LEVEL = 3
+
+
+def png_bytes(image) -> bytes:
+    """PNG bytes of an (h, w, 3) uint8 RGB array or a PIL image, at :data:`PNG_COMPRESS_LEVEL`."""
+    buf = io.BytesIO()
+    (image if isinstance(image, Image.Image) else Image.fromarray(image)).save(
+        buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    return buf.getvalue()
+
+
 def save_png(path, image: np.ndarray) -> None:
     """Write an (h, w, 3) uint8 RGB image atomically as PNG."""
-
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG", compress_level=6)
-    write_bytes(path, buf.getvalue())
+    write_bytes(path, png_bytes(image))

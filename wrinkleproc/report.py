@@ -39,7 +39,7 @@ from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import closest_point_near
-from wrinkleproc.render import cast, first_hits, intersector, save_png, shade, vertex_colour_fn
+from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, intersector, save_png, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -130,35 +130,51 @@ def cross_section_data(printed, reference, wrinkle, M, scale, rmi_p=None, rmi_r=
 
 def _png_bytes_from_fig(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return buf.getvalue()
 
 
-def _plot_cross_section(data: dict, title: str, path: Path, fig=None) -> None:
-    """One cross-section plot into ``path``; ``fig`` is reused across a report's plots
-    (a new matplotlib figure per plot costs more than drawing it)."""
-    own = fig is None
-    fig = fig or plt.figure(figsize=(4.2, 2.4))
-    fig.clf()
-    ax = fig.add_subplot()
-    ax.axhline(0, color="#bbb", lw=0.8)
-    if data.get("face_mm") is not None:
-        ax.plot(data["offsets_mm"], data["face_mm"], color="#80868b", lw=1.2, ls="--",
-                label="face at print scale (before gain)")
-    ax.plot(data["offsets_mm"], data["analytic_mm"], color="#1a73e8", lw=1.6,
-            label="carved, after gain" if data.get("face_mm") is not None else "analytic D(l')·S(l)")
-    ax.plot(data["offsets_mm"], data["measured_mm"], color="#c5221f", lw=0, marker=".", ms=3,
-            label="measured on figurine.stl")
-    ax.set_xlabel("across the wrinkle, mm (+ = viewer's left)")
-    ax.set_ylabel("height, mm")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.tick_params(labelsize=7)
-    # fixed margins, not tight_layout + a tight bounding box: each costs a full draw (9 plots: 2.9 -> 1.5 s)
-    fig.subplots_adjust(left=0.15, right=0.97, bottom=0.19, top=0.89)
-    write_bytes(path, _png_bytes_from_fig(fig))
-    if own:
-        plt.close(fig)
+class SectionPlot:
+    """The cross-section plots of one report, drawn on one figure and one axes: each plot only
+    replaces the curves' data, the title and the legend's labels (a new figure per plot, or
+    clearing it and adding the axes again, costs more than drawing it: 9 plots, 0.64 s of
+    ``clf`` + ``add_subplot`` on a sample)."""
+
+    def __init__(self):
+        self.fig = plt.figure(figsize=(4.2, 2.4))
+        ax = self.ax = self.fig.add_subplot()
+        ax.axhline(0, color="#bbb", lw=0.8)
+        self.face, = ax.plot([], [], color="#80868b", lw=1.2, ls="--", label="face at print scale (before gain)")
+        self.carved, = ax.plot([], [], color="#1a73e8", lw=1.6)
+        self.measured, = ax.plot([], [], color="#c5221f", lw=0, marker=".", ms=3, label="measured on figurine.stl")
+        ax.set_xlabel("across the wrinkle, mm (+ = viewer's left)")
+        ax.set_ylabel("height, mm")
+        ax.tick_params(labelsize=7)
+        # fixed margins, not tight_layout + a tight bounding box: each costs a full draw (9 plots: 2.9 -> 1.5 s)
+        self.fig.subplots_adjust(left=0.15, right=0.97, bottom=0.19, top=0.89)
+        self._legend_for = None
+
+    def draw(self, data: dict, title: str, path: Path) -> None:
+        """One cross-section plot into ``path``."""
+        ax = self.ax
+        x = data["offsets_mm"]
+        has_face = data.get("face_mm") is not None
+        self.face.set_data(x, data["face_mm"] if has_face else [])
+        self.face.set_visible(has_face)
+        self.carved.set_data(x, data["analytic_mm"])
+        self.carved.set_label("carved, after gain" if has_face else "analytic D(l')·S(l)")
+        self.measured.set_data(x, data["measured_mm"])
+        if self._legend_for != has_face:  # the legend lists the visible curves
+            ax.legend(handles=[h for h in (self.face, self.carved, self.measured) if h.get_visible()],
+                      fontsize=7, loc="lower right")
+            self._legend_for = has_face
+        ax.relim(visible_only=True)
+        ax.autoscale_view()
+        ax.set_title(title, fontsize=9)
+        write_bytes(path, _png_bytes_from_fig(self.fig))
+
+    def close(self) -> None:
+        plt.close(self.fig)
 
 
 def _heat_colours(thickness: np.ndarray, limit: float) -> np.ndarray:
@@ -262,11 +278,11 @@ def write_previews(out_dir: Path, run) -> ReportImages:
             cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
             job(f"closeup_{w.id}", ("closeup", w.id), printed, cam, rmi_p, raking=1.3, rake=rake, key=key)
             done.append(pool.submit(cast_and_shade, ("closeup", w.id)))
-        fig = plt.figure(figsize=(4.2, 2.4))
+        plot = SectionPlot()
         for w, data in sections:
-            _plot_cross_section(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                                out_dir / f"previews/section_{w.id}.png", fig)
-        plt.close(fig)
+            plot.draw(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
+                      out_dir / f"previews/section_{w.id}.png")
+        plot.close()
         for d in done:
             d.result()  # re-raises a render's exception here
     for image_key, _, _ in jobs:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from wrinkleproc.fileio import write_bytes
+from wrinkleproc.render import png_bytes
 from wrinkleproc.suggest.regions import Region
 
 
@@ -54,7 +54,5 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
         x, y = pts[0]
         draw.ellipse([x - 2 * lw, y - 2 * lw, x + 2 * lw, y + 2 * lw], outline=col, width=max(1, lw // 2))
         draw.text((x + 3 * lw, y - 6 * lw), f"{wr['id']} {wr.get('confidence', 0):.2f}", fill=col)
-    buf = io.BytesIO()
-    im.save(buf, format="PNG", compress_level=6)  # optimize=True: 9x the time (3.9 s for a 900x1200 photo) for 5 % smaller
-    write_bytes(out_png, buf.getvalue())
+    write_bytes(out_png, png_bytes(im))  # (optimize=True: 9x the time, 3.9 s for a 900x1200 photo, for 5 % smaller)
     return Path(out_png)
