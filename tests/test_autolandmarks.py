@@ -648,6 +648,16 @@ def test_enough_operator_landmarks_are_used_alone_when_the_detector_fails(tmp_pa
     assert (tmp_path / "out" / "landmarks.auto.json").exists()
 
 
+def _offset_on_surface(rmi, truth: dict, offset: dict, R: np.ndarray) -> dict:
+    """The truth points of the synthetic head rotated by R, those in ``offset`` moved by it (head
+    axes, mm: x lateral, y up) and put back on the surface along the head's view axis (+z)."""
+    pts = {n: p @ R.T for n, p in truth.items()}
+    for n, d in offset.items():
+        o = (truth[n] + d + [0.0, 0.0, 50.0]) @ R.T
+        pts[n] = rmi.intersects_location([o], [np.array([0.0, 0.0, -1.0]) @ R.T], multiple_hits=False)[0][0]
+    return pts
+
+
 def test_eye_corners_move_to_where_the_fissure_ends():
     """The "canthi" refinement alone, no detector: the synthetic head's eye corners are where
     its lid margins meet (the samples' truth).  Started where the detector puts them on such a
@@ -670,11 +680,8 @@ def test_eye_corners_move_to_where_the_fissure_ends():
     # x lateral (subject's right -> left), y up: the detector's offsets on the samples
     offset = {"exocanthion_r": [0.3, -2.1, 0.0], "exocanthion_l": [1.6, -2.0, 0.0],
               "endocanthion_r": [0.5, -1.9, 0.0], "endocanthion_l": [2.0, -1.6, 0.0]}
-    start = {n: p @ R.T for n, p in truth.items()}
     rmi = intersector(mesh)
-    for n, d in offset.items():  # the offset point, back on the surface along the view axis
-        o = (truth[n] + d + [0.0, 0.0, 50.0]) @ R.T
-        start[n] = rmi.intersects_location([o], [np.array([0.0, 0.0, -1.0]) @ R.T], multiple_hits=False)[0][0]
+    start = _offset_on_surface(rmi, truth, offset, R)
     frame = face_frame(start, np.array([0.0, 0.0, 1.0]) @ R.T)
     refined = refine_scan_points(mesh, start, frame, rmi, ("canthi",))
     for n in CANTHI:
@@ -717,10 +724,7 @@ def test_mouth_corners_move_to_where_the_lip_slit_ends():
     start = {n: p @ R.T for n, p in truth.items()}
     for offset in ({"cheilion_r": [2.5, 1.0, 0.0], "cheilion_l": [-2.5, -1.0, 0.0]},
                    {"cheilion_r": [-2.0, -1.0, 0.0], "cheilion_l": [2.0, 1.0, 0.0]}):
-        pts = dict(start)
-        for n, d in offset.items():  # the offset point, back on the surface along the view axis
-            o = (truth[n] + d + [0.0, 0.0, 50.0]) @ R.T
-            pts[n] = rmi.intersects_location([o], [np.array([0.0, 0.0, -1.0]) @ R.T], multiple_hits=False)[0][0]
+        pts = _offset_on_surface(rmi, truth, offset, R)
         frame = face_frame(pts, np.array([0.0, 0.0, 1.0]) @ R.T)
         refined = refine_scan_points(mesh, pts, frame, rmi, ("cheilion",))
         for n in CHEILIA:
