@@ -87,6 +87,14 @@ def camera(X, front, up, yaw, f_mul):
     return orbit_camera(X.mean(0), f * 95.0 / EYE_PX, yaw, front=front, up=up, focal_px=f, width=W, height=W)
 
 
+def photo_case(mesh, X, truth: dict, front, up, yaw: float, f_mul: float, fm):
+    """A photo of the head rendered from a known camera, the detector run on it, and the truth
+    points as that camera sees them: (camera, photo landmarks, {name: px})."""
+    cam = camera(X, front, up, yaw, f_mul)
+    ph = al.detect_photo(render(mesh, cam, supersample=2).image, fm=fm)
+    return cam, ph, dict(zip(truth, cam.project(X)))
+
+
 def table(title: str, header: list[str], rows: list[list]) -> None:
     print(f"\n{title}\n")
     print("| " + " | ".join(header) + " |")
@@ -163,10 +171,7 @@ def main() -> None:
         X = np.array(list(truth.values()))
         for yaw in ((0, 20) if args.quick or name.startswith("sample") else (0, 20, 35)):
             for f_mul in (1, 3):
-                cam = camera(X, front, up, yaw, f_mul)
-                img = render(mesh, cam, supersample=2).image
-                ph = al.detect_photo(img, fm=fm)
-                P = dict(zip(truth, cam.project(X)))
+                cam, ph, P = photo_case(mesh, X, truth, front, up, yaw, f_mul, fm)
                 eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
                 e = [100 * np.linalg.norm(ph.points[n] - P[n]) / eye for n in truth if n in ph.points]
                 row = [name, yaw, f"{f_mul}W", float(np.median(e)), float(np.max(e))]
@@ -182,10 +187,7 @@ def main() -> None:
         scan = scan_res[name]
         for yaw in ((0, 25) if args.quick else (0, 15, 25)):
             for f_mul in (1, 3):
-                cam = camera(X, front, up, yaw, f_mul)
-                img = render(mesh, cam, supersample=2).image
-                ph = al.detect_photo(img, fm=fm)
-                P = dict(zip(truth, cam.project(X)))
+                cam, ph, P = photo_case(mesh, X, truth, front, up, yaw, f_mul, fm)
                 ed = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
                 mid = 0.5 * (P["endocanthion_r"] + P["endocanthion_l"])
                 strokes = [np.array([[P["exocanthion_r"][0], mid[1] - 0.35 * ed], [mid[0], mid[1] - 0.4 * ed],
