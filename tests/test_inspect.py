@@ -291,3 +291,32 @@ def test_carving_leaves_faces_outside_the_influence_region_bit_identical():
     assert far.sum() > 0.8 * len(SF) and kept.all(), (far.sum(), (~kept).sum())
     near = cKDTree(pts).query(V[F[~unchanged]].mean(axis=1))[0]  # and every changed face is near the stroke
     assert 0 < (~unchanged).sum() and near.max() < reach, near.max()
+
+
+def test_thin_regions_from_the_edge_counts_equal_trimesh_adjacency():
+    """The inspection joins thin faces from the edge counts it already has (only the thin faces'
+    edges looked at): the same regions, numbered alike, and the same areas as from trimesh's
+    face_adjacency of the whole mesh -- on a sphere with scattered thin patches and with a fin
+    (a third face on an edge: non-manifold edges join nothing, as in trimesh)."""
+    from wrinkleproc.inspect import thin_regions
+    from wrinkleproc.meshops import edge_counts
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=30.0)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    fin = np.vstack([f, [[f[0, 0], f[0, 1], len(v)]]])  # a third face on face 0's first edge
+    vf = np.vstack([v, [[0.0, 0.0, 0.0]]])
+    rng = np.random.default_rng(3)
+    for verts, faces in ((v, f), (vf, fin)):
+        mesh = trimesh.Trimesh(verts, faces, process=False)
+        centres = mesh.triangles_center
+        thickness = np.full(len(faces), 5.0)
+        for c in centres[rng.choice(len(faces), 12, replace=False)]:  # patches of 2-6 mm radius
+            thickness[np.linalg.norm(centres - c, axis=1) < rng.uniform(2.0, 6.0)] = 0.5
+        on_edge = (faces == faces[0, 0]).any(axis=1) & (faces == faces[0, 1]).any(axis=1)
+        thickness[on_edge] = 0.5  # the faces on face 0's first edge (with the fin: three) thin
+        thickness[rng.choice(len(faces), 30, replace=False)] = np.nan  # unmeasured faces
+        _, counts, inv = edge_counts(faces)
+        want = thin_regions(mesh, thickness, 1.0)
+        got = thin_regions(mesh, thickness, 1.0, edges=(counts, inv))
+        assert len(want[1]) > 5
+        assert np.array_equal(got[0], want[0]) and np.allclose(got[1], want[1])

@@ -128,17 +128,30 @@ def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3, faces: np.
     return out
 
 
-def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float,
+                 edges: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Connected regions of faces thinner than ``limit``: (label per face, -1 if not thin;
-    area per region (k,) mm²)."""
+    area per region (k,) mm²).  Faces are joined across an edge that exactly two faces share
+    (trimesh's ``face_adjacency``).  ``edges``: ``edge_counts(faces)``'s (counts, inverse) when
+    the caller has them; then only the thin faces' edges are looked at (trimesh's adjacency of
+    the whole mesh: 0.26 s at 384k faces)."""
     thin = np.isfinite(thickness) & (thickness < limit)
     labels = np.full(len(thickness), -1, dtype=np.int64)
     idx = np.flatnonzero(thin)
     if len(idx) == 0:
         return labels, np.zeros(0)
-    adj = mesh.face_adjacency
-    keep = thin[adj[:, 0]] & thin[adj[:, 1]]
-    a = adj[keep]
+    if edges is None:
+        adj = mesh.face_adjacency
+        a = adj[thin[adj[:, 0]] & thin[adj[:, 1]]]
+    else:
+        counts, inv = edges
+        pos = (3 * idx[:, None] + np.arange(3)).ravel()  # the thin faces' edges (edges_of is face-major)
+        pos = pos[counts[inv[pos]] == 2]
+        e = inv[pos]
+        o = np.argsort(e, kind="stable")
+        e, face = e[o], pos[o] // 3
+        pair = np.flatnonzero(e[1:] == e[:-1])  # an edge both of whose faces are thin
+        a = np.column_stack([face[pair], face[pair + 1]])
     n = len(thickness)
     g = sp.coo_matrix((np.ones(len(a)), (a[:, 0], a[:, 1])), shape=(n, n))
     _, lab = connected_components(g, directed=False)
@@ -270,7 +283,7 @@ def inspect_mesh(
     f = np.asarray(mesh.faces, dtype=np.int64)
     checks: list[Check] = []
 
-    _, counts, _ = edge_counts(f)
+    _, counts, edge_inv = edge_counts(f)
     bad_edges = int((counts != 2).sum())
     checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,
                          "every edge joins exactly two triangles" if bad_edges == 0
@@ -302,7 +315,7 @@ def inspect_mesh(
     thickness = face_thickness(mesh)
     min_wall = float(profile["min_wall_mm"])
     warn_wall = float(profile.get("warn_wall_mm") or min_wall)
-    labels, areas = thin_regions(mesh, thickness, warn_wall)
+    labels, areas = thin_regions(mesh, thickness, warn_wall, edges=(counts, edge_inv))
     sig = np.flatnonzero(areas >= ignore_area_mm2)
     in_sig = np.isin(labels, sig) & (labels >= 0)
     counted = ~((labels >= 0) & ~in_sig) & np.isfinite(thickness)  # drop ignored specks
