@@ -20,6 +20,9 @@ canthi    : each eye corner (exo- and endocanthion) where the palpebral fissure 
             outwards, and the corner is the last column where the slit is still at least 0.6 of
             its strength inside the eye (a corner whose slit does not end within 0.045 e beyond
             the detected point is left as detected);
+cheilion  : each mouth corner where the oral fissure ends: the canthi's search
+            (:func:`refine_fissure_end`) in a window scaled to the mouth (``CHEILION_WINDOW``:
+            0.06 e either way, the corner where the slit falls below 0.4 of its strength);
 pronasale : the most anterior point of the nose within 0.08 e of the detected one;
 subnasale : on the midline profile, the deepest point below the chord from pronasale to
             labrale superius (the columella-lip junction);
