@@ -5,8 +5,8 @@ the patch of the solid in a box around the part (docs/printing.md "Thin-wall thi
 the strip of faces that reach the box's slab along one axis) and caps it;
 :func:`unite_locally` unites that patch and the part with manifold3d's exact boolean and
 splices the result back in where the patch's rim was left as it was; :func:`unite_whole`
-is the fallback, the union with the whole solid.  The face masks by columns (:func:`all_of`)
-and the box test (:func:`in_box`) are thickening's too.
+is the fallback, the union with the whole solid.  The box test (:func:`in_box`) is
+thickening's too.
 """
 
 from __future__ import annotations
@@ -16,14 +16,8 @@ import math
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import (cut_by_plane, edge_key, edges_of, faces_in_each_other, from_manifold64, match_rows,
-                                 to_manifold64)
-
-
-def all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(m,) bool: all three corners of each face in ``mask`` (``mask[F].all(axis=1)`` by
-    columns: numpy reduces a short last axis slowly, 3-4x the time at 1M faces)."""
-    return mask[F[:, 0]] & mask[F[:, 1]] & mask[F[:, 2]]
+from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other,
+                                 from_manifold64, match_rows, to_manifold64)
 
 
 def in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
@@ -65,7 +59,7 @@ def box_patch(V: np.ndarray, F: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> t
     slack = 1e-10 * max(1.0, float(np.abs(V).max(initial=0.0)))
     below, above = V[:, ax] < lo[ax] - slack, V[:, ax] > hi[ax] + slack
     cand = np.flatnonzero(~(all_of(below, F) | all_of(above, F)))
-    used, Fc = _compact(F[cand], len(V))
+    used, Fc = compact(F[cand], len(V))
     Vc = V[used]
     order = [ax] + [b for b in range(3) if b != ax]
     Fc = Fc[~_never_cut(Vc, Fc, lo, hi, order, slack)]
@@ -100,15 +94,6 @@ def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, o
     return inside(a) & (outside(b) | (inside(b) & outside(c)))
 
 
-def _compact(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(the vertices the faces use, sorted; the faces renumbered to them): np.unique's
-    answer by a mark and a running count instead of a sort."""
-    mark = np.zeros(n, dtype=bool)
-    mark[faces.ravel()] = True
-    used = np.flatnonzero(mark)
-    return used, (np.cumsum(mark) - 1)[faces]
-
-
 def _boundary(faces: np.ndarray) -> np.ndarray:
     """Sorted directed keys of a face set's open edges (those whose reverse is not in it)."""
     d = edges_of(faces)
@@ -137,7 +122,7 @@ def unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Mani
         return None
     if len(Fc) == 0:
         return None
-    used, Fp = _compact(Fc, len(Vc))
+    used, Fp = compact(Fc, len(Vc))
     Vp = Vc[used]
     n = len(V)
     used = np.where(used < len(gv), gv[np.minimum(used, len(gv) - 1)], n)  # patch vertex -> input vertex (n: on the box)

@@ -52,8 +52,8 @@ from scipy.spatial import cKDTree
 from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import (edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 point_triangle_distance)
+from wrinkleproc.meshops import (compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
+                                 point_triangle_distance, vertex_mark)
 from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -324,7 +324,6 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         rest[patch] = False
         F1 = np.concatenate([F[rest]] + [x.kept for x in on])
         is_new = np.concatenate([np.zeros(int(rest.sum()), dtype=bool)] + [x.is_new for x in on])
-        in_use = _used(F1, len(V))
         # closed and consistently oriented: in each tile the new faces tile exactly the holes the
         # old ones leave; the deviation below the layer height (meshopt's error is a quadric
         # estimate, not the distance: docs/printing.md; not enforced in the last round, and from
@@ -343,7 +342,8 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             # rim): new faces crossing another face are faults too (the exact test on the new
             # faces not proven in an earlier round and every face that could touch them, on the
             # mesh to be returned: its Embree scene serves the inspection and the report)
-            mesh = trimesh.Trimesh(V[in_use], (np.cumsum(in_use) - 1)[F1], process=False)
+            used, F1c = compact(F1, len(V))
+            mesh = trimesh.Trimesh(V[used], F1c, process=False)
             todo = is_new & ~faces_in(F1, clean, len(V))
             si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, todo, rays=intersector(mesh))
             res.self_intersecting_faces = int(si.sum())
@@ -416,10 +416,7 @@ class _Tile:
         kept_in, src_in = faces_in_each_other(kept, src, len(V))
         is_new, old = ~kept_in, src[~src_in]
         new = kept[is_new]
-        mark = np.zeros(len(V), dtype=bool)
-        mark[src.ravel()] = True
-        mark[kept.ravel()] = False
-        gone = np.flatnonzero(mark)
+        gone = np.flatnonzero(vertex_mark(src, len(V)) & ~vertex_mark(kept, len(V)))
         d_gone, d_new, exact = _deviations(V, old, new, gone)
         d = np.concatenate([d_gone, d_new])
         over = np.concatenate([gone[d_gone > layer], new[d_new > layer].ravel()])
@@ -454,12 +451,6 @@ def _simplify(faces: np.ndarray, pos: np.ndarray, target: int, err: float) -> np
     n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, target), target_error=err,
                                options=meshoptimizer.SIMPLIFY_LOCK_BORDER | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
     return dest[:n].reshape(-1, 3).astype(np.int64)
-
-
-def _used(F: np.ndarray, n: int) -> np.ndarray:
-    m = np.zeros(n, dtype=bool)
-    m[F.ravel()] = True
-    return m
 
 
 def decimate_mesh(mesh: trimesh.Trimesh, profile: dict, **kw) -> tuple[trimesh.Trimesh, DecimateResult]:

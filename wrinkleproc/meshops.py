@@ -150,6 +150,37 @@ def duplicate_face_count(faces: np.ndarray) -> int:
     return int((srt[1:] == srt[:-1]).all(axis=1).sum())
 
 
+def all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: all three corners of each face in ``mask`` (``mask[F].all(axis=1)`` by
+    columns: numpy reduces a short last axis slowly, 3-4x the time at 1M faces)."""
+    return mask[F[:, 0]] & mask[F[:, 1]] & mask[F[:, 2]]
+
+
+def any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,) bool: ``mask[F].any(axis=1)`` by columns (see :func:`all_of`)."""
+    return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
+
+
+def vertex_mark(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(n_vertices,) bool: the vertices ``faces`` use."""
+    mark = np.zeros(n_vertices, dtype=bool)
+    mark[np.asarray(faces).ravel()] = True
+    return mark
+
+
+def compact(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """(the vertices ``faces`` use, sorted; the faces renumbered to them): np.unique's answer
+    by a mark and a running count instead of a sort of 3m indices."""
+    mark = vertex_mark(faces, n_vertices)
+    return np.flatnonzero(mark), (np.cumsum(mark) - 1)[faces]
+
+
+def faces_touching(faces: np.ndarray, mask: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(m,) bool: the faces sharing a vertex with a face of ``mask`` (those included)."""
+    faces = np.asarray(faces)
+    return any_of(vertex_mark(faces[mask], n_vertices), faces)
+
+
 def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Labels (m,) of face-connected components (faces sharing a vertex are connected)."""
     m = len(faces)
@@ -160,10 +191,8 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     # of their first face, as a graph of faces and vertices would number them
     f = np.asarray(faces, dtype=np.int64)
     if 6 * m < n_vertices:  # a few faces of a large mesh: a graph of the vertices they use only
-        mark = np.zeros(n_vertices, dtype=bool)
-        mark[f.ravel()] = True
-        f = (np.cumsum(mark) - 1)[f]
-        n_vertices = int(f.max()) + 1
+        used, f = compact(f, n_vertices)
+        n_vertices = len(used)
     g = sp.coo_matrix((np.ones(2 * m, dtype=np.int32), (np.concatenate([f[:, 0], f[:, 1]]),
                                                          np.concatenate([f[:, 1], f[:, 2]]))),
                       shape=(n_vertices, n_vertices))
@@ -338,12 +367,8 @@ def loop_geometry(vertices: np.ndarray, loop: np.ndarray) -> dict:
 
 def submesh(vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The faces selected by ``face_mask`` with only the vertices they use (renumbered)."""
-    f = np.asarray(faces[face_mask], dtype=np.int64).reshape(-1, 3)
-    # np.unique's answer (the used vertices sorted, the faces renumbered) by a mark and a
-    # running count instead of a sort of 3m indices
-    mark = np.zeros(len(vertices), dtype=bool)
-    mark[f.ravel()] = True
-    return vertices[mark], (np.cumsum(mark) - 1)[f]
+    used, f = compact(np.asarray(faces[face_mask], dtype=np.int64).reshape(-1, 3), len(vertices))
+    return vertices[used], f
 
 
 def to_manifold(vertices: np.ndarray, faces: np.ndarray) -> m3.Manifold:
@@ -519,21 +544,21 @@ def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
     return out
 
 
-def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
+               touching: np.ndarray | None = None) -> np.ndarray:
     """(m,) bool: the faces that could touch a face in ``mask`` (those included), by
     bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
     cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
     included and searched around one by one, so the query radius stays that of ordinary
     faces; ordinary faces are tested by their distance to the nearest masked centroid (those
-    sharing a vertex with a masked face are near without a test: their spheres meet there)."""
+    sharing a vertex with a masked face are near without a test: their spheres meet there;
+    ``touching``: :func:`faces_touching` of ``mask`` when the caller has it)."""
     mask = np.asarray(mask, dtype=bool)
     out = mask.copy()
     if not mask.any() or mask.all():
         return out
     faces = np.asarray(faces)
-    ring = np.zeros(len(vertices), dtype=bool)
-    ring[faces[mask].ravel()] = True
-    out |= ring[faces].any(axis=1)
+    out |= faces_touching(faces, mask, len(vertices)) if touching is None else touching
     tri = vertices[faces]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)

@@ -57,8 +57,8 @@ from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, in_box, unite_locally, unite_whole
 from wrinkleproc.embree import Scene
-from wrinkleproc.meshops import (face_components, face_normals_areas, faces_in, match_rows, signed_volumes, submesh,
-                                 to_manifold64)
+from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, match_rows,
+                                 signed_volumes, submesh, to_manifold64)
 
 
 def _defaults() -> dict:
@@ -232,11 +232,6 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     ij, k = np.divmod(u, span[2])
     i, j = np.divmod(ij, span[1])
     return np.column_stack([i, j, k]) + lo
-
-
-def _any_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(m,) bool: ``mask[F].any(axis=1)`` by columns."""
-    return mask[F[:, 0]] | mask[F[:, 1]] | mask[F[:, 2]]
 
 
 def _centres(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -469,9 +464,9 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             grow = np.zeros(len(V), dtype=bool)
             grow[F[fix].ravel()] = True
             for _ in range(2):
-                ring = cand[_any_of(grow, F[cand])]
+                ring = cand[any_of(grow, F[cand])]
                 grow[F[ring].ravel()] = True
-            fix = cand[_any_of(grow, F[cand])]
+            fix = cand[any_of(grow, F[cand])]
         if len(fix) == 0:
             if rnd == 0:
                 res.notes.append("no wall thinner than the target")
@@ -508,7 +503,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                     failed = True
                     break
                 Vn, Fn, gain, filled = step
-                is_new = _any_of(match_rows(V, Vn) < 0, Fn)
+                is_new = any_of(match_rows(V, Vn) < 0, Fn)
                 V, F = Vn, Fn
                 areas = face_normals_areas(V, F)[1]
                 centres = _centres(V, F)
@@ -557,11 +552,9 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         res.thickened_area_mm2 = float(areas0[~res.kept_faces].sum() * s * s)
         res.added_volume_mm3 = float(added_volume * s**3)
         res.triangles_out = len(F)
-        used = np.zeros(len(V), dtype=bool)
-        used[F.ravel()] = True
-        if not used.all():  # the replaced faces' vertices
-            F = (np.cumsum(used) - 1)[F]
-            V = V[used]
+        used, Fc = compact(F, len(V))
+        if len(used) < len(V):  # the replaced faces' vertices
+            V, F = V[used], Fc
     res.seconds = time.perf_counter() - t0
     return V, F, res
 

@@ -22,6 +22,7 @@ from wrinkleproc.meshops import (
     face_areas,
     face_components,
     faces_near,
+    faces_touching,
     match_rows,
     signed_volumes,
 )
@@ -102,9 +103,9 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     # costs as much as a third of the full test when a decimation's new faces are everywhere)
     # with the mesh's own scene at hand the full test saves building one: it wins sooner
     limit = 0.35 if rays is not None else 0.5
-    ring = np.zeros(len(v), dtype=bool)
-    ring[f[mask].ravel()] = True
-    if ring[f].any(axis=1).mean() > 0.9 * limit or (sel := faces_near(v, f, mask)).mean() > limit:
+    touching = faces_touching(f, mask, len(v))
+    sel = faces_near(v, f, mask, touching=touching) if touching.mean() <= 0.9 * limit else None
+    if sel is None or sel.mean() > limit:
         return self_intersecting_faces(v, f, rays=rays), np.ones(len(f), dtype=bool)
     used, inv = np.unique(f[sel], return_inverse=True)
     out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
