@@ -60,3 +60,38 @@ def test_budget_seconds_scale_with_triangles():
     assert budget_seconds("repair", 3_000_000, cfg) == 270
     assert budget_seconds("repair", 10, {"budgets": {"repair_s": 0}}) is None
     assert Budget("repair", None).run(sum, [1, 2]) == 3  # no budget: in-process
+
+
+def _sleep_then(seconds: float, value):
+    time.sleep(seconds)
+    return value, os.getpid()
+
+
+def test_a_started_stage_runs_while_this_process_works_and_times_itself():
+    t0 = time.monotonic()
+    with Budget("repair", 30.0).start(_sleep_then, 1.0, "solid") as job:
+        time.sleep(1.0)  # this process's own work meanwhile (the pipeline: suggestions, colour, previews)
+        value, pid = job.result()
+    took = time.monotonic() - t0
+    assert value == "solid" and pid != os.getpid()  # done in the child
+    assert took < 1.8  # the two seconds of sleep overlapped (2.0 s in sequence)
+    assert 0.9 < job.seconds < 1.6  # the child's own time, not this process's wait
+
+
+def test_a_started_stage_is_killed_when_the_work_meanwhile_fails():
+    with pytest.raises(RuntimeError, match="colour failed"):
+        with Budget("inspect", 60.0).start(_stuck_in_c, 60) as job:
+            raise RuntimeError("colour failed")
+    assert not job.child.is_alive() and job.child.exitcode == -9
+
+
+def test_a_started_stages_deadline_counts_from_its_start():
+    t0 = time.monotonic()
+    with Budget("inspect", 2.0).start(_stuck_in_c, 60) as job:
+        time.sleep(1.5)
+        with pytest.raises(OverBudget):
+            job.result()
+    assert time.monotonic() - t0 < 4.0  # 2 s from the start, not 2 s from result()
+    with Budget("inspect", None).start(int, "x") as job:  # no budget: run at start, raised by result()
+        with pytest.raises(ValueError):
+            job.result()

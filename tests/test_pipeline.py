@@ -162,3 +162,50 @@ def test_process_internal_error_exit_1(tmp_path, quick_config):
     cfg.write_text("carving: [unclosed\n")
     r2 = _process(folder, tmp_path / "out2", "--config", str(cfg))
     assert r2.returncode == 1 and "configuration error" in r2.stderr and "Traceback" not in r2.stderr
+
+
+# --------------------------------------------------------------------------- work done during a stage's child
+
+
+def _stopped_inspection(*a, **k):
+    import time
+
+    from wrinkleproc.errors import InputError, Problem
+
+    time.sleep(1.0)  # long enough for the colour and the previews' rays to start meanwhile
+    raise InputError(Problem("c", "figurine.stl", "planted refusal in the inspection.", "none.", "planted"))
+
+
+@pytest.mark.slow
+def test_work_done_during_a_stages_child_leaves_nothing_when_the_run_stops(tmp_path, monkeypatch):
+    """Suggestions (during the repair) and the colour and previews (during the inspection) are
+    found ahead; a run that stops in the inspection writes none of them and reports that stage;
+    an error in the colour done meanwhile is the colour stage's, and its child is stopped."""
+    import wrinkleproc.pipeline as pipeline
+    from tests.helpers import small_folder, small_scan_bytes
+
+    folder = small_folder(tmp_path / "ahead-01", small_scan_bytes())
+    before = snapshot(folder)
+    monkeypatch.setattr(pipeline, "inspect_mesh", _stopped_inspection)  # the forked child runs it
+    started = []
+    real = pipeline.Previews
+    monkeypatch.setattr(pipeline, "Previews", lambda *a, **k: started.append(1) or real(*a, **k))
+    s = process_customer(folder, tmp_path / "out")
+    assert s["status"] == "rejected" and s["failed_stage"] == "inspect", s["reasons"]
+    assert "planted refusal" in s["reasons"][0]
+    assert started, "the previews were not started during the inspection"
+    out = tmp_path / "out"
+    assert not list(out.glob("previews/*.png")) and not (out / "figurine.3mf").exists()
+    assert s.get("suggestions") in (None, []) and not s.get("colour")
+    assert (out / "report.html").exists() and (out / "figurine.stl").exists()
+
+    monkeypatch.undo()
+
+    def bad_colour(*a, **k):
+        raise RuntimeError("planted colour bug")
+
+    monkeypatch.setattr(pipeline.colour, "colour_mesh", bad_colour)
+    s = process_customer(folder, tmp_path / "out2", render_previews=False)
+    assert s["status"] == "error" and s["failed_stage"] == "colour", s["reasons"]
+    assert "planted colour bug" in s["reasons"][0]
+    assert snapshot(folder) == before

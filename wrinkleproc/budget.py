@@ -81,35 +81,85 @@ class Budget:
 
     def run(self, fn: Callable[..., Any], *args, **kwargs) -> Any:
         """``fn(*args, **kwargs)`` in a forked child, killed at the deadline."""
-        if self.seconds is None:
-            return fn(*args, **kwargs)
+        with self.start(fn, *args, **kwargs) as job:
+            return job.result()
+
+    def start(self, fn: Callable[..., Any], *args, **kwargs) -> "Running":
+        """Fork the child running ``fn(*args, **kwargs)`` and return at once: this process may
+        do other work (it is single-threaded at the fork, as forking asks) until
+        :meth:`Running.result`.  Use it as a context manager: leaving the block kills a child
+        still running (an exception in the work done meanwhile).  Without a budget
+        (``seconds`` None) ``fn`` runs here and now."""
+        return Running(self, fn, args, kwargs)
+
+
+class Running:
+    """A stage started by :meth:`Budget.start` (see there)."""
+
+    def __init__(self, budget: Budget, fn: Callable[..., Any], args: tuple, kwargs: dict):
+        self.budget, self.child, self.recv = budget, None, None
+        self._value: Any = None
+        self._error: BaseException | None = None
+        self.t0 = time.monotonic()
+        #: the stage's own seconds, from the fork to its result received (the child's clock stops
+        #: when it has its result; the transfer is counted as this process reads it): set by result()
+        self.seconds: float | None = None
+        if budget.seconds is None:
+            try:
+                self._value = fn(*args, **kwargs)
+            except BaseException as exc:  # raised by result(), as a child's would be
+                self._error = exc
+            self.seconds = time.monotonic() - self.t0
+            return
         ctx = mp.get_context("fork")
-        recv, send = ctx.Pipe(duplex=False)
-        child = ctx.Process(target=_child_main, args=(send, fn, args, kwargs), name=f"wrinkleproc-{self.stage}")
-        t0 = time.monotonic()
-        child.start()
+        self.recv, send = ctx.Pipe(duplex=False)
+        self.child = ctx.Process(target=_child_main, args=(send, fn, args, kwargs), name=f"wrinkleproc-{budget.stage}")
+        self.child.start()
         send.close()
+
+    def __enter__(self) -> "Running":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop()
+
+    def _stop(self) -> None:
+        if self.child is None:
+            return
+        self.recv.close()
+        if self.child.is_alive():
+            self.child.kill()
+        self.child.join()
+
+    def result(self) -> Any:
+        """The stage's result (or its exception, raised here); :class:`OverBudget` when the
+        deadline (counted from the fork) passes first."""
+        if self.child is None:
+            if self._error is not None:
+                raise self._error
+            return self._value
+        b, child = self.budget, self.child
         try:
             msg = None
-            if recv.poll(max(0.0, float(self.seconds))):
+            if self.recv.poll(max(0.0, float(b.seconds) - (time.monotonic() - self.t0))):
                 try:
-                    msg = recv.recv()
+                    t_read = time.monotonic()
+                    msg = self.recv.recv()
+                    *msg, t_done = msg  # (kind, payload, the child's clock when it had its result)
+                    self.seconds = (t_done - self.t0) + (time.monotonic() - t_read)
                 except (EOFError, OSError):
                     msg = None  # died without answering
             elif child.is_alive() or child.exitcode is None:
                 raise OverBudget(Problem(
-                    self.customer, self.file,
-                    f"the {self.stage} stage did not finish within its time budget of {self.seconds:.0f} s "
-                    f"(stopped after {time.monotonic() - t0:.0f} s).", self.fix, "over-budget"))
+                    b.customer, b.file,
+                    f"the {b.stage} stage did not finish within its time budget of {b.seconds:.0f} s "
+                    f"(stopped after {time.monotonic() - self.t0:.0f} s).", b.fix, "over-budget"))
         finally:
-            recv.close()
-            if child.is_alive():
-                child.kill()
-            child.join()
+            self._stop()
         if msg is None:
             code = child.exitcode
             how = f"killed by signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
-            raise StageCrashed(f"the {self.stage} stage's process died without a result ({how}; out of memory?)")
+            raise StageCrashed(f"the {b.stage} stage's process died without a result ({how}; out of memory?)")
         kind, payload = msg
         if kind == "ok":
             return payload
@@ -126,7 +176,8 @@ class Budget:
 
 def _child_main(send, fn, args, kwargs) -> None:
     """Child side: run, send ("ok", result) / ("problem", (class, problems)) /
-    ("exception", (exc, traceback)) / ("crash", (type name, message, traceback))."""
+    ("exception", (exc, traceback)) / ("crash", (type name, message, traceback)), each with
+    the monotonic clock (shared with the parent) when the answer was ready."""
     _die_with_parent()
     try:
         msg = ("ok", fn(*args, **kwargs))
@@ -139,10 +190,12 @@ def _child_main(send, fn, args, kwargs) -> None:
             msg = ("exception", (exc, tb))
         except Exception:
             msg = ("crash", (type(exc).__name__, str(exc), tb))
+    t_done = time.monotonic()
     try:
-        send.send(msg)
+        send.send((*msg, t_done))
     except Exception as exc:  # the result itself does not pickle
-        send.send(("crash", (type(exc).__name__, f"the result could not be sent back: {exc}", traceback.format_exc())))
+        send.send(("crash", (type(exc).__name__, f"the result could not be sent back: {exc}", traceback.format_exc()),
+                   t_done))
     finally:
         send.close()
 

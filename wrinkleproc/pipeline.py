@@ -1,7 +1,14 @@
 """Every stage for one customer (``wrinkleproc process``; the Snakemake build job calls it too).
 
-    validate -> align + project -> repair -> carve -> layout -> export STL -> inspect
-             -> suggest -> previews -> report.html / report.pdf -> summary.json (written last)
+    validate -> align + project -> repair -> thicken -> relief -> carve -> layout -> decimate
+             -> export STL -> inspect -> colour -> suggest -> previews -> report.html / report.pdf
+             -> summary.json (written last)
+
+Repair, carving and inspection run in a child process under their time budget
+(:mod:`wrinkleproc.budget`); while the repair's child works this process finds the stroke
+suggestions (photo and alignment only), while the inspection's it colours the figurine (unless
+the order shades wrinkles, which needs the inspection), so the two cores work at once; their
+outputs are written at their own place in the order above.
 
 Each stage is a small function that takes the :class:`CustomerRun` so far, calls its
 module and stores that module's typed result on the run (``AlignmentResult``,
@@ -47,7 +54,7 @@ from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_
 from wrinkleproc.projection import ProjectionResult
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
 from wrinkleproc.render import intersector
-from wrinkleproc.report import ReportImages, write_documents, write_previews
+from wrinkleproc.report import Previews, ReportImages, write_documents
 from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png
 from wrinkleproc.summary import build_summary
 from wrinkleproc.validate import Customer, load_customer
@@ -64,10 +71,15 @@ log = logging.getLogger("wrinkleproc")
 
 @dataclass
 class Timer:
-    """Seconds per stage; ``current`` names the stage running (for error reports)."""
+    """Seconds per stage; ``current`` names the stage running (for error reports).
+
+    Work done while a stage's child process runs (:meth:`overlapped`) is timed under its own
+    name and the stage gets its child's own time (``own``), so a stage's figure is what it
+    costs, and the stages' sum can exceed the run's wall time."""
 
     timings: dict = field(default_factory=dict)
     current: str = ""
+    own: dict = field(default_factory=dict)  # stage -> its child's seconds (instead of this process's wall)
 
     @contextmanager
     def __call__(self, name: str):
@@ -76,7 +88,23 @@ class Timer:
         try:
             yield
         finally:
-            self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - t0, 3)
+            dt = self.own.pop(name, None)
+            self._add(name, time.perf_counter() - t0 if dt is None else dt)
+
+    @contextmanager
+    def overlapped(self, name: str):
+        """Time ``name``, done while the current stage's child runs (``current`` is ``name``
+        meanwhile, so that an error there is reported as its own, then the stage's again)."""
+        outer, self.current = self.current, name
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._add(name, time.perf_counter() - t0)
+        self.current = outer
+
+    def _add(self, name: str, seconds: float) -> None:
+        self.timings[name] = round(self.timings.get(name, 0.0) + seconds, 3)
 
 
 @dataclass
@@ -146,6 +174,8 @@ class CustomerRun:
     colour: colour.ColourResult | None = None      # colour profiles only (printers.yaml colour_format)
     suggestions: SuggestResult | None = None
     images: ReportImages | None = None
+    render_previews: bool = True                   # process_customer(render_previews=...)
+    previews: Previews | None = None               # started during the inspection (report.Previews)
 
     @property
     def printer(self) -> str | None:
@@ -200,10 +230,17 @@ def _budget(run: CustomerRun, stage: str, triangles: int, file: str) -> Budget:
 
 
 def stage_repair(run: CustomerRun) -> None:
+    """In a child process (its time budget); this process finds the stroke suggestions
+    meanwhile (they need the photo and the alignment only)."""
     o, name = run.order, run.customer.scan.name
-    run.solid, run.repair = _budget(run, "repair", len(run.scan_mm.faces), name).run(
-        repair_mesh, run.scan_mm, customer=run.customer_id, file=name, up=run.up, forward=run.forward,
-        relief_back=o.base == "relief", relief_depth_mm=o.relief_depth_mm, settings=repair_settings(run.config))
+    with _budget(run, "repair", len(run.scan_mm.faces), name).start(
+            repair_mesh, run.scan_mm, customer=run.customer_id, file=name, up=run.up, forward=run.forward,
+            relief_back=o.base == "relief", relief_depth_mm=o.relief_depth_mm,
+            settings=repair_settings(run.config)) as job:
+        with run.timer.overlapped("suggest"):
+            find_suggestions(run)
+        run.solid, run.repair = job.result()
+    run.timer.own["repair"] = job.seconds
 
 
 def stage_thicken(run: CustomerRun) -> None:
@@ -258,23 +295,44 @@ def stage_inspect(run: CustomerRun) -> None:
     # the final mesh's Embree scene, built here before the budget forks the inspection: the
     # child inherits it (inspection's rays) and this process keeps it (the report's previews)
     intersector(run.printed).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
-    run.inspection = _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).run(
-        inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
-        proven=proven, verified=verified, ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"]))
+    with _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).start(
+            inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
+            proven=proven, verified=verified,
+            ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"])) as job:
+        if not run.order.shade_wrinkles:  # the colour needs the inspection only to shade invisible wrinkles
+            with run.timer.overlapped("colour"):
+                colour_figurine(run)
+        if run.render_previews and (run.colour is not None or not run.profile.get("colour_format")):
+            with run.timer.overlapped("report"):  # the previews' rays (written by the report, if it comes)
+                run.previews = Previews(run.out_dir, run)
+        run.inspection = job.result()
+    run.timer.own["inspect"] = job.seconds
     write_json(run.out_dir / "inspection.json", run.inspection.to_json())
     with atomic_path(run.out_dir / "thickness.npy") as tmp:
         np.save(tmp, run.inspection.thickness.astype(np.float32))
 
 
 def stage_colour(run: CustomerRun) -> None:
-    """Colour profiles only (``colour_format`` in printers.yaml): a colour per vertex of the
-    final mesh (scan colour, else the photo, else a skin tone; wrinkles the printer cannot
-    carve shaded in when the order asks) and ``figurine.3mf`` beside the STL."""
+    """Colour profiles only (``colour_format`` in printers.yaml): ``figurine.3mf`` beside the
+    STL, coloured by :func:`colour_figurine` (during the inspection unless the order shades
+    wrinkles, which needs the inspection's verdict on each)."""
     fmt = run.profile.get("colour_format")
     if not fmt:
         return
+    if run.colour is None:
+        colour_figurine(run)
+    run.colour.format = fmt
+    run.colour.path = colour.write_colour(run.printed, run.colour.colors, run.out_dir, fmt)
+
+
+def colour_figurine(run: CustomerRun) -> None:
+    """A colour per vertex of the final mesh (scan colour, else the photo, else a skin tone;
+    wrinkles the printer cannot carve shaded in when the order asks): ``run.colour``."""
+    if not run.profile.get("colour_format"):
+        return
     cust, k = run.customer, run.layout.scale
-    invisible = [w for w in run.inspection.wrinkles if not w.get("visible", True)] if run.order.shade_wrinkles else []
+    invisible = ([w for w in run.inspection.wrinkles if not w.get("visible", True)]
+                 if run.order.shade_wrinkles else [])
     by_id = {w.id: w for w in run.wrinkles3d}
     shade = [{"id": w["id"], "width_mm": by_id[w["id"]].width_mm * k,
               "points3d": apply_transform(by_id[w["id"]].points, run.layout.scan_to_print)}
@@ -284,18 +342,30 @@ def stage_colour(run: CustomerRun) -> None:
         photo=run.photo, alignment=run.alignment, occluder=run.solid_repaired if run.solid_repaired is not None else run.solid,
         settings=section(run.config, "colour"), wrinkles=shade,
         rays_on_final=True)  # the final mesh's Embree scene is built (inspection): the scan's would cost ~1 s at 1M
-    run.colour.format = fmt
-    run.colour.path = colour.write_colour(run.printed, run.colour.colors, run.out_dir, fmt)
 
 
 def stage_suggest(run: CustomerRun) -> None:
-    """Suggested strokes for the report (issue 8): detected on the photo, drawn into
-    previews/suggestions.png; never written to the customer folder (that is
-    ``wrinkleproc suggest --write``, on the operator's request).  Advice only: a failure
-    is a warning, never the customer's status."""
+    """Suggested strokes for the report (issue 8), found during the repair
+    (:func:`find_suggestions`), drawn into previews/suggestions.png once every stage has
+    run; never written to the customer folder (that is ``wrinkleproc suggest --write``, on
+    the operator's request).  Advice only: a failure is a warning, never the customer's
+    status."""
+    if run.suggestions is None:
+        return
+    try:
+        (run.out_dir / "previews").mkdir(exist_ok=True)
+        suggestions_png(run.customer.photo, run.suggestions.strokes_json(),
+                        run.out_dir / "previews" / "suggestions.png",
+                        regions=run.suggestions.regions, existing={"wrinkles": run.customer.wrinkles})
+    except Exception as exc:  # noqa: BLE001 - suggestions are advice: never fail a customer for them
+        run.suggestions = None
+        run.warnings.append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
+
+
+def find_suggestions(run: CustomerRun) -> None:
+    """Detect suggested strokes on the photo (``run.suggestions``; a failure a warning)."""
     if not section(run.config, "suggest")["in_report"]:
         return
-    cust = run.customer
     try:
         al = run.alignment  # the landmarks used (operator or automatic), scan in mm
         eye_mm = eye_distance(dict(zip(al.names, al.scan_points)))
@@ -303,9 +373,6 @@ def stage_suggest(run: CustomerRun) -> None:
         outline = outline_from_points({n: p.tolist() for n, p in zip(al.names, al.photo_points)},
                                       al.photo_face_mesh)
         run.suggestions = suggest_strokes(run.photo, outline, config=run.config, eye_distance_mm=eye_mm)
-        (run.out_dir / "previews").mkdir(exist_ok=True)
-        suggestions_png(cust.photo, run.suggestions.strokes_json(), run.out_dir / "previews" / "suggestions.png",
-                        regions=run.suggestions.regions, existing={"wrinkles": cust.wrinkles})
     except Exception as exc:  # noqa: BLE001 - suggestions are advice: never fail a customer for them
         run.suggestions = None
         run.warnings.append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
@@ -377,6 +444,15 @@ def _clean(out_dir: Path) -> None:
             p.unlink()
 
 
+def _unreached(run: CustomerRun, done: set[str]) -> None:
+    """Work done ahead, during an earlier stage's child (suggestions, colour), is dropped
+    when the run stopped before its own stage: the outputs are those of the stages reached."""
+    if "suggest" not in done:
+        run.suggestions = None
+    if "colour" not in done:
+        run.colour = None
+
+
 def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: dict | None = None,
                      printer: str | None = None, render_previews: bool = True) -> dict[str, Any]:
     """Run every stage for one customer folder; write the outputs into ``out_dir``.
@@ -389,19 +465,23 @@ def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: d
     customer_dir, out_dir = Path(customer_dir), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     _clean(out_dir)
-    run = CustomerRun(folder.customer_id(customer_dir), out_dir, config)
+    run = CustomerRun(folder.customer_id(customer_dir), out_dir, config, render_previews=render_previews)
     timer = run.timer
+    done: set[str] = set()
     try:
         with timer("validate"):
             stage_validate(run, customer_dir, printer)
         for name, stage in STAGES:
             with timer(name):
                 stage(run)
+            done.add(name)
         decide(run)
     except WrinkleprocError as exc:
         run.status, run.reasons, run.failed_stage = exc.status, exc.reasons, timer.current
         log.info("%s: %s at %s: %s", run.customer_id, exc.status, timer.current, "; ".join(exc.reasons))
+        _unreached(run, done)
     except Exception as exc:  # a bug, not bad input: keep the batch going, keep the traceback
+        _unreached(run, done)
         run.status, run.failed_stage = "error", timer.current
         run.reasons = [f"internal error in the {timer.current} stage ({type(exc).__name__}: {exc}); "
                        "the log has the details: report it to the developers."]
@@ -411,7 +491,8 @@ def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: d
         try:
             with timer("report"):
                 if run.status in ("ok", "warn", "unprintable"):
-                    run.images = write_previews(out_dir, run)
+                    previews, run.previews = run.previews or Previews(out_dir, run), None
+                    run.images = previews.finish(run)
                 summary = build_summary(run)
                 write_documents(out_dir, summary)
         except Exception as exc:  # noqa: BLE001 - the summary must still be written
@@ -420,6 +501,9 @@ def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: d
             if run.status in ("ok", "warn"):
                 run.status = "error"
                 run.reasons.append("internal error while writing the report; see the log.")
+    if run.previews is not None:  # started, but the run stopped before its report: nothing written
+        run.previews.cancel()
+        run.previews = None
     summary = build_summary(run, finished=True)
     write_json(out_dir / "summary.json", summary)
     return summary

@@ -14,6 +14,7 @@ import html
 import io
 import os
 import struct
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +40,7 @@ from wrinkleproc.fileio import write_bytes, write_text
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import closest_point_near
-from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, intersector, save_png, shade, vertex_colour_fn
+from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, intersector, png_bytes, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
 STATUS_COLOURS = {"ok": "#1e8e3e", "warn": "#e37400", "rejected": "#c5221f", "unprintable": "#a142f4",
@@ -197,105 +198,168 @@ class ReportImages:
 
 def write_previews(out_dir: Path, run) -> ReportImages:
     """Render the previews of a run (``pipeline.CustomerRun``, read only) into
-    ``out_dir/previews``.  One ray-casting scene per mesh (``mesh.ray``); views that differ
-    only in light or colour (after carving, colour, colour as printed) share one ray cast
-    (:func:`render.cast`, shaded once per image); the casts, their shading and PNG encoding
-    run in threads (Embree, numpy and zlib release the GIL) while this thread draws the
-    cross-section plots (matplotlib is not thread-safe)."""
-    prev = out_dir / "previews"
-    prev.mkdir(exist_ok=True)
-    out = ReportImages()
-    printed, lay = run.printed, run.layout
-    if printed is None or lay is None:
-        return out
-    M = np.asarray(lay.scan_to_print)
-    scale = lay.scale
-    solid = run.solid
-    reference = trimesh.Trimesh(apply_transform(solid.vertices, M), solid.faces, process=False)
-    rmi_p, rmi_r = intersector(printed), intersector(reference)
-    rcfg = section(getattr(run, "config", None), "report")
-    ss = int(rcfg["supersample"])  # the large previews' anti-aliasing
-    adaptive = bool(rcfg["adaptive"])  # ... cast only where a pixel meets an edge (render.cast)
-    casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
-    jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
+    ``out_dir/previews``: :class:`Previews` started and finished at once."""
+    return Previews(out_dir, run).finish(run)
 
-    def job(image_key: str, cast_key: tuple, mesh, cam, rmi, supersample: int = 1, **shading) -> None:
-        casts.setdefault(cast_key, (mesh, cam, rmi, supersample))
-        jobs.append((image_key, cast_key, shading))
 
-    def view(image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, **shading) -> None:
-        """A view framed on the printed figurine (the same camera for every mesh)."""
-        job(image_key, (id(mesh), yaw, w, h, supersample), mesh, _view(printed, yaw, w, h), rmi, supersample,
-            **shading)
+class Previews:
+    """The previews of a run in two steps, so that their ray casts can run while the
+    inspection's child process works (the pipeline starts them once the final mesh and its
+    colour exist, :meth:`finish` once the inspection has answered).
 
-    for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, rmi_p)):
-        for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, ss, raking=0.9)
-    insp = run.inspection
-    if insp is not None:
-        limit = float(insp.check(MIN_WALL).limit)
-        cols = _heat_colours(insp.thickness, limit)
-        for yaw, tag in ((35.0, "thickness_front"), (215.0, "thickness_back")):
-            view(tag, printed, rmi_p, yaw, 420, 540, raking=0.2, colors=cols)
+    Starting casts every view's rays in threads (Embree, numpy and zlib release the GIL)
+    while this thread measures the wrinkles' cross-sections: one ray-casting scene per mesh
+    (``mesh.ray``); views that differ only in light or colour (after carving, colour, colour
+    as printed) share one ray cast (:func:`render.cast`), shaded and PNG-encoded by the thread
+    that cast it.  Only the thin-wall heat maps need the inspection: their threads wait for
+    :meth:`finish` with their rays (cast last, at most two at once).  Nothing is written
+    before :meth:`finish`, which writes every image and draws the cross-section plots
+    (matplotlib is not thread-safe: in this thread); :meth:`cancel` (a run that stopped
+    before its report) writes nothing.  The threads start after the run's last fork
+    (:mod:`wrinkleproc.budget` forks before them)."""
+
+    def __init__(self, out_dir: Path, run):
+        self.out_dir, self.out = out_dir, ReportImages()
+        self.printed, lay = run.printed, run.layout
+        self.casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
+        self.jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
+        self.sections: list = []
+        self.png: dict[str, bytes] = {}  # image key -> PNG bytes, written by finish()
+        self.futures: list = []
+        self.pool = None
+        self._go, self._cancelled = threading.Event(), False
+        if self.printed is None or lay is None:
+            return
+        printed = self.printed
+        self.M, self.scale = np.asarray(lay.scan_to_print), lay.scale
+        reference = trimesh.Trimesh(apply_transform(run.solid.vertices, self.M), run.solid.faces, process=False)
+        self.rmi_p, rmi_r = intersector(printed), intersector(reference)
+        rcfg = section(getattr(run, "config", None), "report")
+        ss = int(rcfg["supersample"])  # the large previews' anti-aliasing
+        self.adaptive = bool(rcfg["adaptive"])  # ... cast only where a pixel meets an edge (render.cast)
+        for key, mesh, rmi in (("before", reference, rmi_r), ("after", printed, self.rmi_p)):
+            for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
+                self.view(f"{tag}_{key}", mesh, rmi, yaw, 480, 620, ss, raking=0.9)
+        # the thin-wall heat maps (shaded once the inspection has answered): their casts registered
+        self.pending = [self.view_key(printed, yaw, 420, 540) for yaw in (35.0, 215.0)]
+        for k, yaw in zip(self.pending, (35.0, 215.0)):
+            self.casts[k] = (printed, _view(printed, yaw, 420, 540), self.rmi_p, 1)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
+        self.before = None
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
-            before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, M), th.mesh_before.faces, process=False)
-            cols_b = _heat_colours(th.thickness_before * (scale / th.scale), limit)
-            rmi_b = intersector(before)
-            for yaw, tag in ((35.0, "thickness_before_front"), (215.0, "thickness_before_back")):
-                view(tag, before, rmi_b, yaw, 420, 540, raking=0.2, colors=cols_b)
-    col = getattr(run, "colour", None)  # issue 19: the colour figurine, as designed and as the profile prints it
-    if col is not None:
-        rgb = col.colors.astype(float) / 255.0
-        printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
-        for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-            view(f"colour_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3, colors=vertex_colour_fn(printed, rgb))
-            view(f"colour_printed_{tag}", printed, rmi_p, yaw, 480, 620, ss, raking=0.3,
-                 colors=vertex_colour_fn(printed, printed_rgb))
-
-    def cast_and_shade(cast_key: tuple) -> None:
-        mesh, cam, rmi, ss = casts[cast_key]
-        hits = cast(mesh, cam, rmi=rmi, supersample=ss, adaptive=adaptive)
-        for image_key, k, shading in jobs:
-            if k == cast_key:
-                save_png(out_dir / f"previews/{image_key}.png", shade(hits, **shading).image)
-
-    for mesh in {id(m[0]): m[0] for m in casts.values()}.values():  # trimesh's caches filled before the threads
-        _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
-    faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
-    sections = []
-    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
-        done = [pool.submit(cast_and_shade, k) for k in list(casts)]  # the views start while the sections are measured
-        for w in run.wrinkles3d:
+            self.before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, self.M), th.mesh_before.faces,
+                                          process=False)
+            rmi_b = intersector(self.before)
+            for yaw in (35.0, 215.0):
+                k = self.view_key(self.before, yaw, 420, 540)
+                self.casts[k] = (self.before, _view(printed, yaw, 420, 540), rmi_b, 1)
+                self.pending.append(k)
+        col = getattr(run, "colour", None)  # issue 19: the colour figurine, as designed and as the profile prints it
+        if col is not None:
+            rgb = col.colors.astype(float) / 255.0
+            printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
+            for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
+                self.view(f"colour_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, raking=0.3,
+                          colors=vertex_colour_fn(printed, rgb))
+                self.view(f"colour_printed_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, raking=0.3,
+                          colors=vertex_colour_fn(printed, printed_rgb))
+        for mesh in {id(m[0]): m[0] for m in self.casts.values()}.values():  # trimesh's caches filled before the threads
+            _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
+        self.pool = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)))
+        self.futures = [self.pool.submit(self._cast_and_shade, k) for k in list(self.casts) if k not in self.pending]
+        closeups = []
+        faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
+        for w in run.wrinkles3d:  # the cross-sections measured while the views are cast
             try:
-                data = cross_section_data(printed, reference, w, M, scale, rmi_p, rmi_r, face=faces.get(w.id))
+                data = cross_section_data(printed, reference, w, self.M, self.scale, self.rmi_p, rmi_r,
+                                          face=faces.get(w.id))
             except Exception:  # noqa: BLE001 - a wrinkle off the final surface (e.g. trimmed away) has no plot
                 continue
-            sections.append((w, data))
-            P = apply_transform(w.points, M)
+            self.sections.append((w, data))
+            P = apply_transform(w.points, self.M)
             L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
             mid = 0.5 * (P.min(0) + P.max(0))
             cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-            job(f"closeup_{w.id}", ("closeup", w.id), printed, cam, rmi_p, raking=1.3, rake=rake, key=key)
-            done.append(pool.submit(cast_and_shade, ("closeup", w.id)))
-        plot = SectionPlot()
-        for w, data in sections:
-            plot.draw(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
-                      out_dir / f"previews/section_{w.id}.png")
-        plot.close()
-        for d in done:
-            d.result()  # re-raises a render's exception here
-    for image_key, _, _ in jobs:
-        out.images[image_key] = f"previews/{image_key}.png"
-    for w, data in sections:
-        out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
-        fin = np.isfinite(data["measured_mm"])
-        err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
-        out.sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
-                              "measured_depth_mm": float(-np.nanmin(data["measured_mm"])) if fin.any() else None,
-                              "rms_error_mm": float(np.sqrt(np.mean(err ** 2))) if fin.any() else None,
-                              "max_error_mm": float(err.max()) if fin.any() else None}
-    return out
+            closeups.append((f"closeup_{w.id}", ("closeup", w.id), printed, cam, dict(raking=1.3, rake=rake, key=key)))
+        for image_key, k, mesh, cam, shading in closeups:  # after the heat maps in the report, cast before them
+            self.casts[k] = (mesh, cam, self.rmi_p, 1)
+            self.futures.append(self.pool.submit(self._cast_and_shade, k, [(image_key, shading)]))
+        self.closeups = [(image_key, k, shading) for image_key, k, _, _, shading in closeups]
+        self.futures += [self.pool.submit(self._cast_and_shade, k) for k in self.pending]
+
+    @staticmethod
+    def view_key(mesh, yaw: float, w: int, h: int, supersample: int = 1) -> tuple:
+        return (id(mesh), yaw, w, h, supersample)
+
+    def view(self, image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, **shading) -> None:
+        """A view framed on the printed figurine (the same camera for every mesh)."""
+        k = self.view_key(mesh, yaw, w, h, supersample)
+        self.casts.setdefault(k, (mesh, _view(self.printed, yaw, w, h), rmi, supersample))
+        self.jobs.append((image_key, k, shading))
+
+    def _cast_and_shade(self, cast_key: tuple, images: list | None = None) -> None:
+        mesh, cam, rmi, ss = self.casts[cast_key]
+        if self._cancelled:
+            return
+        hits = cast(mesh, cam, rmi=rmi, supersample=ss, adaptive=self.adaptive)
+        if cast_key in self.pending:  # its shading needs the inspection
+            self._go.wait()
+            if self._cancelled:
+                return
+        for image_key, shading in images or [(i, sh) for i, k, sh in self.jobs if k == cast_key]:
+            self.png[image_key] = png_bytes(shade(hits, **shading).image)
+
+    def cancel(self) -> None:
+        """Stop: the casts under way finish, nothing is written."""
+        self._cancelled = True
+        self._go.set()
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def finish(self, run) -> ReportImages:
+        """Shade the heat maps (the inspection's thickness now known), write every preview and
+        draw the cross-section plots; the images' names and the sections' measures."""
+        out = self.out
+        if self.pool is None:
+            return out
+        try:
+            insp = run.inspection
+            if insp is not None:
+                limit = float(insp.check(MIN_WALL).limit)
+                views = [("thickness", self.printed, insp.thickness)]
+                if self.before is not None:
+                    th = run.thicken
+                    views.append(("thickness_before", self.before, th.thickness_before * (self.scale / th.scale)))
+                for tag, mesh, thickness in views:
+                    cols = _heat_colours(thickness, limit)
+                    for yaw, side in ((35.0, "front"), (215.0, "back")):
+                        self.view(f"{tag}_{side}", mesh, None, yaw, 420, 540, raking=0.2, colors=cols)
+            self._go.set()  # the heat maps' threads shade now
+            (self.out_dir / "previews").mkdir(exist_ok=True)
+            plot = SectionPlot()
+            for w, data in self.sections:
+                plot.draw(data, f"{w.id}: section at {100 * data['frac']:.0f}% of its length",
+                          self.out_dir / f"previews/section_{w.id}.png")
+            plot.close()
+            for f in self.futures:
+                f.result()  # re-raises a render's exception here
+        except BaseException:
+            self.cancel()
+            raise
+        self.pool.shutdown(wait=True)
+        colour = [j for j in self.jobs if j[0].startswith("colour_")]  # report order: after the heat maps
+        for image_key, _, _ in [j for j in self.jobs if j not in colour] + colour + self.closeups:
+            write_bytes(self.out_dir / f"previews/{image_key}.png", self.png[image_key])
+            out.images[image_key] = f"previews/{image_key}.png"
+        for w, data in self.sections:
+            out.images[f"section_{w.id}"] = f"previews/section_{w.id}.png"
+            fin = np.isfinite(data["measured_mm"])
+            err = np.abs(data["measured_mm"][fin] - data["analytic_mm"][fin])
+            out.sections[w.id] = {"W_mm": data["W_mm"], "D_mm": data["D_mm"],
+                                  "measured_depth_mm": float(-np.nanmin(data["measured_mm"])) if fin.any() else None,
+                                  "rms_error_mm": float(np.sqrt(np.mean(err ** 2))) if fin.any() else None,
+                                  "max_error_mm": float(err.max()) if fin.any() else None}
+        return out
 
 
 # --------------------------------------------------------------------------- documents
