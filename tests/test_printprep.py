@@ -389,6 +389,10 @@ def test_decimation_holds_the_measured_deviation_where_the_simplifier_overshoots
     ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
     assert res.hausdorff_mm <= ref <= 1.25 * res.hausdorff_mm
     assert prove(v1, f1)["status"] == "NoError"
+    # after several rounds, the faces called verified (the inspection skips them: those proven in any
+    # round that are still there) cross nothing by the full test, and they are most of the mesh
+    full = repair.self_intersecting_faces(v1, f1)
+    assert not full[res.verified].any() and res.verified.mean() > 0.5
 
 
 def test_surface_distance_is_exact_with_faces_far_larger_than_the_rest():

@@ -52,7 +52,7 @@ from scipy.spatial import cKDTree
 from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import (compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
+from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
                                  point_triangle_distance, vertex_mark)
 from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
@@ -137,7 +137,7 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
         box = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
         if len(box) == 0:
             continue
-        fb = F[np.any(np.isin(F, box), axis=1)]
+        fb = F[any_of(vertex_mark(box, len(V)), F)]
         e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
         band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
         step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
@@ -147,7 +147,7 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
         q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
         d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step)
         near_v[box[np.isfinite(d)]] = True
-    return near_v[F].any(axis=1)
+    return any_of(near_v, F)
 
 
 def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
@@ -305,7 +305,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     err = tol  # the simplifier's bound: lowered where its estimate proved short
     tiles: dict[int, _Tile] = {}
     redo = set(np.flatnonzero(active).tolist())
-    clean = np.zeros((0, 3), dtype=np.int64)  # new faces a crossing test found crossing nothing
+    clean = np.zeros((0, 3), dtype=np.int64)  # faces a crossing test found crossing nothing
     si = covered = None
     for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo there
         for widen in (False, True):
@@ -344,12 +344,15 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             # mesh to be returned: its Embree scene serves the inspection and the report)
             used, F1c = compact(F1, len(V))
             mesh = trimesh.Trimesh(V[used], F1c, process=False)
-            todo = is_new & ~faces_in(F1, clean, len(V))
+            # a face proven in an earlier round stays proven: its pairs with the faces of then were
+            # tested, and those with every face new since are tested when that face is
+            prev = faces_in(F1, clean, len(V))
+            todo = is_new & ~prev
             si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, todo, rays=intersector(mesh))
             res.self_intersecting_faces = int(si.sum())
-            ok = covered & ~si
-            clean = np.concatenate([clean, F1[ok & is_new]])
-            covered = ok | (is_new & ~todo)  # proven now or in an earlier round
+            ok = covered & ~si  # a full test proves every face, the old ones too
+            clean = np.concatenate([clean, F1[ok & ~prev]])
+            covered = ok | prev  # proven now or in an earlier round
             crossing = np.flatnonzero(is_new & si)
             faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
         if len(faults) == 0:

@@ -248,13 +248,12 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     them new): it is then cheaper than finding the faces near them.  ``rays``: the mesh's Embree
     intersector, shared by the full test (:func:`repair.self_intersecting_faces`)."""
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
-    if proven is None:
-        todo = np.ones(len(f), dtype=bool)
-    else:
+    todo = np.ones(len(f), dtype=bool) if verified is None else ~np.asarray(verified, dtype=bool)
+    if proven is not None and todo.any():  # of the unverified faces, those changed since
         tol = 8.0 * float(np.finfo(np.float32).eps) * max(float(np.abs(v).max(initial=0.0)), 1.0)
-        todo = changed_faces(v, f, proven[0], proven[1], tol)
-    if verified is not None:
-        todo &= ~np.asarray(verified, dtype=bool)
+        todo[todo] = changed_faces(v, f[todo], proven[0], proven[1], tol)
+    if not todo.any():
+        return np.zeros(len(f), dtype=bool)
     return self_intersecting_faces_near(v, f, todo, rays=rays)[0]
 
 
