@@ -144,10 +144,8 @@ def duplicate_face_count(faces: np.ndarray) -> int:
     """Number of faces repeating another face's vertex set."""
     if len(faces) < 2:
         return 0
-    srt = np.sort(faces, axis=1)
-    order = np.lexsort((srt[:, 2], srt[:, 1], srt[:, 0]))
-    srt = srt[order]
-    return int((srt[1:] == srt[:-1]).all(axis=1).sum())
+    k = np.sort(_face_keys(faces, int(np.max(faces)) + 1))  # one key per vertex set (a lexsort: 3x the time)
+    return int((k[1:] == k[:-1]).sum())
 
 
 def all_of(mask: np.ndarray, F: np.ndarray) -> np.ndarray:
