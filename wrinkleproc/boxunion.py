@@ -16,7 +16,7 @@ import math
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other,
+from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other, keys_in,
                                  from_manifold64, match_rows, to_manifold64)
 
 
@@ -99,7 +99,7 @@ def _boundary(faces: np.ndarray) -> np.ndarray:
     d = edges_of(faces)
     fw = edge_key(d[:, 0], d[:, 1], directed=True)
     bw = edge_key(d[:, 1], d[:, 0], directed=True)
-    return np.sort(fw[~np.isin(fw, bw)])
+    return np.sort(fw[~keys_in(fw, bw)])
 
 
 def unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold, margin: float):

@@ -415,17 +415,17 @@ def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarra
     same vertex array of ``n_vertices``; rows with a negative index never match)."""
     other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
     other = other[(other >= 0).all(axis=1)]
-    return _in(_face_keys(faces, n_vertices), _face_keys(other, n_vertices))
+    return keys_in(_face_keys(faces, n_vertices), _face_keys(other, n_vertices))
 
 
 def faces_in_each_other(a: np.ndarray, b: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """(:func:`faces_in` (a, b), :func:`faces_in` (b, a)) with each side's keys made once
     (for rows without negative indices: those are not dropped here)."""
     ka, kb = _face_keys(a, n_vertices), _face_keys(b, n_vertices)
-    return _in(ka, kb), _in(kb, ka)
+    return keys_in(ka, kb), keys_in(kb, ka)
 
 
-def _in(keys: np.ndarray, among: np.ndarray) -> np.ndarray:
+def keys_in(keys: np.ndarray, among: np.ndarray) -> np.ndarray:
     """``np.isin(keys, among)``; for integer keys by one sort of ``among`` and a binary search
     (np.isin sorts both sides together: 2-3x the time at 1M keys)."""
     if keys.dtype.kind not in "iu" or len(among) == 0 or len(keys) == 0:
