@@ -209,3 +209,26 @@ def test_work_done_during_a_stages_child_leaves_nothing_when_the_run_stops(tmp_p
     assert s["status"] == "error" and s["failed_stage"] == "colour", s["reasons"]
     assert "planted colour bug" in s["reasons"][0]
     assert snapshot(folder) == before
+
+
+@pytest.mark.slow
+def test_previews_that_fail_during_the_inspection_are_the_reports_failure(tmp_path, monkeypatch):
+    """The previews started during the inspection raise: the inspection still answers (its checks
+    are in the summary), the report's own handling says the report could not be completed, and no
+    preview thread is left waiting (the run returns)."""
+    import wrinkleproc.pipeline as pipeline
+    import wrinkleproc.report as report
+    from tests.helpers import small_folder, small_scan_bytes
+
+    folder = small_folder(tmp_path / "pv-01", small_scan_bytes())
+
+    def bad_section(*a, **k):
+        raise MemoryError("planted")  # not the per-wrinkle ValueError the previews skip
+
+    monkeypatch.setattr(report, "_closeup", bad_section)
+    s = process_customer(folder, tmp_path / "out")
+    assert s["status"] == "error" and any("report" in r for r in s["reasons"]), s["reasons"]
+    assert s["checks"] and any("report could not be completed" in w for w in s["warnings"])
+    written = {p.name for p in (tmp_path / "out").glob("previews/*.png")}
+    assert written <= {"suggestions.png"}, written  # the suggestions' stage ran; no preview was written
+    assert pipeline.Previews is report.Previews

@@ -7,8 +7,9 @@
 Repair, carving and inspection run in a child process under their time budget
 (:mod:`wrinkleproc.budget`); while the repair's child works this process finds the stroke
 suggestions (photo and alignment only), while the inspection's it colours the figurine (unless
-the order shades wrinkles, which needs the inspection), so the two cores work at once; their
-outputs are written at their own place in the order above.
+the order shades wrinkles, which needs the inspection) and casts the previews' rays
+(:class:`wrinkleproc.report.Previews`), so the two cores work at once; their outputs are
+written at their own place in the order above, and not at all when the run stops before it.
 
 Each stage is a small function that takes the :class:`CustomerRun` so far, calls its
 module and stores that module's typed result on the run (``AlignmentResult``,
@@ -304,7 +305,11 @@ def stage_inspect(run: CustomerRun) -> None:
                 colour_figurine(run)
         if run.render_previews and (run.colour is not None or not run.profile.get("colour_format")):
             with run.timer.overlapped("report"):  # the previews' rays (written by the report, if it comes)
-                run.previews = Previews(run.out_dir, run)
+                try:
+                    run.previews = Previews(run.out_dir, run)
+                except Exception:  # noqa: BLE001 - the report's to handle: it starts them again, and says so
+                    log.warning("%s: previews not started during the inspection\n%s", run.customer_id,
+                                traceback.format_exc())
         run.inspection = job.result()
     run.timer.own["inspect"] = job.seconds
     write_json(run.out_dir / "inspection.json", run.inspection.to_json())

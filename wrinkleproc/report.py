@@ -226,6 +226,8 @@ class Previews:
         self.sections: list = []
         self.png: dict[str, bytes] = {}  # image key -> PNG bytes, written by finish()
         self.futures: list = []
+        self.closeups: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading), after the views
+        self.before = None  # the solid before thickening, when it was thickened (its heat maps)
         self.pool = None
         self._go, self._cancelled = threading.Event(), False
         if self.printed is None or lay is None:
@@ -245,7 +247,6 @@ class Previews:
         for k, yaw in zip(self.pending, (35.0, 215.0)):
             self.casts[k] = (printed, _view(printed, yaw, 420, 540), self.rmi_p, 1)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
-        self.before = None
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
             self.before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, self.M), th.mesh_before.faces,
                                           process=False)
@@ -266,6 +267,14 @@ class Previews:
         for mesh in {id(m[0]): m[0] for m in self.casts.values()}.values():  # trimesh's caches filled before the threads
             _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
         self.pool = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)))
+        try:
+            self._start(run, printed, reference, rmi_r)
+        except BaseException:
+            self.cancel()  # no thread left waiting
+            raise
+
+    def _start(self, run, printed, reference, rmi_r) -> None:
+        """Submit the casts (heat maps last) and measure the cross-sections meanwhile."""
         self.futures = [self.pool.submit(self._cast_and_shade, k) for k in list(self.casts) if k not in self.pending]
         closeups = []
         faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
