@@ -217,7 +217,7 @@ def test_previews_that_fail_during_the_inspection_are_the_reports_failure(tmp_pa
     are in the summary), the report's own handling says the report could not be completed, and no
     preview thread is left waiting (the run returns)."""
     import wrinkleproc.pipeline as pipeline
-    import wrinkleproc.report as report
+    import wrinkleproc.previews as previews
     from tests.helpers import small_folder, small_scan_bytes
 
     folder = small_folder(tmp_path / "pv-01", small_scan_bytes())
@@ -225,10 +225,10 @@ def test_previews_that_fail_during_the_inspection_are_the_reports_failure(tmp_pa
     def bad_section(*a, **k):
         raise MemoryError("planted")  # not the per-wrinkle ValueError the previews skip
 
-    monkeypatch.setattr(report, "_closeup", bad_section)
+    monkeypatch.setattr(previews, "_closeup", bad_section)
     s = process_customer(folder, tmp_path / "out")
     assert s["status"] == "error" and any("report" in r for r in s["reasons"]), s["reasons"]
     assert s["checks"] and any("report could not be completed" in w for w in s["warnings"])
     written = {p.name for p in (tmp_path / "out").glob("previews/*.png")}
     assert written <= {"suggestions.png"}, written  # the suggestions' stage ran; no preview was written
-    assert pipeline.Previews is report.Previews
+    assert pipeline.Previews is previews.Previews

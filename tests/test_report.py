@@ -15,7 +15,7 @@ from PIL import Image
 
 from wrinkleproc.config import ConfigError, load_config
 from wrinkleproc.inspect import MIN_WALL, Check, InspectionReport
-from wrinkleproc.report import SectionPlot, write_previews
+from wrinkleproc.previews import SectionPlot, write_previews
 
 RED = np.array([0.85, 0.10, 0.10]) * 255
 
@@ -126,8 +126,8 @@ def test_adaptive_supersampling_matches_the_full_grid_with_a_third_of_the_rays()
     grey levels at the 99.9th percentile (one ray a pixel is more than ten times as far off there: the edges
     are where it differs), and it casts at most 40 % of the rays."""
     from tests.helpers import SMALL_HEAD
+    from wrinkleproc.previews import _view
     from wrinkleproc.render import cast, intersector, shade
-    from wrinkleproc.report import _view
     from wrinkleproc.synthetic import head_mesh
 
     head = head_mesh(SMALL_HEAD)
@@ -147,7 +147,7 @@ def test_adaptive_supersampling_matches_the_full_grid_with_a_third_of_the_rays()
 
 
 def test_section_plots_on_one_figure_do_not_carry_over(tmp_path):
-    """The report draws every cross-section on one reused figure (report.SectionPlot): a plot
+    """The report draws every cross-section on one reused figure (previews.SectionPlot): a plot
     drawn after others (a different scale, a face curve and then none, measured points missing)
     is pixel for pixel the plot drawn first on a fresh figure, and each curve's data is its own."""
     x = np.linspace(-3.0, 3.0, 121)

@@ -8,7 +8,7 @@ Repair, carving and inspection run in a child process under their time budget
 (:mod:`wrinkleproc.budget`); while the repair's child works this process finds the stroke
 suggestions (photo and alignment only), while the inspection's it colours the figurine (unless
 the order shades wrinkles, which needs the inspection) and casts the previews' rays
-(:class:`wrinkleproc.report.Previews`), so the two cores work at once; their outputs are
+(:class:`wrinkleproc.previews.Previews`), so the two cores work at once; their outputs are
 written at their own place in the order above, and not at all when the run stops before it.
 
 Each stage is a small function that takes the :class:`CustomerRun` so far, calls its
@@ -52,10 +52,11 @@ from wrinkleproc.fileio import atomic_path, write_json
 from wrinkleproc.inspect import InspectionReport, inspect_mesh
 from wrinkleproc.landmarks import eye_distance
 from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_frame, layout_for_print
+from wrinkleproc.previews import Previews, ReportImages
 from wrinkleproc.projection import ProjectionResult
-from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
 from wrinkleproc.render import intersector
-from wrinkleproc.report import Previews, ReportImages, write_documents
+from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
+from wrinkleproc.report import write_documents
 from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png
 from wrinkleproc.summary import build_summary
 from wrinkleproc.validate import Customer, load_customer
@@ -176,7 +177,7 @@ class CustomerRun:
     suggestions: SuggestResult | None = None
     images: ReportImages | None = None
     render_previews: bool = True                   # process_customer(render_previews=...)
-    previews: Previews | None = None               # started during the inspection (report.Previews)
+    previews: Previews | None = None               # started during the inspection (previews.Previews)
 
     @property
     def printer(self) -> str | None:
