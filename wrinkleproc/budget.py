@@ -107,7 +107,7 @@ class Running:
         if budget.seconds is None:
             try:
                 self._value = fn(*args, **kwargs)
-            except BaseException as exc:  # raised by result(), as a child's would be
+            except Exception as exc:  # raised by result(), as a child's would be (an interrupt at once)
                 self._error = exc
             self.seconds = time.monotonic() - self.t0
             return
