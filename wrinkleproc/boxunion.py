@@ -16,7 +16,7 @@ import math
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other, keys_in,
+from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other, open_edges,
                                  from_manifold64, match_rows, to_manifold64)
 
 
@@ -97,9 +97,7 @@ def _never_cut(Vc: np.ndarray, Fc: np.ndarray, lo: np.ndarray, hi: np.ndarray, o
 def _boundary(faces: np.ndarray) -> np.ndarray:
     """Sorted directed keys of a face set's open edges (those whose reverse is not in it)."""
     d = edges_of(faces)
-    fw = edge_key(d[:, 0], d[:, 1], directed=True)
-    bw = edge_key(d[:, 1], d[:, 0], directed=True)
-    return np.sort(fw[~keys_in(fw, bw)])
+    return np.sort(edge_key(d[:, 0], d[:, 1], directed=True)[open_edges(faces)])
 
 
 def unite_locally(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold, margin: float):

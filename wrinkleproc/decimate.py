@@ -53,7 +53,7 @@ from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 point_triangle_distance, vertex_mark)
+                                 open_edges, point_triangle_distance, vertex_mark)
 from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -235,14 +235,11 @@ def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Vertices where the faces ``new``, replacing ``old`` in a closed, consistently oriented
     mesh, would break it: a directed edge used twice among the new faces, or a patch
     boundary edge (a directed edge without its reverse) that is not the old one's."""
-    def split(F):
+    def split(F):  # (directed edges used twice, the outline's directed edges), as keys
         d = edges_of(F)
         k = edge_key(d[:, 0], d[:, 1], directed=True)
         ks = np.sort(k)
-        dup = ks[1:][ks[1:] == ks[:-1]]
-        r = edge_key(d[:, 1], d[:, 0], directed=True)
-        pos = np.minimum(np.searchsorted(ks, r), len(ks) - 1) if len(ks) else np.zeros(0, np.int64)
-        return dup, np.unique(k[ks[pos] != r]) if len(ks) else ks
+        return ks[1:][ks[1:] == ks[:-1]], np.unique(k[open_edges(F)])
 
     dup, b_new = split(new)
     _, b_old = split(old)

@@ -425,6 +425,13 @@ def faces_in_each_other(a: np.ndarray, b: np.ndarray, n_vertices: int) -> tuple[
     return keys_in(ka, kb), keys_in(kb, ka)
 
 
+def open_edges(faces: np.ndarray) -> np.ndarray:
+    """(3m,) bool over :func:`edges_of` ``(faces)``: the directed edges whose reverse is not
+    among them (a face set's outline; none on a closed, consistently oriented mesh)."""
+    d = edges_of(np.asarray(faces, dtype=np.int64))
+    return ~keys_in(edge_key(d[:, 0], d[:, 1], directed=True), edge_key(d[:, 1], d[:, 0], directed=True))
+
+
 def keys_in(keys: np.ndarray, among: np.ndarray) -> np.ndarray:
     """``np.isin(keys, among)``; for integer keys by one sort of ``among`` and a binary search
     (np.isin sorts both sides together: 2-3x the time at 1M keys)."""

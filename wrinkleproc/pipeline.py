@@ -364,8 +364,12 @@ def stage_suggest(run: CustomerRun) -> None:
                         run.out_dir / "previews" / "suggestions.png",
                         regions=run.suggestions.regions, existing={"wrinkles": run.customer.wrinkles})
     except Exception as exc:  # noqa: BLE001 - suggestions are advice: never fail a customer for them
-        run.suggestions = None
-        run.warnings.append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
+        _no_suggestions(run, exc)
+
+
+def _no_suggestions(run: CustomerRun, exc: Exception) -> None:
+    run.suggestions = None
+    run.warnings.append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
 
 
 def find_suggestions(run: CustomerRun) -> None:
@@ -380,8 +384,7 @@ def find_suggestions(run: CustomerRun) -> None:
                                       al.photo_face_mesh)
         run.suggestions = suggest_strokes(run.photo, outline, config=run.config, eye_distance_mm=eye_mm)
     except Exception as exc:  # noqa: BLE001 - suggestions are advice: never fail a customer for them
-        run.suggestions = None
-        run.warnings.append(f"no stroke suggestions ({type(exc).__name__}: {exc}).")
+        _no_suggestions(run, exc)
 
 
 def decide(run: CustomerRun) -> None:

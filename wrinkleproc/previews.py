@@ -205,11 +205,13 @@ class Previews:
         self.out_dir, self.out = out_dir, ReportImages()
         self.printed, lay = run.printed, run.layout
         self.casts: dict = {}  # cast key -> (mesh, camera, intersector, supersample)
-        self.jobs: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading) in report order
+        # (image key, cast key, shading) in report order: the views and heat maps, the colour, the close-ups
+        self.jobs: list[tuple[str, tuple, dict]] = []
+        self.colour: list[tuple[str, tuple, dict]] = []
+        self.closeups: list[tuple[str, tuple, dict]] = []
         self.sections: list = []
         self.png: dict[str, bytes] = {}  # image key -> PNG bytes, written by finish()
         self.futures: list = []
-        self.closeups: list[tuple[str, tuple, dict]] = []  # (image key, cast key, shading), after the views
         self.before = None  # the solid before thickening, when it was thickened (its heat maps)
         self.pool = None
         self._go, self._cancelled = threading.Event(), False
@@ -243,10 +245,10 @@ class Previews:
             rgb = col.colors.astype(float) / 255.0
             printed_rgb = apply_gamut(rgb, run.profile.get("colour_gamut"))
             for yaw, tag in ((0.0, "front"), (35.0, "three_quarter")):
-                self.view(f"colour_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, raking=0.3,
+                self.view(f"colour_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, into=self.colour, raking=0.3,
                           colors=vertex_colour_fn(printed, rgb))
-                self.view(f"colour_printed_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, raking=0.3,
-                          colors=vertex_colour_fn(printed, printed_rgb))
+                self.view(f"colour_printed_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, into=self.colour,
+                          raking=0.3, colors=vertex_colour_fn(printed, printed_rgb))
         for mesh in {id(m[0]): m[0] for m in self.casts.values()}.values():  # trimesh's caches filled before the threads
             _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
         self.pool = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)))
@@ -259,7 +261,6 @@ class Previews:
     def _start(self, run, printed, reference, rmi_r) -> None:
         """Submit the casts (heat maps last) and measure the cross-sections meanwhile."""
         self.futures = [self.pool.submit(self._cast_and_shade, k) for k in list(self.casts) if k not in self.pending]
-        closeups = []
         faces = {w.id: w for w in getattr(run, "wrinkles_face", [])}
         for w in run.wrinkles3d:  # the cross-sections measured while the views are cast
             try:
@@ -272,24 +273,29 @@ class Previews:
             L = float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
             mid = 0.5 * (P.min(0) + P.max(0))
             cam, rake, key = _closeup(printed, mid, data["normal"], data["tangent"], L + 6 * data["W_mm"])
-            closeups.append((f"closeup_{w.id}", ("closeup", w.id), printed, cam, dict(raking=1.3, rake=rake, key=key)))
-        for image_key, k, mesh, cam, shading in closeups:  # after the heat maps in the report, cast before them
-            self.casts[k] = (mesh, cam, self.rmi_p, 1)
-            self.futures.append(self.pool.submit(self._cast_and_shade, k, [(image_key, shading)]))
-        self.closeups = [(image_key, k, shading) for image_key, k, _, _, shading in closeups]
+            k = ("closeup", w.id)  # after the heat maps in the report, cast before them
+            self.casts[k] = (printed, cam, self.rmi_p, 1)
+            self.closeups.append((f"closeup_{w.id}", k, dict(raking=1.3, rake=rake, key=key)))
+            self.futures.append(self.pool.submit(self._cast_and_shade, k))
         self.futures += [self.pool.submit(self._cast_and_shade, k) for k in self.pending]
 
     @staticmethod
     def view_key(mesh, yaw: float, w: int, h: int, supersample: int = 1) -> tuple:
         return (id(mesh), yaw, w, h, supersample)
 
-    def view(self, image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, **shading) -> None:
-        """A view framed on the printed figurine (the same camera for every mesh)."""
+    def view(self, image_key: str, mesh, rmi, yaw: float, w: int, h: int, supersample: int = 1, *,
+             into: list | None = None, **shading) -> None:
+        """A view framed on the printed figurine (the same camera for every mesh), listed in
+        ``into`` (default: the views)."""
         k = self.view_key(mesh, yaw, w, h, supersample)
         self.casts.setdefault(k, (mesh, _view(self.printed, yaw, w, h), rmi, supersample))
-        self.jobs.append((image_key, k, shading))
+        (self.jobs if into is None else into).append((image_key, k, shading))
 
-    def _cast_and_shade(self, cast_key: tuple, images: list | None = None) -> None:
+    def _images(self) -> list[tuple[str, tuple, dict]]:
+        """Every image (image key, cast key, shading), in report order."""
+        return self.jobs + self.colour + self.closeups
+
+    def _cast_and_shade(self, cast_key: tuple) -> None:
         mesh, cam, rmi, ss = self.casts[cast_key]
         if self._cancelled:
             return
@@ -298,8 +304,9 @@ class Previews:
             self._go.wait()
             if self._cancelled:
                 return
-        for image_key, shading in images or [(i, sh) for i, k, sh in self.jobs if k == cast_key]:
-            self.png[image_key] = png_bytes(shade(hits, **shading).image)
+        for image_key, k, shading in self._images():
+            if k == cast_key:
+                self.png[image_key] = png_bytes(shade(hits, **shading).image)
 
     def cancel(self) -> None:
         """Stop: the casts under way finish, nothing is written."""
@@ -339,8 +346,7 @@ class Previews:
             self.cancel()
             raise
         self.pool.shutdown(wait=True)
-        colour = [j for j in self.jobs if j[0].startswith("colour_")]  # report order: after the heat maps
-        for image_key, _, _ in [j for j in self.jobs if j not in colour] + colour + self.closeups:
+        for image_key, _, _ in self._images():
             write_bytes(self.out_dir / f"previews/{image_key}.png", self.png[image_key])
             out.images[image_key] = f"previews/{image_key}.png"
         for w, data in self.sections:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import edge_key, edges_of, face_normals, from_manifold, to_manifold, unit_vector
+from wrinkleproc.meshops import edges_of, face_normals, from_manifold, open_edges, to_manifold, unit_vector
 from wrinkleproc.repair.close import fan_caps
 
 
@@ -103,10 +103,7 @@ def cut_back(man: m3.Manifold, fwd: np.ndarray, back: float, plate: float) -> tu
     if not back_faces.any():
         return man, 0.0
     bf = f[back_faces]
-    d = edges_of(bf)
-    keys = edge_key(d[:, 0], d[:, 1], directed=True)
-    rev = edge_key(d[:, 1], d[:, 0], directed=True)
-    rim = d[~np.isin(rev, keys)]  # directed outline edges a -> b of the back region
+    rim = edges_of(bf)[open_edges(bf)]  # directed outline edges a -> b of the back region
     moved = np.unique(bf)
     new_index = np.full(len(v), -1, dtype=np.int64)
     new_index[moved] = len(v) + np.arange(len(moved))
