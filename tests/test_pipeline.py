@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import shutil
 import subprocess
@@ -81,6 +82,35 @@ def test_internal_error_is_status_error_not_a_crash(tmp_path, monkeypatch):
     written = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert written["status"] == "error"
     assert (tmp_path / "out" / "alignment.json").exists()
+
+
+def test_a_run_frees_what_its_later_stages_do_not_use(tmp_path, monkeypatch):
+    """Issue 14 (peak memory): the scan is not copied beside validation's mesh, the scan's and
+    the carved solid's ray scenes and normals are dropped once their stages are done, and the
+    cyclic collector is left as the run found it (frozen only during the run), also when a
+    stage fails."""
+    import wrinkleproc.pipeline as pipeline
+
+    runs = []
+    decide = pipeline.decide
+    monkeypatch.setattr(pipeline, "decide", lambda run: (runs.append(run), decide(run))[1])
+    folder = tmp_path / "alice-frontal"
+    shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", folder)
+    s = process_customer(folder, tmp_path / "out", render_previews=False)
+    assert s["status"] in ("ok", "warn"), s["reasons"]
+    assert gc.get_freeze_count() == 0
+    run = runs[0]
+    assert run.scan_mm is run.customer.mesh
+    for mesh in (run.scan_mm, run.solid):
+        assert not mesh._cache.cache, sorted(mesh._cache.cache)
+    assert len(run.solid.faces) == s["print_prep"]["thicken"]["triangles_out"]  # the mesh itself kept
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr(pipeline, "layout_for_print", boom)
+    assert process_customer(folder, tmp_path / "out2", render_previews=False)["status"] == "error"
+    assert gc.get_freeze_count() == 0
 
 
 # --------------------------------------------------------------------------- exit codes and --printer (README "Commands")

@@ -65,6 +65,46 @@ def test_previews_of_a_carved_wrinkle_measure_its_depth(tmp_path):
     assert out.sections["f1"]["measured_depth_mm"] == pytest.approx(0.8, rel=0.1)
 
 
+def _speckle(path) -> int:
+    """Lit pixels that stand out from their 3 x 3 neighbourhood's median by more than 25 grey
+    levels: isolated bright or dark triangles, not edges of the shading."""
+    from scipy.ndimage import median_filter
+
+    g = np.asarray(Image.open(path).convert("L"), float)
+    lit = (g > 20) & (g < 250)
+    return int(((np.abs(g - median_filter(g, 3)) > 25) & lit).sum())
+
+
+@pytest.mark.shared
+def test_a_simplified_surface_previews_without_speckle(tmp_path, shared_meshes):
+    """meshopt's simplification leaves slivers (a corner near 180 degrees).  Shaded with
+    trimesh's angle-weighted vertex normals a sliver sets its vertices' normals, and the 1M head's
+    decimated previews showed a speckle of bright and dark triangles under the raking light (131
+    such pixels here against 52 for the surface before simplification); the previews shade with
+    area-weighted normals, which a sliver barely moves."""
+    import meshoptimizer
+
+    from wrinkleproc.meshio import weld
+
+    head = trimesh.load(shared_meshes / "hrtf_head.ply", force="mesh", process=False)
+    head = weld(np.asarray(head.vertices), np.asarray(head.faces))
+    v, f = trimesh.remesh.subdivide(head.vertices, head.faces)  # 263k faces, then a third of them
+    idx = np.ascontiguousarray(f.astype(np.uint32).ravel())
+    dest = np.zeros_like(idx)
+    n = meshoptimizer.simplify(dest, idx, np.ascontiguousarray(v, dtype=np.float32),
+                               target_index_count=len(idx) // 3, target_error=0.002)
+    counts = {}
+    for tag, faces in (("dense", f), ("simplified", dest[:n].reshape(-1, 3).astype(np.int64))):
+        mesh = trimesh.Trimesh(v, faces, process=False)
+        lay = SimpleNamespace(scan_to_print=np.eye(4).tolist(), scale=1.0)
+        run = SimpleNamespace(printed=mesh, layout=lay, solid=mesh, inspection=None, wrinkles3d=[])
+        (tmp_path / tag).mkdir()
+        out = write_previews(tmp_path / tag, run)
+        counts[tag] = _speckle(tmp_path / tag / out.images["front_after"])
+    assert len(faces) < 0.4 * len(f)
+    assert counts["simplified"] <= 1.3 * counts["dense"] + 10, counts
+
+
 def test_report_supersample_sets_the_large_previews_anti_aliasing(tmp_path):
     """``report.supersample`` (config): 2 by default (4 rays a pixel: intermediate greys along the
     silhouette); 1 gives one ray a pixel (only background and lit pixels at the edge), same image size;

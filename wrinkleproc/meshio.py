@@ -38,6 +38,15 @@ class MeshFileError(ValueError):
         return Problem(customer, self.path.name, self.what, self.fix, code)
 
 
+def drop_caches(mesh: trimesh.Trimesh | None) -> None:
+    """Free what trimesh derived from a mesh a stage no longer casts rays at or shades (its
+    normals, corner coordinates, adjacency, Embree scene: ~3x the mesh's own arrays, ~150 MB
+    at 1M faces); the mesh itself stays, and any of them is recomputed if asked for again.
+    The pipeline calls it where a mesh's ray work ends (issue 14: peak memory)."""
+    if mesh is not None:
+        mesh._cache.clear()
+
+
 def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     """Read a mesh file as one triangle mesh with vertices merged by position (see
     :func:`load_scan`, whose first half this is)."""

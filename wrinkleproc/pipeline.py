@@ -29,6 +29,9 @@ error -> 1 (:data:`wrinkleproc.errors.EXIT_CODES`).
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
+import gc
 import logging
 import shutil
 import sys
@@ -69,6 +72,12 @@ OUTPUTS = ("figurine.stl", "report.html", "report.pdf", "summary.json", "alignme
            "figurine.3mf", "figurine_colour.ply")
 
 log = logging.getLogger("wrinkleproc")
+
+try:  # glibc's malloc_trim (Linux); other C libraries: None, nothing trimmed
+    _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+except (OSError, AttributeError):
+    _LIBC = None
 
 
 @dataclass
@@ -208,8 +217,9 @@ def stage_validate(run: CustomerRun, customer_dir: Path, printer: str | None) ->
                       shade_wrinkles=bool(o.get("shade_wrinkles", section(run.config, "colour")["shade_wrinkles"])))
     run.profile = printers[name]
     run.photo = folder.load_photo(cust.photo)
-    mesh = cust.mesh.copy()
+    mesh = cust.mesh  # validation's mesh, no copy held beside it (issue 14: memory)
     if cust.mm_per_unit != 1.0:
+        mesh = mesh.copy()
         mesh.vertices = np.asarray(mesh.vertices) * cust.mm_per_unit
     run.scan_mm = mesh
 
@@ -243,6 +253,7 @@ def stage_repair(run: CustomerRun) -> None:
             find_suggestions(run)
         run.solid, run.repair = job.result()
     run.timer.own["repair"] = job.seconds
+    meshio.drop_caches(run.scan_mm)  # the alignment's and projection's rays are done
 
 
 def stage_thicken(run: CustomerRun) -> None:
@@ -265,6 +276,7 @@ def stage_carve(run: CustomerRun) -> None:
     run.carved, run.carve = _budget(run, "carve", len(run.solid.faces), "strokes3d.json").run(
         carve_mesh, run.solid, run.wrinkles3d, k=float(ccfg["k"]), floor_mm=floor, target=ccfg["target"])
     meshio.save_ply(run.carved, run.out_dir / "carved.ply")
+    meshio.drop_caches(run.solid)  # the relief's wall rays are done (the previews cast at it in print coordinates)
 
 
 def stage_layout(run: CustomerRun) -> None:
@@ -281,6 +293,8 @@ def stage_layout(run: CustomerRun) -> None:
 def stage_decimate(run: CustomerRun) -> None:
     """On the final mesh (plinth, hollowing counted), the wrinkle regions locked; then the STL."""
     run.printed, run.decimate = decimate.for_print(run.printed, run.wrinkles3d, run.layout, run.profile, run.config)
+    if run.carved is not run.printed:
+        meshio.drop_caches(run.carved)  # the layout's work on it is done
     run.stl_path = meshio.save_stl(run.printed, run.out_dir / "figurine.stl")
 
 
@@ -453,6 +467,17 @@ def _clean(out_dir: Path) -> None:
             p.unlink()
 
 
+def _return_free_memory() -> None:
+    """Between stages: collect the stage's reference cycles (arrays and Embree scenes held by
+    objects that point at each other wait for Python's cyclic collector, which counts objects,
+    not bytes: ~170 MB at 1M triangles by the inspection), then give the heap's free pages back
+    to the system (glibc's ``malloc_trim``; skipped elsewhere: a stage's temporaries freed in
+    the heap stay resident otherwise, 30-130 MB a stage at 1M).  Issue 14: peak memory."""
+    gc.collect()  # the objects made since process_customer began (gc.freeze): milliseconds
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+
+
 def _unreached(run: CustomerRun, done: set[str]) -> None:
     """Work done ahead, during an earlier stage's child (suggestions, colour), is dropped
     when the run stopped before its own stage: the outputs are those of the stages reached."""
@@ -475,15 +500,25 @@ def process_customer(customer_dir: str | Path, out_dir: str | Path, *, config: d
     out_dir.mkdir(parents=True, exist_ok=True)
     _clean(out_dir)
     run = CustomerRun(folder.customer_id(customer_dir), out_dir, config, render_previews=render_previews)
-    timer = run.timer
-    done: set[str] = set()
+    gc.freeze()  # what exists now (modules, the caller's objects) is not scanned by the stages' collections
+    try:
+        return _process(run, customer_dir, out_dir, printer, render_previews)
+    finally:
+        gc.unfreeze()
+
+
+def _process(run: CustomerRun, customer_dir: Path, out_dir: Path, printer: str | None,
+             render_previews: bool) -> dict[str, Any]:
+    timer, done = run.timer, set()
     try:
         with timer("validate"):
             stage_validate(run, customer_dir, printer)
+        _return_free_memory()
         for name, stage in STAGES:
             with timer(name):
                 stage(run)
             done.add(name)
+            _return_free_memory()
         decide(run)
     except WrinkleprocError as exc:
         run.status, run.reasons, run.failed_stage = exc.status, exc.reasons, timer.current

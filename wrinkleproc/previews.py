@@ -29,7 +29,7 @@ from wrinkleproc.config import section
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import closest_point_near
+from wrinkleproc.meshops import closest_point_near, vertex_normals
 from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, intersector, png_bytes, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 
@@ -250,7 +250,12 @@ class Previews:
                 self.view(f"colour_printed_{tag}", printed, self.rmi_p, yaw, 480, 620, ss, into=self.colour,
                           raking=0.3, colors=vertex_colour_fn(printed, printed_rgb))
         for mesh in {id(m[0]): m[0] for m in self.casts.values()}.values():  # trimesh's caches filled before the threads
-            _ = (mesh.triangles, mesh.face_normals, mesh.vertex_normals)
+            # shaded with area-weighted normals: trimesh weighs each face by its corner's angle, so a
+            # simplifier's sliver (a corner near 180 degrees) sets its vertices' normals, and a
+            # decimated surface showed a speckle of bright and dark triangles in the raking light
+            mesh.vertex_normals = vertex_normals(mesh.vertices, mesh.faces)
+            _ = (mesh.triangles, mesh.face_normals)
+            mesh._cache.delete("triangles_cross")  # the face normals' intermediate (30 MB at 1M faces)
         self.pool = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)))
         try:
             self._start(run, printed, reference, rmi_r)
