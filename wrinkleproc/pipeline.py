@@ -176,7 +176,7 @@ class CustomerRun:
     wrinkles_face: list[Wrinkle3D] = field(default_factory=list)  # as measured on the face
     wrinkles3d: list[Wrinkle3D] = field(default_factory=list)     # as carved (after the relief gain)
     decimate: decimate.DecimateResult | None = None
-    carved: trimesh.Trimesh | None = None
+    carved: trimesh.Trimesh | None = None         # the carved solid, until the layout has used it
     carve: CarveResult | None = None
     printed: trimesh.Trimesh | None = None
     layout: LayoutResult | None = None
@@ -288,13 +288,12 @@ def stage_layout(run: CustomerRun) -> None:
     except LayoutError as exc:
         raise InputError(Problem(run.customer_id, folder.ORDER, f"the print layout is impossible: {exc}.",
                                  "correct height_mm, scale or base in order.yaml.", "layout")) from exc
+    run.carved = None  # nothing after the layout reads it (carved.ply has it): 50 MB at 1.4M faces
 
 
 def stage_decimate(run: CustomerRun) -> None:
     """On the final mesh (plinth, hollowing counted), the wrinkle regions locked; then the STL."""
     run.printed, run.decimate = decimate.for_print(run.printed, run.wrinkles3d, run.layout, run.profile, run.config)
-    if run.carved is not run.printed:
-        meshio.drop_caches(run.carved)  # the layout's work on it is done
     run.stl_path = meshio.save_stl(run.printed, run.out_dir / "figurine.stl")
 
 
