@@ -86,31 +86,35 @@ def test_internal_error_is_status_error_not_a_crash(tmp_path, monkeypatch):
 
 def test_a_run_frees_what_its_later_stages_do_not_use(tmp_path, monkeypatch):
     """Issue 14 (peak memory): the scan is not copied beside validation's mesh, the scan's and
-    the carved solid's ray scenes and normals are dropped once their stages are done, and the
-    cyclic collector is left as the run found it (frozen only during the run), also when a
-    stage fails."""
+    the carved solid's ray scenes and normals are dropped once their stages are done, the
+    carved mesh is let go after the layout, and the cyclic collector is left as the run found
+    it (frozen only during the run), also when a stage fails (here the decimation, so the run
+    stops after the stages this is about)."""
     import wrinkleproc.pipeline as pipeline
 
     runs = []
-    decide = pipeline.decide
-    monkeypatch.setattr(pipeline, "decide", lambda run: (runs.append(run), decide(run))[1])
+
+    class Recorded(pipeline.CustomerRun):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            runs.append(self)
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated bug")
+
+    monkeypatch.setattr(pipeline, "CustomerRun", Recorded)
+    monkeypatch.setattr(pipeline.decimate, "for_print", boom)
     folder = tmp_path / "alice-frontal"
     shutil.copytree(REPO / "samples" / "queue" / "alice-frontal", folder)
     s = process_customer(folder, tmp_path / "out", render_previews=False)
-    assert s["status"] in ("ok", "warn"), s["reasons"]
+    assert (s["status"], s["failed_stage"]) == ("error", "decimate"), s["reasons"]
     assert gc.get_freeze_count() == 0
     run = runs[0]
     assert run.scan_mm is run.customer.mesh
     for mesh in (run.scan_mm, run.solid):
         assert not mesh._cache.cache, sorted(mesh._cache.cache)
     assert len(run.solid.faces) == s["print_prep"]["thicken"]["triangles_out"]  # the mesh itself kept
-
-    def boom(*a, **k):
-        raise RuntimeError("simulated bug")
-
-    monkeypatch.setattr(pipeline, "layout_for_print", boom)
-    assert process_customer(folder, tmp_path / "out2", render_previews=False)["status"] == "error"
-    assert gc.get_freeze_count() == 0
+    assert run.carved is None and run.printed is not None
 
 
 # --------------------------------------------------------------------------- exit codes and --printer (README "Commands")
