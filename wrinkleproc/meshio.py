@@ -38,13 +38,18 @@ class MeshFileError(ValueError):
         return Problem(customer, self.path.name, self.what, self.fix, code)
 
 
-def drop_caches(mesh: trimesh.Trimesh | None) -> None:
+def drop_caches(mesh: trimesh.Trimesh | None, *keys: str) -> None:
     """Free what trimesh derived from a mesh a stage no longer casts rays at or shades (its
     normals, corner coordinates, adjacency, Embree scene: ~3x the mesh's own arrays, ~150 MB
-    at 1M faces); the mesh itself stays, and any of them is recomputed if asked for again.
-    The pipeline calls it where a mesh's ray work ends (issue 14: peak memory)."""
-    if mesh is not None:
+    at 1M faces), or only the cached ``keys``; the mesh itself stays, and any of them is
+    recomputed if asked for again.  The pipeline calls it where a mesh's ray work ends, the
+    previews for the normals' intermediates (issue 14: peak memory)."""
+    if mesh is None:
+        return
+    if not keys:
         mesh._cache.clear()
+    for k in keys:
+        mesh._cache.delete(k)
 
 
 def load_mesh(path: str | os.PathLike) -> trimesh.Trimesh:

@@ -29,6 +29,7 @@ from wrinkleproc.config import section
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
+from wrinkleproc.meshio import drop_caches
 from wrinkleproc.meshops import closest_point_near, vertex_normals
 from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, intersector, png_bytes, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
@@ -255,7 +256,7 @@ class Previews:
             # decimated surface showed a speckle of bright and dark triangles in the raking light
             mesh.vertex_normals = vertex_normals(mesh.vertices, mesh.faces)
             _ = (mesh.triangles, mesh.face_normals)
-            mesh._cache.delete("triangles_cross")  # the face normals' intermediate (30 MB at 1M faces)
+            drop_caches(mesh, "triangles_cross")  # the face normals' intermediate (30 MB at 1M faces)
         self.pool = ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)))
         try:
             self._start(run, printed, reference, rmi_r)
