@@ -70,7 +70,8 @@ sys.path.insert(0, str(ROOT))
 
 from wrinkleproc import carving, suggest
 from wrinkleproc.camera import orbit_camera
-from wrinkleproc.render import first_hits, intersector, render
+from wrinkleproc.embree import intersector
+from wrinkleproc.render import first_hits, render
 from wrinkleproc.synthetic import default_strokes, densify
 
 SHARED = ROOT.parent / "shared" / "data"

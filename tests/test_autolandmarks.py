@@ -280,7 +280,7 @@ def test_geometry_refines_nose_points_on_a_head_with_analytic_truth():
 
     from wrinkleproc import synthetic
     from wrinkleproc.autolandmarks import face_frame
-    from wrinkleproc.render import intersector
+    from wrinkleproc.embree import intersector
     from wrinkleproc.scanrefine import refine_scan_points
 
     mesh = synthetic.head_mesh()
@@ -312,7 +312,7 @@ def test_midline_points_move_onto_the_faces_mirror_plane():
 
     from wrinkleproc import synthetic
     from wrinkleproc.autolandmarks import face_frame
-    from wrinkleproc.render import intersector
+    from wrinkleproc.embree import intersector
     from wrinkleproc.scanrefine import MIDLINE, refine_scan_points, symmetry_plane
 
     mesh = synthetic.head_mesh()
@@ -443,7 +443,8 @@ def test_pairs_rendered_through_the_true_camera_carry_little_bias_of_their_own(i
     0.7-0.8 mm off; docs/landmarks.md) and fails this."""
     from wrinkleproc.autolandmarks import detect_photo, synthesis_pairs
     from wrinkleproc.config import section
-    from wrinkleproc.render import intersector, render
+    from wrinkleproc.embree import intersector
+    from wrinkleproc.render import render
 
     mesh, truth, front, up = ict
     X = np.array(list(truth.values()))
@@ -669,7 +670,7 @@ def test_eye_corners_move_to_where_the_fissure_ends():
 
     from wrinkleproc import synthetic
     from wrinkleproc.autolandmarks import face_frame
-    from wrinkleproc.render import intersector
+    from wrinkleproc.embree import intersector
     from wrinkleproc.scanrefine import CANTHI, refine_scan_points
 
     mesh = synthetic.head_mesh()
@@ -712,7 +713,7 @@ def test_mouth_corners_move_to_where_the_lip_slit_ends():
 
     from wrinkleproc import synthetic
     from wrinkleproc.autolandmarks import face_frame
-    from wrinkleproc.render import intersector
+    from wrinkleproc.embree import intersector
     from wrinkleproc.scanrefine import CHEILIA, refine_scan_points
 
     mesh = synthetic.head_mesh()

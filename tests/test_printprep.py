@@ -10,6 +10,7 @@ import manifold3d as m3
 import numpy as np
 import pytest
 import trimesh
+from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 from wrinkleproc import boxunion, decimate, embree, inspect, layout, meshio, meshops, relief, repair, thicken
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
@@ -282,6 +283,33 @@ def test_embree_scene_hits_what_embreex_hits():
     ref_prim, ref_tfar = ref.cast(o, d, far)
     assert np.array_equal(prim, ref_prim) and np.array_equal(tfar, ref_tfar)
     assert 0.1 < (prim >= 0).mean() < (hit >= 0).mean() and np.array_equal(tfar[prim < 0], far[prim < 0])
+
+
+def test_intersector_answers_what_trimeshs_embree_intersector_answers():
+    """Every ray query the pipeline makes (first hits, every hit with locations, Embree's own
+    distance and barycentrics for the previews) gives what trimesh's embreex intersector
+    gives, ray for ray, over more rays than one packet buffer holds; the intersector is the
+    mesh's own (``mesh.ray``, one scene for every caller) and dropping the mesh's caches
+    frees its scene."""
+    part = _fin_part(0.5)
+    v, f = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 0.8)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    o, d = _rays_through(mesh, embree._CHUNK_RAYS + 4_321, 5)
+    ref, ours = RayMeshIntersector(mesh), embree.intersector(mesh)
+    assert ours is mesh.ray and embree.intersector(mesh) is ours and isinstance(ours._scene.scene, embree.Scene)
+    first = ours.intersects_first(o, d)
+    assert np.array_equal(first, ref.intersects_first(o, d)) and 0.1 < (first < 0).mean() < 0.9
+    got, want = ours.intersects_id(o, d, multiple_hits=True, return_locations=True), \
+        ref.intersects_id(o, d, multiple_hits=True, return_locations=True)
+    assert len(got[0]) > len(o) // 2 and all(np.array_equal(a, b) for a, b in zip(got, want))
+    a, b = ours._scene.run(o.astype(np.float32), d.astype(np.float32), output=1), \
+        ref._scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
+    hit = np.asarray(b["primID"]) >= 0
+    assert np.array_equal(a["primID"], b["primID"])
+    for key in ("tfar", "u", "v"):
+        assert np.array_equal(a[key][hit], np.asarray(b[key])[hit]), key
+    meshio.drop_caches(mesh)
+    assert "_scene" not in ours._cache.cache
 
 
 @pytest.mark.shared

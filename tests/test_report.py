@@ -166,8 +166,9 @@ def test_adaptive_supersampling_matches_the_full_grid_with_a_third_of_the_rays()
     grey levels at the 99.9th percentile (one ray a pixel is more than ten times as far off there: the edges
     are where it differs), and it casts at most 40 % of the rays."""
     from tests.helpers import SMALL_HEAD
+    from wrinkleproc.embree import intersector
     from wrinkleproc.previews import _view
-    from wrinkleproc.render import cast, intersector, shade
+    from wrinkleproc.render import cast, shade
     from wrinkleproc.synthetic import head_mesh
 
     head = head_mesh(SMALL_HEAD)

@@ -32,6 +32,7 @@ from wrinkleproc.densealign import (  # noqa: F401  (public names)
     photo_from_scan,
     synthesis_pairs,
 )
+from wrinkleproc.embree import intersector
 from wrinkleproc.errors import InputError, Problem
 from wrinkleproc.facemesh import ModelUnavailable, shared
 from wrinkleproc.photolandmarks import (  # noqa: F401  (public names)
@@ -42,7 +43,6 @@ from wrinkleproc.photolandmarks import (  # noqa: F401  (public names)
     face_points,
     plain,
 )
-from wrinkleproc.render import intersector
 from wrinkleproc.scanlandmarks import (  # noqa: F401  (public names)
     _consensus,
     back_project,

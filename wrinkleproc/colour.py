@@ -52,8 +52,9 @@ from skimage.color import deltaE_ciede2000, rgb2lab
 
 from wrinkleproc import meshio, meshops
 from wrinkleproc.camera import RAY_ROWS
+from wrinkleproc.embree import intersector
 from wrinkleproc.fileio import write_bytes
-from wrinkleproc.render import intersector, primary_hits
+from wrinkleproc.render import primary_hits
 
 SOURCES = ("scan", "photo", "fill", "base")
 FORMATS = ("3mf", "ply")

@@ -51,10 +51,10 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import shape
 from wrinkleproc.config import section, switch
+from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
                                  open_edges, point_triangle_distance, vertex_mark)
-from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet

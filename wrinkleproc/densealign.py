@@ -12,9 +12,10 @@ import trimesh
 
 from wrinkleproc.alignment import AlignmentResult, align, alignment_config
 from wrinkleproc.camera import Camera
+from wrinkleproc.embree import intersector
 from wrinkleproc.facemesh import FaceMesh, roi_from_points, shared
 from wrinkleproc.photolandmarks import PHOTO_INDEX, AutoLandmarks, auto_config, face_points
-from wrinkleproc.render import intersector, render
+from wrinkleproc.render import render
 from wrinkleproc.scanlandmarks import back_project
 
 

@@ -10,6 +10,11 @@ Same library, same scene flags (robust) and the same float32 input as embreex, s
 first hit per ray (tests/test_printprep.py compares the two on a real head).  Where that
 library cannot be found (another platform's wheel layout), :class:`Scene` is embreex's own
 scene, as before.
+
+:func:`intersector` gives a mesh trimesh's Embree intersector over such a scene
+(:class:`Intersector`: the same queries, the same scaling, the same hits), so the rays of the
+alignment, the inspection, the relief, the layout and the previews no longer pay embreex's
+copy either (3 s a scene at 1.4M faces on a shared core; the 1M head built five).
 """
 
 from __future__ import annotations
@@ -21,8 +26,11 @@ import threading
 
 import embreex
 import numpy as np
+import trimesh
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
+from trimesh import caching
+from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 # Embree 4 constants (include/embree4/rtcore_*.h)
 _SCENE_FLAG_ROBUST = 1 << 2  # embreex's scenes are robust
@@ -32,9 +40,10 @@ _FORMAT_UINT3, _FORMAT_FLOAT3 = 0x5003, 0x9003
 _INVALID = 0xFFFFFFFF
 # RTCRayHit16, in rows of 16 four-byte lanes: org_x..z, tnear, dir_x..z, time, tfar, mask, id,
 # flags, then Ng_x..z, u, v, primID, geomID, instID[1] (and instPrimID in some builds)
-_ROW = {"org": 0, "dir": 4, "tfar": 8, "mask": 9, "primID": 17, "geomID": 18, "instID": 19}
+_ROW = {"org": 0, "dir": 4, "tfar": 8, "mask": 9, "u": 15, "v": 16, "primID": 17, "geomID": 18, "instID": 19}
 _PACKET_ROWS = 22  # 21 used at most, one spare: 1,408 bytes, a multiple of the 64-byte alignment
 _THREADS = max(1, min(2, os.cpu_count() or 1))
+_CHUNK_RAYS = 1 << 16  # rays a packet buffer holds (5.8 MB)
 
 _lib_state: dict = {}
 
@@ -122,6 +131,13 @@ class Scene:
         """First hit of each ray within ``far`` (n,) (default 1e37): (face (n,) int64, -1 for
         a miss; the distance along the ray (n,) float32, ``far`` for a miss), as embreex's
         ``run(..., dists=far, output=1)`` gives ``primID`` and ``tfar``."""
+        prim, tfar, _, _ = self.cast_uv(origins, directions, far)
+        return prim, tfar
+
+    def cast_uv(self, origins: np.ndarray, directions: np.ndarray, far: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`cast` and the hit's barycentric (u, v) (n,) float32 each, zero for a miss
+        (embreex's ``output=1`` ``u`` and ``v``)."""
         o = np.ascontiguousarray(origins, dtype=np.float32)
         d = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(o)
@@ -129,9 +145,38 @@ class Scene:
               else np.ascontiguousarray(far, dtype=np.float32).reshape(n))
         if self._lib is None:
             res = self._embreex.run(o, d, dists=tf.copy(), output=1)
-            return res["primID"].astype(np.int64), np.asarray(res["tfar"], dtype=np.float32)
+            prim = res["primID"].astype(np.int64)
+            hit = prim >= 0
+            return (prim, np.asarray(res["tfar"], dtype=np.float32),
+                    np.where(hit, res["u"], 0).astype(np.float32), np.where(hit, res["v"], 0).astype(np.float32))
         if n == 0:
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
+            z = np.zeros(0, dtype=np.float32)
+            return np.zeros(0, dtype=np.int64), z, z, z
+        prim = np.empty(n, dtype=np.int64)
+        tfar, u, v = (np.empty(n, dtype=np.float32) for _ in range(3))
+        chunks = range(0, n, _CHUNK_RAYS)
+
+        def run(part: range) -> None:
+            for a in part:  # packet buffers a chunk at a time: 88 bytes a ray, never the whole cast
+                b = min(a + _CHUNK_RAYS, n)
+                prim[a:b], tfar[a:b], u[a:b], v[a:b] = self._packets(o[a:b], d[a:b], tf[a:b])
+
+        parts = min(_THREADS, len(chunks)) if n >= 4096 else 1
+        if parts == 1:
+            run(chunks)
+        else:
+            workers = [threading.Thread(target=run, args=(chunks[j::parts],)) for j in range(parts)]
+            for w in workers:
+                w.start()
+            for w in workers:
+                w.join()
+        return prim, tfar, u, v
+
+    def _packets(self, o: np.ndarray, d: np.ndarray, tf: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One chunk of rays through ``rtcIntersect16``, sixteen lanes a call (ctypes lets go of
+        the GIL in each call): (face or -1, tfar, u, v) as :meth:`cast_uv`."""
+        n = len(o)
         k = -(-n // 16)  # packets
         P = _aligned((k, _PACKET_ROWS, 16), np.float32)
         lanes = np.zeros(16 * k, dtype=np.float32)
@@ -149,24 +194,13 @@ class Scene:
         valid.reshape(-1)[:n] = -1  # the last packet's spare lanes stay off
         lib, scene = self._lib, self._scene
         vbase, pbase, step = valid.ctypes.data, P.ctypes.data, P[0].nbytes
-
-        def run(a: int, b: int) -> None:
-            for i in range(a, b):  # packets, not rays (ctypes lets go of the GIL in each call)
-                lib.rtcIntersect16(vbase + 64 * i, scene, pbase + step * i, None)
-
-        parts = _THREADS if k >= 256 else 1
-        cuts = np.linspace(0, k, parts + 1).astype(int)
-        if parts == 1:
-            run(0, k)
-        else:
-            workers = [threading.Thread(target=run, args=(int(cuts[j]), int(cuts[j + 1]))) for j in range(parts)]
-            for w in workers:
-                w.start()
-            for w in workers:
-                w.join()
+        for i in range(k):
+            lib.rtcIntersect16(vbase + 64 * i, scene, pbase + step * i, None)
         prim = U[:, _ROW["primID"]].ravel()[:n].astype(np.int64)
-        prim[prim == _INVALID] = -1
-        return prim, P[:, _ROW["tfar"]].ravel()[:n].copy()
+        miss = prim == _INVALID
+        prim[miss] = -1
+        u, v = (np.where(miss, 0, P[:, _ROW[r]].ravel()[:n]) for r in ("u", "v"))
+        return prim, P[:, _ROW["tfar"]].ravel()[:n], u, v
 
     def __del__(self):
         lib = getattr(self, "_lib", None)
@@ -175,3 +209,48 @@ class Scene:
                 lib.rtcReleaseScene(self._scene)
             if self._device:
                 lib.rtcReleaseDevice(self._device)
+
+
+class _Wrap:
+    """What trimesh's ``ray_pyembree._EmbreeWrap`` is to its intersector, over a :class:`Scene`:
+    the vertices less their minimum (``origin``) times ``scale`` in float32, and ``run`` with
+    the part of embreex's ``EmbreeScene.run`` trimesh and this package call."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, scale: float):
+        v = np.array(vertices, dtype=np.float64)
+        self.origin = v.min(axis=0)
+        self.scale = float(scale)
+        self.scene = Scene(((v - self.origin) * self.scale).astype(np.float32), faces)
+
+    def run(self, origins: np.ndarray, directions: np.ndarray, dists=None, output=None):
+        """Rays in the mesh's coordinates: the first face hit per ray (n,) int32, -1 for a
+        miss; with ``output``, embreex's dict of ``primID``, ``tfar`` (scaled units), ``u``, ``v``."""
+        o = (np.array(origins, dtype=np.float64) - self.origin) * self.scale
+        far = None if dists is None else np.broadcast_to(np.asarray(dists, dtype=np.float32), (len(o),))
+        prim, tfar, u, v = self.scene.cast_uv(o, directions, far)
+        if not output:
+            return prim.astype(np.int32)
+        return {"primID": prim.astype(np.int32), "geomID": np.where(prim >= 0, 0, -1).astype(np.int32),
+                "tfar": tfar, "u": u, "v": v}
+
+
+class Intersector(RayMeshIntersector):
+    """trimesh's Embree intersector (every query of ``RayMeshIntersector``, the same scaling)
+    over a :class:`Scene` built from the mesh's arrays instead of embreex's element copy."""
+
+    @caching.cache_decorator
+    def _scene(self):
+        return _Wrap(self.mesh.vertices, self.mesh.faces, self._scale)
+
+    def __copy__(self, *args):
+        return Intersector(geometry=self.mesh, scale_to_box=self._scale_to_box)
+
+
+def intersector(mesh: trimesh.Trimesh) -> Intersector:
+    """The mesh's Embree ray intersector, kept on the mesh as ``mesh.ray`` (trimesh's own
+    attribute for it), so everything casting rays at the same mesh object shares one scene:
+    the pipeline builds the final mesh's before the inspection's budget forks (the child
+    inherits it), and the report's previews, close-ups and cross-sections use it again."""
+    if not isinstance(mesh.ray, Intersector):
+        mesh.ray = Intersector(mesh)
+    return mesh.ray

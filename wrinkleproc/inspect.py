@@ -27,10 +27,10 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from wrinkleproc import meshio
 from wrinkleproc.config import load_config, load_printers
+from wrinkleproc.embree import intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import changed_faces, edge_counts, to_manifold
-from wrinkleproc.render import intersector
 from wrinkleproc.repair import self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
@@ -118,7 +118,7 @@ def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3, faces: np.
     idx = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, dtype=np.int64)
     eps = 1e-4 * float(mesh.scale or 1.0)
     origins = centres[idx] - normals[idx] * eps
-    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, -normals[idx], multiple_hits=False)
+    locs, ray_idx, tri_idx = intersector(mesh).intersects_location(origins, -normals[idx], multiple_hits=False)
     out = np.full(len(mesh.faces), np.nan)
     if len(ray_idx):
         src = idx[ray_idx]
@@ -198,7 +198,7 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     lift = 3.0 * W + 1.0
     origins = (q[:, None, :] + offs[None, :, None] * b[:, None, :] + lift * n[:, None, :]).reshape(-1, 3)
     dirs = np.repeat(-n, len(offs), axis=0)
-    locs, ridx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    locs, ridx, _ = intersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
     h = np.full(len(origins), np.nan)
     h[ridx] = lift - np.linalg.norm(locs - origins[ridx], axis=1)
     h = h.reshape(len(q), len(offs))

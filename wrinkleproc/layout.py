@@ -21,6 +21,7 @@ from scipy import ndimage
 from skimage import measure
 
 from wrinkleproc.config import section
+from wrinkleproc.embree import intersector
 from wrinkleproc.meshops import (
     closed_oriented,
     cut_by_plane,
@@ -344,7 +345,7 @@ def _column_occupancy(man: m3.Manifold, pitch: float) -> tuple[np.ndarray, np.nd
     origins = np.column_stack([gx.ravel() + 1.3e-4 * pitch, gy.ravel() + 0.7e-4 * pitch, np.full(gx.size, lo[2] - pitch)])
     dirs = np.tile([0.0, 0.0, 1.0], (len(origins), 1))
     tm = trimesh.Trimesh(v, f, process=False)
-    locs, ray_idx, _ = tm.ray.intersects_location(origins, dirs, multiple_hits=True)
+    locs, ray_idx, _ = intersector(tm).intersects_location(origins, dirs, multiple_hits=True)
     occ = np.zeros(shape, dtype=bool)
     if len(locs) == 0:
         return occ, lo

@@ -48,6 +48,7 @@ def drop_caches(mesh: trimesh.Trimesh | None, *keys: str) -> None:
         return
     if not keys:
         mesh._cache.clear()
+        mesh.ray._cache.clear()  # the intersector's Embree scene (keyed to the mesh, not in its cache)
     for k in keys:
         mesh._cache.delete(k)
 

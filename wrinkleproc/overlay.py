@@ -12,7 +12,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from wrinkleproc.render import first_hits, intersector, save_png
+from wrinkleproc.embree import intersector
+from wrinkleproc.render import first_hits, save_png
 
 GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
     (230, 0, 200), (150, 150, 150)

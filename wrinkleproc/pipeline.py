@@ -50,6 +50,7 @@ from wrinkleproc.alignment import AlignmentResult, align_and_project
 from wrinkleproc.budget import Budget, budget_seconds
 from wrinkleproc.carving import CarveResult, Wrinkle3D, carve_mesh, load_strokes3d
 from wrinkleproc.config import ConfigError, load_config, load_printers, section
+from wrinkleproc.embree import intersector
 from wrinkleproc.errors import EXIT_CODES, EXIT_INTERNAL, InputError, Problem, WrinkleprocError, exit_code
 from wrinkleproc.fileio import atomic_path, write_json
 from wrinkleproc.inspect import InspectionReport, inspect_mesh
@@ -57,7 +58,6 @@ from wrinkleproc.landmarks import eye_distance
 from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_frame, layout_for_print
 from wrinkleproc.previews import Previews, ReportImages
 from wrinkleproc.projection import ProjectionResult
-from wrinkleproc.render import intersector
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
 from wrinkleproc.report import write_documents
 from wrinkleproc.suggest import SuggestResult, outline_from_points, suggest_strokes, suggestions_png

@@ -26,8 +26,9 @@ import numpy as np
 import trimesh
 
 from wrinkleproc.config import section
+from wrinkleproc.embree import intersector
 from wrinkleproc.errors import InputError, Problem
-from wrinkleproc.render import first_hits, intersector
+from wrinkleproc.render import first_hits
 
 PARAMS = ("depth_mm", "width_mm", "alpha", "A", "B", "bulge", "profile")
 

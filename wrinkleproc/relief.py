@@ -42,6 +42,7 @@ from scipy.spatial import cKDTree
 from wrinkleproc import layout, shape
 from wrinkleproc.carving import Wrinkle3D
 from wrinkleproc.config import section
+from wrinkleproc.embree import intersector
 from wrinkleproc.meshops import unit
 
 def _defaults() -> dict:
@@ -276,7 +277,7 @@ def wall_limits(mesh: trimesh.Trimesh, wrinkles: list[Wrinkle3D], share: float =
     own = np.concatenate(owner)
     lift = 2.0 * max(w.width for w in wrinkles)  # start outside the skin, so the ray crosses it first
     origins = q + n * lift
-    locs, ridx, _ = mesh.ray.intersects_location(origins, -n, multiple_hits=True)
+    locs, ridx, _ = intersector(mesh).intersects_location(origins, -n, multiple_hits=True)
     t = np.full(len(q), np.nan)
     if len(ridx):
         # hits along each ray sorted by distance: the skin is the hit nearest the sample q

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 from PIL import Image
-from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 from wrinkleproc.camera import Camera
+from wrinkleproc.embree import Intersector, intersector
 from wrinkleproc.fileio import write_bytes
 
 
@@ -36,16 +36,6 @@ class Render:
         return self.face >= 0
 
 
-def intersector(mesh: trimesh.Trimesh):
-    """The mesh's Embree ray intersector (embreex is a dependency: fast, headless, no GPU).
-    trimesh keeps it on the mesh (``mesh.ray``), so everything casting rays at the same
-    mesh object shares one scene: the pipeline builds the final mesh's before the
-    inspection's budget forks (the child inherits it), and the report's previews, close-ups
-    and cross-sections use it again."""
-    rmi = mesh.ray
-    return rmi if isinstance(rmi, RayMeshIntersector) else RayMeshIntersector(mesh)
-
-
 def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, rmi=None):
     """First hit per ray. Returns (face (n,) int64 with -1 for a miss, points (n, 3), t (n,))."""
     rmi = rmi or intersector(mesh)
@@ -62,14 +52,14 @@ def first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarra
     return face, pts, t
 
 
-def primary_hits(rmi: RayMeshIntersector, origins: np.ndarray, directions: np.ndarray
+def primary_hits(rmi: Intersector, origins: np.ndarray, directions: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """First hit per ray straight from Embree, for images: (face (n,) int64, -1 for a miss;
     t (n,), inf for a miss; barycentric coordinates (n, 3), zero for a miss).  Embree's own
     distance and (u, v) in float32 instead of trimesh's float64 plane intersection and
     barycentric solve (a third of a preview's time); measurements use :func:`first_hits`.
     ``directions`` unit length."""
-    res = rmi._scene.run(origins, directions, output=1)  # trimesh's wrapper: scaled, float32
+    res = rmi._scene.run(origins, directions, output=1)  # embree._Wrap: scaled, float32
     face = res["primID"].astype(np.int64)
     hit = face >= 0
     t = np.where(hit, res["tfar"].astype(np.float64) / rmi._scene.scale, np.inf)

@@ -23,11 +23,12 @@ import numpy as np
 import trimesh
 
 from wrinkleproc.camera import Camera, look_at
+from wrinkleproc.embree import intersector
 from wrinkleproc.errors import Problem
 from wrinkleproc.facemesh import FaceMesh, roi_from_points, shared
 from wrinkleproc.photolandmarks import PHOTO_INDEX, AutoLandmarks, _no_face, auto_config, face_points
 from wrinkleproc.projection import front_hits
-from wrinkleproc.render import intersector, render
+from wrinkleproc.render import render
 from wrinkleproc.scanrefine import INPUTS as REFINE_INPUTS
 from wrinkleproc.scanrefine import refine_scan_points
 

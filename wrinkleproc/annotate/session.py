@@ -39,6 +39,7 @@ from PIL import Image
 
 from wrinkleproc import folder as folder_rules
 from wrinkleproc.alignment import align_customer
+from wrinkleproc.embree import intersector
 from wrinkleproc.exif import exif_focal_px
 from wrinkleproc.annotate import live
 from wrinkleproc.annotate import view as views
@@ -48,7 +49,7 @@ from wrinkleproc.fileio import sha256_file, write_json
 from wrinkleproc.landmarks import NAMES, OPTIONAL, RECOMMENDED, eye_distance
 from wrinkleproc.layout import head_frame
 from wrinkleproc.meshio import MeshFileError
-from wrinkleproc.render import intersector, render
+from wrinkleproc.render import render
 from wrinkleproc.jsonfiles import read_json
 from wrinkleproc.validate import (
     check_folder,

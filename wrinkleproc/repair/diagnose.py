@@ -50,8 +50,8 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     the mesh cost what other faces cost (pymeshlab's grid took 65 s on a head with a
     planted spike, this test 5 s; docs/printing.md).  Coordinates go to float32 centred on
     the median vertex, scaled so the central 98 % of the mesh spans 100 units, so stray
-    far-away data does not cost the head its precision.  ``rays``: trimesh's Embree intersector
-    of a mesh with exactly these vertices and faces (``mesh.ray``), to share its scene."""
+    far-away data does not cost the head its precision.  ``rays``: the Embree intersector
+    of a mesh with exactly these vertices and faces (``embree.intersector``), to share its scene."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     out = np.zeros(len(f), dtype=bool)
@@ -211,9 +211,9 @@ class _Rays:
 
     @classmethod
     def of(cls, rays) -> "_Rays":
-        """Over the scene of trimesh's Embree intersector of the same mesh (``mesh.ray``: one
+        """Over the scene of the Embree intersector of the same mesh (``embree.intersector``: one
         scene for inspection's rays and the report's previews)."""
-        wrap = rays._scene  # trimesh.ray.ray_pyembree._EmbreeWrap: .scene, .origin, .scale
+        wrap = rays._scene  # embree._Wrap (or trimesh's _EmbreeWrap): .scene, .origin, .scale
         return cls(wrap.scene, wrap.origin, wrap.scale)
 
     def ulp(self, p: np.ndarray) -> np.ndarray:
