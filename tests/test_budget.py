@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from wrinkleproc import repair
-from wrinkleproc.budget import Budget, OverBudget, StageCrashed, budget_seconds
+from wrinkleproc.budget import Budget, OverBudget, StageCrashed, alongside, budget_seconds
 from wrinkleproc.errors import MeshRejected
 
 
@@ -94,4 +94,26 @@ def test_a_started_stages_deadline_counts_from_its_start():
     assert time.monotonic() - t0 < 4.0  # 2 s from the start, not 2 s from result()
     with Budget("inspect", None).start(int, "x") as job:  # no budget: run at start, raised by result()
         with pytest.raises(ValueError):
+            job.result()
+
+
+def _pid_after(seconds: float) -> int:
+    time.sleep(seconds)
+    return os.getpid()
+
+
+def _fails() -> None:
+    raise ValueError("the child's own error")
+
+
+def test_work_alongside_runs_in_a_child_at_the_same_time_and_its_errors_come_back():
+    """``alongside``: the function runs in another process while this one works (the repair
+    builds its manifold3d solid, which holds the GIL, while a child runs the crossing test)."""
+    t0 = time.monotonic()
+    with alongside("repair", "c5", "scan.ply", _pid_after, 1.0) as job:
+        time.sleep(1.0)  # this process's own work, at the same time
+        pid = job.result()
+    assert pid != os.getpid() and time.monotonic() - t0 < 1.9
+    with pytest.raises(ValueError, match="the child's own error"):
+        with alongside("repair", "c5", "scan.ply", _fails) as job:
             job.result()

@@ -64,6 +64,18 @@ def budget_seconds(stage: str, triangles: int, config: dict | None = None) -> fl
     return float(base) * max(1.0, float(triangles) / float(b["per_triangles"]))
 
 
+#: a child started by :func:`alongside` has no deadline of its own (a week): the stage it serves has one,
+#: and a child dies with its parent (PR_SET_PDEATHSIG)
+_ALONGSIDE_S = 7 * 24 * 3600.0
+
+
+def alongside(stage: str, customer: str, file: str, fn: Callable[..., Any], *args, **kwargs) -> "Running":
+    """``fn(*args, **kwargs)`` in a forked child while this process does other work that holds
+    the GIL (manifold3d's constructor does): :class:`Running`, its result by ``result()``.
+    For work inside a stage that already runs within its budget."""
+    return Budget(stage, _ALONGSIDE_S, customer, file).start(fn, *args, **kwargs)
+
+
 @dataclass
 class Budget:
     """Run a stage function within ``seconds`` (None: in this process, no limit).

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import manifold3d as m3
 import numpy as np
 import trimesh
 
 from wrinkleproc import meshlab
+from wrinkleproc.budget import alongside
 from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, edge_counts, from_manifold, prove, submesh,
                                  surface_area, to_manifold, unit_vector)
 from wrinkleproc.repair import close, fix
@@ -96,6 +96,11 @@ def repair_mesh(
     return solid, rep
 
 
+def _crossings(v: np.ndarray, f: np.ndarray) -> int:
+    """How many faces cross another (:func:`self_intersecting_faces`): a child's result."""
+    return int(self_intersecting_faces(v, f).sum())
+
+
 def _finish(man: m3.Manifold, v: np.ndarray, f: np.ndarray, rep: RepairReport, s: dict, t0: float,
             known_si: int | None, after: dict | None = None) -> tuple[trimesh.Trimesh, RepairReport]:
     """Prove the result with manifold3d, fill in the report, or reject."""
@@ -128,11 +133,13 @@ def _repair(v: np.ndarray, f: np.ndarray, customer: str, file: str, up, forward,
                   and (before["signed_volume"] or 0) > 0)
     man = None
     if topo_clean and not relief_back:  # only a clean solid can skip repair: its manifold3d solid is
-        with ThreadPoolExecutor(1) as pool:  # built while the crossing test runs (both release the GIL)
-            building = pool.submit(to_manifold, v, f)
-            if s["check_self_intersections"]:
-                before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
-            man = building.result()
+        if s["check_self_intersections"]:  # built while a child process runs the crossing test
+            # (manifold3d's constructor holds the GIL: a thread would wait; 1.6-1.9 s at 1.4M faces)
+            with alongside("repair", customer, file, _crossings, v, f) as crossing:
+                man = to_manifold(v, f)
+                before["self_intersecting_faces"] = crossing.result()
+        else:
+            man = to_manifold(v, f)
     elif topo_clean and s["check_self_intersections"]:
         before["self_intersecting_faces"] = int(self_intersecting_faces(v, f).sum())
     rep = RepairReport(customer, file, before=before)
