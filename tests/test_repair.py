@@ -156,6 +156,25 @@ def test_neck_becomes_flat_base(up):
     assert repair.prove(solid.vertices, solid.faces)["status"] == "NoError"
 
 
+def test_directed_edge_counts_from_the_undirected_ones_are_the_sorted_ones():
+    """The directed edges counted from :func:`meshops.edge_counts` (a direction bit, no second
+    sort) give every directed edge the same count, and the same directed edges the same id, as
+    counting them on their own -- on faces flipped here and there, duplicated (some reversed)
+    and on an extra shell, so counts of 0, 1, 2 and more each way all occur."""
+    rng = np.random.default_rng(7)
+    s = trimesh.creation.icosphere(3)
+    v, f = meshfuzz.flip_faces(s.vertices, s.faces, rng, 1.0)
+    v, f = meshfuzz.duplicate_faces(v, f, rng, 0.5)
+    f = np.vstack([f, f[:5, ::-1], f[:3]])
+    alone, alone_inv = meshops.directed_edge_counts(f)
+    fast, fast_inv = meshops.directed_edge_counts(f, meshops.edge_counts(f))
+    assert np.array_equal(alone[alone_inv], fast[fast_inv]) and len(alone) == len(fast)
+    assert len(np.unique(alone_inv * len(fast) + fast_inv)) == len(alone)  # the same directed edges share an id
+    assert set(np.unique(alone)) >= {1, 2, 3}
+    clean = trimesh.creation.icosphere(2).faces
+    assert (meshops.directed_edge_counts(clean, meshops.edge_counts(clean))[0] == 1).all()
+
+
 def test_inside_out_is_turned_outward():
     s = trimesh.creation.icosphere(3, radius=30.0)
     flipped = trimesh.Trimesh(s.vertices, s.faces[:, ::-1], process=False)

@@ -121,12 +121,20 @@ def edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return uniq, counts, inv.reshape(-1)
 
 
-def directed_edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each directed edge (3m,), how many faces traverse it the same way; and inverse."""
+def directed_edge_counts(faces: np.ndarray, _counts: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """How many faces traverse each distinct directed edge the same way, and the inverse: the
+    index of each of the 3m directed edges into those counts.  ``_counts`` is
+    :func:`edge_counts` of ``faces`` when the caller has it already: the directed edges are
+    then its edges and a direction bit, counted without a second sort (0.5 s at 1M faces)."""
     d = edges_of(faces)
-    _, inv, counts = np.unique(edge_key(d[:, 0], d[:, 1], directed=True), return_inverse=True,
-                               return_counts=True)
-    return counts, inv.reshape(-1)
+    if _counts is None:
+        _, inv, counts = np.unique(edge_key(d[:, 0], d[:, 1], directed=True), return_inverse=True,
+                                   return_counts=True)
+        return counts, inv.reshape(-1)
+    slot = 2 * np.asarray(_counts[2]) + (d[:, 0] > d[:, 1])  # an edge and its direction
+    counts = np.bincount(slot, minlength=2 * len(_counts[0]))
+    present = counts > 0
+    return counts[present], (np.cumsum(present) - 1)[slot]
 
 
 def closed_oriented(faces: np.ndarray) -> bool:

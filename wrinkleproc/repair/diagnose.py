@@ -382,7 +382,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
         return out
     ec = edge_counts(faces)
     counts = ec[1]
-    dcounts, _ = directed_edge_counts(faces)
+    dcounts, _ = directed_edge_counts(faces, ec)
     area2 = 2.0 * face_areas(vertices, faces)
     scale = float(np.ptp(vertices, axis=0).max()) or 1.0
     watertight = bool((counts == 2).all())

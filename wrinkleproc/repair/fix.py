@@ -51,8 +51,9 @@ def drop_dangling_faces(v: np.ndarray, f: np.ndarray, rounds: int = 3) -> tuple[
 def bad_faces(f: np.ndarray) -> np.ndarray:
     """Mask (m,) of faces touching an edge that is open, non-manifold, or traversed the same
     way by both of its faces (orientation conflict)."""
-    _, counts, inv = edge_counts(f)
-    dcounts, dinv = directed_edge_counts(f)
+    ec = edge_counts(f)
+    _, counts, inv = ec
+    dcounts, dinv = directed_edge_counts(f, ec)
     bad_edge = (counts[inv] != 2) | (dcounts[dinv] > 1)
     return bad_edge.reshape(-1, 3).any(axis=1)
 
