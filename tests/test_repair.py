@@ -3,6 +3,7 @@ outside opinions from prusa-slicer and admesh; neck to flat base; groove survive
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import subprocess
@@ -419,6 +420,36 @@ def test_self_intersections_found_with_far_away_debris():
     assert bad.any() and (np.abs(c[bad, 0] - 12.5) < 8).all()  # only around the seam
     clean = np.vstack([a.vertices, a.vertices[:3] + 1e7])
     assert not repair.self_intersecting_faces(clean, np.vstack([a.faces, np.array([[0, 1, 2]]) + len(a.vertices)])).any()
+
+
+def test_edges_through_many_layers_find_every_crossing_a_brute_force_test_finds(monkeypatch):
+    """Rays that meet too many surfaces (16 and more: stacked layers, an edge in a flat base)
+    hand their faces to the bounding-sphere search: a tall blade through 24 stacked plates
+    (its long edges each cross 48 plate faces' planes), and far from it a clean sphere the
+    search must not need.  The crossings found are those of a test of every pair of faces."""
+    plates = [trimesh.creation.box((30.0, 30.0, 0.4), trimesh.transformations.translation_matrix((0, 0, 1.5 * i)))
+              for i in range(24)]
+    # off the plates' diagonals: no plate edge touches the blade, only the blade's own edges (each
+    # through 48 faces) see those crossings
+    blade = trimesh.creation.box((0.5, 8.0, 40.0), trimesh.transformations.translation_matrix((8.0, -4.0, 17.0)))
+    ball = trimesh.creation.icosphere(2, radius=6.0)
+    ball.apply_translation((200.0, 0.0, 0.0))
+    parts = plates + [blade, ball]
+    v = np.vstack([p.vertices for p in parts])
+    f = np.vstack([p.faces + off for p, off in zip(parts, np.cumsum([0] + [len(p.vertices) for p in parts[:-1]]))])
+    diag = importlib.import_module("wrinkleproc.repair.diagnose")
+    asked = []
+    near_pairs = diag._near_pairs
+    monkeypatch.setattr(diag, "_near_pairs", lambda v_, f_, A: asked.append(A) or near_pairs(v_, f_, A))
+    got = repair.self_intersecting_faces(v, f)
+    assert asked and len(asked[0]) < len(f) // 2  # the search ran, for the blade's and plates' faces only
+    a, b = np.triu_indices(len(f), 1)
+    ha, hb = diag._crossing_pairs(v, f, a, b, diag.contact_tolerance(v, f))
+    want = np.zeros(len(f), dtype=bool)
+    want[ha] = want[hb] = True
+    assert want.sum() > 48 and np.array_equal(got, want)
+    ball_faces = np.arange(len(f) - len(ball.faces), len(f))
+    assert not got[ball_faces].any()
 
 
 @pytest.mark.shared

@@ -147,9 +147,12 @@ def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     r_max = float(np.quantile(rad, 0.999))
     big = np.flatnonzero(rad > r_max)
-    small = np.flatnonzero(rad <= r_max)
-    tree = cKDTree(centre[small])
     reach = rad[A] + r_max
+    # the tree holds only the centroids that can lie within reach of a face of A: inside the box
+    # of A's centroids grown by the largest reach (a flat base's edges: not the whole head)
+    lo, hi = centre[A].min(axis=0) - reach.max(), centre[A].max(axis=0) + reach.max()
+    small = np.flatnonzero((rad <= r_max) & ((centre >= lo) & (centre <= hi)).all(axis=1))
+    tree = cKDTree(centre[small])
     n = tree.query_ball_point(centre[A], reach, return_length=True)
     if int(n.sum()) + len(A) * len(big) > _BOX_TESTS:
         return None
