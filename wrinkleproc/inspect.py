@@ -26,7 +26,6 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, cKDTree
 
 from wrinkleproc import meshio
-from wrinkleproc.budget import alongside
 from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.embree import intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
@@ -258,16 +257,6 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     return self_intersecting_faces_near(v, f, todo, rays=rays)[0]
 
 
-def _manifold_verdict(v: np.ndarray, f: np.ndarray) -> tuple[str, float, np.ndarray]:
-    """manifold3d's status name, its volume and its parts' signed volumes (k,) (none unless
-    the status is NoError): the inspection's child's result."""
-    man = to_manifold(v, f)
-    status = man.status()
-    if status != m3.Error.NoError:
-        return status.name, 0.0, np.zeros(0)
-    return status.name, float(man.volume()), np.array([p.volume() for p in man.decompose()], dtype=np.float64)
-
-
 def inspect_mesh(
     mesh: trimesh.Trimesh,
     profile: dict,
@@ -293,24 +282,21 @@ def inspect_mesh(
     f = np.asarray(mesh.faces, dtype=np.int64)
     checks: list[Check] = []
 
-    # manifold3d's verdict in a child process while this one tests crossings and walls
-    # (manifold3d's constructor holds the GIL: 1.6 s at 1.4M faces)
-    with alongside("inspect", "", Path(stl_path).name if stl_path else "", _manifold_verdict, v, f) as verdict:
-        _, counts, edge_inv = edge_counts(f)
-        n_si = (int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
-                if self_intersections else None)
-        thickness = face_thickness(mesh)  # the walls, checked below
-        status, volume, vols = verdict.result()
+    _, counts, edge_inv = edge_counts(f)
     bad_edges = int((counts != 2).sum())
     checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,
                          "every edge joins exactly two triangles" if bad_edges == 0
                          else f"{bad_edges} open or non-manifold edge(s): run repair"))
-    ok = status == m3.Error.NoError.name
-    checks.append(_check(MANIFOLD, "pass" if ok else "fail", status, "NoError",
+    man = to_manifold(v, f)
+    status = man.status()
+    ok = status == m3.Error.NoError
+    checks.append(_check(MANIFOLD, "pass" if ok else "fail", status.name, "NoError",
                          "manifold3d accepts the solid" if ok else "manifold3d rejects the mesh: run repair"))
-    vol = volume if ok else float(mesh.volume) if mesh.is_watertight else 0.0
+    vol = float(man.volume()) if ok else float(mesh.volume) if mesh.is_watertight else 0.0
     checks.append(_check(VOLUME, "pass" if vol > 0 else "fail", vol, "> 0",
                          f"{vol:.0f} mm³" if vol > 0 else "no positive volume (inside-out or open): run repair"))
+    parts = man.decompose() if ok else []
+    vols = np.array([p.volume() for p in parts]) if parts else np.zeros(0)
     n_shells = int((vols > 0).sum())
     # a sealed void is a shell with negative volume (manifold3d decompose keeps its orientation)
     n_voids = int((vols < 0).sum())
@@ -320,10 +306,12 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
+        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 
     # wall thickness
+    thickness = face_thickness(mesh)
     min_wall = float(profile["min_wall_mm"])
     warn_wall = float(profile.get("warn_wall_mm") or min_wall)
     labels, areas = thin_regions(mesh, thickness, warn_wall, edges=(counts, edge_inv))
