@@ -230,7 +230,7 @@ def test_restricted_self_intersection_test_equals_the_full_one():
     restricted test flags exactly the faces the full test flags; unplanted, it tests a minority
     of the faces and finds none (like the full test)."""
     from wrinkleproc import repair
-    from wrinkleproc.meshops import changed_faces, faces_near
+    from wrinkleproc.proximity import changed_faces, faces_near
 
     out, proven, M, pts = _carved_sphere_printed()
     v, f = np.asarray(out.vertices), np.asarray(out.faces)
@@ -270,7 +270,8 @@ def test_carving_leaves_faces_outside_the_influence_region_bit_identical():
     """What the restricted test relies on: carving returns every face away from the wrinkle with
     the same three vertex positions, bit for bit, and changes faces only near the stroke."""
     from wrinkleproc import carving, repair
-    from wrinkleproc.meshops import faces_in, match_rows
+    from wrinkleproc.meshops import faces_in
+    from wrinkleproc.proximity import match_rows
 
     solid, _ = repair.repair_mesh(trimesh.creation.icosphere(4, radius=80.0), up=(0, 0, 1))
     th = np.radians(np.linspace(-5, 15, 12))

@@ -16,8 +16,9 @@ from wrinkleproc import boxunion, decimate, embree, inspect, layout, meshio, mes
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
-from wrinkleproc.meshops import (cut_by_plane, faces_in, from_manifold, from_manifold64, point_triangle_distance, prove,
-                                 signed_volumes, submesh, to_manifold64)
+from wrinkleproc.meshops import (cut_by_plane, faces_in, from_manifold, from_manifold64, prove, signed_volumes, submesh,
+                                 to_manifold64)
+from wrinkleproc.proximity import point_triangle_distance
 
 PRINTERS = load_printers()
 SAND = PRINTERS["sandstone_color"]

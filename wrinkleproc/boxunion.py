@@ -17,7 +17,8 @@ import manifold3d as m3
 import numpy as np
 
 from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other, open_edges,
-                                 from_manifold64, match_rows, to_manifold64)
+                                 from_manifold64, to_manifold64)
+from wrinkleproc.proximity import match_rows
 
 
 def in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:

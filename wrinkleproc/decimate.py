@@ -54,7 +54,8 @@ from wrinkleproc.config import section, switch
 from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 open_edges, point_triangle_distance, vertex_mark)
+                                 open_edges, vertex_mark)
+from wrinkleproc.proximity import point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet

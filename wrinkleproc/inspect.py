@@ -30,7 +30,8 @@ from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.embree import intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
-from wrinkleproc.meshops import changed_faces, edge_counts, to_manifold
+from wrinkleproc.meshops import edge_counts, to_manifold
+from wrinkleproc.proximity import changed_faces
 from wrinkleproc.repair import self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
@@ -240,7 +241,7 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
 
     A pair of faces that both stand unchanged since that state cannot cross, nor can a pair
     with a verified face, so only the pairs with a changed, unverified face are tested: the
-    faces moved, added or re-triangulated since (by geometry: :func:`meshops.changed_faces`;
+    faces moved, added or re-triangulated since (by geometry: :func:`proximity.changed_faces`;
     the tolerance is float32 rounding, as the layout passes through manifold3d's float32
     mesh) against the faces near them (:func:`repair.self_intersecting_faces_near`).  Same
     answer as the full test (tests/test_inspect.py).  The full test runs when the faces to

@@ -31,7 +31,8 @@ from wrinkleproc.fileio import write_bytes
 from wrinkleproc.inspect import MIN_WALL
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshio import drop_caches
-from wrinkleproc.meshops import closest_point_near, vertex_normals
+from wrinkleproc.meshops import vertex_normals
+from wrinkleproc.proximity import closest_point_near
 from wrinkleproc.render import PNG_COMPRESS_LEVEL, cast, first_hits, png_bytes, shade, vertex_colour_fn
 from wrinkleproc.shape import cross_section, depth_attenuation, width_attenuation
 

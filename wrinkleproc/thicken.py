@@ -57,8 +57,9 @@ from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, in_box, unite_locally, unite_whole
 from wrinkleproc.embree import Scene
-from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, match_rows,
-                                 signed_volumes, submesh, to_manifold64)
+from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
+                                 submesh, to_manifold64)
+from wrinkleproc.proximity import match_rows
 
 
 def _defaults() -> dict:

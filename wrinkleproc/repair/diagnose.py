@@ -21,11 +21,10 @@ from wrinkleproc.meshops import (
     edge_counts,
     face_areas,
     face_components,
-    faces_near,
     faces_touching,
-    match_rows,
     signed_volumes,
 )
+from wrinkleproc.proximity import faces_near, match_rows
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
@@ -85,7 +84,7 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
                                  rays=None) -> tuple[np.ndarray, np.ndarray]:
     """Crossing faces, tested where a face of ``mask`` takes part: the exact test
     (:func:`self_intersecting_faces`) on the faces that could touch a masked face
-    (:func:`meshops.faces_near`, the masked ones included).  Every crossing pair with a masked
+    (:func:`proximity.faces_near`, the masked ones included).  Every crossing pair with a masked
     face is found; a pair of other faces only when both lie in that neighbourhood.  When the
     neighbourhood is more than half the mesh (a third with ``rays``, the mesh's Embree intersector,
     which the full test shares) the full test runs instead (then cheaper than the subset's

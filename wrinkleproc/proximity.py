@@ -1,0 +1,158 @@
+"""Distances and closest points on triangle meshes as arrays: point to triangle (exact,
+vectorised row by row), the closest surface point near a point, vertices matched between two
+states of a mesh, the faces a change touched, and the faces that could touch a set of faces.
+Split from :mod:`wrinkleproc.meshops` (the topology and manifold3d conversions stay there)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from wrinkleproc.meshops import faces_in, faces_touching
+
+
+def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row."""
+    p = np.asarray(p, dtype=np.float64)
+    q = _closest_to_origin(a - p, b - p, c - p)
+    return np.sqrt(np.einsum("ij,ij->i", q, q))
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k, 3) closest points to p ((k, 3), or (3,) for all rows) on triangles (a, b, c)
+    (k, 3 each), by Voronoi regions of the triangle (Ericson, Real-Time Collision
+    Detection §5.1.5; degenerate triangles fall back to their nearest corner or edge)."""
+    p = np.broadcast_to(np.asarray(p, dtype=np.float64), a.shape)
+    return p + _closest_to_origin(a - p, b - p, c - p)
+
+
+def _closest_to_origin(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(k, 3) closest points to the origin on triangles (a, b, c) given relative to the query
+    point (Ericson §5.1.5 with p = 0: half the temporaries of the general form, 2x faster)."""
+    ab, ac = b - a, c - a
+    d1, d2 = -np.einsum("ij,ij->i", ab, a), -np.einsum("ij,ij->i", ac, a)
+    d3, d4 = -np.einsum("ij,ij->i", ab, b), -np.einsum("ij,ij->i", ac, b)
+    d5, d6 = -np.einsum("ij,ij->i", ab, c), -np.einsum("ij,ij->i", ac, c)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        q = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edges
+        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
+        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
+        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
+    e_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    e_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    e_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    q = np.where(e_bc[:, None], b + (c - b) * t_bc[:, None], q)
+    q = np.where(e_ac[:, None], a + ac * t_ac[:, None], q)
+    q = np.where(e_ab[:, None], a + ab * t_ab[:, None], q)
+    # corners
+    q = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, q)
+    q = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, q)
+    q = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, q)
+    return q
+
+
+def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray,
+                       radius: float) -> tuple[np.ndarray, int] | None:
+    """The closest point on the surface to ``point`` (3,) and its face, searched among the
+    faces with a vertex within ``radius`` (a box) of it, the search box doubled up to 8x
+    until faces are found; None when none are.  A box test over the vertices costs
+    milliseconds at 1M triangles, where an R-tree over all faces costs seconds to build:
+    for a handful of queries near the surface (a wrinkle's centre) this is the cheap way."""
+    p = np.asarray(point, dtype=np.float64)
+    for r in radius * 2.0 ** np.arange(4):
+        near = np.all(np.abs(vertices - p) <= r, axis=1)
+        cand = np.flatnonzero(near[faces].any(axis=1))
+        if len(cand):
+            a, b, c = (vertices[faces[cand, i]] for i in range(3))
+            cp = closest_on_triangles(p, a, b, c)
+            i = int(np.argmin(np.linalg.norm(cp - p, axis=1)))
+            return cp[i], int(cand[i])
+    return None
+
+
+
+def match_rows(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
+    """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
+    hash of the coordinates' bits, sorted, then verified."""
+    def mix(x):  # splitmix64's finaliser: every input bit reaches every output bit
+        with np.errstate(over="ignore"):
+            x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            return x ^ (x >> np.uint64(31))
+
+    def h(a):  # coordinates from float32 scans end in 29 zero bits: a plain multiply would drop their high bits
+        b = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3).view(np.uint64)
+        return mix(b[:, 0] ^ mix(b[:, 1] ^ mix(b[:, 2])))
+    hi = h(V)
+    order = np.argsort(hi, kind="stable")
+    hs = hi[order]
+    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
+    cand = order[pos]
+    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
+    return np.where(ok, cand, -1)
+
+
+def match_points(V: np.ndarray, Vo: np.ndarray, tol: float) -> np.ndarray:
+    """For each row of Vo, the index of a row of V within ``tol`` (the nearest; -1 if none)."""
+    if len(V) == 0 or len(Vo) == 0:
+        return np.full(len(Vo), -1, dtype=np.int64)
+    d, i = cKDTree(V).query(Vo, distance_upper_bound=tol)
+    return np.where(np.isfinite(d), i, -1).astype(np.int64)
+
+
+def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndarray, ref_faces: np.ndarray,
+                  tol: float) -> np.ndarray:
+    """(m,) bool: faces of a mesh that are not faces of a reference mesh, comparing by
+    geometry (each corner within ``tol`` of the reference face's corner), not by index:
+    whatever a stage did, a face it moved, added or re-triangulated counts as changed."""
+    idx = match_points(np.asarray(ref_vertices, dtype=np.float64), np.asarray(vertices, dtype=np.float64), tol)
+    mapped = idx[np.asarray(faces, dtype=np.int64)]
+    kept = (mapped >= 0).all(axis=1)
+    out = np.ones(len(faces), dtype=bool)
+    out[kept] = ~faces_in(mapped[kept], ref_faces, len(ref_vertices))
+    return out
+
+
+def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
+               touching: np.ndarray | None = None) -> np.ndarray:
+    """(m,) bool: the faces that could touch a face in ``mask`` (those included), by
+    bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
+    cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
+    included and searched around one by one, so the query radius stays that of ordinary
+    faces; ordinary faces are tested by their distance to the nearest masked centroid (those
+    sharing a vertex with a masked face are near without a test: their spheres meet there;
+    ``touching``: :func:`faces_touching` of ``mask`` when the caller has it)."""
+    mask = np.asarray(mask, dtype=bool)
+    out = mask.copy()
+    if not mask.any() or mask.all():
+        return out
+    faces = np.asarray(faces)
+    out |= faces_touching(faces, mask, len(vertices)) if touching is None else touching
+    tri = vertices[faces]
+    centre = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
+    big = rad > 4.0 * float(np.percentile(rad, 99))  # refined regions make the median small: not a measure of "big"
+    out |= big
+    small = np.flatnonzero(~big)
+    if len(small) == 0:
+        return out
+    r_small = float(rad[small].max())
+    m_small = np.flatnonzero(mask & ~big)
+    ask = small[~out[small]]
+    if len(m_small) and len(ask):
+        reach = float(rad[m_small].max()) + r_small
+        d, _ = cKDTree(centre[m_small]).query(centre[ask], distance_upper_bound=reach)
+        out[ask[np.isfinite(d)]] = True
+    m_big = np.flatnonzero(mask & big)
+    if len(m_big):  # few (a plinth's, a cut's): their neighbourhoods one by one
+        hits = cKDTree(centre[small]).query_ball_point(centre[m_big], rad[m_big] + r_small)
+        near = [np.asarray(h, dtype=np.int64) for h in hits]
+        out[small[np.concatenate(near)]] = True
+    return out
