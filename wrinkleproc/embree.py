@@ -211,14 +211,16 @@ class Scene:
                 lib.rtcReleaseDevice(self._device)
 
 
-class _Wrap:
-    """What trimesh's ``ray_pyembree._EmbreeWrap`` is to its intersector, over a :class:`Scene`:
-    the vertices less their minimum (``origin``) times ``scale`` in float32, and ``run`` with
-    the part of embreex's ``EmbreeScene.run`` trimesh and this package call."""
+class ScaledScene:
+    """A :class:`Scene` of a mesh in trimesh's ray coordinates, as trimesh's
+    ``ray_pyembree._EmbreeWrap`` is to its intersector: the vertices less their minimum
+    (``origin``) times ``scale`` in float32 (``scene``); ``run`` with the part of embreex's
+    ``EmbreeScene.run`` trimesh and this package call.  Thickening's rays use it directly."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, scale: float):
-        v = np.array(vertices, dtype=np.float64)
-        self.origin = v.min(axis=0)
+        v = np.asarray(vertices, dtype=np.float64)
+        # column by column: numpy reduces the long axis of an (n, 3) array 6-10x slower (same values)
+        self.origin = np.array([v[:, j].min() for j in range(v.shape[1])])
         self.scale = float(scale)
         self.scene = Scene(((v - self.origin) * self.scale).astype(np.float32), faces)
 
@@ -240,7 +242,7 @@ class Intersector(RayMeshIntersector):
 
     @caching.cache_decorator
     def _scene(self):
-        return _Wrap(self.mesh.vertices, self.mesh.faces, self._scale)
+        return ScaledScene(self.mesh.vertices, self.mesh.faces, self._scale)
 
     def __copy__(self, *args):
         return Intersector(geometry=self.mesh, scale_to_box=self._scale_to_box)

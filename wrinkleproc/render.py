@@ -59,7 +59,7 @@ def primary_hits(rmi: Intersector, origins: np.ndarray, directions: np.ndarray
     distance and (u, v) in float32 instead of trimesh's float64 plane intersection and
     barycentric solve (a third of a preview's time); measurements use :func:`first_hits`.
     ``directions`` unit length."""
-    res = rmi._scene.run(origins, directions, output=1)  # embree._Wrap: scaled, float32
+    res = rmi._scene.run(origins, directions, output=1)  # embree.ScaledScene: scaled, float32
     face = res["primID"].astype(np.int64)
     hit = face >= 0
     t = np.where(hit, res["tfar"].astype(np.float64) / rmi._scene.scale, np.inf)

@@ -9,7 +9,7 @@ How (library operations where they exist):
 
 1. **Where.**  Wall thickness per face by one inward ray (``inspect.face_thickness``, the
    inspection's own rule: the stage fixes what the inspection would fail; its rays are cast
-   in an :class:`embree.Scene` built from the arrays with trimesh's transform, so each reads
+   in an :class:`embree.ScaledScene` built from the arrays with trimesh's transform, so each reads
    what ``face_thickness`` reads, bit for bit).  On large meshes
    the rays are cast from an area-uniform sample of faces first (a probe every
    ``probe_area_mm2`` of print surface), then from every face near a thin probe.  Thin
@@ -56,7 +56,7 @@ from skimage import measure
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, in_box, unite_locally, unite_whole
-from wrinkleproc.embree import Scene
+from wrinkleproc.embree import ScaledScene
 from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
                                  submesh, to_manifold64)
 from wrinkleproc.proximity import match_rows
@@ -131,7 +131,7 @@ def _hi(P: np.ndarray) -> np.ndarray:
 
 
 def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
-    """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.Scene`: the
+    """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.ScaledScene`: the
     arrays handed to Embree as they are) with trimesh's own transform
     (``trimesh.ray.ray_pyembree``: the vertices less their minimum, times 100 / the diagonal
     of the used vertices' box, in float32), so every ray finds the face
@@ -143,10 +143,8 @@ def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.nd
     ext = _hi(V[used]) - _lo(V[used])
     diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
     diag = diag if diag >= trimesh.tol.zero else 1.0
-    origin = _lo(V)
-    k = 100.0 / diag
-    scene = Scene(((V - origin) * k).astype(np.float32), F)
-    return {"scene": scene, "origin": origin, "k": k, "diag": diag, "V": V, "F": F, "normals": normals,
+    rays = ScaledScene(V, F, 100.0 / diag)
+    return {"scene": rays.scene, "origin": rays.origin, "k": rays.scale, "diag": diag, "V": V, "F": F, "normals": normals,
             "centres": centres}
 
 

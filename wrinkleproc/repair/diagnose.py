@@ -215,7 +215,7 @@ class _Rays:
     def of(cls, rays) -> "_Rays":
         """Over the scene of the Embree intersector of the same mesh (``embree.intersector``: one
         scene for inspection's rays and the report's previews)."""
-        wrap = rays._scene  # embree._Wrap (or trimesh's _EmbreeWrap): .scene, .origin, .scale
+        wrap = rays._scene  # embree.ScaledScene (or trimesh's _EmbreeWrap): .scene, .origin, .scale
         return cls(wrap.scene, wrap.origin, wrap.scale)
 
     def ulp(self, p: np.ndarray) -> np.ndarray:
