@@ -526,3 +526,34 @@ def test_contacts_at_float_resolution_are_not_crossings_wherever_the_origin(dept
     assert np.flatnonzero(bad).tolist() == ([len(f) - 2, len(f) - 1] if crossing else [])
     stray = np.random.default_rng(3).uniform(-500, 2000, (len(v) // 2, 3))
     assert np.array_equal(repair.self_intersecting_faces(np.vstack([v, stray]), f), bad)
+
+
+def test_faces_near_holds_every_face_that_crosses_a_masked_one_and_none_far_from_them():
+    """proximity.faces_near (the neighbourhood the restricted self-intersection test searches):
+    on a soup of triangles of every size (a few 20x the rest, like a plinth's), the masked faces
+    in one corner, every face a test of every pair finds crossing a masked face is in it, and no
+    face whose box misses the masked faces' box is (the box prefilter)."""
+    from wrinkleproc.proximity import boxes_meet, faces_near
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    c = rng.uniform(0.0, 60.0, (n, 3))
+    size = np.where(rng.random(n) < 0.01, 25.0, 3.0)[:, None, None]
+    v = (c[:, None, :] + rng.normal(size=(n, 3, 3)) * size).reshape(-1, 3)
+    f = np.arange(3 * n).reshape(n, 3)
+    mask = (c < 20.0).all(axis=1)
+    got = faces_near(v, f, mask)
+    diag = importlib.import_module("wrinkleproc.repair.diagnose")
+    a = np.repeat(np.flatnonzero(mask), n)
+    b = np.tile(np.arange(n), int(mask.sum()))
+    ha, hb = diag._crossing_pairs(v, f, a, b)
+    cross = np.zeros(n, dtype=bool)
+    cross[hb] = True
+    assert (cross & ~mask).sum() > 20 and not cross[~got].any()
+    assert got[mask].all()
+    meet = boxes_meet(v, f, v[f[mask].ravel()])
+    assert (~meet).sum() > n // 4 and not got[~meet].any()
+    # the prefilter itself, against the boxes computed plainly
+    lo, hi = v[f[mask].ravel()].min(axis=0), v[f[mask].ravel()].max(axis=0)
+    tri = v[f]
+    np.testing.assert_array_equal(meet, ((tri.min(axis=1) <= hi) & (tri.max(axis=1) >= lo)).all(axis=1))

@@ -130,15 +130,22 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
     near_v = np.zeros(len(V), dtype=bool)
     if len(F) == 0:
         return np.zeros(0, dtype=bool)
-    for pts, radius in lines:  # a few wrinkles, not faces
-        p = np.asarray(pts, dtype=np.float64)
-        if len(p) < 2 or not radius > 0:
-            continue
-        lo, hi = p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius
-        box = np.flatnonzero(np.all((V >= lo) & (V <= hi), axis=1))
+    lines = [(np.asarray(p, dtype=np.float64), float(r)) for p, r in lines]
+    lines = [(p, r) for p, r in lines if len(p) >= 2 and r > 0]
+    if not lines:
+        return np.zeros(len(F), dtype=bool)
+    # the vertices and faces inside the box around every line, once (the whole mesh once, not a
+    # pass over it per wrinkle); each wrinkle's own box is searched within them
+    lo = np.min([p.min(axis=0) - 3 * r for p, r in lines], axis=0)
+    hi = np.max([p.max(axis=0) + 3 * r for p, r in lines], axis=0)
+    in_all = np.flatnonzero(_in_box(V, lo, hi))
+    V_all = V[in_all]
+    F_all = F[any_of(vertex_mark(in_all, len(V)), F)]
+    for p, radius in lines:  # a few wrinkles, not faces
+        box = in_all[_in_box(V_all, p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius)]
         if len(box) == 0:
             continue
-        fb = F[any_of(vertex_mark(box, len(V)), F)]
+        fb = F_all[any_of(vertex_mark(box, len(V)), F_all)]
         e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
         band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
         step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
@@ -146,9 +153,17 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
         s = np.r_[0.0, np.cumsum(seg)]
         ts = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step) + 1))
         q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
-        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step)
+        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step, workers=2)
         near_v[box[np.isfinite(d)]] = True
     return any_of(near_v, F)
+
+
+def _in_box(V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(n,) bool: rows of V inside the box [lo, hi] (column by column: no (n, 3) temporaries)."""
+    out = (V[:, 0] >= lo[0]) & (V[:, 0] <= hi[0])
+    for k in (1, 2):
+        out &= (V[:, k] >= lo[k]) & (V[:, k] <= hi[k])
+    return out
 
 
 def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,

@@ -124,35 +124,53 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
                touching: np.ndarray | None = None) -> np.ndarray:
     """(m,) bool: the faces that could touch a face in ``mask`` (those included), by
     bounding spheres (centroid, farthest corner): two triangles whose spheres are apart
-    cannot meet.  Faces far larger than the rest (a plinth's, a cut plane's) are always
-    included and searched around one by one, so the query radius stays that of ordinary
-    faces; ordinary faces are tested by their distance to the nearest masked centroid (those
-    sharing a vertex with a masked face are near without a test: their spheres meet there;
-    ``touching``: :func:`faces_touching` of ``mask`` when the caller has it)."""
+    cannot meet.  Only faces whose bounding box meets the masked faces' box are looked at (a
+    face that touches one lies partly inside it: a few masked faces of a large mesh cost what
+    their neighbourhood costs).  Among those, faces far larger than the rest (a plinth's, a
+    cut plane's) are always included and searched around one by one, so the query radius
+    stays that of ordinary faces; ordinary faces are tested by their distance to the nearest
+    masked centroid (those sharing a vertex with a masked face are near without a test: their
+    spheres meet there; ``touching``: :func:`faces_touching` of ``mask`` when the caller has it)."""
     mask = np.asarray(mask, dtype=bool)
     out = mask.copy()
     if not mask.any() or mask.all():
         return out
     faces = np.asarray(faces)
+    vertices = np.asarray(vertices)
     out |= faces_touching(faces, mask, len(vertices)) if touching is None else touching
-    tri = vertices[faces]
+    cand = np.flatnonzero(boxes_meet(vertices, faces, vertices[faces[mask].ravel()]) & ~out | mask)
+    tri = vertices[faces[cand]]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     big = rad > 4.0 * float(np.percentile(rad, 99))  # refined regions make the median small: not a measure of "big"
-    out |= big
-    small = np.flatnonzero(~big)
+    out[cand[big]] = True
+    small = np.flatnonzero(~big)  # positions in cand
     if len(small) == 0:
         return out
     r_small = float(rad[small].max())
-    m_small = np.flatnonzero(mask & ~big)
-    ask = small[~out[small]]
+    is_m = mask[cand]
+    m_small = np.flatnonzero(is_m & ~big)
+    ask = small[~out[cand[small]]]
     if len(m_small) and len(ask):
         reach = float(rad[m_small].max()) + r_small
         d, _ = cKDTree(centre[m_small]).query(centre[ask], distance_upper_bound=reach)
-        out[ask[np.isfinite(d)]] = True
-    m_big = np.flatnonzero(mask & big)
+        out[cand[ask[np.isfinite(d)]]] = True
+    m_big = np.flatnonzero(is_m & big)
     if len(m_big):  # few (a plinth's, a cut's): their neighbourhoods one by one
         hits = cKDTree(centre[small]).query_ball_point(centre[m_big], rad[m_big] + r_small)
         near = [np.asarray(h, dtype=np.int64) for h in hits]
-        out[small[np.concatenate(near)]] = True
+        out[cand[small[np.concatenate(near)]]] = True
     return out
+
+
+def boxes_meet(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(m,) bool: faces whose bounding box meets the bounding box of ``points`` (k, 3): a face
+    misses it only when its three corners lie beyond the same side (a 6-bit side code per
+    vertex, and-ed over the corners: no (m, 3, 3) gather)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    code = np.zeros(len(vertices), dtype=np.uint8)
+    for k in range(3):
+        code |= (vertices[:, k] < lo[k]).astype(np.uint8) << (2 * k)
+        code |= (vertices[:, k] > hi[k]).astype(np.uint8) << (2 * k + 1)
+    c = code[faces]
+    return (c[:, 0] & c[:, 1] & c[:, 2]) == 0
