@@ -313,6 +313,31 @@ def test_intersector_answers_what_trimeshs_embree_intersector_answers():
     assert "_scene" not in ours._cache.cache
 
 
+def test_rays_on_one_thread_or_two_answer_the_same(monkeypatch):
+    """Scene.cast_uv casts its first rays on the calling thread and the rest on one thread or two
+    as their cost says (benchmarks/bench_rays.py): forced either way, over the probe, several
+    packet buffers and a last partial packet, every face, distance and (u, v) is the same, and
+    the same as every ray cast alone in a batch of its own."""
+    part = _fin_part(0.5)
+    v, f = trimesh.remesh.subdivide_to_size(part.vertices, part.faces, 0.8)
+    scene = embree.Scene(np.asarray(v, dtype=np.float32), f)
+    n = 2 * embree._CHUNK_RAYS + embree._PROBE_RAYS + 7
+    o, d = _rays_through(trimesh.Trimesh(v, f, process=False), n, 11)
+    o, d = o.astype(np.float32), d.astype(np.float32)
+    far = np.random.default_rng(2).uniform(0.5, 30.0, n).astype(np.float32)
+    answers = []
+    for us in (float("inf"), 0.0):  # never two threads; always
+        monkeypatch.setattr(embree, "_TWO_THREADS_US", us)
+        answers.append(scene.cast_uv(o, d, far))
+    assert all(np.array_equal(a, b) for a, b in zip(*answers))
+    prim = answers[0][0]
+    assert len(prim) == n and 0.1 < (prim >= 0).mean() < 0.9
+    some = np.random.default_rng(3).choice(n, 50, replace=False)
+    alone = [scene.cast_uv(o[i:i + 1], d[i:i + 1], far[i:i + 1]) for i in some]
+    for k in range(4):
+        assert np.array_equal(np.concatenate([a[k] for a in alone]), answers[1][k][some]), k
+
+
 @pytest.mark.shared
 def test_thickening_rays_are_the_inspections(shared_meshes):
     """Thickening's own rays (one scene from the arrays, trimesh's transform) read the wall

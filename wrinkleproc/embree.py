@@ -5,7 +5,9 @@ indexing: 0.7 s for a 1M-triangle head on an idle core, 1.5-2.5 s when the machi
 shared, more than Embree then needs to build its BVH and cast every ray of the stage.
 :class:`Scene` hands Embree the arrays themselves instead (``rtcSetSharedGeometryBuffer``,
 through ctypes on the ``libembree4`` that the embreex wheel ships and has loaded) and casts
-the rays sixteen at a time (``rtcIntersect16``), on two threads (ctypes lets go of the GIL).
+the rays sixteen at a time (``rtcIntersect16``; ctypes lets go of the GIL in each call), on two
+threads when the rays are costly enough for a second thread to pay (each call hands the GIL
+over: a preview's primary rays cast faster on one; ``benchmarks/bench_rays.py``).
 Same library, same scene flags (robust) and the same float32 input as embreex, so the same
 first hit per ray (tests/test_printprep.py compares the two on a real head).  Where that
 library cannot be found (another platform's wheel layout), :class:`Scene` is embreex's own
@@ -23,6 +25,7 @@ import ctypes
 import glob
 import os
 import threading
+import time
 
 import embreex
 import numpy as np
@@ -44,6 +47,9 @@ _ROW = {"org": 0, "dir": 4, "tfar": 8, "mask": 9, "u": 15, "v": 16, "primID": 17
 _PACKET_ROWS = 22  # 21 used at most, one spare: 1,408 bytes, a multiple of the 64-byte alignment
 _THREADS = max(1, min(2, os.cpu_count() or 1))
 _CHUNK_RAYS = 1 << 16  # rays a packet buffer holds (5.8 MB)
+#: rays cast first, on the calling thread, to time them; the rest on two threads only when they took
+#: at least _TWO_THREADS_US a ray (one thread is faster below ~0.4 us: benchmarks/bench_rays.py)
+_PROBE_RAYS, _TWO_THREADS_US = 8192, 0.4
 
 _lib_state: dict = {}
 
@@ -154,18 +160,26 @@ class Scene:
             return np.zeros(0, dtype=np.int64), z, z, z
         prim = np.empty(n, dtype=np.int64)
         tfar, u, v = (np.empty(n, dtype=np.float32) for _ in range(3))
-        chunks = range(0, n, _CHUNK_RAYS)
 
-        def run(part: range) -> None:
-            for a in part:  # packet buffers a chunk at a time: 88 bytes a ray, never the whole cast
-                b = min(a + _CHUNK_RAYS, n)
-                prim[a:b], tfar[a:b], u[a:b], v[a:b] = self._packets(o[a:b], d[a:b], tf[a:b])
+        def run(a: int, b: int) -> None:  # packet buffers a chunk at a time: 88 bytes a ray, never the whole cast
+            prim[a:b], tfar[a:b], u[a:b], v[a:b] = self._packets(o[a:b], d[a:b], tf[a:b])
 
-        parts = min(_THREADS, len(chunks)) if n >= 4096 else 1
+        # a second thread pays only for costly rays: each packet call hands the GIL over, and waking
+        # the other thread costs more than a packet of cheap rays (a preview's primary rays: 0.20 us
+        # a ray on one thread, 0.27 on two; inward thickness rays 6.3 -> 3.5; edge rays 1.2 -> 0.7).
+        # The first rays, cast on this thread, tell which: the same hits either way
+        a = min(n, _PROBE_RAYS)
+        t0 = time.perf_counter()
+        run(0, a)
+        cheap = (time.perf_counter() - t0) < _TWO_THREADS_US * 1e-6 * a
+        chunks = [(c, min(c + _CHUNK_RAYS, n)) for c in range(a, n, _CHUNK_RAYS)]
+        parts = 1 if cheap or len(chunks) < 2 else min(_THREADS, len(chunks))
         if parts == 1:
-            run(chunks)
+            for c in chunks:
+                run(*c)
         else:
-            workers = [threading.Thread(target=run, args=(chunks[j::parts],)) for j in range(parts)]
+            workers = [threading.Thread(target=lambda part: [run(*c) for c in part], args=(chunks[j::parts],))
+                       for j in range(parts)]
             for w in workers:
                 w.start()
             for w in workers:
