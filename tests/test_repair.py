@@ -557,3 +557,32 @@ def test_faces_near_holds_every_face_that_crosses_a_masked_one_and_none_far_from
     lo, hi = v[f[mask].ravel()].min(axis=0), v[f[mask].ravel()].max(axis=0)
     tri = v[f]
     np.testing.assert_array_equal(meet, ((tri.min(axis=1) <= hi) & (tri.max(axis=1) >= lo)).all(axis=1))
+
+
+def test_changed_faces_of_a_few_faces_match_those_of_the_whole_mesh():
+    """proximity.changed_faces asked about a few faces of a large mesh (a decimation's unverified
+    faces) matches only their vertices, against the reference in their box: the same answer as
+    for the whole mesh, face for face; a moved vertex's faces, a re-triangulated pair and a
+    renumbered mesh are found (by geometry, not by index)."""
+    from wrinkleproc.proximity import changed_faces
+
+    ref = trimesh.creation.icosphere(4, radius=40.0)
+    R, RF = np.asarray(ref.vertices), np.asarray(ref.faces)
+    rng = np.random.default_rng(5)
+    perm = rng.permutation(len(R))  # the same surface, vertices renumbered
+    inv = np.argsort(perm)
+    V, F = R[perm].copy(), inv[RF]
+    V[inv[7]] += [0.0, 0.0, 0.5]  # one vertex moved
+    e = meshops.edges_of(F)  # one edge flipped: its two faces re-triangulated
+    a, b = e[30]
+    two = np.flatnonzero(((F == a) | (F == b)).sum(axis=1) == 2)
+    c = [int(np.setdiff1d(F[t], [a, b])[0]) for t in two]
+    F = F.copy()
+    F[two[0]], F[two[1]] = [c[0], c[1], b], [c[1], c[0], a]
+    tol = 1e-9
+    whole = changed_faces(V, F, R, RF, tol)
+    moved = np.flatnonzero((F == inv[7]).any(axis=1))
+    assert whole[moved].all() and whole[two].all() and whole.sum() == len(moved) + len(two)
+    for sub in (np.r_[moved, two, rng.choice(len(F), 40, replace=False)], rng.choice(len(F), 60, replace=False)):
+        assert 2 * len(np.unique(F[sub])) < len(V)  # the few-faces path
+        np.testing.assert_array_equal(changed_faces(V, F[sub], R, RF, tol), whole[sub])

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from wrinkleproc.meshops import faces_in, faces_touching
+from wrinkleproc.meshops import all_of, faces_in, faces_touching, vertex_mark
 
 
 def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -111,12 +111,32 @@ def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
                   tol: float) -> np.ndarray:
     """(m,) bool: faces of a mesh that are not faces of a reference mesh, comparing by
     geometry (each corner within ``tol`` of the reference face's corner), not by index:
-    whatever a stage did, a face it moved, added or re-triangulated counts as changed."""
-    idx = match_points(np.asarray(ref_vertices, dtype=np.float64), np.asarray(vertices, dtype=np.float64), tol)
-    mapped = idx[np.asarray(faces, dtype=np.int64)]
+    whatever a stage did, a face it moved, added or re-triangulated counts as changed.
+    When ``faces`` use under half the vertices (a few faces of a large mesh), only theirs are
+    matched, against the reference vertices in their box grown by ``tol``, and compared with
+    the reference faces on those vertices: a small tree and a few keys, not the whole mesh's."""
+    V = np.asarray(vertices, dtype=np.float64)
+    R = np.asarray(ref_vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    ref_faces = np.asarray(ref_faces, dtype=np.int64).reshape(-1, 3)
+    used = np.flatnonzero(vertex_mark(faces, len(V)))
+    if 2 * len(used) >= len(V) or len(R) == 0:
+        idx = match_points(R, V, tol)
+    else:
+        idx = np.full(len(V), -1, dtype=np.int64)
+        Vu = V[used]
+        lo, hi = Vu.min(axis=0) - tol, Vu.max(axis=0) + tol
+        box = (R[:, 0] >= lo[0]) & (R[:, 0] <= hi[0])
+        for k in (1, 2):
+            box &= (R[:, k] >= lo[k]) & (R[:, k] <= hi[k])
+        near = np.flatnonzero(box)
+        got = match_points(R[near], Vu, tol)
+        idx[used] = np.where(got >= 0, near[np.maximum(got, 0)], -1)
+        ref_faces = ref_faces[all_of(box, ref_faces)]  # a face matched lies on matched vertices only
+    mapped = idx[faces]
     kept = (mapped >= 0).all(axis=1)
     out = np.ones(len(faces), dtype=bool)
-    out[kept] = ~faces_in(mapped[kept], ref_faces, len(ref_vertices))
+    out[kept] = ~faces_in(mapped[kept], ref_faces, len(R))
     return out
 
 
