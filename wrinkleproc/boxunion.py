@@ -5,8 +5,8 @@ the patch of the solid in a box around the part (docs/printing.md "Thin-wall thi
 the strip of faces that reach the box's slab along one axis) and caps it;
 :func:`unite_locally` unites that patch and the part with manifold3d's exact boolean and
 splices the result back in where the patch's rim was left as it was; :func:`unite_whole`
-is the fallback, the union with the whole solid.  The box test (:func:`in_box`) is
-thickening's too.
+is the fallback, the union with the whole solid.  The box test is :func:`proximity.in_box`
+(thickening and decimation use it too).
 """
 
 from __future__ import annotations
@@ -18,16 +18,7 @@ import numpy as np
 
 from wrinkleproc.meshops import (all_of, compact, cut_by_plane, edge_key, edges_of, faces_in_each_other, open_edges,
                                  from_manifold64, to_manifold64)
-from wrinkleproc.proximity import match_rows
-
-
-def in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
-    """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns."""
-    out = np.ones(len(P), dtype=bool)
-    for ax in range(3):
-        c = P[:, ax]
-        out &= (c > lo[ax]) & (c < hi[ax]) if strict else (c >= lo[ax]) & (c <= hi[ax])
-    return out
+from wrinkleproc.proximity import in_box, match_rows
 
 
 def edge_scale(V: np.ndarray, F: np.ndarray, areas: np.ndarray, slab: m3.Manifold) -> float:

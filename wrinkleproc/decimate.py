@@ -55,7 +55,7 @@ from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
                                  open_edges, vertex_mark)
-from wrinkleproc.proximity import point_triangle_distance
+from wrinkleproc.proximity import in_box, point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
@@ -138,11 +138,11 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
     # pass over it per wrinkle); each wrinkle's own box is searched within them
     lo = np.min([p.min(axis=0) - 3 * r for p, r in lines], axis=0)
     hi = np.max([p.max(axis=0) + 3 * r for p, r in lines], axis=0)
-    in_all = np.flatnonzero(_in_box(V, lo, hi))
+    in_all = np.flatnonzero(in_box(V, lo, hi))
     V_all = V[in_all]
     F_all = F[any_of(vertex_mark(in_all, len(V)), F)]
     for p, radius in lines:  # a few wrinkles, not faces
-        box = in_all[_in_box(V_all, p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius)]
+        box = in_all[in_box(V_all, p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius)]
         if len(box) == 0:
             continue
         fb = F_all[any_of(vertex_mark(box, len(V)), F_all)]
@@ -156,14 +156,6 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
         d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step, workers=2)
         near_v[box[np.isfinite(d)]] = True
     return any_of(near_v, F)
-
-
-def _in_box(V: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(n,) bool: rows of V inside the box [lo, hi] (column by column: no (n, 3) temporaries)."""
-    out = (V[:, 0] >= lo[0]) & (V[:, 0] <= hi[0])
-    for k in (1, 2):
-        out &= (V[:, k] >= lo[k]) & (V[:, k] <= hi[k])
-    return out
 
 
 def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,

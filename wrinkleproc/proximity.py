@@ -11,6 +11,16 @@ from scipy.spatial import cKDTree
 from wrinkleproc.meshops import all_of, faces_in, faces_touching, vertex_mark
 
 
+def in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
+    """(k,) bool: rows of P inside [lo, hi] (``strict``: the open box), by columns (numpy reduces the
+    short axis of an (n, 3) array several times slower)."""
+    out = np.ones(len(P), dtype=bool)
+    for ax in range(3):
+        c = P[:, ax]
+        out &= (c > lo[ax]) & (c < hi[ax]) if strict else (c >= lo[ax]) & (c <= hi[ax])
+    return out
+
+
 def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """(k,) distances from points p (k, 3) to triangles (a, b, c) (k, 3 each), row by row."""
     p = np.asarray(p, dtype=np.float64)
@@ -126,9 +136,7 @@ def changed_faces(vertices: np.ndarray, faces: np.ndarray, ref_vertices: np.ndar
         idx = np.full(len(V), -1, dtype=np.int64)
         Vu = V[used]
         lo, hi = Vu.min(axis=0) - tol, Vu.max(axis=0) + tol
-        box = (R[:, 0] >= lo[0]) & (R[:, 0] <= hi[0])
-        for k in (1, 2):
-            box &= (R[:, k] >= lo[k]) & (R[:, k] <= hi[k])
+        box = in_box(R, lo, hi)
         near = np.flatnonzero(box)
         got = match_points(R[near], Vu, tol)
         idx[used] = np.where(got >= 0, near[np.maximum(got, 0)], -1)

@@ -55,11 +55,11 @@ from skimage import measure
 
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
-from wrinkleproc.boxunion import edge_scale, in_box, unite_locally, unite_whole
+from wrinkleproc.boxunion import edge_scale, unite_locally, unite_whole
 from wrinkleproc.embree import ScaledScene
 from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
                                  submesh, to_manifold64)
-from wrinkleproc.proximity import match_rows
+from wrinkleproc.proximity import in_box, match_rows
 
 
 def _defaults() -> dict:
