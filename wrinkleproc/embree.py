@@ -161,25 +161,24 @@ class Scene:
         prim = np.empty(n, dtype=np.int64)
         tfar, u, v = (np.empty(n, dtype=np.float32) for _ in range(3))
 
-        def run(a: int, b: int) -> None:  # packet buffers a chunk at a time: 88 bytes a ray, never the whole cast
-            prim[a:b], tfar[a:b], u[a:b], v[a:b] = self._packets(o[a:b], d[a:b], tf[a:b])
+        def run(part: list[tuple[int, int]]) -> None:
+            for a, b in part:  # packet buffers a chunk at a time: 88 bytes a ray, never the whole cast
+                prim[a:b], tfar[a:b], u[a:b], v[a:b] = self._packets(o[a:b], d[a:b], tf[a:b])
 
         # a second thread pays only for costly rays: each packet call hands the GIL over, and waking
-        # the other thread costs more than a packet of cheap rays (a preview's primary rays: 0.20 us
-        # a ray on one thread, 0.27 on two; inward thickness rays 6.3 -> 3.5; edge rays 1.2 -> 0.7).
-        # The first rays, cast on this thread, tell which: the same hits either way
-        a = min(n, _PROBE_RAYS)
+        # the other thread costs more than a packet of cheap rays (on the 1M head: a preview's primary
+        # rays 0.20 us a ray on one thread, 0.27 on two; inward thickness rays 6.3 -> 3.5; edge rays
+        # 1.2 -> 0.7).  The first rays, cast on this thread, tell which: the same hits either way
+        probe = min(n, _PROBE_RAYS)
         t0 = time.perf_counter()
-        run(0, a)
-        cheap = (time.perf_counter() - t0) < _TWO_THREADS_US * 1e-6 * a
-        chunks = [(c, min(c + _CHUNK_RAYS, n)) for c in range(a, n, _CHUNK_RAYS)]
+        run([(0, probe)])
+        cheap = (time.perf_counter() - t0) < _TWO_THREADS_US * 1e-6 * probe
+        chunks = [(c, min(c + _CHUNK_RAYS, n)) for c in range(probe, n, _CHUNK_RAYS)]
         parts = 1 if cheap or len(chunks) < 2 else min(_THREADS, len(chunks))
         if parts == 1:
-            for c in chunks:
-                run(*c)
+            run(chunks)
         else:
-            workers = [threading.Thread(target=lambda part: [run(*c) for c in part], args=(chunks[j::parts],))
-                       for j in range(parts)]
+            workers = [threading.Thread(target=run, args=(chunks[j::parts],)) for j in range(parts)]
             for w in workers:
                 w.start()
             for w in workers:

@@ -166,7 +166,7 @@ def faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
     faces = np.asarray(faces)
     vertices = np.asarray(vertices)
     out |= faces_touching(faces, mask, len(vertices)) if touching is None else touching
-    cand = np.flatnonzero(boxes_meet(vertices, faces, vertices[faces[mask].ravel()]) & ~out | mask)
+    cand = np.flatnonzero((boxes_meet(vertices, faces, vertices[faces[mask].ravel()]) & ~out) | mask)  # and the masked
     tri = vertices[faces[cand]]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
