@@ -320,10 +320,10 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
                 redo |= set(np.flatnonzero(~active).tolist())
                 active[:] = True
             share = remove / max(int(active[tile].sum()), 1)
-            todo = sorted(redo)  # each tile its share of the removal (its locked faces counted); the tiles
-            with ThreadPoolExecutor(2) as pool:  # are independent, meshopt and numpy release the GIL: two at once
+            # each tile its share of the removal (its locked faces counted); the tiles are
+            with ThreadPoolExecutor(2) as pool:  # independent, meshopt and numpy release the GIL: two at once
                 running = {t: pool.submit(_Tile.simplify, V, F, pos, members[t], excluded, share * len(members[t]),
-                                          err, layer) for t in todo}
+                                          err, layer) for t in sorted(redo)}
                 tiles.update({t: job.result() for t, job in running.items()})
             redo = set()
         on = [tiles[t] for t in np.flatnonzero(active)]

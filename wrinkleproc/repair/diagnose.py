@@ -24,7 +24,7 @@ from wrinkleproc.meshops import (
     faces_touching,
     signed_volumes,
 )
-from wrinkleproc.proximity import faces_near, match_rows
+from wrinkleproc.proximity import faces_near, in_box, match_rows
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
@@ -150,7 +150,7 @@ def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray
     # the tree holds only the centroids that can lie within reach of a face of A: inside the box
     # of A's centroids grown by the largest reach (a flat base's edges: not the whole head)
     lo, hi = centre[A].min(axis=0) - reach.max(), centre[A].max(axis=0) + reach.max()
-    small = np.flatnonzero((rad <= r_max) & ((centre >= lo) & (centre <= hi)).all(axis=1))
+    small = np.flatnonzero((rad <= r_max) & in_box(centre, lo, hi))
     tree = cKDTree(centre[small])
     n = tree.query_ball_point(centre[A], reach, return_length=True)
     if int(n.sum()) + len(A) * len(big) > _BOX_TESTS:
