@@ -68,10 +68,11 @@ def require_marker(item, marker: str, what: str) -> None:
                     f"(so that -m 'not {marker}' deselects it)", pytrace=False)
 
 
-def need_tool(name: str) -> str:
-    """The path of the Debian tool ``name``, or skip with the reason; the calling test must be marked debian."""
+def need_tool(name: str, package: str | None = None) -> str:
+    """The path of the Debian tool ``name`` (from ``package``, default the same name), or skip with
+    the reason; the calling test must be marked debian."""
     require_marker(current["item"], "debian", f"the Debian tool `{name}`")
     path = shutil.which(name)
     if not path:
-        pytest.skip(f"needs the Debian tool `{name}` (apt-get install {name}); not installed here")
+        pytest.skip(f"needs the Debian tool `{name}` (apt-get install {package or name}); not installed here")
     return path

@@ -209,3 +209,32 @@ def test_section_plots_on_one_figure_do_not_carry_over(tmp_path):
     assert np.array_equal(a, np.asarray(Image.open(tmp_path / "3.png")))
     assert np.array_equal(a, np.asarray(Image.open(tmp_path / "1.png")))
     assert not np.array_equal(a, np.asarray(Image.open(tmp_path / "2.png")))  # a different plot differs
+
+
+@pytest.mark.debian
+def test_no_two_words_of_the_pdf_overlap(tmp_path):
+    """The printability table's cells wrap in their columns: a wrinkle check's value and limit
+    ("depth 0.345, width 0.552") ran into the next column. pdftotext's word boxes (poppler):
+    no two words on a line overlap, and the long values are all there."""
+    import subprocess
+
+    from conftest import need_tool
+    from wrinkleproc.report import render_pdf
+
+    tool = need_tool("pdftotext", "poppler-utils")
+    checks = [{"name": f"wrinkle_detail:crowsfeet-l-{i}", "status": "pass",
+               "value": {"depth_mm": 0.3451234, "width_mm": 0.5521234}, "limit": {"depth_mm": 0.3, "width_mm": 0.3},
+               "message": f"wrinkle crowsfeet-l-{i} shows (measured 0.33 mm deep, 0.50 mm wide)"} for i in range(4)]
+    checks.append({"name": "min_wall_thickness", "status": "warn", "value": 2.3612, "limit": 3.0,
+                   "message": "9.0 mm² of wall below 3.0 mm (thinnest 2.36 mm): fragile"})
+    summary = {"customer": "c1", "status": "warn", "printer": "sandstone_color", "verdict": "warn",
+               "checks": checks, "timings_s": {}, "versions": {}}
+    (tmp_path / "r.pdf").write_bytes(render_pdf(summary, {}, tmp_path))
+    subprocess.run([tool, "-bbox", str(tmp_path / "r.pdf"), str(tmp_path / "r.html")], check=True)
+    words = [(float(a), float(b), float(c), float(d), w) for a, b, c, d, w in re.findall(
+        r'<word xMin="([\d.]+)" yMin="([\d.]+)" xMax="([\d.]+)" yMax="([\d.]+)">([^<]*)</word>',
+        (tmp_path / "r.html").read_text())]
+    assert sum(w == "0.552," or w == "0.552" for *_, w in words) == 4  # every value, whole
+    clash = [(p[4], q[4]) for i, p in enumerate(words) for q in words[i + 1:]
+             if abs(p[1] - q[1]) < 1.0 and p[0] < q[2] - 0.5 and q[0] < p[2] - 0.5]
+    assert not clash, clash[:5]

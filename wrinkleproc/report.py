@@ -257,6 +257,7 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                             bottomMargin=12 * mm, title=f"{summary['customer']} report")
     ss = getSampleStyleSheet()
     small = ss["BodyText"].clone("small", fontSize=8, leading=10)
+    cell = ss["BodyText"].clone("cell", fontSize=7, leading=8.5)  # a table cell's own text size, wrapped
     st = summary["status"]
     col = colors.HexColor(STATUS_COLOURS.get(st, "#333333"))
     story = []
@@ -327,7 +328,9 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                                ss["Heading3"]))
         data = [["check", "status", "value", "limit", "note"]]
         for c in summary["checks"]:
-            data.append([c["name"], c["status"], _num(c["value"]), _num(c["limit"]), Paragraph(_e(c["message"]), small)])
+            # value and limit wrap in their columns (a wrinkle's "depth 0.345, width 0.552" ran into the next)
+            data.append([c["name"], c["status"], Paragraph(_e(_num(c["value"])), cell),
+                         Paragraph(_e(_num(c["limit"])), cell), Paragraph(_e(c["message"]), small)])
         t = Table(data, colWidths=[40 * mm, 14 * mm, 24 * mm, 20 * mm, 84 * mm], repeatRows=1)
         style = [("GRID", (0, 0), (-1, -1), 0.3, colors.grey), ("FONTSIZE", (0, 0), (-1, -1), 7),
                  ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]
