@@ -440,7 +440,7 @@ def test_edges_through_many_layers_find_every_crossing_a_brute_force_test_finds(
     diag = importlib.import_module("wrinkleproc.repair.diagnose")
     asked = []
     near_pairs = diag._near_pairs
-    monkeypatch.setattr(diag, "_near_pairs", lambda v_, f_, A: asked.append(A) or near_pairs(v_, f_, A))
+    monkeypatch.setattr(diag, "_near_pairs", lambda v_, f_, A, c: asked.append(A) or near_pairs(v_, f_, A, c))
     got = repair.self_intersecting_faces(v, f)
     assert asked and len(asked[0]) < len(f) // 2  # the search ran, for the blade's and plates' faces only
     a, b = np.triu_indices(len(f), 1)
@@ -450,6 +450,51 @@ def test_edges_through_many_layers_find_every_crossing_a_brute_force_test_finds(
     assert want.sum() > 48 and np.array_equal(got, want)
     ball_faces = np.arange(len(f) - len(ball.faces), len(f))
     assert not got[ball_faces].any()
+
+
+def _tube(n_around: int, n_rows: int, r: float = 20.0, h: float = 60.0) -> tuple[np.ndarray, np.ndarray]:
+    """A closed tube: a wall of n_around x n_rows quads, each cap a fan of long slivers from one
+    rim vertex (as a cut's cap is triangulated: faces as long as the section is wide)."""
+    ang = np.linspace(0.0, 2.0 * np.pi, n_around, endpoint=False)
+    v = np.column_stack([np.tile(r * np.cos(ang), n_rows + 1), np.tile(r * np.sin(ang), n_rows + 1),
+                         np.repeat(np.linspace(0.0, h, n_rows + 1), n_around)])
+    i = np.arange(n_around)
+    j = (i + 1) % n_around
+    k = np.repeat(np.arange(n_rows), n_around) * n_around
+    a, b, c, d = k + np.tile(i, n_rows), k + np.tile(j, n_rows), k + n_around + np.tile(j, n_rows), k + n_around + np.tile(i, n_rows)
+    fan = np.column_stack([np.zeros(n_around - 2, dtype=np.int64), np.arange(1, n_around - 1), np.arange(2, n_around)])
+    top = n_rows * n_around + fan
+    return v, np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d]), fan[:, [0, 2, 1]], top])
+
+
+def test_a_flat_base_at_float_resolution_is_tested_not_reported(monkeypatch):
+    """A cut base whose corners lie off the plane by float32 steps (1e-6 mm: a real head at
+    4.2M triangles, laid out in print millimetres) sends the rays along its long cap edges
+    from neighbour to neighbour until they give up; the bounding spheres of those caps' faces
+    hold the whole base (10^5 faces each at 4.2M), so the search ran out of its budget and
+    reported ~1,000 cap faces as crossing: that customer was unprintable.  The cap's faces lie
+    in one plane: only the faces reaching its slab can cross them.  Here a tube of 24,608
+    faces with the budget cut to 2M pair tests (the 4.2M head's ratio), and a box planted
+    through the cap: exactly the crossings of a test of every pair that involves the cap or
+    the box, and none reported unverified (before: 304 faces against 24)."""
+    v, f = _tube(300, 40)
+    base = v[:, 2] == 0.0
+    v[base, 2] += np.random.default_rng(1).uniform(-1e-6, 1e-6, base.sum())
+    box = trimesh.creation.box((2.0, 2.0, 2.0), trimesh.transformations.translation_matrix((5.0, 3.0, 0.2)))
+    v, f = np.vstack([v, box.vertices]), np.vstack([f, box.faces + len(v)])
+    diag = importlib.import_module("wrinkleproc.repair.diagnose")
+    monkeypatch.setattr(diag, "_BOX_TESTS", 2_000_000)
+    asked = []
+    near_pairs = diag._near_pairs
+    monkeypatch.setattr(diag, "_near_pairs", lambda v_, f_, A, c: asked.append(A) or near_pairs(v_, f_, A, c))
+    got = repair.self_intersecting_faces(v, f)
+    assert asked and len(asked[0]) > 200  # the cap's edges went to the search
+    ask = np.concatenate([np.flatnonzero((v[f][:, :, 2] < 1e-5).all(axis=1)), np.arange(len(f) - len(box.faces), len(f))])
+    low = np.flatnonzero(v[f][:, :, 2].min(axis=1) < 3.0)  # every face that reaches the cap or the box
+    ha, hb = diag._crossing_pairs(v, f, np.repeat(ask, len(low)), np.tile(low, len(ask)), diag.contact_tolerance(v, f))
+    want = np.zeros(len(f), dtype=bool)
+    want[ha] = want[hb] = True
+    assert 12 <= want.sum() < 100 and np.array_equal(got, want)
 
 
 @pytest.mark.shared

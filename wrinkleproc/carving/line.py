@@ -114,7 +114,9 @@ class WrinkleLine:
         if len(near) == 0:
             return h
         en = e[near]
-        dist, lp, *_ = self.project(M[near], self.r_max + en.max() / 2)
+        # the nearest sample's segment and its neighbours (nn=1): the distance found is within
+        # half the samples' spacing of the exact one on any line; the same outputs as nn=2 on the samples
+        dist, lp, *_ = self.project(M[near], self.r_max + en.max() / 2, nn=1)
         ok = np.isfinite(dist)
         near, dist, lp, en = near[ok], dist[ok], lp[ok], en[ok]
         l_eff = np.maximum(0.0, dist - en / 2)

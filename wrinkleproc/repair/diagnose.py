@@ -65,16 +65,17 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     # the faces on each hit edge (two on a closed mesh) against the face its ray met
     rows, half_edges = _members(inv, he)
     pa, pb = half_edges // 3, hf[rows]
+    contact = contact_tolerance(v, f)
     if len(rest):  # rays that met too many surfaces (stacked layers, an edge in a flat base): their faces
         on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them, by bounding spheres
         on_rest[rest] = True
         A = np.unique(np.flatnonzero(on_rest[inv]) // 3)
-        got = _near_pairs(v, f, A)
+        got = _near_pairs(v, f, A, contact)
         if got is None:
             out[A] = True  # unverifiable within the budget: reported (repair cuts them out and refills)
         else:
             pa, pb = np.concatenate([pa, got[0]]), np.concatenate([pb, got[1]])
-    ha, hb = _crossing_pairs(v, f, pa, pb, contact_tolerance(v, f))
+    ha, hb = _crossing_pairs(v, f, pa, pb, contact)
     out[ha] = True
     out[hb] = True
     return out
@@ -136,16 +137,22 @@ def _apart(f: np.ndarray, edges: np.ndarray, he: np.ndarray, hf: np.ndarray) -> 
     return he[keep], hf[keep]
 
 
-def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Pairs (a in A, b) of faces whose bounding spheres (centroid, farthest corner) may
-    overlap: a KD-tree of the centroids of the ordinary faces (radius up to the 99.9th
-    percentile), and every larger face (a plinth's, a cut's: few) with every face of A;
-    None beyond ``_BOX_TESTS`` pairs."""
+def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Pairs (a in A, b) of faces that may cross: the faces of A lying in a common plane (a flat
+    base's cap) with the faces that reach that plane (:func:`_in_plane_pairs`); the others by
+    bounding spheres (centroid, farthest corner): a KD-tree of the centroids of the
+    ordinary faces (radius up to the 99.9th percentile), and every larger face (a plinth's, a
+    cut's: few) with every face of A; None beyond ``_BOX_TESTS`` pairs."""
     tri = v[f]
     centre = tri.mean(axis=1)
     rad = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
     r_max = float(np.quantile(rad, 0.999))
     big = np.flatnonzero(rad > r_max)
+    # a large face's sphere holds every face within its size (a 4M-triangle head's base cap: 10^5
+    # faces each, beyond the budget); the faces that can cross it are those that reach its plane
+    flat_a, flat_b, A = _in_plane_pairs(v, f, A, contact)
+    if len(A) == 0:
+        return flat_a, flat_b
     reach = rad[A] + r_max
     # the tree holds only the centroids that can lie within reach of a face of A: inside the box
     # of A's centroids grown by the largest reach (a flat base's edges: not the whole head)
@@ -153,11 +160,50 @@ def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray) -> tuple[np.ndarray
     small = np.flatnonzero((rad <= r_max) & in_box(centre, lo, hi))
     tree = cKDTree(centre[small])
     n = tree.query_ball_point(centre[A], reach, return_length=True)
-    if int(n.sum()) + len(A) * len(big) > _BOX_TESTS:
+    if int(n.sum()) + len(A) * len(big) + len(flat_a) > _BOX_TESTS:
         return None
     lists = tree.query_ball_point(centre[A], reach)
     near = small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])] if n.sum() else np.zeros(0, np.int64)
-    return np.concatenate([np.repeat(A, n), np.repeat(A, len(big))]), np.concatenate([near, np.tile(big, len(A))])
+    return (np.concatenate([np.repeat(A, n), np.repeat(A, len(big)), flat_a]),
+            np.concatenate([near, np.tile(big, len(A)), flat_b]))
+
+
+def _in_plane_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, tol: float,
+                    planes: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (a, b) whose bounding boxes overlap, for the faces a of A that lie in a common
+    plane (every corner within ``tol`` of the plane of the largest of them; up to ``planes``
+    planes), b among the faces that reach that plane's slab (the slab as thick as its faces'
+    corners lie off the plane).  Every face crossing such an a is among them: a crossing shares
+    a point with a, which lies in the slab.  Returns (a, b, the faces of A in no plane)."""
+    got_a, got_b = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    left, alone = np.asarray(A, dtype=np.int64), []
+    while len(left) > 1 and len(got_a) <= planes:
+        t = v[f[left]]
+        nrm = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        size = np.linalg.norm(nrm, axis=1)
+        k = int(np.argmax(size))
+        if size[k] == 0.0:
+            break
+        unit = nrm[k] / size[k]
+        off = np.abs(t @ unit - float(unit @ t[k, 0])).max(axis=1)
+        on = off <= tol
+        if on.sum() < 2:  # the largest face is alone in its plane: the spheres' search has it
+            if len(alone) >= planes:
+                break
+            alone.append(left[k])
+            left = np.delete(left, k)
+            continue
+        slab = float(off[on].max())
+        d = v @ unit - float(unit @ t[k, 0])
+        d0, d1, d2 = d[f[:, 0]], d[f[:, 1]], d[f[:, 2]]  # column by column (see meshops.all_of)
+        reach = np.flatnonzero((np.minimum(np.minimum(d0, d1), d2) <= slab) & (np.maximum(np.maximum(d0, d1), d2) >= -slab))
+        if on.sum() * len(reach) > _BOX_TESTS:
+            break
+        a, b = _box_pairs(v, f, left[on], reach)
+        got_a.append(a)
+        got_b.append(b)
+        left = left[~on]
+    return np.concatenate(got_a), np.concatenate(got_b), np.concatenate([np.asarray(alone, np.int64), left])
 
 
 def _with_ring(f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
