@@ -464,6 +464,55 @@ def test_surface_distance_is_exact_with_faces_far_larger_than_the_rest():
     assert (got >= brute - 1e-9).all()  # the others are upper bounds
 
 
+def test_surface_distance_is_exact_wherever_it_reads_above_the_threshold():
+    """Past its refinement limit the distance is an upper bound (the nearest centroids' faces);
+    the points it is asked about (``above``: the layer height, where decimation locks them) are
+    refined regardless: every value above the threshold is the exact distance, and more than
+    the limit's worth of points needed it.  Before, a 4.2M head's tile read 17k vertices over
+    the layer height from such bounds, was locked whole and the decimation stopped at 1.16M
+    triangles (limit 1M)."""
+    rng = np.random.default_rng(3)
+    # a large square (two faces, as a decimation leaves) beside a patch of small faces: points just
+    # above the square near the patch have the patch's centroids nearest, so their first bound is
+    # the way to the patch (1-15 mm), the exact distance their height (< 0.15 mm)
+    patch = trimesh.creation.box((10.0, 100.0, 1.0)).subdivide().subdivide().subdivide()
+    pv, pf = np.asarray(patch.vertices), np.asarray(patch.faces)
+    pv = pv[:, [0, 1, 2]] + [105.0, 50.0, -0.5]
+    v = np.vstack([[[0, 0, 0], [100, 0, 0], [100, 100, 0], [0, 100, 0]], pv])
+    f = np.vstack([[[0, 1, 2], [0, 2, 3]], pf + 4])
+    P = np.column_stack([rng.uniform(85, 99, 1500), rng.uniform(1, 99, 1500),
+                         np.r_[rng.uniform(0.01, 0.15, 1200), rng.uniform(0.25, 0.5, 300)]])  # some truly above
+    pi, fi = np.repeat(np.arange(len(P)), len(f)), np.tile(np.arange(len(f)), len(P))
+    brute = point_triangle_distance(P[pi], v[f[fi, 0]], v[f[fi, 1]], v[f[fi, 2]]).reshape(len(P), len(f)).min(axis=1)
+    loose, _ = decimate._surface_distance(P, v, f, k=1, limit=256)
+    thr = 0.2
+    assert ((loose > thr + 1e-9) & (brute <= thr)).sum() > 256  # bounds alone would flag them
+    got, _ = decimate._surface_distance(P, v, f, k=1, limit=256, above=thr)
+    high = got > thr
+    assert high.sum() == (brute > thr).sum() == 300 and np.allclose(got[high], brute[high], rtol=1e-12, atol=1e-12)
+    assert (got >= brute - 1e-9).all() and not ((got > thr) & (brute <= thr)).any()
+
+
+def test_closure_faults_name_the_edges_a_closed_mesh_cannot_have():
+    """The decimation's check of the assembled mesh (tiles are checked one by one; two tiles
+    could each join the same two vertices of their common locked border, an edge then used by
+    four faces: a 4.2M head brought to 1M had six such edges, reported as not watertight)."""
+    a = trimesh.creation.box((2.0, 2.0, 2.0))
+    v, f = np.asarray(a.vertices), np.asarray(a.faces)
+    assert len(decimate._closure_faults(f)) == 0
+    # a second box sharing one edge of the first (its two vertices reused): the edge has four faces
+    b = trimesh.creation.box((2.0, 2.0, 2.0), trimesh.transformations.translation_matrix((2.0, 2.0, 0.0)))
+    vb = np.asarray(b.vertices)
+    remap = np.arange(len(vb)) + len(v)
+    edge = [i for i, p in enumerate(v) if p[0] == 1.0 and p[1] == 1.0]  # the corner edge x = y = 1
+    for i in edge:
+        remap[int(np.flatnonzero((np.abs(vb - v[i]) < 1e-9).all(axis=1))[0])] = i
+    glued = np.vstack([f, remap[np.asarray(b.faces)]])
+    assert sorted(decimate._closure_faults(glued).tolist()) == sorted(edge)
+    # an open mesh: the rim of the missing face
+    assert sorted(decimate._closure_faults(f[1:]).tolist()) == sorted(set(f[0].tolist()))
+
+
 def test_decimation_not_needed_or_off():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=40.0)
     v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)

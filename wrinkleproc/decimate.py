@@ -22,15 +22,18 @@ layout: plinth and hollowing counted) under ``max_triangles`` and the STL size u
   printer's layer height, and where the measured deviation exceeds the layer height (the
   printer's resolution; pymeshlab's denser sampling reads up to a quarter more, tests) the
   vertices are kept (the simplifier's bound lowered too from the second time) and the
-  patch simplified again (up to three rounds).
+  patch simplified again (in the first three rounds); every distance that reads above the
+  layer height is exact (refined), so a bound alone never locks a vertex.
 * **Proven.**  The result must be closed and consistently oriented (every edge twice, once
   each way) and no new face may cross another (the exact test on the new faces and every
   face that could touch them, on the mesh returned: its Embree scene then serves the
   inspection and the report); where not, the vertices there are locked and their tiles
   simplified again (the free surface is simplified in tiles: a grid of about one cube per
   60k faces, at most 16 cubes, over its box; each with its border locked, so that a redo
-  stays local: redoing the whole patch folded elsewhere every time on a 1M head); after four
-  rounds the undecimated mesh is kept and the result says so.
+  stays local: redoing the whole patch folded elsewhere every time on a 1M head); the tiles
+  assembled, no edge may have more than its two faces (two tiles can join the same two
+  vertices of their common border); after ``ROUNDS`` rounds the undecimated mesh is kept and
+  the result says so.
   The faces proven here (``verified``) are not tested again by the inspection, which proves
   the final mesh with manifold3d.
 
@@ -159,7 +162,7 @@ def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[n
 
 
 def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
-                      limit: int = 4096) -> tuple[np.ndarray, bool]:
+                      limit: int = 4096, above: float = np.inf) -> tuple[np.ndarray, bool]:
     """(n,) distance from points P to the triangles F of V.  Every point gets the exact
     distance to the ``k`` triangles with the nearest centroids (an upper bound); then, from
     the largest bound down, points are measured exactly against every triangle that can be
@@ -168,7 +171,9 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
     plinth's or a cut's few huge faces do not widen the search around every point) until the
     largest exact value exceeds every remaining bound: the maximum is exact, the other values
     are upper bounds (after ``limit`` refined points the maximum is an upper bound too: the
-    flag returned says whether it is exact)."""
+    flag returned says whether it is exact).  Every point whose bound exceeds ``above`` is
+    refined, past ``limit`` too: a value above it is then exact (the caller locks those points;
+    a 4.2M head's tile had 17k bounds over the layer height, most of them not)."""
     if len(P) == 0 or len(F) == 0:
         return np.zeros(len(P)), True
     tri = V[F]
@@ -192,10 +197,12 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
         bins.append((members, cKDTree(cen[members]), float(rad[members].max())))
     order = np.argsort(-best)
     exact_max, exact = 0.0, False
-    for b in range(0, min(len(P), limit), 256):  # batches of the largest bounds, each vectorised
+    for b in range(0, len(P), 256):  # batches of the largest bounds, each vectorised
         idx = order[b:b + 256]
         if best[idx[0]] <= exact_max:
             exact = True
+            break
+        if b >= limit and best[idx[0]] <= above:
             break
         pi, fi = [], []
         for members, tree, r in bins:
@@ -205,7 +212,9 @@ def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
             fi.append(members[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
         _closer(best, P, V, F, np.concatenate(pi), np.concatenate(fi))
         exact_max = max(exact_max, float(best[idx].max()))
-    return best, exact or len(P) <= limit
+    else:  # every point refined
+        exact = True
+    return best, exact
 
 
 def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: np.ndarray, fi: np.ndarray,
@@ -222,19 +231,20 @@ def _closer(best: np.ndarray, P: np.ndarray, V: np.ndarray, F: np.ndarray, pi: n
             np.minimum.at(best, p, d)
 
 
-def _deviations(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+def _deviations(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarray,
+                above: float = np.inf) -> tuple[np.ndarray, np.ndarray, bool]:
     """The two sides of the symmetric Hausdorff distance between two surfaces on the same
     vertices V that differ only in patches: ``old`` (k, 3) faces replaced by ``new`` (j, 3)
     faces tiling the same holes.  Old -> new: every removed vertex against the new faces
     (len(gone),); new -> old: every new face centroid against the old faces (j,) (the kept
     vertices lie on both surfaces, so these samples carry the deviation; a closest point just
     outside a patch only makes the figure larger).  Their maximum is exact when the flag
-    returned is (:func:`_surface_distance`)."""
+    returned is, and so is every value above ``above`` (:func:`_surface_distance`)."""
     if len(old) == 0 or len(new) == 0:
         return np.zeros(len(gone)), np.zeros(len(new)), True
     with ThreadPoolExecutor(2) as pool:  # numpy and the KD-trees release the GIL: the two directions at once
-        a = pool.submit(_surface_distance, V[gone], V, new)
-        d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old)
+        a = pool.submit(_surface_distance, V[gone], V, new, above=above)
+        d_b, ex_b = _surface_distance(V[new].mean(axis=1), V, old, above=above)
         d_a, ex_a = a.result()
     return d_a, d_b, ex_a and ex_b
 
@@ -252,6 +262,16 @@ def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     dup, b_new = split(new)
     _, b_old = split(old)
     bad = np.concatenate([dup, np.setxor1d(b_new, b_old)])
+    return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
+
+
+def _closure_faults(faces: np.ndarray) -> np.ndarray:
+    """Vertices of the directed edges of a mesh used more than once or without their reverse
+    (none in a closed, consistently oriented mesh)."""
+    d = edges_of(faces)
+    k = edge_key(d[:, 0], d[:, 1], directed=True)
+    ks = np.sort(k)
+    bad = np.concatenate([ks[1:][ks[1:] == ks[:-1]], k[open_edges(faces)]])
     return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
 
 
@@ -312,7 +332,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     redo = set(np.flatnonzero(active).tolist())
     clean = np.zeros((0, 3), dtype=np.int64)  # faces a crossing test found crossing nothing
     si = covered = None
-    for attempt in range(4):  # meshopt's topology guard is local: where it folded, lock and redo there
+    for attempt in range(ROUNDS):  # meshopt's topology guard is local: where it folded, lock and redo there
         for widen in (False, True):
             if widen:  # not enough from the far tiles: all of them
                 if active.all() or len(F) - sum(tiles[t].removed for t in np.flatnonzero(active)) <= budget:
@@ -339,12 +359,16 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         faults = np.unique(np.concatenate([x.folds for x in on]))
         over = np.unique(np.concatenate([x.over for x in on]))
         what = "folded the surface"
-        if len(over) and attempt < 3:
+        if len(over) and attempt < DEVIATION_ROUNDS:
             if attempt > 0:
                 err *= max(0.5, 0.9 * layer / max(x.deviation for x in on))
             what = (f"{what} or moved the surface more than the layer height ({layer:.3f} mm)" if len(faults)
                     else f"moved the surface more than the layer height ({layer:.3f} mm)")
             faults = np.union1d(faults, over)
+        if len(faults) == 0:
+            # two tiles can each join the same two vertices of their common locked border (an edge
+            # then has four faces: a 4.2M head brought to 1M had six); their tiles are redone
+            faults, what = _closure_faults(F1), "joined two tiles' border vertices from both sides"
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
             # rim): new faces crossing another face are faults too (the exact test on the new
@@ -375,7 +399,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         redo = set(np.unique(tile[bad[F[free]].any(axis=1)]).tolist()) & set(np.flatnonzero(active).tolist())
     else:
         res.self_intersecting_faces = None  # that of a mesh not returned
-        res.notes.append(f"after 4 rounds the simplifier still {what}: kept the original")
+        res.notes.append(f"after {ROUNDS} rounds the simplifier still {what}: kept the original")
         res.seconds = time.perf_counter() - t0
         return V, F, res
     if len(F1) > budget:
@@ -428,12 +452,17 @@ class _Tile:
         is_new, old = ~kept_in, src[~src_in]
         new = kept[is_new]
         gone = np.flatnonzero(vertex_mark(src, len(V)) & ~vertex_mark(kept, len(V)))
-        d_gone, d_new, exact = _deviations(V, old, new, gone)
+        d_gone, d_new, exact = _deviations(V, old, new, gone, above=layer)  # the points over the layer: exact
         d = np.concatenate([d_gone, d_new])
         over = np.concatenate([gone[d_gone > layer], new[d_new > layer].ravel()])
         return cls(faces, kept, is_new, _patch_faults(old, new), over, float(d.max(initial=0.0)), float(d.sum()),
                    len(d), exact)
 
+
+#: lock-and-redo rounds before the undecimated mesh is kept; the deviation is enforced in the first
+#: DEVIATION_ROUNDS (later rounds lock folds, joined borders and crossings only, a few vertices each:
+#: a 4.2M head brought to 1M was proven in its fifth round)
+ROUNDS, DEVIATION_ROUNDS = 8, 3
 
 #: at most this many cells of the grid the free surface is simplified in, of about TILE_FACES faces
 #: each at least (a tile's locked border is ~2 % of its faces at 60k; see :func:`decimate`)
@@ -459,8 +488,11 @@ def _simplify(faces: np.ndarray, pos: np.ndarray, target: int, err: float) -> np
     if len(sub) == 0:
         return np.zeros((0, 3), dtype=np.int64)
     dest = np.zeros_like(sub)
+    # Sparse: the work is over the tile's vertices, not all of ``pos`` (a tile of 268k faces of a
+    # 4.2M mesh: 0.53 -> 0.18 s); the error stays absolute
     n = meshoptimizer.simplify(dest, sub, pos, target_index_count=3 * max(0, target), target_error=err,
-                               options=meshoptimizer.SIMPLIFY_LOCK_BORDER | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE)
+                               options=meshoptimizer.SIMPLIFY_LOCK_BORDER | meshoptimizer.SIMPLIFY_ERROR_ABSOLUTE
+                               | meshoptimizer.SIMPLIFY_SPARSE)
     return dest[:n].reshape(-1, 3).astype(np.int64)
 
 
