@@ -249,30 +249,32 @@ def _deviations(V: np.ndarray, old: np.ndarray, new: np.ndarray, gone: np.ndarra
     return d_a, d_b, ex_a and ex_b
 
 
+def _edge_faults(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(directed edges used more than once, directed edges without their reverse) of a face set,
+    as keys: both empty for a closed, consistently oriented mesh."""
+    d = edges_of(faces)
+    k = edge_key(d[:, 0], d[:, 1], directed=True)
+    ks = np.sort(k)
+    return ks[1:][ks[1:] == ks[:-1]], np.unique(k[open_edges(faces)])
+
+
+def _fault_vertices(keys: np.ndarray) -> np.ndarray:
+    return np.unique(np.concatenate(key_vertices(keys))) if len(keys) else np.zeros(0, dtype=np.int64)
+
+
 def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Vertices where the faces ``new``, replacing ``old`` in a closed, consistently oriented
     mesh, would break it: a directed edge used twice among the new faces, or a patch
     boundary edge (a directed edge without its reverse) that is not the old one's."""
-    def split(F):  # (directed edges used twice, the outline's directed edges), as keys
-        d = edges_of(F)
-        k = edge_key(d[:, 0], d[:, 1], directed=True)
-        ks = np.sort(k)
-        return ks[1:][ks[1:] == ks[:-1]], np.unique(k[open_edges(F)])
-
-    dup, b_new = split(new)
-    _, b_old = split(old)
-    bad = np.concatenate([dup, np.setxor1d(b_new, b_old)])
-    return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
+    dup, b_new = _edge_faults(new)
+    _, b_old = _edge_faults(old)
+    return _fault_vertices(np.concatenate([dup, np.setxor1d(b_new, b_old)]))
 
 
 def _closure_faults(faces: np.ndarray) -> np.ndarray:
     """Vertices of the directed edges of a mesh used more than once or without their reverse
     (none in a closed, consistently oriented mesh)."""
-    d = edges_of(faces)
-    k = edge_key(d[:, 0], d[:, 1], directed=True)
-    ks = np.sort(k)
-    bad = np.concatenate([ks[1:][ks[1:] == ks[:-1]], k[open_edges(faces)]])
-    return np.unique(np.concatenate(key_vertices(bad))) if len(bad) else np.zeros(0, dtype=np.int64)
+    return _fault_vertices(np.concatenate(_edge_faults(faces)))
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect: np.ndarray | None = None,

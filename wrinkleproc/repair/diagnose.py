@@ -67,7 +67,7 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     pa, pb = half_edges // 3, hf[rows]
     contact = contact_tolerance(v, f)
     if len(rest):  # rays that met too many surfaces (stacked layers, an edge in a flat base): their faces
-        on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them, by bounding spheres
+        on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them (planes, bounding spheres)
         on_rest[rest] = True
         A = np.unique(np.flatnonzero(on_rest[inv]) // 3)
         got = _near_pairs(v, f, A, contact)
@@ -196,10 +196,11 @@ def _in_plane_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, tol: float,
         slab = float(off[on].max())
         d = v @ unit - float(unit @ t[k, 0])
         d0, d1, d2 = d[f[:, 0]], d[f[:, 1]], d[f[:, 2]]  # column by column (see meshops.all_of)
-        reach = np.flatnonzero((np.minimum(np.minimum(d0, d1), d2) <= slab) & (np.maximum(np.maximum(d0, d1), d2) >= -slab))
-        if on.sum() * len(reach) > _BOX_TESTS:
+        near = np.flatnonzero((np.minimum(np.minimum(d0, d1), d2) <= slab)
+                              & (np.maximum(np.maximum(d0, d1), d2) >= -slab))
+        if on.sum() * len(near) > _BOX_TESTS:
             break
-        a, b = _box_pairs(v, f, left[on], reach)
+        a, b = _box_pairs(v, f, left[on], near)
         got_a.append(a)
         got_b.append(b)
         left = left[~on]
