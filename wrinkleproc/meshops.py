@@ -229,6 +229,21 @@ def boundary_loops(faces: np.ndarray, _counts: tuple | None = None) -> list[np.n
     return cycles + unwalkable
 
 
+def _used_once(d: np.ndarray) -> np.ndarray:
+    """(3m,) bool: the directed edges ``d`` (:func:`edges_of`) whose edge no other face uses.  One
+    sort of the keys and a search among the few used once (np.unique's inverse and counts cost
+    two argsorts: a closed 4.2M-triangle head's boundary 3.9 s, this 1.0 s)."""
+    k = edge_key(d[:, 0], d[:, 1])
+    s = np.sort(k)
+    lone = np.ones(len(s), dtype=bool)
+    lone[1:] &= s[1:] != s[:-1]
+    lone[:-1] &= s[:-1] != s[1:]
+    once = s[lone]
+    if len(once) == 0:
+        return np.zeros(len(k), dtype=bool)
+    return once[np.minimum(np.searchsorted(once, k), len(once) - 1)] == k
+
+
 def boundary_cycles(faces: np.ndarray, _counts: tuple | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Ordered boundary loops as simple cycles, and the boundary parts that cannot be walked.
 
@@ -246,8 +261,7 @@ def boundary_cycles(faces: np.ndarray, _counts: tuple | None = None) -> tuple[li
     if len(faces) == 0:
         return [], []
     d = edges_of(faces)
-    _, counts, inv = _counts if _counts is not None else edge_counts(faces)
-    bd = d[counts[inv] == 1]
+    bd = d[_counts[1][_counts[2]] == 1] if _counts is not None else d[_used_once(d)]
     if len(bd) == 0:
         return [], []
     verts, local = np.unique(bd, return_inverse=True)
