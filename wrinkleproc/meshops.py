@@ -238,10 +238,7 @@ def _used_once(d: np.ndarray) -> np.ndarray:
     lone = np.ones(len(s), dtype=bool)
     lone[1:] &= s[1:] != s[:-1]
     lone[:-1] &= s[:-1] != s[1:]
-    once = s[lone]
-    if len(once) == 0:
-        return np.zeros(len(k), dtype=bool)
-    return once[np.minimum(np.searchsorted(once, k), len(once) - 1)] == k
+    return keys_in(k, s[lone])
 
 
 def boundary_cycles(faces: np.ndarray, _counts: tuple | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
