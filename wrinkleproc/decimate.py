@@ -57,7 +57,7 @@ from wrinkleproc.config import section, switch
 from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 open_edges, vertex_mark)
+                                 keys_in, vertex_mark)
 from wrinkleproc.proximity import in_box, point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -254,8 +254,9 @@ def _edge_faults(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     as keys: both empty for a closed, consistently oriented mesh."""
     d = edges_of(faces)
     k = edge_key(d[:, 0], d[:, 1], directed=True)
-    ks = np.sort(k)
-    return ks[1:][ks[1:] == ks[:-1]], np.unique(k[open_edges(faces)])
+    ks = np.sort(k)  # one sort for both: an edge is open when its reverse is not among the keys
+    lone = ~keys_in(edge_key(d[:, 1], d[:, 0], directed=True), ks, among_sorted=True)
+    return ks[1:][ks[1:] == ks[:-1]], np.unique(k[lone])
 
 
 def _fault_vertices(keys: np.ndarray) -> np.ndarray:

@@ -451,12 +451,13 @@ def open_edges(faces: np.ndarray) -> np.ndarray:
     return ~keys_in(edge_key(d[:, 0], d[:, 1], directed=True), edge_key(d[:, 1], d[:, 0], directed=True))
 
 
-def keys_in(keys: np.ndarray, among: np.ndarray) -> np.ndarray:
-    """``np.isin(keys, among)``; for integer keys by one sort of ``among`` and a binary search
-    (np.isin sorts both sides together: 2-3x the time at 1M keys)."""
+def keys_in(keys: np.ndarray, among: np.ndarray, *, among_sorted: bool = False) -> np.ndarray:
+    """``np.isin(keys, among)``; for integer keys by one sort of ``among`` (none when
+    ``among_sorted``) and a binary search (np.isin sorts both sides together: 2-3x the time at
+    1M keys)."""
     if keys.dtype.kind not in "iu" or len(among) == 0 or len(keys) == 0:
         return np.isin(keys, among)
-    s = np.sort(among)
+    s = among if among_sorted else np.sort(among)
     pos = np.minimum(np.searchsorted(s, keys), len(s) - 1)
     return s[pos] == keys
 
