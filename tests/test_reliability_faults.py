@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from tests.helpers import small_folder, small_scan_bytes, snapshot
+from wrinkleproc.nightly import snakemake_env
 from wrinkleproc.pipeline import OUTPUTS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -393,7 +394,7 @@ def test_folder_added_during_the_run_does_not_break_it(concurrent):
     # the next run would build exactly the newcomer
     dry = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--configfile",
                           str(concurrent["cfg"]), "-n", "--cores", "1"], cwd=concurrent["root"], capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=300, env=snakemake_env([]))
     assert re.search(r"^build\s+1$", dry.stdout, flags=re.M), dry.stdout[-2000:]
     assert "new-02" in dry.stdout and "copying-03" not in dry.stdout
 

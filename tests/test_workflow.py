@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from tests.helpers import need_tool, snapshot, write_manifest
+from wrinkleproc.nightly import may_use_slurm, snakemake_env
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -159,7 +160,8 @@ def test_changed_folder_reruns_only_that_customer_and_a_stale_manifest_is_reject
     # the operator marks it ready again (checksums of the files as they are now): only eve is to be built
     write_manifest(eve)
     dry = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--configfile",
-                          str(cfg), "-n", "--cores", "1"], cwd=root, capture_output=True, text=True, timeout=300)
+                          str(cfg), "-n", "--cores", "1"], cwd=root, capture_output=True, text=True, timeout=300,
+                         env=snakemake_env([]))
     assert re.search(r"^build\s+1$", dry.stdout, flags=re.M), dry.stdout[-2000:]
     assert build_jobs(dry.stdout) == ["eve-waiting"], dry.stdout[-2000:]
 
@@ -187,13 +189,31 @@ def test_batch_summary_tsv_and_snakemake_report(batch):
     assert "batch_summary" in html and "summary.html" in html  # the rule graph and the batch summary it holds
 
 
+def _fake_slurm_client(folder: Path) -> Path:
+    """sinfo, sacct, squeue and an scontrol that records the SLURM_CONF it was started with: the SLURM
+    client tools installed, whatever the machine has (snakemake-executor-plugin-slurm asks them as it loads)."""
+    folder.mkdir()
+    for tool in ("sinfo", "sacct", "squeue"):
+        (folder / tool).write_text("#!/bin/sh\nexit 0\n")
+    (folder / "scontrol").write_text(f'#!/bin/sh\necho "$*|$SLURM_CONF" >> {folder / "calls"}\nexit 1\n')
+    for p in folder.iterdir():
+        p.chmod(0o755)
+    return folder
+
+
 def test_nightly_passes_snakemake_args_after_double_dash(tmp_path):
     """`wrinkleproc nightly -- SNAKEMAKE_ARGS`: the arguments reach phase 1 (here `--until validate`: the
-    customer is validated, not built) and only phase 1."""
+    customer is validated, not built) and only phase 1.  With SLURM's client tools on the PATH, none of the
+    three local Snakemake starts lets the SLURM plugin ask a controller (each waited 10 s when none answered:
+    nightly.snakemake_env)."""
     queue, results = tmp_path / "queue", tmp_path / "results"
     shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")
     cfg = _config(tmp_path, queue, results)
-    r = nightly(cfg, tmp_path, "--", "--until", "validate", timeout=600)
+    fake = _fake_slurm_client(tmp_path / "slurm-client")
+    r = nightly(cfg, tmp_path, "--", "--until", "validate", timeout=600,
+                env={**os.environ, "PATH": f"{fake}{os.pathsep}{os.environ['PATH']}"})
+    calls = (fake / "calls").read_text().splitlines()
+    assert len(calls) == 3 and all(c == f"show config|{os.devnull}" for c in calls), calls
     batch_dir = sorted((results / "batches").iterdir())[-1]
     log = (batch_dir / "nightly.log").read_text()
     commands = [line for line in log.splitlines() if line.startswith("+ ")]
@@ -228,7 +248,7 @@ def test_second_nightly_refused_while_one_runs(batch):
 
 def test_snakemake_lint():
     r = subprocess.run([sys.executable, "-m", "snakemake", "--lint"], cwd=REPO, capture_output=True, text=True,
-                       timeout=300)
+                       timeout=300, env=snakemake_env([]))
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -237,8 +257,11 @@ def test_cluster_generic_profile_runs_jobs_through_the_scheduler(tmp_path):
     queue, results = tmp_path / "queue", tmp_path / "results"
     queue.mkdir()
     shutil.copytree(REPO / "samples" / "bad" / "dora-invalid", queue / "dora-invalid")  # quick: rejected early
-    env = {**os.environ, "FAKE_SCHEDULER_DIR": str(tmp_path / "sched")}
-    r = subprocess.run([sys.executable, "-m", "snakemake", "--profile", "profiles/cluster-generic",
+    profile = ["--profile", "profiles/cluster-generic"]
+    assert not may_use_slurm(profile, {}, REPO) and may_use_slurm(["--profile", "profiles/slurm"], {}, REPO)
+    env = {**snakemake_env(profile, cwd=REPO), "FAKE_SCHEDULER_DIR": str(tmp_path / "sched")}
+    # polled every second (Snakemake's default, 10 s, is kinder to a real scheduler)
+    r = subprocess.run([sys.executable, "-m", "snakemake", *profile, "--seconds-between-status-checks", "1",
                         "--config", f"queue={queue}", f"results={results}"], cwd=REPO, env=env,
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

@@ -23,9 +23,14 @@ import sys
 import time
 from pathlib import Path
 
+import yaml
+
 from wrinkleproc.config import REPO_ROOT, load_config
 
 EXIT_BUSY = 75
+
+#: the profile Snakemake loads by itself when run from the repository (local runs)
+DEFAULT_PROFILE = REPO_ROOT / "profiles" / "default"
 
 #: phase 1's job-rate limit on a large queue.  Snakemake's default (100/1s) makes its scheduler
 #: loop wake every second after each job event, and the wake-ups add up (each one schedules the
@@ -44,10 +49,49 @@ def rate_limit_args(ready: int) -> list[str]:
     return list(RATE_LIMIT) if ready >= RATE_LIMIT_QUEUE else []
 
 
+def may_use_slurm(args: list[str], environ=None, cwd: Path | None = None) -> bool:
+    """Whether a Snakemake started with ``args`` (in ``cwd``) may submit to SLURM: a SLURM executor
+    on its command line or in its profile (``--profile``, ``$SNAKEMAKE_PROFILE``, else the workflow's
+    ``profiles/default``, which Snakemake loads when no profile is named).  A profile that is not a
+    readable folder here (a name Snakemake looks up elsewhere) may."""
+    env = os.environ if environ is None else environ
+    executor = profile = None
+    for i, a in enumerate(args):
+        value = args[i + 1] if i + 1 < len(args) else ""
+        if a in ("-e", "--executor") or a.startswith("--executor="):
+            executor = a.split("=", 1)[1] if "=" in a else value
+        elif a == "--profile" or a.startswith("--profile="):
+            profile = a.split("=", 1)[1] if "=" in a else value
+    if executor is not None:
+        return executor.startswith("slurm")
+    profile = profile or env.get("SNAKEMAKE_PROFILE")
+    folder = Path(cwd or ".", profile) if profile else DEFAULT_PROFILE
+    try:
+        settings = yaml.safe_load((folder / "config.yaml").read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return profile is not None  # a profile we cannot read may choose SLURM; no default profile: local
+    return str(settings.get("executor", "")).startswith("slurm") if isinstance(settings, dict) else True
+
+
+def snakemake_env(args: list[str], environ=None, cwd: Path | None = None) -> dict:
+    """The environment of a Snakemake start: for one that cannot use SLURM, ``SLURM_CONF`` is an
+    empty file.  Snakemake imports every installed executor plugin as it starts, and the SLURM one
+    (snakemake-executor-plugin-slurm 2.8, installed for profiles/slurm) runs ``scontrol show
+    config`` then, for a help text (job_status_query.get_min_job_age, timeout 10 s): where SLURM's
+    client is installed and no controller answers, every start waited those 10 s (`snakemake
+    --version`: 11.0 s wall, 1.8 s CPU).  With an empty configuration scontrol fails at once
+    (3 ms) and the plugin's help text says so; nothing else in a local run asks SLURM anything."""
+    env = dict(os.environ if environ is None else environ)
+    if not may_use_slurm(args, env, cwd):
+        env["SLURM_CONF"] = os.devnull
+    return env
+
+
 def _snakemake(args: list[str], cwd: Path, log) -> int:
     cmd = [sys.executable, "-m", "snakemake", *args]
     print("+ " + " ".join(cmd), file=log, flush=True)
-    return subprocess.run(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT).returncode
+    return subprocess.run(cmd, cwd=cwd, stdout=log, stderr=subprocess.STDOUT,
+                          env=snakemake_env(args, cwd=cwd)).returncode
 
 
 def stale_lock(workdir: Path) -> bool:
