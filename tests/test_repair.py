@@ -631,3 +631,40 @@ def test_changed_faces_of_a_few_faces_match_those_of_the_whole_mesh():
     for sub in (np.r_[moved, two, rng.choice(len(F), 40, replace=False)], rng.choice(len(F), 60, replace=False)):
         assert 2 * len(np.unique(F[sub])) < len(V)  # the few-faces path
         np.testing.assert_array_equal(changed_faces(V, F[sub], R, RF, tol), whole[sub])
+
+
+def test_coincident_faces_are_both_found_crossing_past_2_21_vertices():
+    """Two faces at the same corner positions (a duplicate with its own vertices, or the shared face of
+    two joined solids) pierced by a third: a ray meets only one of the pair, the other is added by its
+    corner positions.  Past 2^21 vertices those are hashed (exact keys were 24-byte rows there, 10 s of
+    a 4.2M-face test): both faces are still found, and the piercing one."""
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    # two of its edges pierce the pair's interior, and no edge of the pair meets it: a ray along either
+    # meets only one of the pair (without the pair's corner positions the other is not found)
+    pierce = np.array([[0.25, 0.25, -0.5], [0.25, 0.25, 0.5], [0.3, 0.32, 0.5]])
+    spare = np.random.default_rng(3).uniform(-1.0, 2.0, (2**21 + 1000, 3))  # unused vertices
+    v = np.vstack([tri, tri, pierce, spare])
+    f = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+    assert repair.self_intersecting_faces(v, f).tolist() == [True, True, True]
+    small = repair.self_intersecting_faces(v[:9], f)  # the same without the spare vertices
+    assert small.tolist() == [True, True, True]
+
+
+def test_face_keys_past_2_21_vertices_are_exact():
+    """faces_in / faces_in_each_other beyond 2^21 vertices (the vertices the sets use numbered anew, so a key
+    stays one int64): the same answers as sets of sorted index triples, whatever the corner order; a row
+    with a negative index matches nothing."""
+    rng = np.random.default_rng(5)
+    n = 2**21 + 77
+    a = np.sort(rng.choice(n, (4000, 3)), axis=1)
+    a = a[(a[:, 0] < a[:, 1]) & (a[:, 1] < a[:, 2])]
+    b = np.vstack([a[rng.permutation(len(a))[:2500]][:, [2, 0, 1]], rng.integers(0, n, (1500, 3))])
+    b[:3, 1] = -1
+    sa = {tuple(sorted(r)) for r in a.tolist()}
+    sb = {tuple(sorted(r)) for r in b.tolist()}
+    valid_b = {t for t in sb if min(t) >= 0}
+    in_b, in_a = meshops.faces_in_each_other(a, b, n)
+    assert in_b.tolist() == [tuple(sorted(r)) in sb for r in a.tolist()]
+    assert in_a.tolist() == [tuple(sorted(r)) in sa for r in b.tolist()]
+    assert meshops.faces_in(a, b, n).tolist() == [tuple(sorted(r)) in valid_b for r in a.tolist()]
+    assert in_b.sum() >= 2500 - 3 and not in_a[:3].any()

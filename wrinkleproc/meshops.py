@@ -434,14 +434,34 @@ def faces_in(faces: np.ndarray, other: np.ndarray, n_vertices: int) -> np.ndarra
     same vertex array of ``n_vertices``; rows with a negative index never match)."""
     other = np.asarray(other, dtype=np.int64).reshape(-1, 3)
     other = other[(other >= 0).all(axis=1)]
-    return keys_in(_face_keys(faces, n_vertices), _face_keys(other, n_vertices))
+    return keys_in(*_face_key_pair(faces, other, n_vertices))
 
 
 def faces_in_each_other(a: np.ndarray, b: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """(:func:`faces_in` (a, b), :func:`faces_in` (b, a)) with each side's keys made once
     (for rows without negative indices: those are not dropped here)."""
-    ka, kb = _face_keys(a, n_vertices), _face_keys(b, n_vertices)
+    ka, kb = _face_key_pair(a, b, n_vertices)
     return keys_in(ka, kb), keys_in(kb, ka)
+
+
+def _face_key_pair(a: np.ndarray, b: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_face_keys` of two face sets of one vertex array, comparable with each other.  Past
+    2^21 vertices the vertices the two sets use are numbered anew first, so that three indices
+    still fit in one int64 key (a decimation tile of a 4.2M-face mesh uses ~10^5 of its 2.2M
+    vertices; keys over the whole numbering are 24-byte rows, which np.isin sorts slowly: 4 s of
+    that decimation).  A negative index stays negative (its row matches no valid row)."""
+    a = np.asarray(a, dtype=np.int64).reshape(-1, 3)
+    b = np.asarray(b, dtype=np.int64).reshape(-1, 3)
+    if n_vertices >= 2**21:
+        used = np.zeros(n_vertices, dtype=bool)
+        used[a[a >= 0]] = True
+        used[b[b >= 0]] = True
+        m = int(used.sum())
+        if m < 2**21:
+            rank = np.cumsum(used) - 1
+            a, b = (np.where(x >= 0, rank[np.maximum(x, 0)], -1) for x in (a, b))
+            n_vertices = m
+    return _face_keys(a, n_vertices), _face_keys(b, n_vertices)
 
 
 def open_edges(faces: np.ndarray) -> np.ndarray:

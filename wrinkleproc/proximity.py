@@ -88,18 +88,26 @@ def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarra
 
 
 
+def mix64(x: np.ndarray) -> np.ndarray:
+    """splitmix64's finaliser over uint64 values: every input bit reaches every output bit."""
+    with np.errstate(over="ignore"):
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return x ^ (x >> np.uint64(31))
+
+
+def row_hash(a: np.ndarray) -> np.ndarray:
+    """(k,) uint64 hash of the rows of a (k, 3) array of 64-bit values (their bits as they are;
+    equal rows, equal hashes)."""
+    b = np.ascontiguousarray(a).reshape(-1, 3).view(np.uint64)
+    return mix64(b[:, 0] ^ mix64(b[:, 1] ^ mix64(b[:, 2])))
+
+
 def match_rows(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
     """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
     hash of the coordinates' bits, sorted, then verified."""
-    def mix(x):  # splitmix64's finaliser: every input bit reaches every output bit
-        with np.errstate(over="ignore"):
-            x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            return x ^ (x >> np.uint64(31))
-
     def h(a):  # coordinates from float32 scans end in 29 zero bits: a plain multiply would drop their high bits
-        b = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3).view(np.uint64)
-        return mix(b[:, 0] ^ mix(b[:, 1] ^ mix(b[:, 2])))
+        return row_hash(np.asarray(a, dtype=np.float64))
     hi = h(V)
     order = np.argsort(hi, kind="stable")
     hs = hi[order]
@@ -107,6 +115,23 @@ def match_rows(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
     cand = order[pos]
     ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
     return np.where(ok, cand, -1)
+
+
+def canonical_rows(V: np.ndarray) -> np.ndarray:
+    """For each row of V, the index of the first bit-identical row (``match_rows(V, V)`` from one
+    sort of the rows' hashes, no search: 1 -> 0.3 s at 2.1M vertices); verified, a row whose hash
+    collides with another's is its own."""
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    if len(V) == 0:
+        return np.zeros(0, dtype=np.int64)
+    hv = row_hash(V)
+    order = np.argsort(hv, kind="stable")
+    hs = hv[order]
+    at = np.arange(len(V))
+    starts = np.maximum.accumulate(np.where(np.r_[True, hs[1:] != hs[:-1]], at, 0))
+    canon = np.empty(len(V), dtype=np.int64)
+    canon[order] = order[starts]
+    return np.where(np.all(V[canon] == V, axis=1), canon, at)
 
 
 def match_points(V: np.ndarray, Vo: np.ndarray, tol: float) -> np.ndarray:

@@ -24,7 +24,7 @@ from wrinkleproc.meshops import (
     faces_touching,
     signed_volumes,
 )
-from wrinkleproc.proximity import faces_near, in_box, match_rows
+from wrinkleproc.proximity import canonical_rows, faces_near, in_box, row_hash
 
 #: brute-force bounding-box tests allowed per exact test (≈ 0.5 s)
 _BOX_TESTS = 50_000_000
@@ -214,21 +214,19 @@ def _with_ring(f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarra
     vertex instead of the face it crosses in float64; the exact test then decides among them."""
     if len(he) == 0:
         return he, hf
-    rows, corners = _members(f.ravel(), f[hf].ravel())  # faces around each corner of each face met
+    at = (3 * hf[:, None] + np.arange(3)).ravel()  # the corners of each face met
+    rows, corners = _members_at(f.ravel(), at)  # the faces around each
     return np.repeat(he, 3)[rows], corners // 3
 
 
 def _with_coincident(v: np.ndarray, f: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The hits (edge he[i] met face hf[i]) with every face at the same three corner positions
     as a face met added (a duplicate, or the shared face of two joined solids)."""
-    canon = match_rows(v, v)  # one index per distinct position
-    k = np.sort(canon[f], axis=1)
-    n = len(v)
-    key = (k[:, 0] * n + k[:, 1]) * n + k[:, 2] if float(n) ** 3 < 2.0 ** 62 else None
-    _, group = (np.unique(key, return_inverse=True) if key is not None
-                else np.unique(k, axis=0, return_inverse=True))
-    group = group.reshape(-1)
-    rows, faces_ = _members(group, group[hf])
+    canon = canonical_rows(v)  # one index per distinct position
+    # one hash per set of corner positions: a collision only adds a candidate pair, which the exact
+    # test decides (exact keys took np.unique over rows past 2^21 vertices: 10 s of a 4.2M-face test)
+    key = row_hash(np.sort(canon[f], axis=1))
+    rows, faces_ = _members_at(key, hf)
     return he[rows], faces_
 
 
@@ -237,7 +235,26 @@ def _members(labels: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.nda
     order = np.argsort(labels, kind="stable")
     first = np.searchsorted(labels[order], wanted, "left")
     n = np.searchsorted(labels[order], wanted, "right") - first
-    rows = np.repeat(np.arange(len(wanted)), n)
+    return _spread(order, first, n)
+
+
+def _members_at(labels: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_members` of ``labels[at]``: the values wanted given by where they are, so each one's
+    run of equal labels is known from the sort, without a search (two binary searches of 0.9M
+    values in 4.2M took 2 s)."""
+    order = np.argsort(labels, kind="stable")
+    ls = labels[order]
+    new = np.r_[True, ls[1:] != ls[:-1]]
+    start = np.flatnonzero(new)
+    run = np.empty(len(labels), dtype=np.int64)
+    run[order] = np.cumsum(new) - 1
+    r = run[at]
+    return _spread(order, start[r], np.diff(np.r_[start, len(labels)])[r])
+
+
+def _spread(order: np.ndarray, first: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(i, order[first[i] + t]) for t < n[i], flat."""
+    rows = np.repeat(np.arange(len(first)), n)
     return rows, order[np.repeat(first, n) + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)]
 
 
