@@ -1,6 +1,6 @@
 """Distances and closest points on triangle meshes as arrays: point to triangle (exact,
 vectorised row by row), the closest surface point near a point, vertices matched between two
-states of a mesh, the faces a change touched, and the faces that could touch a set of faces.
+states of a mesh (and within one, by a 64-bit hash of each row), the faces a change touched, and the faces that could touch a set of faces.
 Split from :mod:`wrinkleproc.meshops` (the topology and manifold3d conversions stay there)."""
 
 from __future__ import annotations
