@@ -87,7 +87,6 @@ def closest_point_near(vertices: np.ndarray, faces: np.ndarray, point: np.ndarra
     return None
 
 
-
 def mix64(x: np.ndarray) -> np.ndarray:
     """splitmix64's finaliser over uint64 values: every input bit reaches every output bit."""
     with np.errstate(over="ignore"):
@@ -98,7 +97,8 @@ def mix64(x: np.ndarray) -> np.ndarray:
 
 def row_hash(a: np.ndarray) -> np.ndarray:
     """(k,) uint64 hash of the rows of a (k, 3) array of 64-bit values (their bits as they are;
-    equal rows, equal hashes)."""
+    equal rows, equal hashes).  Mixed, not multiplied: coordinates from float32 scans end in 29
+    zero bits, whose high bits a plain multiply would drop."""
     b = np.ascontiguousarray(a).reshape(-1, 3).view(np.uint64)
     return mix64(b[:, 0] ^ mix64(b[:, 1] ^ mix64(b[:, 2])))
 
@@ -106,14 +106,12 @@ def row_hash(a: np.ndarray) -> np.ndarray:
 def match_rows(V: np.ndarray, Vo: np.ndarray) -> np.ndarray:
     """For each row of Vo, the index of the bit-identical row of V (-1 if none): a 64-bit
     hash of the coordinates' bits, sorted, then verified."""
-    def h(a):  # coordinates from float32 scans end in 29 zero bits: a plain multiply would drop their high bits
-        return row_hash(np.asarray(a, dtype=np.float64))
-    hi = h(V)
+    hi, ho = row_hash(np.asarray(V, dtype=np.float64)), row_hash(np.asarray(Vo, dtype=np.float64))
     order = np.argsort(hi, kind="stable")
     hs = hi[order]
-    pos = np.minimum(np.searchsorted(hs, h(Vo)), len(V) - 1)
+    pos = np.minimum(np.searchsorted(hs, ho), len(V) - 1)
     cand = order[pos]
-    ok = (hs[pos] == h(Vo)) & np.all(V[cand] == Vo, axis=1)
+    ok = (hs[pos] == ho) & np.all(V[cand] == Vo, axis=1)
     return np.where(ok, cand, -1)
 
 
