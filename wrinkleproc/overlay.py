@@ -3,7 +3,8 @@
 On the photo: the scan's outline reprojected with the fitted camera (cyan), the given
 photo landmarks (green circles), the scan landmarks reprojected (red crosses), the
 residual vectors from given to reprojected (yellow), and the strokes (magenta where they
-landed on the scan, grey where they were clipped), each labelled with its wrinkle id.
+landed on the scan, grey where they were clipped), each labelled with its wrinkle id beside
+it, over no line, marker or other label (:mod:`wrinkleproc.labels`).
 A header line gives the method, the RMS and the number of wrinkles.
 """
 
@@ -13,11 +14,13 @@ import cv2
 import numpy as np
 
 from wrinkleproc.embree import intersector
+from wrinkleproc.labels import place_labels
 from wrinkleproc.render import first_hits, save_png
 
 GREEN, RED, YELLOW, CYAN, MAGENTA, GREY = (40, 200, 40), (230, 30, 30), (255, 220, 0), (0, 220, 255), \
     (230, 0, 200), (150, 150, 150)
 ORANGE = (255, 140, 0)  # automatic landmarks
+_RIM = [(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
 
 
 def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
@@ -56,6 +59,7 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
     if f < 1.0:
         img = cv2.resize(img, (int(round(w * f)), int(round(h * f))), interpolation=cv2.INTER_AREA)
     img = np.ascontiguousarray(img)
+    plain = img.copy()  # the photo before anything is drawn: the labels keep off what is drawn over it
     th = max(1, int(round(max(img.shape[:2]) / 400)))
     sh = 4  # sub-pixel bits for cv2 drawing
 
@@ -89,6 +93,17 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
         cv2.line(img, (x - d, y - d), (x + d, y + d), RED, th, cv2.LINE_AA, sh)
         cv2.line(img, (x - d, y + d), (x + d, y - d), RED, th, cv2.LINE_AA, sh)
     kept = getattr(projection, "kept2d", {}) if projection is not None else {}
+    text = (f"{alignment.method}  RMS {alignment.rms_px:.1f} px = {alignment.rms_pct_eye:.1f}% eye dist"
+            f"  landmarks {len(given)}"
+            + (f" ({sum(v == 'auto' for v in sources.values())} auto)" if sources else "")
+            + f"  wrinkles {len(wrinkles or [])}")
+    scale = 0.4 * th
+    (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    while tw + 8 > img.shape[1] and scale > 0.05:  # shrink the header to the photo's width (the text's
+        scale *= 0.97 * (img.shape[1] - 8) / (tw + 8)  # width is not proportional to its scale: until it fits)
+        (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    header = (min(img.shape[1] - 1, tw + 8), tht + base + 6)
+    ids, lines = [], []
     for i, wr in enumerate(wrinkles or []):
         pts = np.asarray(wr.get("points", []), float)
         if pts.ndim != 2 or len(pts) < 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
@@ -98,20 +113,33 @@ def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] |
         k = kept.get(wid)
         if k is not None and len(k) >= 2:
             cv2.polylines(img, [P(k)], False, MAGENTA, th + 1, cv2.LINE_AA, sh)
-        x, y = (pts[0] * f).astype(int)
-        cv2.putText(img, wid, (int(x) + 3, int(y) - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * th, MAGENTA, 1, cv2.LINE_AA)
-    text = (f"{alignment.method}  RMS {alignment.rms_px:.1f} px = {alignment.rms_pct_eye:.1f}% eye dist"
-            f"  landmarks {len(given)}"
-            + (f" ({sum(v == 'auto' for v in sources.values())} auto)" if sources else "")
-            + f"  wrinkles {len(wrinkles or [])}")
-    scale = 0.4 * th
-    (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-    if tw + 8 > img.shape[1]:  # shrink the header to the photo's width
-        scale *= (img.shape[1] - 8) / (tw + 8)
-        (tw, tht), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-    cv2.rectangle(img, (0, 0), (min(img.shape[1] - 1, tw + 8), tht + base + 6), (0, 0, 0), -1)
+        ids.append(wid)
+        lines.append(pts * f)
+    _draw_labels(img, drawn_over=plain, ids=ids, lines=lines, scale=0.35 * th, header=header)
+    cv2.rectangle(img, (0, 0), header, (0, 0, 0), -1)
     cv2.putText(img, text, (4, tht + 3), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
     return img
+
+
+def _draw_labels(img: np.ndarray, *, drawn_over: np.ndarray, ids: list[str], lines: list[np.ndarray],
+                 scale: float, header: tuple[int, int]) -> None:
+    """Each stroke's id beside its stroke (:func:`labels.place_labels`), off every line and
+    marker drawn over the photo (``drawn_over``: the photo before) and the header, in
+    magenta with a dark rim so that it reads over skin and hair."""
+    if not ids:
+        return
+    occupied = np.any(img != drawn_over, axis=2)
+    occupied[:header[1] + 1, :header[0] + 1] = True
+    sizes, bases = [], []
+    for wid in ids:
+        (tw, tht), base = cv2.getTextSize(wid, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+        sizes.append((tw + 4, tht + base + 4))
+        bases.append(base)
+    for wid, (x0, y0, x1, y1), base in zip(ids, place_labels(sizes, lines, occupied, gap=3.0), bases):
+        x, y = int(x0) + 2, int(y1) - 2 - base
+        for dx, dy in _RIM:  # the rim: the text shifted by a pixel each way (a thicker Hershey text advances wider)
+            cv2.putText(img, wid, (x + dx, y + dy), cv2.FONT_HERSHEY_SIMPLEX, scale, (30, 20, 40), 1, cv2.LINE_AA)
+        cv2.putText(img, wid, (x, y), cv2.FONT_HERSHEY_SIMPLEX, scale, MAGENTA, 1, cv2.LINE_AA)
 
 
 def save_overlay(path, image: np.ndarray) -> None:

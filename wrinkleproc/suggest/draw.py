@@ -6,9 +6,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from wrinkleproc.fileio import write_bytes
+from wrinkleproc.labels import place_labels
 from wrinkleproc.render import png_bytes
 from wrinkleproc.suggest.regions import Region
 
@@ -23,8 +24,8 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
                     existing: dict | None = None) -> Path:
     """Draw ``suggested`` (a strokes.suggested.json dict) over the photo into ``out_png``.
 
-    Strokes are coloured by confidence (red low, green high) with their id; a dot marks
-    each stroke's first point.  ``regions`` (list of :class:`Region` or their to_json())
+    Strokes are coloured by confidence (red low, green high) with their id and confidence
+    beside them (over no stroke or other label); a dot marks each stroke's first point.  ``regions`` (list of :class:`Region` or their to_json())
     are outlined in light blue; ``existing`` strokes (strokes.json) are drawn in thin white.
     Small photos are enlarged so lines stay readable.  Written atomically.
     """
@@ -45,6 +46,8 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
         pts = [tuple(map(float, np.asarray(q, float) * s)) for q in wr.get("points", [])]
         if len(pts) >= 2:
             draw.line(pts, fill=(255, 255, 255), width=max(1, lw // 2))
+    plain = np.asarray(im).copy()  # (the regions and the existing strokes drawn: labels may cover them)
+    labels = []
     for wr in suggested.get("wrinkles", []):
         pts = [tuple(map(float, np.asarray(q, float) * s)) for q in wr.get("points", [])]
         if len(pts) < 2:
@@ -53,6 +56,16 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
         draw.line(pts, fill=col, width=lw)
         x, y = pts[0]
         draw.ellipse([x - 2 * lw, y - 2 * lw, x + 2 * lw, y + 2 * lw], outline=col, width=max(1, lw // 2))
-        draw.text((x + 3 * lw, y - 6 * lw), f"{wr['id']} {wr.get('confidence', 0):.2f}", fill=col)
+        labels.append((f"{wr['id']} {wr.get('confidence', 0):.2f}", np.asarray(pts), col))
+    if labels:  # beside each stroke, over no stroke or other label (wrinkleproc.labels)
+        font = ImageFont.load_default(size=7 * lw)
+        rim = max(1, lw // 2)
+        boxes = [draw.textbbox((0, 0), t, font=font, stroke_width=rim) for t, _, _ in labels]
+        occupied = np.any(np.asarray(im) != plain, axis=2)
+        placed = place_labels([(b[2] - b[0] + 2, b[3] - b[1] + 2) for b in boxes], [p for _, p, _ in labels],
+                              occupied, gap=float(lw))
+        for (t, _, col), b, (x0, y0, _, _) in zip(labels, boxes, placed):
+            draw.text((int(x0) + 1 - b[0], int(y0) + 1 - b[1]), t, fill=col, font=font, stroke_width=rim,
+                      stroke_fill=(30, 30, 30))
     write_bytes(out_png, png_bytes(im))  # (optimize=True: 9x the time, 3.9 s for a 900x1200 photo, for 5 % smaller)
     return Path(out_png)
