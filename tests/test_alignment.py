@@ -506,6 +506,27 @@ def test_align_customer_writes_outputs(tmp_path, heads):
 
 
 @pytest.mark.shared
+def test_align_command_takes_the_scan_units_from_order_yaml(tmp_path, heads):
+    """The scan is in cm: `wrinkleproc align` without --scan-units reads order.yaml's
+    scan_units as the pipeline does (it read mm: strokes 10x too small, or a folder rejected
+    for landmarks under 1 mm apart); --scan-units still overrides it."""
+    from wrinkleproc.cli import main
+
+    d = _customer(tmp_path, heads)
+    (d / "order.yaml").write_text("printer: mjf_pa12\nheight_mm: 120\nscan_units: cm\n")
+    runs = {}
+    for tag, extra in (("order", []), ("cm", ["--scan-units", "cm"]), ("mm", ["--scan-units", "mm"])):
+        out = tmp_path / tag
+        main(["align", str(d), str(out)] + extra)
+        s3 = json.loads((out / "strokes3d.json").read_text()) if (out / "strokes3d.json").exists() else None
+        runs[tag] = [np.asarray(w["points3d"]) for w in s3["wrinkles"]] if s3 else None
+    assert runs["order"] is not None and runs["cm"] is not None
+    for a, b in zip(runs["order"], runs["cm"]):
+        assert a.shape == b.shape and np.allclose(a, b), "order.yaml's cm not applied"
+    assert runs["mm"] is None or not np.allclose(runs["mm"][0].mean(0), runs["cm"][0].mean(0), atol=1.0)
+
+
+@pytest.mark.shared
 def test_align_customer_rejection_is_a_message_not_a_traceback(tmp_path, heads, capsys):
     from wrinkleproc.cli import main
 

@@ -54,6 +54,7 @@ from wrinkleproc.landmarks import EYE_PAIR, eye_distance_of
 from wrinkleproc.overlay import draw_overlay, save_overlay
 from wrinkleproc.pose import estimate_focal, perspective_fit, procrustes_fit, weak_perspective_fit
 from wrinkleproc.projection import ProjectionResult, project_strokes
+from wrinkleproc.validate import folder_order
 
 METHODS = ("procrustes", "weak_perspective", "perspective")
 
@@ -627,14 +628,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out_dir", help="where alignment.json, strokes3d.json and overlay.png are written")
     parser.add_argument("--config", help="configuration file merged over config/config.yaml")
     parser.add_argument("--method", choices=("auto",) + METHODS, help="alignment method (default: config)")
-    parser.add_argument("--scan-units", choices=sorted(folder.UNITS_MM), default="mm", help="units of the scan file")
+    parser.add_argument("--scan-units", choices=sorted(folder.UNITS_MM), default=None,
+                        help="units of the scan file (default: order.yaml's scan_units, else mm)")
 
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     try:
-        summary = align_customer(args.customer_dir, args.out_dir, config=config,
-                                 scan_mm_per_unit=folder.UNITS_MM[args.scan_units], method=args.method)
+        mm = (folder.UNITS_MM[args.scan_units] if args.scan_units
+              else folder.mm_per_unit(folder_order(Path(args.customer_dir))))
+        summary = align_customer(args.customer_dir, args.out_dir, config=config, scan_mm_per_unit=mm,
+                                 method=args.method)
     except WrinkleprocError as exc:
         return report_problems(exc)
     for line in summary["warnings"]:

@@ -502,6 +502,17 @@ def check_order(pl: ProblemList, folder: Path, printers: dict | None) -> tuple[d
     return data, "scan_units" in data
 
 
+def folder_order(folder: Path) -> dict:
+    """A customer folder's ``order.yaml`` as the check reads it: {} when it is absent or does
+    not pass the check (``wrinkleproc check`` says why).  For the commands that need only its
+    scan units (align, suggest, the annotation page)."""
+    folder = Path(folder)
+    if not (folder / ORDER).is_file():
+        return {}
+    got = check_order(ProblemList(customer_id(folder)), folder, None)
+    return got[0] if got else {}
+
+
 def check_ready(pl: ProblemList, folder: Path, entries: dict[str, Path]) -> bool:
     """READY present? When it holds a manifest, every listed checksum must match."""
 

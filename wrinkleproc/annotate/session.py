@@ -54,10 +54,10 @@ from wrinkleproc.jsonfiles import read_json
 from wrinkleproc.validate import (
     check_folder,
     check_landmarks,
-    check_order,
     check_photo,
     check_scale,
     check_strokes,
+    folder_order,
 )
 
 LANDMARKS, STROKES, READY = folder_rules.LANDMARKS, folder_rules.STROKES, folder_rules.READY
@@ -168,10 +168,7 @@ class Annotator:
         return found["photo"], found["scan"]
 
     def _order(self) -> tuple[dict, float]:
-        if not (self.folder / folder_rules.ORDER).is_file():
-            return {}, 1.0
-        got = check_order(ProblemList(self.customer), self.folder, None)
-        order = got[0] if got else {}
+        order = folder_order(self.folder)
         return order, folder_rules.mm_per_unit(order)
 
     def _read_json(self, name: str) -> tuple[Any, Problem | None]:

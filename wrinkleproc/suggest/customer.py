@@ -23,7 +23,7 @@ from wrinkleproc.suggest.draw import suggestions_png
 from wrinkleproc.suggest.face import point
 from wrinkleproc.synthetic import densify
 from wrinkleproc.jsonfiles import read_json
-from wrinkleproc.validate import check_order, check_strokes
+from wrinkleproc.validate import check_strokes, folder_order
 
 SUGGESTED, STROKES, BACKUP_DIR = folder_rules.SUGGESTED, folder_rules.STROKES, folder_rules.BACKUP_DIR
 
@@ -41,11 +41,7 @@ def _scan_eye_mm(landmarks: dict, folder: Path, limits: dict) -> float | None:
     d = eye_distance(landmarks.get("scan", {}) or {})
     if not d:
         return None
-    order = {}
-    if (folder / folder_rules.ORDER).is_file():
-        got = check_order(ProblemList(folder_rules.customer_id(folder)), folder, None)
-        order = got[0] if got else {}
-    d_mm = d * folder_rules.mm_per_unit(order)
+    d_mm = d * folder_rules.mm_per_unit(folder_order(folder))
     lo, hi = limits.get("eye_distance_mm", [85.0, 100.0])
     return d_mm if 0.8 * lo <= d_mm <= 1.2 * hi else None
 
