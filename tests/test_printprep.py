@@ -340,17 +340,34 @@ def test_rays_on_one_thread_or_two_answer_the_same(monkeypatch):
 
 @pytest.mark.shared
 def test_thickening_rays_are_the_inspections(shared_meshes):
-    """Thickening's own rays (one scene from the arrays, trimesh's transform) read the wall
-    thickness ``inspect.face_thickness`` reads, face for face, bit for bit."""
+    """The thickness rays (``inspect.thickness_rays``: Embree's face, then the plane
+    intersection) read what trimesh's ``intersects_location`` reads, face for face, bit for
+    bit: in the inspection's shared scene (``inspect.face_thickness``) and in thickening's
+    scene built from the arrays."""
+    from wrinkleproc.embree import intersector
+
+    def reference(tm, faces=None):  # the rule through trimesh's own ray query
+        idx = np.arange(len(tm.faces)) if faces is None else faces
+        normals, centres = tm.face_normals, tm.triangles_center
+        origins = centres[idx] - normals[idx] * (1e-4 * tm.scale)
+        locs, ray, tri = intersector(tm).intersects_location(origins, -normals[idx], multiple_hits=False)
+        out = np.full(len(tm.faces), np.nan)
+        src = idx[ray]
+        ok = np.einsum("ij,ij->i", normals[tri], -normals[src]) >= 0.3
+        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
+        return out
+
     for mesh in (_fin_part(0.5), meshio.load_mesh(shared_meshes / "hrtf_head.ply")):
         v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
         normals, _ = meshops.face_normals_areas(v, f)
         tm = trimesh.Trimesh(v, f, face_normals=normals, process=False)
-        ref = inspect.face_thickness(tm)
-        rs = thicken._ray_scene(v, f, normals, v[f].mean(axis=1))
-        np.testing.assert_array_equal(thicken._face_thickness(rs), ref)
+        ref = reference(tm)
+        np.testing.assert_array_equal(inspect.face_thickness(tm), ref)
+        rs = inspect.ray_scene(v, f, normals, v[f].mean(axis=1))
+        np.testing.assert_array_equal(inspect.thickness_rays(rs), ref)
         some = np.arange(0, len(f), 7)
-        np.testing.assert_array_equal(thicken._face_thickness(rs, some), inspect.face_thickness(tm, faces=some))
+        np.testing.assert_array_equal(inspect.thickness_rays(rs, some), reference(tm, some))
+        np.testing.assert_array_equal(inspect.face_thickness(tm, faces=some), reference(tm, some))
         assert np.isfinite(ref).mean() > 0.5
 
 

@@ -27,7 +27,7 @@ from scipy.spatial import ConvexHull, cKDTree
 
 from wrinkleproc import meshio
 from wrinkleproc.config import load_config, load_printers
-from wrinkleproc.embree import intersector
+from wrinkleproc.embree import ScaledScene, intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import edge_counts, to_manifold
@@ -104,6 +104,51 @@ def _check(name: str, status: str, value, limit, message: str) -> Check:
     return Check(name, status, value, limit, message)
 
 
+def ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray,
+              rays: ScaledScene | None = None) -> dict:
+    """A mesh's Embree scene for :func:`thickness_rays`, in trimesh's own transform
+    (``trimesh.ray.ray_pyembree``: the vertices less their minimum, times 100 / the diagonal
+    of the used vertices' box, in float32): ``rays``, the mesh's :class:`embree.ScaledScene`
+    when it has one (``embree.intersector(mesh)._scene``: that transform), else one built from
+    the arrays as they are (no ``trimesh.Trimesh``, its (m, 3, 3) caches or embreex's element
+    copy: thickening's meshes).  ``normals``, ``centres``: per face (unit normals; the corners'
+    mean, as trimesh's ``triangles_center``)."""
+    used = np.zeros(len(V), dtype=bool)
+    used[F.ravel()] = True
+    Vu = V[used]
+    ext = np.array([np.ptp(Vu[:, j]) for j in range(3)]) if len(Vu) else np.zeros(3)  # by columns (see layout)
+    diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
+    diag = diag if diag >= trimesh.tol.zero else 1.0
+    rays = rays if rays is not None else ScaledScene(V, F, 100.0 / diag)
+    return {"scene": rays.scene, "origin": rays.origin, "k": rays.scale, "diag": diag, "V": V, "F": F,
+            "normals": normals, "centres": centres}
+
+
+def thickness_rays(rs: dict, faces: np.ndarray | None = None, min_facing: float = 0.3) -> np.ndarray:
+    """Wall thickness (m,) per face of a :func:`ray_scene`: distance from the face centroid
+    along the inward normal to the first surface hit, NaN where no ray was cast, nothing was
+    hit or the exit face does not look back along the ray (see :func:`face_thickness`).  Ray
+    for ray the arithmetic of trimesh's ``intersects_location`` with one hit (Embree's face,
+    then the float64 plane intersection; tests/test_printprep.py), without its bookkeeping."""
+    normals, centres = rs["normals"], rs["centres"]
+    m = len(rs["F"])
+    idx = np.arange(m) if faces is None else np.asarray(faces, dtype=np.int64)
+    origins = centres[idx] - normals[idx] * (1e-4 * rs["diag"])
+    dirs = trimesh.util.unitize(np.array(-normals[idx], dtype=np.float64))
+    hit = rs["scene"].first_hit(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
+    ray = np.flatnonzero(hit != -1)
+    tri = hit[ray]
+    locs, valid = trimesh.intersections.planes_lines(plane_origins=rs["V"][rs["F"][tri, 0]], plane_normals=normals[tri],
+                                                     line_origins=origins[ray], line_directions=dirs[ray])
+    ray, tri = ray[valid], tri[valid]
+    out = np.full(m, np.nan)
+    if len(ray):
+        src = idx[ray]
+        ok = np.einsum("ij,ij->i", normals[tri], -normals[src]) >= min_facing
+        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
+    return out
+
+
 def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3, faces: np.ndarray | None = None) -> np.ndarray:
     """Wall thickness (m,) per face: distance from the face centroid along the inward normal
     to the first surface hit (NaN when nothing is hit, e.g. an open mesh).
@@ -112,21 +157,14 @@ def face_thickness(mesh: trimesh.Trimesh, *, min_facing: float = 0.3, faces: np.
     within ~72 degrees of the ray, ``min_facing`` = cos): a wall has two roughly parallel
     sides, while a ray leaving through a face nearly parallel to it is a corner (e.g. where
     a wall meets the flat base at a slight undercut), not a thin wall.
-    ``faces`` (indices) casts rays from those faces only (the others stay NaN).
+    ``faces`` (indices) casts rays from those faces only (the others stay NaN).  The rays go
+    into the mesh's own Embree scene (``embree.intersector``: built once, shared with the
+    previews) through :func:`thickness_rays`.
     """
-    normals = np.asarray(mesh.face_normals)
-    centres = np.asarray(mesh.triangles_center)
-    idx = np.arange(len(mesh.faces)) if faces is None else np.asarray(faces, dtype=np.int64)
-    eps = 1e-4 * float(mesh.scale or 1.0)
-    origins = centres[idx] - normals[idx] * eps
-    locs, ray_idx, tri_idx = intersector(mesh).intersects_location(origins, -normals[idx], multiple_hits=False)
-    out = np.full(len(mesh.faces), np.nan)
-    if len(ray_idx):
-        src = idx[ray_idx]
-        facing = np.einsum("ij,ij->i", normals[tri_idx], -normals[src])
-        ok = facing >= min_facing
-        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
-    return out
+    v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    rs = ray_scene(v, f, np.asarray(mesh.face_normals), np.asarray(mesh.triangles_center),
+                   rays=intersector(mesh)._scene)
+    return thickness_rays(rs, faces, min_facing)
 
 
 def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float,
@@ -233,7 +271,8 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
 
 
 def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, proven: tuple | None, *,
-                                  rays=None, verified: np.ndarray | None = None) -> np.ndarray:
+                                  rays=None, verified: np.ndarray | None = None, edges: tuple | None = None
+                                  ) -> np.ndarray:
     """Mask (m,) of self-intersecting faces of a mesh, given ``proven``: (vertices, faces) of
     an earlier state in the same coordinates that had none (the repaired solid), or None;
     and ``verified``: (m,) faces of this mesh already proven to cross nothing (a decimation's
@@ -247,7 +286,8 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     answer as the full test (tests/test_inspect.py).  The full test runs when the faces to
     test and their neighbours are most of the mesh (carving's refinement often makes most of
     them new): it is then cheaper than finding the faces near them.  ``rays``: the mesh's Embree
-    intersector, shared by the full test (:func:`repair.self_intersecting_faces`)."""
+    intersector, and ``edges``, its :func:`meshops.edge_counts`, shared by the full test
+    (:func:`repair.self_intersecting_faces`)."""
     v, f = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
     todo = np.ones(len(f), dtype=bool) if verified is None else ~np.asarray(verified, dtype=bool)
     if proven is not None and todo.any():  # of the unverified faces, those changed since
@@ -255,7 +295,7 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
         todo[todo] = changed_faces(v, f[todo], proven[0], proven[1], tol)
     if not todo.any():
         return np.zeros(len(f), dtype=bool)
-    return self_intersecting_faces_near(v, f, todo, rays=rays)[0]
+    return self_intersecting_faces_near(v, f, todo, rays=rays, edges=edges)[0]
 
 
 def inspect_mesh(
@@ -283,7 +323,8 @@ def inspect_mesh(
     f = np.asarray(mesh.faces, dtype=np.int64)
     checks: list[Check] = []
 
-    _, counts, edge_inv = edge_counts(f)
+    edges = edge_counts(f)
+    _, counts, edge_inv = edges
     bad_edges = int((counts != 2).sum())
     checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,
                          "every edge joins exactly two triangles" if bad_edges == 0
@@ -307,7 +348,8 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified).sum())
+        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified,
+                                                 edges=edges).sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
                              "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
 

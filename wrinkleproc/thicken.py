@@ -56,7 +56,7 @@ from skimage import measure
 from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, unite_locally, unite_whole
-from wrinkleproc.embree import ScaledScene
+from wrinkleproc.inspect import ray_scene, thickness_rays
 from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
                                  submesh, to_manifold64)
 from wrinkleproc.proximity import in_box, match_rows
@@ -130,47 +130,6 @@ def _hi(P: np.ndarray) -> np.ndarray:
     return np.array([P[:, j].max() for j in range(P.shape[1])])
 
 
-def _ray_scene(V: np.ndarray, F: np.ndarray, normals: np.ndarray, centres: np.ndarray) -> dict:
-    """The Embree scene of a mesh for :func:`_face_thickness` (:class:`embree.ScaledScene`: the
-    arrays handed to Embree as they are) with trimesh's own transform
-    (``trimesh.ray.ray_pyembree``: the vertices less their minimum, times 100 / the diagonal
-    of the used vertices' box, in float32), so every ray finds the face
-    ``inspect.face_thickness`` finds on the same mesh, without a ``trimesh.Trimesh``, its
-    (m, 3, 3) caches and embreex's copy element by element.  ``normals``, ``centres``: per
-    face (unit normals; the corners' mean, as trimesh's ``triangles_center``)."""
-    used = np.zeros(len(V), dtype=bool)
-    used[F.ravel()] = True
-    ext = _hi(V[used]) - _lo(V[used])
-    diag = float((ext**2).sum() ** 0.5)  # trimesh's ``mesh.scale``
-    diag = diag if diag >= trimesh.tol.zero else 1.0
-    rays = ScaledScene(V, F, 100.0 / diag)
-    return {"scene": rays.scene, "origin": rays.origin, "k": rays.scale, "diag": diag, "V": V, "F": F, "normals": normals,
-            "centres": centres}
-
-
-def _face_thickness(rs: dict, faces: np.ndarray | None = None, min_facing: float = 0.3) -> np.ndarray:
-    """``inspect.face_thickness`` on a :func:`_ray_scene` (the same rule and, ray for ray, the
-    same arithmetic as trimesh's ``intersects_location`` with one hit): (m,) scan mm, NaN
-    where no ray was cast, nothing was hit or the exit face does not look back along the ray."""
-    normals, centres = rs["normals"], rs["centres"]
-    m = len(rs["F"])
-    idx = np.arange(m) if faces is None else np.asarray(faces, dtype=np.int64)
-    origins = centres[idx] - normals[idx] * (1e-4 * rs["diag"])
-    dirs = trimesh.util.unitize(np.array(-normals[idx], dtype=np.float64))
-    hit = rs["scene"].first_hit(((origins - rs["origin"]) * rs["k"]).astype(np.float32), dirs.astype(np.float32))
-    ray = np.flatnonzero(hit != -1)
-    tri = hit[ray]
-    locs, valid = trimesh.intersections.planes_lines(plane_origins=rs["V"][rs["F"][tri, 0]], plane_normals=normals[tri],
-                                                     line_origins=origins[ray], line_directions=dirs[ray])
-    ray, tri = ray[valid], tri[valid]
-    out = np.full(m, np.nan)
-    if len(ray):
-        src = idx[ray]
-        ok = np.einsum("ij,ij->i", normals[tri], -normals[src]) >= min_facing
-        out[src[ok]] = np.linalg.norm(locs[ok] - centres[src[ok]], axis=1)
-    return out
-
-
 def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
                st: dict) -> tuple[np.ndarray, int, np.ndarray]:
     """Thickness per face (scan mm, NaN = not measured or ray escaped); rays cast; faces measured.
@@ -179,14 +138,14 @@ def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
     probe per ``probe_area_mm2`` of print surface), then from every face in the grid cells
     around a probe under 1.5 x ``limit``, then, as long as new faces read under ``limit``,
     from the cells around those (a flood over the thin regions and a band around them,
-    never the whole head).  One ray scene (``rs``, :func:`_ray_scene`) serves every call."""
+    never the whole head).  One ray scene (``rs``, :func:`inspect.ray_scene`) serves every call."""
     m = len(rs["F"])
     if m <= int(st["probe_above"]):
-        return _face_thickness(rs), m, np.ones(m, dtype=bool)
+        return thickness_rays(rs), m, np.ones(m, dtype=bool)
     probe_area = float(st["probe_area_mm2"]) / scale**2  # scan mm² per probe
     rng = np.random.default_rng(0)
     probes = np.flatnonzero(rng.random(m) < np.minimum(1.0, areas / probe_area))
-    t = _face_thickness(rs, probes)
+    t = thickness_rays(rs, probes)
     rays = len(probes)
     seeds = probes[np.isfinite(t[probes]) & (t[probes] < 1.5 * limit)]
     measured = np.zeros(m, dtype=bool)
@@ -200,7 +159,7 @@ def _thickness(rs: dict, areas: np.ndarray, scale: float, limit: float,
         near = near[~measured[near]]
         if len(near) == 0:
             break
-        t[near] = _face_thickness(rs, near)[near]
+        t[near] = thickness_rays(rs, near)[near]
         measured[near] = True
         rays += len(near)
         seeds = near[np.isfinite(t[near]) & (t[near] < limit)]
@@ -426,7 +385,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
     added_volume = 0.0
     for rnd in range(int(st["passes"])):
         if new_faces is None:
-            t, rays, measured = _thickness(_ray_scene(V, F, normals, centres), areas, s, limit_s, st)
+            t, rays, measured = _thickness(ray_scene(V, F, normals, centres), areas, s, limit_s, st)
             res.thickness_before = t * s
             known = np.where(measured, t, np.inf)  # the probes vouch for the faces not measured
         else:
@@ -441,7 +400,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
-            lt = _face_thickness(_ray_scene(lv, lf, face_normals_areas(V, F[local])[0], centres[local]),
+            lt = thickness_rays(ray_scene(lv, lf, face_normals_areas(V, F[local])[0], centres[local]),
                                  np.searchsorted(local, around))
             t = np.full(len(F), np.nan)
             t[local] = lt

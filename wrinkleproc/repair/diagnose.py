@@ -36,7 +36,8 @@ _THREAD_RAYS = 50_000
 _RAY_STEPS = 16
 
 
-def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=None) -> np.ndarray:
+def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=None,
+                            edges: tuple | None = None) -> np.ndarray:
     """Mask (m,) of faces that cross a non-adjacent face (sharing no vertex), in float64.
 
     Two triangles cross exactly when an edge of one pierces the other, so a ray is cast
@@ -50,13 +51,15 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     planted spike, this test 5 s; docs/printing.md).  Coordinates go to float32 centred on
     the median vertex, scaled so the central 98 % of the mesh spans 100 units, so stray
     far-away data does not cost the head its precision.  ``rays``: the Embree intersector
-    of a mesh with exactly these vertices and faces (``embree.intersector``), to share its scene."""
+    of a mesh with exactly these vertices and faces (``embree.intersector``), to share its scene;
+    ``edges``: :func:`meshops.edge_counts` of ``faces`` when the caller has it (a sort of the 3m
+    edges: 0.2 s at 384k faces)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     out = np.zeros(len(f), dtype=bool)
     if len(f) == 0:
         return out
-    edges, _, inv = edge_counts(f)
+    edges, _, inv = edge_counts(f) if edges is None else edges
     he, hf, rest = _edge_ray_hits(v, f, edges, _Rays.of(rays) if rays is not None else _Rays.build(v, f))
     he, hf = _apart(f, edges, he, hf)  # most hits are the faces around an edge's own ends
     he, hf = _apart(f, edges, *_with_ring(f, he, hf))
@@ -82,14 +85,14 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
 
 
 def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: np.ndarray, *,
-                                 rays=None) -> tuple[np.ndarray, np.ndarray]:
+                                 rays=None, edges: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Crossing faces, tested where a face of ``mask`` takes part: the exact test
     (:func:`self_intersecting_faces`) on the faces that could touch a masked face
     (:func:`proximity.faces_near`, the masked ones included).  Every crossing pair with a masked
     face is found; a pair of other faces only when both lie in that neighbourhood.  When the
     neighbourhood is more than half the mesh (a third with ``rays``, the mesh's Embree intersector,
     which the full test shares) the full test runs instead (then cheaper than the subset's
-    bookkeeping and its own scene).
+    bookkeeping and its own scene); ``edges``: the mesh's :func:`meshops.edge_counts`, for it.
     Returns (crossing (m,), covered (m,)): the faces whose every possible crossing was tested
     (``mask``, or all faces after the full test)."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -106,7 +109,7 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     touching = faces_touching(f, mask, len(v))
     sel = faces_near(v, f, mask, touching=touching) if touching.mean() <= 0.9 * limit else None
     if sel is None or sel.mean() > limit:
-        return self_intersecting_faces(v, f, rays=rays), np.ones(len(f), dtype=bool)
+        return self_intersecting_faces(v, f, rays=rays, edges=edges), np.ones(len(f), dtype=bool)
     used, inv = np.unique(f[sel], return_inverse=True)
     out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
     return out, mask
@@ -462,6 +465,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray, *, self_intersections: boo
         winding_consistent=bool((dcounts == 1).all()),
         watertight=watertight,
         signed_volume=float(signed_volumes(vertices, faces)[0]) if watertight else None,
-        self_intersecting_faces=int(self_intersecting_faces(vertices, faces).sum()) if self_intersections else None,
+        self_intersecting_faces=int(self_intersecting_faces(vertices, faces, edges=ec).sum()) if self_intersections
+        else None,
     )
     return out
