@@ -116,6 +116,34 @@ def _grooved_sphere(R=60.0, D=1.0, W=6.0, alpha=0.5):
     return trimesh.Trimesh(s.vertices + (S / R)[:, None] * s.vertices, s.faces, process=False), line
 
 
+def test_grooves_side_by_side_are_measured_from_the_surface_before_carving():
+    """Two parallel grooves 1.6 W apart (forehead lines): measured from the sphere before
+    carving, each reads the paper profile's depth (with the neighbour's tail at its centre);
+    the skin fit beside the groove (no reference) lands on the neighbour's bulge and is off
+    by more than 10 % (here 1.7 x too deep; alice's forehead lines read a third shallower)."""
+    R, D, W, alpha = 60.0, 1.0, 6.0, 0.5
+    s = trimesh.creation.icosphere(6, radius=R)
+    th = np.linspace(np.radians(-30), np.radians(30), 400)
+    lines = [np.column_stack([R * np.cos(th) * np.cos(p), R * np.cos(th) * np.sin(p), R * np.sin(th)])
+             for p in (-0.8 * W / R, 0.8 * W / R)]  # meridians 1.6 W apart at the equator
+    lat = np.arcsin(np.clip(s.vertices[:, 2] / R, -1, 1))
+    window = np.clip((np.radians(30) - np.abs(lat)) / np.radians(8), 0, 1) * (s.vertices[:, 0] > 0)
+    S = np.zeros(len(s.vertices))
+    for line in lines:
+        u = 2 * cKDTree(line).query(s.vertices)[0] / W
+        S += D * (u**2 - 1) * np.exp(-alpha * u**2) * window * (u < 6)
+    carved = trimesh.Trimesh(s.vertices + (S / R)[:, None] * s.vertices, s.faces, process=False)
+    for line in lines:
+        ref = inspect.measure_groove(carved, line, W, reference=s)
+        # the neighbour's profile at 1.6 W: D (u^2 - 1) e^(-alpha u^2), u = 3.2 (a bulge of +0.055 D)
+        u = 3.2
+        expect = D * (1.0 - (u**2 - 1) * np.exp(-alpha * u**2))
+        assert ref["depth_mm"] == pytest.approx(expect, rel=0.03)
+        assert ref["samples"] == 9
+        fit = inspect.measure_groove(carved, line, W)
+        assert abs(fit["depth_mm"] - ref["depth_mm"]) > 0.1 * ref["depth_mm"]
+
+
 def test_wrinkle_visibility_changes_with_print_height():
     """Judged: the same carved head at two heights; the detail verdict follows the numbers."""
     D, W = 1.0, 6.0

@@ -577,7 +577,11 @@ def test_pipeline_print_prep_on_and_off(tmp_path):
             assert w["printed_depth_mm"] >= prof["min_engraved_depth_mm"]
         else:  # only a wrinkle held at the cap may stay invisible, and it says when it would show
             assert w["gain_limited_by"] == "max_gain" and w["shows_at_height_mm"] > 100
-    iso = next(w for w in on["wrinkles"] if w["id"] == "nasolabial-l")  # no neighbour biases its skin fit
-    assert iso["measured_depth_mm"] == pytest.approx(iso["printed_depth_mm"], rel=0.10)
+    # measured on the STL from the surface before carving, on each wrinkle's plateau: the forehead
+    # lines, a few millimetres apart, read their own depth (a fit of the skin beside each, pulled
+    # down by its neighbours, read 0.42 of 0.62 mm), the crow's feet (deepest at the eye: A = 0,
+    # B = 30) theirs (0.9 of it in the middle of the line), like the isolated nasolabial folds
+    for w in on["wrinkles"]:
+        assert w["measured_depth_mm"] == pytest.approx(w["printed_depth_mm"], rel=0.05), w["id"]
     assert sum(w["visible"] for w in on["wrinkles"]) > sum(w["visible"] for w in off["wrinkles"])
     assert on["print_prep"]["relief"]["rule"] and on["print_prep"]["decimate"]["mode"] == "auto"

@@ -200,17 +200,33 @@ def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float,
     return labels, areas
 
 
-def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float) -> dict:
+def _heights(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray, lift: float) -> np.ndarray:
+    """``lift`` less the distance to the first hit of each ray (NaN for a miss): heights of a
+    surface along rays cast from ``lift`` above it (:func:`measure_groove`)."""
+    locs, ridx, _ = intersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
+    h = np.full(len(origins), np.nan)
+    h[ridx] = lift - np.linalg.norm(locs - origins[ridx], axis=1)
+    return h
+
+
+def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
+                   reference: trimesh.Trimesh | None = None, plateau: tuple[float, float] = (20.0, 80.0)) -> dict:
     """Depth and width of an engraved groove along a polyline (print mm), measured on the mesh.
 
-    At 9 points on the middle 40% of the polyline (the full-depth plateau of the DAF): the
+    At 9 points on the middle two thirds of the DAF's full-depth plateau (``plateau``: the
+    wrinkle's A and B, per cent of its length; 30-70 % for the default 20 / 80, 5-25 % for a
+    crow's foot at 0 / 30, deepest at the eye): the
     skin normal ``n`` is the area-weighted mean face normal within 2 W (the groove's own
     normals cancel), ``b`` the direction across the line. Rays cast from outside along
-    ``-n`` at 121 offsets across the line (±3 W) give the cross-section profile; a
-    quadratic fitted to the outer samples (|offset| ≥ 2.5 W, beyond the influence region)
-    is the surrounding skin. depth = deepest point below that skin, width = distance
-    between the profile's crossings of the skin level (the CSCF's zero crossings, W).
-    Returns {depth_mm, width_mm, relief_mm (bottom to bulge top), samples} (medians)."""
+    ``-n`` at 121 offsets across the line (±3 W) give the cross-section profile.  The skin
+    it is measured from: with ``reference`` (the surface before carving, same coordinates),
+    the same rays' hits on it, so the profile is the carved displacement itself; without, a
+    quadratic fitted to the outer samples (|offset| ≥ 2.5 W, beyond the influence region),
+    which a neighbouring groove within reach of them pulls down (forehead lines a few
+    millimetres apart read a third shallower).  depth = deepest point below the skin,
+    width = distance between the profile's crossings of the skin level (the CSCF's zero
+    crossings, W).  Returns {depth_mm, width_mm, relief_mm (bottom to bulge top), samples}
+    (medians)."""
     p = np.asarray(points3d, dtype=np.float64)
     empty = {"depth_mm": None, "width_mm": None, "relief_mm": None, "samples": 0}
     if len(p) < 2:
@@ -220,7 +236,9 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     L = s[-1]
     if L <= 0:
         return empty
-    ts = np.linspace(0.3 * L, 0.7 * L, 9)
+    a, b = (float(np.clip(x, 0.0, 100.0)) / 100.0 for x in plateau)
+    a, b = min(a, b), max(a, b)
+    ts = np.linspace((a + (b - a) / 6.0) * L, (b - (b - a) / 6.0) * L, 9)
     q = np.column_stack([np.interp(ts, s, p[:, i]) for i in range(3)])
     tang = np.column_stack([np.interp(ts + 1e-3 * L, s, p[:, i]) - np.interp(ts - 1e-3 * L, s, p[:, i]) for i in range(3)])
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
@@ -237,18 +255,21 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float)
     lift = 3.0 * W + 1.0
     origins = (q[:, None, :] + offs[None, :, None] * b[:, None, :] + lift * n[:, None, :]).reshape(-1, 3)
     dirs = np.repeat(-n, len(offs), axis=0)
-    locs, ridx, _ = intersector(mesh).intersects_location(origins, dirs, multiple_hits=False)
-    h = np.full(len(origins), np.nan)
-    h[ridx] = lift - np.linalg.norm(locs - origins[ridx], axis=1)
-    h = h.reshape(len(q), len(offs))
+    h = _heights(mesh, origins, dirs, lift).reshape(len(q), len(offs))
+    skin = None if reference is None else _heights(reference, origins, dirs, lift).reshape(len(q), len(offs))
     outer = np.abs(offs) >= 2.5 * W
     depths, widths, reliefs = [], [], []
-    for hi in h:  # 9 profiles
-        ok = outer & np.isfinite(hi)
-        if ok.sum() < 6 or not np.isfinite(hi[np.abs(offs) <= W]).all():
-            continue
-        c2, c1, c0 = np.polyfit(offs[ok], hi[ok], 2)
-        r = hi - (c0 + c1 * offs + c2 * offs**2)  # height above the surrounding skin
+    for k, hi in enumerate(h):  # 9 profiles
+        if skin is not None:
+            r = hi - skin[k]  # height above the surface before carving
+            if not np.isfinite(r[np.abs(offs) <= W]).all():
+                continue
+        else:
+            ok = outer & np.isfinite(hi)
+            if ok.sum() < 6 or not np.isfinite(hi[np.abs(offs) <= W]).all():
+                continue
+            c2, c1, c0 = np.polyfit(offs[ok], hi[ok], 2)
+            r = hi - (c0 + c1 * offs + c2 * offs**2)  # height above the surrounding skin
         ic = int(np.nanargmin(np.where(np.abs(offs) <= 0.5 * W, r, np.nan)))
         depths.append(-r[ic])
         reliefs.append(np.nanmax(r) - r[ic])
@@ -309,14 +330,18 @@ def inspect_mesh(
     self_intersections: bool = True,
     proven: tuple | None = None,
     verified: np.ndarray | None = None,
+    reference: trimesh.Trimesh | None = None,
 ) -> InspectionReport:
     """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
 
-    wrinkles : items {id, depth_mm, width_mm (printed), optional points3d (k, 3) print coords}
+    wrinkles : items {id, depth_mm, width_mm (printed), optional points3d (k, 3) print coords,
+               optional A, B (the DAF's plateau, per cent of the length; default 20, 80)}
     stl_path : the STL that will be sent (for the file-size check; estimated otherwise)
     proven : (vertices, faces) of an earlier state, same coordinates, free of self-intersections
              (the repaired solid): only what changed since is tested (:func:`self_intersecting_faces_since`)
     verified : (m,) bool, faces of this mesh already proven to cross nothing (a decimation's new faces)
+    reference : the surface before carving, same coordinates: the grooves are measured from it
+             (:func:`measure_groove`; without it, from a fit of the skin beside each groove)
     Returns an :class:`InspectionReport`.
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -381,7 +406,8 @@ def inspect_mesh(
     for w in wrinkles or []:
         row = {"id": w.get("id"), "depth_mm": float(w["depth_mm"]), "width_mm": float(w["width_mm"])}
         if w.get("points3d") is not None and len(w["points3d"]) >= 2:
-            meas = measure_groove(mesh, np.asarray(w["points3d"]), row["width_mm"])
+            meas = measure_groove(mesh, np.asarray(w["points3d"]), row["width_mm"], reference=reference,
+                                  plateau=(float(w.get("A", 20.0)), float(w.get("B", 80.0))))
             row.update({"measured_depth_mm": meas["depth_mm"], "measured_width_mm": meas["width_mm"],
                         "measured_relief_mm": meas["relief_mm"]})
         # the stats decide; the measurement can only overrule them when it clearly disagrees

@@ -187,10 +187,20 @@ class CustomerRun:
     images: ReportImages | None = None
     render_previews: bool = True                   # process_customer(render_previews=...)
     previews: Previews | None = None               # started during the inspection (previews.Previews)
+    _reference_print: trimesh.Trimesh | None = None
 
     @property
     def printer(self) -> str | None:
         return self.order.printer if self.order else None
+
+    def reference_print(self) -> trimesh.Trimesh | None:
+        """The solid as it was before carving, in print coordinates (once per run): the
+        inspection measures the grooves from it and the report's "before" views and
+        cross-sections show it."""
+        if self._reference_print is None and self.solid is not None and self.layout is not None:
+            self._reference_print = trimesh.Trimesh(apply_transform(self.solid.vertices, self.layout.scan_to_print),
+                                                    self.solid.faces, process=False)
+        return self._reference_print
 
 
 # --------------------------------------------------------------------------- stages
@@ -299,7 +309,7 @@ def stage_decimate(run: CustomerRun) -> None:
 
 def stage_inspect(run: CustomerRun) -> None:
     k, M = run.layout.scale, run.layout.scan_to_print
-    items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k,
+    items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k, "A": w.A, "B": w.B,
               "points3d": apply_transform(w.points, M)} for w in run.wrinkles3d]
     # the repaired solid was proven free of self-intersections: only what changed since is tested,
     # less a decimation's new faces (its last check proved they cross nothing)
@@ -307,12 +317,15 @@ def stage_inspect(run: CustomerRun) -> None:
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
     verified = run.decimate.verified if run.decimate is not None else None
-    # the final mesh's Embree scene, built here before the budget forks the inspection: the
-    # child inherits it (inspection's rays) and this process keeps it (the report's previews)
-    intersector(run.printed).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
+    # the final mesh's and the solid-before-carving's Embree scenes, built here before the budget
+    # forks the inspection: the child inherits them (inspection's rays, the grooves measured from
+    # the surface before carving) and this process keeps them (the report's previews)
+    reference = run.reference_print()
+    for mesh in (run.printed, reference):
+        intersector(mesh).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
     with _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).start(
             inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
-            proven=proven, verified=verified,
+            proven=proven, verified=verified, reference=reference,
             ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"])) as job:
         if not run.order.shade_wrinkles:  # the colour needs the inspection only to shade invisible wrinkles
             with run.timer.overlapped("colour"):

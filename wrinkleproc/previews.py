@@ -222,7 +222,8 @@ class Previews:
             return
         printed = self.printed
         self.M, self.scale = np.asarray(lay.scan_to_print), lay.scale
-        reference = trimesh.Trimesh(apply_transform(run.solid.vertices, self.M), run.solid.faces, process=False)
+        reference = (run.reference_print() if hasattr(run, "reference_print")  # the pipeline's, its scene built
+                     else trimesh.Trimesh(apply_transform(run.solid.vertices, self.M), run.solid.faces, process=False))
         self.rmi_p, rmi_r = intersector(printed), intersector(reference)
         rcfg = section(getattr(run, "config", None), "report")
         ss = int(rcfg["supersample"])  # the large previews' anti-aliasing
