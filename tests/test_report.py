@@ -238,3 +238,27 @@ def test_no_two_words_of_the_pdf_overlap(tmp_path):
     clash = [(p[4], q[4]) for i, p in enumerate(words) for q in words[i + 1:]
              if abs(p[1] - q[1]) < 1.0 and p[0] < q[2] - 0.5 and q[0] < p[2] - 0.5]
     assert not clash, clash[:5]
+
+
+@pytest.mark.debian
+def test_pdf_prints_what_the_summary_says_beyond_latin_1(tmp_path):
+    """The PDF's text font has the summary's symbols: the colour sentence's "ΔE00" came out
+    " E00" in the base-14 Helvetica (no Δ). pdftotext reads the words back."""
+    import subprocess
+
+    from conftest import need_tool
+    from wrinkleproc.report import render_pdf
+
+    tool = need_tool("pdftotext", "poppler-utils")
+    colour = {"file": "figurine.3mf", "shares": {"scan": 0.7, "photo": 0.3}, "scan_colour": "vertex",
+              "photo_vs_scan_delta_e": {"median_balanced": 8.0, "median_raw": 16.1}}
+    summary = {"customer": "c1", "status": "ok", "printer": "sandstone_color", "colour": colour,
+               "reasons": ["wall ≥ 2 mm → fine"], "timings_s": {}, "versions": {}}
+    (tmp_path / "r.pdf").write_bytes(render_pdf(summary, {}, tmp_path))
+    text = subprocess.run([tool, str(tmp_path / "r.pdf"), "-"], capture_output=True, text=True, check=True).stdout
+    text = " ".join(text.split())
+    assert "median \u0394E00 of 8.0" in text  # Greek capital delta (Helvetica's missing glyph read back as U+2206)
+    assert "wall \u2265 2 mm \u2192 fine" in text
+    fonts = subprocess.run([need_tool("pdffonts", "poppler-utils"), str(tmp_path / "r.pdf")], capture_output=True,
+                           text=True, check=True).stdout
+    assert re.search(r"DejaVuSans\s+TrueType\s+\S+\s+yes", fonts), fonts  # the text's face, embedded

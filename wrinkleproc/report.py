@@ -5,18 +5,24 @@ the same PNG bytes, no re-encoding).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import html
 import io
+import os
 import struct
 from pathlib import Path
 
+import matplotlib
 from reportlab import rl_config
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import mm
+from reportlab.lib.fonts import addMapping
+from reportlab.pdfbase import pdfmetrics
 from reportlab.pdfbase.pdfdoc import PDFDictionary, PDFImageXObject, PDFName, PDFStream
+from reportlab.pdfbase.ttfonts import TTFont
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from wrinkleproc.fileio import write_bytes, write_text
@@ -249,13 +255,34 @@ class PngFlowable(Image):
         canv._formsinuse.append(name)
 
 
+@functools.lru_cache(maxsize=1)
+def _pdf_font() -> tuple[str, str]:
+    """(regular, bold) font names for the PDF's text: DejaVu Sans, the TrueType font
+    matplotlib ships (embedded, only the glyphs used), so that what the summary says prints
+    as it is (the base-14 Helvetica has no Δ, ≥ or →: "ΔE00" came out " E00"); Helvetica
+    where that font is missing."""
+    ttf = Path(matplotlib.get_data_path()) / "fonts" / "ttf"
+    regular, bold = ttf / "DejaVuSans.ttf", ttf / "DejaVuSans-Bold.ttf"
+    if not (os.path.isfile(regular) and os.path.isfile(bold)):
+        return "Helvetica", "Helvetica-Bold"
+    pdfmetrics.registerFont(TTFont("DejaVuSans", str(regular)))
+    pdfmetrics.registerFont(TTFont("DejaVuSans-Bold", str(bold)))
+    for italic in (0, 1):  # <b> (and <i>, upright) inside a paragraph
+        addMapping("DejaVuSans", 0, italic, "DejaVuSans")
+        addMapping("DejaVuSans", 1, italic, "DejaVuSans-Bold")
+    return "DejaVuSans", "DejaVuSans-Bold"
+
+
 def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
     """A4 PDF of the same content (reportlab)."""
 
     buf = io.BytesIO()
     doc = SimpleDocTemplate(buf, pagesize=A4, leftMargin=14 * mm, rightMargin=14 * mm, topMargin=12 * mm,
                             bottomMargin=12 * mm, title=f"{summary['customer']} report")
+    font, bold = _pdf_font()
     ss = getSampleStyleSheet()
+    ss["BodyText"].fontName = font
+    ss["Heading3"].fontName, ss["Heading3"].keepWithNext = bold, 1  # a heading on its section's page
     small = ss["BodyText"].clone("small", fontSize=8, leading=10)
     cell = ss["BodyText"].clone("cell", fontSize=7, leading=8.5)  # a table cell's own text size, wrapped
     st = summary["status"]
@@ -313,6 +340,7 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                          _num(w.get("section_measured_depth_mm")), "yes" if w["visible"] else "NO"])
         t = Table(data, repeatRows=1)
         t.setStyle(TableStyle([("GRID", (0, 0), (-1, -1), 0.3, colors.grey), ("FONTSIZE", (0, 0), (-1, -1), 7),
+                               ("FONTNAME", (0, 0), (-1, -1), font),
                                ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]))
         story.append(t)
         pics = []
@@ -333,7 +361,7 @@ def render_pdf(summary: dict, images: dict, out_dir: Path) -> bytes:
                          Paragraph(_e(_num(c["limit"])), cell), Paragraph(_e(c["message"]), small)])
         t = Table(data, colWidths=[40 * mm, 14 * mm, 24 * mm, 20 * mm, 84 * mm], repeatRows=1)
         style = [("GRID", (0, 0), (-1, -1), 0.3, colors.grey), ("FONTSIZE", (0, 0), (-1, -1), 7),
-                 ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]
+                 ("FONTNAME", (0, 0), (-1, -1), font), ("BACKGROUND", (0, 0), (-1, 0), colors.HexColor("#f1f3f4"))]
         for i, c in enumerate(summary["checks"], start=1):
             style.append(("TEXTCOLOR", (1, i), (1, i), colors.HexColor(
                 {"pass": "#1e8e3e", "warn": "#e37400", "fail": "#c5221f"}.get(c["status"], "#000000"))))
