@@ -268,9 +268,13 @@ def _slab(samples: np.ndarray, radius: float, pitch: float, max_voxels: int) -> 
     if len(band):
         pts = lo + pitch * np.column_stack(np.unravel_index(band, tuple(shape)))
         # an unbalanced tree queries these dense sheets of samples ~3x faster (same answers); the
-        # points are queried on every core (each answer on its own: the same)
-        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(pts, workers=-1)
-        dist.ravel()[band] = exact - radius
+        # points are queried on every core (each answer on its own: the same); the search is bounded
+        # by radius + 2 pitch, which the distance to the nearest seed's sample (never nearer than
+        # the nearest sample) does not exceed in the band: pruned sooner, the same nearest
+        bound = (radius + 2.0 * pitch) * (1.0 + 1e-9)
+        exact, _ = cKDTree(samples, balanced_tree=False, compact_nodes=False).query(
+            pts, workers=-1, distance_upper_bound=bound)
+        dist.ravel()[band] = np.where(np.isfinite(exact), exact - radius, dist.ravel()[band])
     if dist.min() >= 0:
         return None, pitch
     verts, tris, _, _ = measure.marching_cubes(dist, level=0.0, spacing=(pitch, pitch, pitch))
