@@ -12,6 +12,7 @@ import re
 import shutil
 import subprocess
 import sys
+from html import escape as html_escape
 from pathlib import Path
 
 import pytest
@@ -65,6 +66,13 @@ def test_first_run_statuses(batch):
         assert (batch["results"] / c / "figurine.stl").exists()
     html = (sorted((batch["results"] / "batches").iterdir())[-1] / "summary.html").read_text()
     assert "dora-invalid" in html and "waiting" in html
+    # a `warn` shows why in the table, also when it rests on warnings alone (bruno-turned: an automatic
+    # landmark and a clipped stroke; the table showed its reasons only, an empty cell)
+    for c in data["customers"]:
+        if c["status"] == "warn":
+            assert c["reasons"] or c["warnings"], c
+            for line in (c["reasons"] + [w.removeprefix("[warning] ") for w in c["warnings"]])[:6]:
+                assert html_escape(line) in html, line
 
 
 def test_inputs_untouched(batch):
@@ -179,6 +187,7 @@ def test_batch_summary_tsv_and_snakemake_report(batch):
         r = by[c["customer"]]
         assert r["status"] == c["status"]
         assert r["reasons"] == "; ".join(c["reasons"])
+        assert r["warnings"] == "; ".join(c["warnings"])
         for col in ("report", "stl"):
             assert (r[col] == "") == (c[col] is None) and (not r[col] or Path(r[col]).is_file()), (c["customer"], col)
     assert by["dora-invalid"]["status"] == "rejected" and "A = 30 is greater than B = 0" in by["dora-invalid"]["reasons"]

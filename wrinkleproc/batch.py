@@ -35,7 +35,7 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
     for folder in folders:
         c = folder.name
         out = results / c
-        row = {"customer": c, "status": None, "reasons": [], "printer": None, "alignment_rms_pct_eye": None,
+        row = {"customer": c, "status": None, "reasons": [], "warnings": [], "printer": None, "alignment_rms_pct_eye": None,
                "wrinkles": None, "wrinkles_visible": None, "triangles": None, "failed_checks": [],
                "report": None, "stl": None, "thumbnail": None, "log": None, "summary": None}
         summary = out / "summary.json"
@@ -52,7 +52,8 @@ def collect(queue: str | Path, results: str | Path) -> list[dict]:
                 row["status"] = "error"
                 row["reasons"] = ["summary.json is unreadable; rerun the customer"]
             else:
-                row.update(status=s.get("status"), reasons=s.get("reasons", []), printer=s.get("printer"))
+                row.update(status=s.get("status"), reasons=s.get("reasons", []), printer=s.get("printer"),
+                           warnings=s.get("warnings", []))  # a `warn` may rest on warnings alone
                 al = s.get("alignment") or {}
                 row["alignment_rms_pct_eye"] = al.get("rms_pct_eye")
                 ws = s.get("wrinkles") or []
@@ -99,7 +100,7 @@ def write_batch_summary(queue, results, html_path, *, batch_id: str | None = Non
     buf = io.StringIO()
     w = csv.writer(buf, delimiter="\t", lineterminator="\n")
     cols = ["customer", "status", "printer", "alignment_rms_pct_eye", "wrinkles", "wrinkles_visible", "triangles",
-            "failed_checks", "reasons", "report", "stl", "log"]
+            "failed_checks", "reasons", "report", "stl", "log", "warnings"]  # new columns at the end
     w.writerow(cols)
     for r in rows:
         w.writerow([("; ".join(r[c]) if isinstance(r[c], list) else ("" if r[c] is None else r[c])) for c in cols])
@@ -110,6 +111,11 @@ def write_batch_summary(queue, results, html_path, *, batch_id: str | None = Non
 
 COLOURS = {"ok": "#e6f4ea", "warn": "#fef7e0", "rejected": "#fce8e6", "unprintable": "#f3e8fd", "error": "#e8eaed",
            "waiting": "#e8f0fe"}
+
+
+def _warning_text(line: str) -> str:
+    """A summary warning as the table shows it: "[warning] " dropped (the grey says it)."""
+    return line[len("[warning] "):] if line.startswith("[warning] ") else line
 
 
 def render_html(data: dict, out_dir: Path) -> str:
@@ -123,7 +129,12 @@ def render_html(data: dict, out_dir: Path) -> str:
         thumb = (f'<img src="{e(_rel(Path(r["thumbnail"]), out_dir))}" height="90" alt="">' if r["thumbnail"] else "")
         rms = f"{r['alignment_rms_pct_eye']:.1f} %" if isinstance(r["alignment_rms_pct_eye"], (int, float)) else ""
         wr = f"{r['wrinkles_visible']}/{r['wrinkles']} visible" if r["wrinkles"] is not None else ""
-        reasons = "".join(f"<li>{e(x)}</li>" for x in r["reasons"][:6])
+        # the reasons, then the warnings (a customer can be `warn` for warnings alone: an automatic
+        # landmark, a clipped stroke), at most six lines; the rest in the report
+        notes = [(x, "") for x in r["reasons"]] + [(_warning_text(x), " class='w'") for x in r.get("warnings", [])]
+        reasons = "".join(f"<li{cls}>{e(x)}</li>" for x, cls in notes[:6])
+        if len(notes) > 6:
+            reasons += f"<li class='w'>… {len(notes) - 6} more in the report</li>"
         rows.append(
             f"<tr style='background:{COLOURS.get(r['status'], '#fff')}'><td>{thumb}</td><td><b>{e(r['customer'])}</b></td>"
             f"<td>{e(str(r['status']))}</td><td>{e(r['printer'] or '')}</td><td>{rms}</td><td>{wr}</td>"
@@ -133,13 +144,13 @@ def render_html(data: dict, out_dir: Path) -> str:
     return f"""<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Batch {e(data['batch'])}</title>
 <style>body{{font:14px/1.4 system-ui,sans-serif;margin:20px}} table{{border-collapse:collapse;width:100%}}
 td,th{{border:1px solid #dadce0;padding:4px 8px;vertical-align:top;text-align:left}} th{{background:#f1f3f4}}
-ul{{margin:0;padding-left:16px}} .v{{color:#5f6368;font-size:12px}}</style></head><body>
+ul{{margin:0;padding-left:16px}} .v{{color:#5f6368;font-size:12px}} li.w{{color:#5f6368}}</style></head><body>
 <h1>Nightly batch {e(data['batch'])}</h1>
 <p>{e(data['date'])} · queue <code>{e(data['queue'])}</code> · {head}</p>
 <p>Needs an operator: {e(', '.join(data['needs_operator']) or 'nobody')}</p>
 <p class="v">{e(versions)}</p>
 <table><tr><th></th><th>customer</th><th>status</th><th>printer</th><th>landmark RMS</th><th>wrinkles</th>
-<th>reasons</th><th>files</th></tr>
+<th>reasons and warnings</th><th>files</th></tr>
 {''.join(rows)}
 </table></body></html>
 """
