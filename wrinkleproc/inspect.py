@@ -222,11 +222,11 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
     it is measured from: with ``reference`` (the surface before carving, same coordinates),
     the same rays' hits on it, so the profile is the carved displacement itself; without, a
     quadratic fitted to the outer samples (|offset| ≥ 2.5 W, beyond the influence region),
-    which a neighbouring groove within reach of them pulls down (forehead lines a few
-    millimetres apart read a third shallower).  depth = deepest point below the skin,
-    width = distance between the profile's crossings of the skin level (the CSCF's zero
-    crossings, W).  Returns {depth_mm, width_mm, relief_mm (bottom to bulge top), samples}
-    (medians)."""
+    which a neighbouring groove within reach of them biases (alice's forehead lines, a few
+    millimetres apart, read a third shallower; beside a groove 1.6 W away, 1.7 x too deep).
+    depth = deepest point below the skin, width = distance between the profile's crossings of
+    the skin level (the CSCF's zero crossings, W).  Returns {depth_mm, width_mm, relief_mm
+    (bottom to bulge top), samples} (medians)."""
     p = np.asarray(points3d, dtype=np.float64)
     empty = {"depth_mm": None, "width_mm": None, "relief_mm": None, "samples": 0}
     if len(p) < 2:

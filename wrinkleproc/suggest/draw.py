@@ -25,8 +25,9 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
     """Draw ``suggested`` (a strokes.suggested.json dict) over the photo into ``out_png``.
 
     Strokes are coloured by confidence (red low, green high) with their id and confidence
-    beside them (over no stroke or other label); a dot marks each stroke's first point.  ``regions`` (list of :class:`Region` or their to_json())
-    are outlined in light blue; ``existing`` strokes (strokes.json) are drawn in thin white.
+    beside them (over no stroke or other label); a dot marks each stroke's first point.
+    ``regions`` (list of :class:`Region` or their to_json()) are outlined in light blue;
+    ``existing`` strokes (strokes.json) are drawn in thin white.
     Small photos are enlarged so lines stay readable.  Written atomically.
     """
 
