@@ -144,6 +144,33 @@ def test_grooves_side_by_side_are_measured_from_the_surface_before_carving():
         assert abs(fit["depth_mm"] - ref["depth_mm"]) > 0.1 * ref["depth_mm"]
 
 
+def test_a_one_sided_groove_is_as_wide_as_its_furrow():
+    """A groove with a bulge on one side only (a nasolabial fold): measured from the sphere
+    before carving, the flat side meets the skin at the furrow's edge (u = 1), so the width is
+    W to a sample; float noise a hair below the skin there had moved that crossing out by
+    samples (alice's nasolabial folds read 1.19 W, now 1.14)."""
+    R, D, W, alpha = 60.0, 1.0, 6.0, 0.4
+    s = trimesh.creation.icosphere(6, radius=R)
+    th = np.linspace(np.radians(-30), np.radians(30), 400)
+    line = np.column_stack([R * np.cos(th), np.zeros_like(th), R * np.sin(th)])
+    u = 2 * cKDTree(line).query(s.vertices)[0] / W
+    lat = np.arcsin(np.clip(s.vertices[:, 2] / R, -1, 1))
+    window = np.clip((np.radians(30) - np.abs(lat)) / np.radians(8), 0, 1) * (s.vertices[:, 0] > 0)
+    lobe = (u < 1) | (s.vertices[:, 1] > 0)  # the bulge on the +y side only
+    S = D * (u**2 - 1) * np.exp(-alpha * u**2) * window * (u < 6) * lobe
+    carved = trimesh.Trimesh(s.vertices + (S / R)[:, None] * s.vertices, s.faces, process=False)
+    m = inspect.measure_groove(carved, line, W, reference=s)
+    assert m["depth_mm"] == pytest.approx(D, rel=0.03)
+    # within a sample spacing a side (0.05 W: the flat side's first sample on the skin is its crossing)
+    assert W <= m["width_mm"] <= 1.06 * W
+    # the carved mesh as float32 rounding leaves it (the pipeline's layout passes through manifold3d's
+    # float32): the flat side a few 1e-6 mm off the skin either way reads the same width
+    rng = np.random.default_rng(7)
+    noisy = trimesh.Trimesh(carved.vertices + rng.uniform(-4e-6, 4e-6, carved.vertices.shape), s.faces, process=False)
+    n = inspect.measure_groove(noisy, line, W, reference=s)
+    assert n["width_mm"] == pytest.approx(m["width_mm"], rel=0.01)
+
+
 def test_wrinkle_visibility_changes_with_print_height():
     """Judged: the same carved head at two heights; the detail verdict follows the numbers."""
     D, W = 1.0, 6.0

@@ -273,9 +273,12 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
         ic = int(np.nanargmin(np.where(np.abs(offs) <= 0.5 * W, r, np.nan)))
         depths.append(-r[ic])
         reliefs.append(np.nanmax(r) - r[ic])
-        # skin-level crossings left and right of the bottom (linear interpolation)
-        left = np.flatnonzero((r[:ic] >= 0))
-        right = np.flatnonzero((r[ic:] >= 0))
+        # skin-level crossings left and right of the bottom (linear interpolation); the skin level
+        # within a thousandth of the depth: on a side without a bulge the profile meets the skin and
+        # stays on it, where float noise a few 1e-7 mm below it moved the crossing out by samples
+        level = -1e-3 * depths[-1]
+        left = np.flatnonzero((r[:ic] >= level))
+        right = np.flatnonzero((r[ic:] >= level))
         if len(left) and len(right):
             i0, i1 = left[-1], ic + right[0]
             x0 = offs[i0] + (offs[i0 + 1] - offs[i0]) * r[i0] / (r[i0] - r[i0 + 1])
