@@ -269,6 +269,11 @@ def apply_transform(points: np.ndarray, scan_to_print) -> np.ndarray:
     return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
 
 
+def mesh_in_print(mesh: trimesh.Trimesh, scan_to_print) -> trimesh.Trimesh:
+    """A scan-coordinate mesh in print coordinates (:func:`apply_transform`; its faces as they are)."""
+    return trimesh.Trimesh(apply_transform(mesh.vertices, scan_to_print), mesh.faces, process=False)
+
+
 RELIEF_NOTE = "printed as a relief: the flat back (towards +y) is the mounting face"
 
 

@@ -55,7 +55,7 @@ from wrinkleproc.errors import EXIT_CODES, EXIT_INTERNAL, InputError, Problem, W
 from wrinkleproc.fileio import atomic_path, write_json
 from wrinkleproc.inspect import InspectionReport, inspect_mesh
 from wrinkleproc.landmarks import eye_distance
-from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_frame, layout_for_print
+from wrinkleproc.layout import LayoutError, LayoutResult, apply_transform, head_frame, layout_for_print, mesh_in_print
 from wrinkleproc.previews import Previews, ReportImages
 from wrinkleproc.projection import ProjectionResult
 from wrinkleproc.repair import RepairReport, repair_mesh, repair_settings
@@ -198,8 +198,7 @@ class CustomerRun:
         inspection measures the grooves from it and the report's "before" views and
         cross-sections show it."""
         if self._reference_print is None and self.solid is not None and self.layout is not None:
-            self._reference_print = trimesh.Trimesh(apply_transform(self.solid.vertices, self.layout.scan_to_print),
-                                                    self.solid.faces, process=False)
+            self._reference_print = mesh_in_print(self.solid, self.layout.scan_to_print)
         return self._reference_print
 
 

@@ -29,7 +29,7 @@ from wrinkleproc.config import section
 from wrinkleproc.embree import intersector
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.inspect import MIN_WALL
-from wrinkleproc.layout import apply_transform
+from wrinkleproc.layout import apply_transform, mesh_in_print
 from wrinkleproc.meshio import drop_caches
 from wrinkleproc.meshops import vertex_normals
 from wrinkleproc.proximity import closest_point_near
@@ -223,7 +223,7 @@ class Previews:
         printed = self.printed
         self.M, self.scale = np.asarray(lay.scan_to_print), lay.scale
         reference = (run.reference_print() if hasattr(run, "reference_print")  # the pipeline's, its scene built
-                     else trimesh.Trimesh(apply_transform(run.solid.vertices, self.M), run.solid.faces, process=False))
+                     else mesh_in_print(run.solid, self.M))
         self.rmi_p, rmi_r = intersector(printed), intersector(reference)
         rcfg = section(getattr(run, "config", None), "report")
         ss = int(rcfg["supersample"])  # the large previews' anti-aliasing
@@ -237,8 +237,7 @@ class Previews:
             self.casts[k] = (printed, _view(printed, yaw, 420, 540), self.rmi_p, 1)
         th = getattr(run, "thicken", None)  # issue 12: the thickness before thickening, on the solid it was measured on
         if th is not None and th.changed and th.mesh_before is not None and th.thickness_before is not None:
-            self.before = trimesh.Trimesh(apply_transform(th.mesh_before.vertices, self.M), th.mesh_before.faces,
-                                          process=False)
+            self.before = mesh_in_print(th.mesh_before, self.M)
             rmi_b = intersector(self.before)
             for yaw in (35.0, 215.0):
                 k = self.view_key(self.before, yaw, 420, 540)

@@ -9,7 +9,6 @@ import functools
 import hashlib
 import html
 import io
-import os
 import struct
 from pathlib import Path
 
@@ -263,7 +262,7 @@ def _pdf_font() -> tuple[str, str]:
     where that font is missing."""
     ttf = Path(matplotlib.get_data_path()) / "fonts" / "ttf"
     regular, bold = ttf / "DejaVuSans.ttf", ttf / "DejaVuSans-Bold.ttf"
-    if not (os.path.isfile(regular) and os.path.isfile(bold)):
+    if not (regular.is_file() and bold.is_file()):
         return "Helvetica", "Helvetica-Bold"
     pdfmetrics.registerFont(TTFont("DejaVuSans", str(regular)))
     pdfmetrics.registerFont(TTFont("DejaVuSans-Bold", str(bold)))
