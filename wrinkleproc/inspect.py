@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import ConvexHull
 
 from wrinkleproc import meshio
 from wrinkleproc.config import load_config, load_printers
@@ -31,7 +31,7 @@ from wrinkleproc.embree import ScaledScene, intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import edge_counts, to_manifold
-from wrinkleproc.proximity import changed_faces
+from wrinkleproc.proximity import changed_faces, in_box
 from wrinkleproc.repair import self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
@@ -243,11 +243,12 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
     tang = np.column_stack([np.interp(ts + 1e-3 * L, s, p[:, i]) - np.interp(ts - 1e-3 * L, s, p[:, i]) for i in range(3)])
     tang /= np.linalg.norm(tang, axis=1, keepdims=True)
     W = float(width_mm)
-    centres = np.asarray(mesh.triangles_center)
-    near = np.flatnonzero(np.all((centres >= q.min(axis=0) - 2.0 * W) & (centres <= q.max(axis=0) + 2.0 * W), axis=1))
-    tree = cKDTree(centres[near])  # the faces around the 9 points only (a tree over all costs 0.25 s at 662k)
-    fn = (np.asarray(mesh.face_normals) * np.asarray(mesh.area_faces)[:, None])[near]
-    n = np.array([fn[idx].sum(axis=0) for idx in tree.query_ball_point(q, 2.0 * W)])  # 9 points, not faces
+    # the faces around the 9 points only (their box, by columns), each point's ball by distances to
+    # those (a few thousand faces: cheaper than a KD-tree over them, and no tree over the mesh at all)
+    near = np.flatnonzero(in_box(np.asarray(mesh.triangles_center), q.min(axis=0) - 2.0 * W, q.max(axis=0) + 2.0 * W))
+    centres = np.asarray(mesh.triangles_center)[near]
+    fn = np.asarray(mesh.face_normals)[near] * np.asarray(mesh.area_faces)[near, None]
+    n = np.array([fn[((centres - x) ** 2).sum(axis=1) <= 4.0 * W * W].sum(axis=0) for x in q])  # 9 points, not faces
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     b = np.cross(tang, n)
     b /= np.linalg.norm(b, axis=1, keepdims=True)
