@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import erf
 
 EPS = 1e-3  # method.md §3: |S| below eps*D is negligible
 BULGES = ("both", "left", "right")
@@ -94,21 +93,20 @@ def width_attenuation(lp, L: float, w0: float, A: float = 20.0, B: float = 80.0)
     return _attenuation(lp, L, w0, A, B)
 
 
-def _G(x, alpha: float):
-    """``G(x) = integral_0^x (u^2 - 1) exp(-alpha u^2) du`` (x may be np.inf)."""
+def _G(x: float, alpha: float) -> float:
+    """``G(x) = integral_0^x (u^2 - 1) exp(-alpha u^2) du`` (x may be inf).  ``math.erf``: only
+    scalars come here, and scipy.special's import (0.2 s) would be the validate job's costliest."""
     sa = math.sqrt(alpha)
     c = math.sqrt(math.pi) * (1.0 / (4 * alpha * sa) - 1.0 / (2 * sa))
-    x = np.asarray(x, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        tail = np.where(np.isinf(x), 0.0, x * np.exp(-alpha * np.minimum(x * x, 1e300)) / (2 * alpha))
-    return c * erf(sa * x) - tail
+    tail = 0.0 if math.isinf(x) else x * math.exp(-alpha * x * x) / (2 * alpha)
+    return c * math.erf(sa * x) - tail
 
 
 def lobe_integrals(alpha: float) -> tuple[float, float]:
     """(furrow, one_lobe) integrals over u of ``(u^2-1) exp(-alpha u^2)``: furrow over
     |u| < 1 (negative), one bulge lobe over u > 1 (positive)."""
-    g1 = float(_G(1.0, alpha))
-    ginf = float(_G(np.inf, alpha))
+    g1 = _G(1.0, alpha)
+    ginf = _G(math.inf, alpha)
     return 2 * g1, ginf - g1
 
 
