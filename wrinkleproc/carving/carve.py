@@ -180,7 +180,10 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     F_out = np.concatenate([F[keep_face], new_tris])
 
     # displacement of every vertex of the work set
-    work_verts = np.unique(np.concatenate([F[work].ravel(), new_tris.ravel()]))
+    used = np.zeros(len(Vall), dtype=bool)  # a mark, not np.unique's sort (the same sorted indices)
+    used[F[work]] = True
+    used[new_tris] = True
+    work_verts = np.flatnonzero(used)
     P = Vall[work_verts]
     Nw = Nall[work_verts]
     neg = np.zeros(len(P))

@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc import shape
 from wrinkleproc.carving.strokes import Wrinkle3D
+from wrinkleproc.proximity import in_box
 
 TARGETS = ("graded", "width", "error")
 DEFAULT_TARGET = "graded"
@@ -126,7 +127,7 @@ class WrinkleLine:
 
     def near_box(self, P: np.ndarray, margin: float) -> np.ndarray:
         """Mask of points inside the line's bounding box grown by ``margin``."""
-        return np.all((P >= self.lo - margin) & (P <= self.hi + margin), axis=1)
+        return in_box(P, self.lo - margin, self.hi + margin)
 
     def project(self, P: np.ndarray, upper: float, nn: int = 2):
         """Closest points on the line for points within ``upper`` (others: dist = inf).
