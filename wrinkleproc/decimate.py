@@ -57,7 +57,7 @@ from wrinkleproc.config import section, switch
 from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
 from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 keys_in, vertex_mark)
+                                 keys_in, union_ints, unique_ints, vertex_mark)
 from wrinkleproc.proximity import in_box, point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -256,11 +256,11 @@ def _edge_faults(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = edge_key(d[:, 0], d[:, 1], directed=True)
     ks = np.sort(k)  # one sort for both: an edge is open when its reverse is not among the keys
     lone = ~keys_in(edge_key(d[:, 1], d[:, 0], directed=True), ks, among_sorted=True)
-    return ks[1:][ks[1:] == ks[:-1]], np.unique(k[lone])
+    return ks[1:][ks[1:] == ks[:-1]], unique_ints(k[lone])
 
 
 def _fault_vertices(keys: np.ndarray) -> np.ndarray:
-    return np.unique(np.concatenate(key_vertices(keys))) if len(keys) else np.zeros(0, dtype=np.int64)
+    return unique_ints(np.concatenate(key_vertices(keys))) if len(keys) else np.zeros(0, dtype=np.int64)
 
 
 def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
@@ -359,15 +359,15 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         # old ones leave; the deviation below the layer height (meshopt's error is a quadric
         # estimate, not the distance: docs/printing.md; not enforced in the last round, and from
         # the second time on the simplifier's bound is lowered as well)
-        faults = np.unique(np.concatenate([x.folds for x in on]))
-        over = np.unique(np.concatenate([x.over for x in on]))
+        faults = unique_ints(np.concatenate([x.folds for x in on]))
+        over = unique_ints(np.concatenate([x.over for x in on]))
         what = "folded the surface"
         if len(over) and attempt < DEVIATION_ROUNDS:
             if attempt > 0:
                 err *= max(0.5, 0.9 * layer / max(x.deviation for x in on))
             what = (f"{what} or moved the surface more than the layer height ({layer:.3f} mm)" if len(faults)
                     else f"moved the surface more than the layer height ({layer:.3f} mm)")
-            faults = np.union1d(faults, over)
+            faults = union_ints(faults, over)
         if len(faults) == 0:
             # two tiles can each join the same two vertices of their common locked border (an edge
             # then has four faces: a 4.2M head brought to 1M had six); their tiles are redone
@@ -389,7 +389,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             clean = np.concatenate([clean, F1[ok & ~prev]])
             covered = ok | prev  # proven now or in an earlier round
             crossing = np.flatnonzero(is_new & si)
-            faults, what = np.unique(F1[crossing].ravel()), "pushed a face through another"
+            faults, what = unique_ints(F1[crossing]), "pushed a face through another"
         if len(faults) == 0:
             break
         res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier {what}: locked")
@@ -399,7 +399,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             ring = bad[F].any(axis=1)
             bad[F[ring].ravel()] = True
         excluded |= bad[F].any(axis=1)
-        redo = set(np.unique(tile[bad[F[free]].any(axis=1)]).tolist()) & set(np.flatnonzero(active).tolist())
+        redo = set(unique_ints(tile[bad[F[free]].any(axis=1)]).tolist()) & set(np.flatnonzero(active).tolist())
     else:
         res.self_intersecting_faces = None  # that of a mesh not returned
         res.notes.append(f"after {ROUNDS} rounds the simplifier still {what}: kept the original")

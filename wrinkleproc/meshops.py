@@ -21,6 +21,29 @@ KEY_SHIFT = np.int64(32)
 KEY_MASK = (np.int64(1) << KEY_SHIFT) - 1
 
 
+# --------------------------------------------------------------------------- sets of integers
+
+
+def unique_ints(a: np.ndarray) -> np.ndarray:
+    """``np.unique(a)`` of an integer array (sorted distinct values, flattened) by one sort.
+    numpy >= 2.3 answers ``np.unique`` without ``return_*`` flags from a hash table, slower
+    than a sort for the stages' index arrays: 16-48x for shuffled face corners and 50-125x
+    for distinct edge keys at 10^5-10^6 faces (numpy 2.4.6, benchmarks/bench_unique.py), 6x
+    for a scan's faces in their own order (bruno's solid: 0.042 against 0.007 s)."""
+    s = np.sort(np.asarray(a).ravel())
+    if len(s) < 2:
+        return s
+    keep = np.empty(len(s), dtype=bool)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
+def union_ints(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.union1d(a, b)`` of integer arrays (:func:`unique_ints` of both)."""
+    return unique_ints(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
+
+
 # --------------------------------------------------------------------------- per face
 
 

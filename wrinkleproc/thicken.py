@@ -58,7 +58,7 @@ from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, unite_locally, unite_whole
 from wrinkleproc.inspect import ray_scene, thickness_rays
 from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
-                                 submesh, to_manifold64)
+                                 submesh, to_manifold64, union_ints, unique_ints)
 from wrinkleproc.proximity import in_box, match_rows
 
 
@@ -186,7 +186,7 @@ def _unique_cells(ijk: np.ndarray) -> np.ndarray:
     lo = _lo(ijk)
     span = _hi(ijk) - lo + 1
     r = ijk - lo
-    u = np.unique((r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2])
+    u = unique_ints((r[:, 0] * span[1] + r[:, 1]) * span[2] + r[:, 2])
     ij, k = np.divmod(u, span[2])
     i, j = np.divmod(ij, span[1])
     return np.column_stack([i, j, k]) + lo
@@ -211,7 +211,7 @@ def _grid_near(g: dict, pts: np.ndarray, reach: int = 1) -> np.ndarray:
     offs = _NEIGHBOURS if reach == 1 else np.array(np.meshgrid(r, r, r, indexing="ij")).reshape(3, -1).T
     nb = (ijk[:, None, :] + offs[None, :, :]).reshape(-1, 3)
     nb = nb[np.all((nb >= 0) & (nb < dims), axis=1)]
-    q = np.unique((nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2])
+    q = unique_ints((nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2])
     pos = np.minimum(np.searchsorted(g["keys"], q), len(g["keys"]) - 1)
     pos = pos[g["keys"][pos] == q]
     cnt = g["count"][pos]
@@ -337,7 +337,7 @@ def _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall, ignore_area):
     specks = below[(reg_area[lab] < ignore_area) & (t[below] < target / s)]
     if len(specks) and len(fix):
         cen = _centres(V, F[specks])
-        fix = np.union1d(fix, specks[_near(cen, _centres(V, F[fix]), 2.0 * limit_s)])
+        fix = union_ints(fix, specks[_near(cen, _centres(V, F[fix]), 2.0 * limit_s)])
     thin = significant[t[significant] < min_wall / s]
     thinnest = float(t[significant].min() * s) if len(significant) else None
     return fix, float(areas[thin].sum() * s * s), thinnest
@@ -401,7 +401,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             # all that can matter
             box = np.flatnonzero(in_box(centres, _lo(nc) - 5.0 * limit_s, _hi(nc) + 5.0 * limit_s))
             near = box[_near(centres[box], nc, 2.0 * limit_s)]
-            around = np.union1d(new_faces, near[~(known[near] >= limit_s)])
+            around = union_ints(new_faces, near[~(known[near] >= limit_s)])
             local = box[_grid_near(_grid(centres[box], limit_s), centres[around])]  # all within limit_s, and some more
             lv, lf = submesh(V, F, local)  # compact: the ray scene copies every vertex it is given
             lt = thickness_rays(ray_scene(lv, lf, face_normals_areas(V, F[local])[0], centres[local]),

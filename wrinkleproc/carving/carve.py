@@ -26,7 +26,7 @@ from wrinkleproc.carving.line import DEFAULT_TARGET, TARGETS, WrinkleLine
 from wrinkleproc.carving.refine import GrowWorkSet, VertexStore, initial_cells, refine
 from wrinkleproc.carving.result import CarveResult, WrinkleStats
 from wrinkleproc.carving.strokes import Wrinkle3D
-from wrinkleproc.meshops import edge_key, face_areas, vertex_normals
+from wrinkleproc.meshops import edge_key, face_areas, union_ints, unique_ints, vertex_normals
 
 
 class Incidence:
@@ -45,7 +45,7 @@ class Incidence:
         if tot == 0:
             return np.zeros(0, np.int64)
         starts = np.repeat(self.ptr[verts] - (np.cumsum(lens) - lens), lens)
-        return np.unique(self.order[starts + np.arange(tot)])
+        return unique_ints(self.order[starts + np.arange(tot)])
 
 
 def select_work(V, F, lines, inc: Incidence, rings: int, face_maxedge, big_thresh):
@@ -75,9 +75,9 @@ def select_work(V, F, lines, inc: Incidence, rings: int, face_maxedge, big_thres
             sel.append(big[hit])
     if not sel:
         return np.zeros(0, np.int64)
-    cur = np.unique(np.concatenate(sel))
+    cur = unique_ints(np.concatenate(sel))
     for _ in range(rings):
-        grown = np.union1d(cur, inc.faces_of(np.unique(F[cur])))
+        grown = union_ints(cur, inc.faces_of(unique_ints(F[cur])))
         if len(grown) == len(cur):
             break
         cur = grown
@@ -144,7 +144,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
             return res
         whole = len(work) == nF0
         # normals over the work set and its outer ring (exact for every work vertex)
-        wv = np.unique(F[work])
+        wv = unique_ints(F[work])
         ring = inc.faces_of(wv)
         normals = vertex_normals(V, F[ring], nV0)
         # frozen edges: work edges shared with a face outside the work set
@@ -153,10 +153,10 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
             outside = np.setdiff1d(ring, work, assume_unique=True)
             if len(outside):
                 fo = F[outside]
-                ko = np.unique(edge_key(fo, np.roll(fo, -1, axis=1)).ravel())
+                ko = unique_ints(edge_key(fo, np.roll(fo, -1, axis=1)))
                 fw = F[work]
                 kw = edge_key(fw, np.roll(fw, -1, axis=1)).ravel()
-                frozen = np.intersect1d(kw, ko)
+                frozen = np.intersect1d(unique_ints(kw), ko, assume_unique=True)
         store = VertexStore(V, normals, spare=8 * len(work))
         try:
             state = refine(initial_cells(F[work], frozen), store, lines, k, floor, target)

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from wrinkleproc.carving.line import DEFAULT_TARGET, WrinkleLine
-from wrinkleproc.meshops import KEY_MASK, KEY_SHIFT, edge_key, unit
+from wrinkleproc.meshops import KEY_MASK, KEY_SHIFT, edge_key, unique_ints, unit
 
 
 class GrowWorkSet(Exception):
@@ -174,7 +174,7 @@ def _closure(state: Cells, n_vertices: int, marked: np.ndarray) -> tuple[np.ndar
     is_marked[marked] = True
     cc_all = np.where(cells < 0, cells[:, :1], cells)
     nedges = np.where(cells[:, 3] < 0, 3, 4)
-    E = np.unique(K[marked][K[marked] >= 0])
+    E = unique_ints(K[marked][K[marked] >= 0])
     E_new = E
     while True:
         vm = np.zeros(n_vertices, bool)
@@ -196,7 +196,7 @@ def _closure(state: Cells, n_vertices: int, marked: np.ndarray) -> tuple[np.ndar
             break
         is_marked[f] = True
         Kf = K[f]
-        Kf = np.unique(Kf[Kf >= 0])
+        Kf = unique_ints(Kf[Kf >= 0])
         E_new = Kf[~in_sorted(Kf, E)[0]]
         if len(E_new) == 0:
             break

@@ -12,7 +12,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from wrinkleproc.meshops import face_areas, face_components
+from wrinkleproc.meshops import face_areas, face_components, unique_ints
 
 
 @dataclass
@@ -96,7 +96,7 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
     r1[over], r2[over] = 1 - r1[over], 1 - r2[over]
     tri = v_in[fi[pick]]
     pts = tri[:, 0] + r1[:, None] * (tri[:, 1] - tri[:, 0]) + r2[:, None] * (tri[:, 2] - tri[:, 0])
-    verts = v_in[np.unique(fi[good])]
+    verts = v_in[unique_ints(fi[good])]
     if len(verts) > samples:
         verts = verts[rng.choice(len(verts), samples, replace=False)]
     # the size to keep is the main part's (largest area): debris and stray shells that repair
@@ -108,7 +108,7 @@ def compare_to_input(v_in: np.ndarray, f_in: np.ndarray, v_out: np.ndarray, f_ou
     w_person = person_weights(area)
     main_label = int(np.argmax(np.bincount(lab[ordinary], weights=w_person[ordinary]))) if ordinary.any() else -1
     in_main = lab[pick] == main_label
-    main_pts = v_in[np.unique(fi[lab == main_label])] if main_label >= 0 else np.zeros((0, 3))
+    main_pts = v_in[unique_ints(fi[lab == main_label])] if main_label >= 0 else np.zeros((0, 3))
     for normal, offset in keep_side or []:
         n = np.asarray(normal, dtype=np.float64)
         side = pts @ n >= offset

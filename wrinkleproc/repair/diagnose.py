@@ -23,6 +23,7 @@ from wrinkleproc.meshops import (
     face_components,
     faces_touching,
     signed_volumes,
+    unique_ints,
 )
 from wrinkleproc.proximity import canonical_rows, faces_near, in_box, row_hash
 
@@ -72,7 +73,7 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     if len(rest):  # rays that met too many surfaces (stacked layers, an edge in a flat base): their faces
         on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them (planes, bounding spheres)
         on_rest[rest] = True
-        A = np.unique(np.flatnonzero(on_rest[inv]) // 3)
+        A = unique_ints(np.flatnonzero(on_rest[inv]) // 3)
         got = _near_pairs(v, f, A, contact)
         if got is None:
             out[A] = True  # unverifiable within the budget: reported (repair cuts them out and refills)

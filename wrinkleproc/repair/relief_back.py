@@ -10,7 +10,7 @@ from __future__ import annotations
 import manifold3d as m3
 import numpy as np
 
-from wrinkleproc.meshops import edges_of, face_normals, from_manifold, open_edges, to_manifold, unit_vector
+from wrinkleproc.meshops import edges_of, face_normals, from_manifold, open_edges, to_manifold, unique_ints, unit_vector
 from wrinkleproc.repair.close import fan_caps
 
 
@@ -104,7 +104,7 @@ def cut_back(man: m3.Manifold, fwd: np.ndarray, back: float, plate: float) -> tu
         return man, 0.0
     bf = f[back_faces]
     rim = edges_of(bf)[open_edges(bf)]  # directed outline edges a -> b of the back region
-    moved = np.unique(bf)
+    moved = unique_ints(bf)
     new_index = np.full(len(v), -1, dtype=np.int64)
     new_index[moved] = len(v) + np.arange(len(moved))
     v2 = np.vstack([v, v[moved] - float(plate) * fwd])

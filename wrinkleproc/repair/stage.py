@@ -11,7 +11,7 @@ import trimesh
 from wrinkleproc import meshlab
 from wrinkleproc.budget import alongside
 from wrinkleproc.meshops import (boundary_loops, directed_edge_counts, edge_counts, from_manifold, prove, submesh,
-                                 surface_area, to_manifold, unit_vector)
+                                 surface_area, to_manifold, unique_ints, unit_vector)
 from wrinkleproc.repair import close, fix
 from wrinkleproc.repair.compare import Kept, compare_to_input
 from wrinkleproc.repair.diagnose import diagnose, self_intersecting_faces
@@ -61,7 +61,7 @@ def repair_mesh(
     if f.min() < 0 or f.max() >= len(v):
         raise reject(customer, file, "the scan's triangles refer to points that do not exist.",
                      "re-export the scan from the scanner software.", "bad-coordinates")
-    used = v[np.unique(f)]
+    used = v[unique_ints(f)]
     extent = float(np.ptp(used, axis=0).max())
     if not extent > 0:
         raise reject(customer, file, "all points of the scan lie on one spot: it has no size.",

@@ -6,6 +6,7 @@ import numpy as np
 
 from wrinkleproc.errors import Problem
 from wrinkleproc.folder import UNITS_MM  # the one home of the scan units
+from wrinkleproc.meshops import unique_ints
 
 
 #: a head (or a face) is this tall, in mm; the size check allows 0.8x-1.2x of it
@@ -32,7 +33,7 @@ def size_problem(vertices: np.ndarray, faces: np.ndarray, units: str | None, *, 
     0.8–1.2× allowed).  Returns None when plausible; an error Problem when no units were
     given and other units make it plausible (the fix names them: a 0.2 m face read as mm
     is 0.2 mm); otherwise a warning Problem (given units, or no units fit: not a head)."""
-    v = np.asarray(vertices, dtype=np.float64)[np.unique(np.asarray(faces))]
+    v = np.asarray(vertices, dtype=np.float64)[unique_ints(faces)]
     if len(v) < 3 or not np.isfinite(v).all():
         return None
     k = UNITS_MM[units or "mm"]
