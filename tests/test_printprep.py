@@ -445,10 +445,7 @@ def test_decimation_holds_the_measured_deviation_where_the_simplifier_overshoots
     """meshopt's error is a quadric estimate: on a wavy sphere given 0.09 mm it moves the surface
     more than the 0.1 mm layer.  The measured deviation is held below the layer height (vertices
     kept where it is exceeded): checked by pymeshlab's Hausdorff distance."""
-    s = trimesh.creation.icosphere(subdivisions=6, radius=40.0)
-    v0 = np.asarray(s.vertices)
-    v = v0 * (1 + 0.06 * np.sin(v0[:, :1] * 0.7) * np.cos(v0[:, 1:2] * 0.9))
-    f = np.asarray(s.faces)
+    v, f = _wavy_sphere()
     v1, f1, res = decimate.decimate(v, f, {"max_triangles": int(len(f) * 0.6), "max_file_mb": 64, "layer_mm": 0.1},
                                     settings={"deviation_frac": 0.9})
     assert res.changed and res.triangles_out <= res.limit  # the limit met (the budget aims 5 % below it)
@@ -585,3 +582,28 @@ def test_pipeline_print_prep_on_and_off(tmp_path):
         assert w["measured_depth_mm"] == pytest.approx(w["printed_depth_mm"], rel=0.05), w["id"]
     assert sum(w["visible"] for w in on["wrinkles"]) > sum(w["visible"] for w in off["wrinkles"])
     assert on["print_prep"]["relief"]["rule"] and on["print_prep"]["decimate"]["mode"] == "auto"
+
+
+def _wavy_sphere() -> tuple[np.ndarray, np.ndarray]:
+    """A sphere with a long wave on it: meshopt's quadric estimate reads it short of the distance."""
+    s = trimesh.creation.icosphere(subdivisions=6, radius=40.0)
+    v0 = np.asarray(s.vertices)
+    return v0 * (1 + 0.06 * np.sin(v0[:, :1] * 0.7) * np.cos(v0[:, 1:2] * 0.9)), np.asarray(s.faces)
+
+
+def test_decimation_meets_the_limit_when_the_simplifiers_bound_holds_it_above():
+    """The printer's triangle limit is hard: at the default bound (half the layer height) meshopt
+    stops the wavy sphere at 51,412 triangles against a limit of 49,152 while the measured deviation
+    is 0.089 mm, under the 0.1 mm layer.  The bound is raised (0.9 x the layer) and the vertices
+    where the measured deviation then exceeds the layer are locked: the limit met, the deviation
+    below the layer height, the surface proven."""
+    v, f = _wavy_sphere()
+    v1, f1, res = decimate.decimate(v, f, {"max_triangles": int(len(f) * 0.6), "max_file_mb": 64, "layer_mm": 0.1})
+    assert res.changed and res.triangles_out == len(f1) <= res.limit == 49152
+    assert any("bound raised to 0.090 mm" in n for n in res.notes), res.notes
+    assert res.max_deviation_mm == pytest.approx(0.09)
+    assert res.hausdorff_mm <= res.resolution_mm == 0.1
+    ref = max(hausdorff(v, f, v1, f1)["max"], hausdorff(v1, f1, v, f)["max"])
+    assert res.hausdorff_mm <= ref <= 1.25 * res.hausdorff_mm
+    assert prove(v1, f1)["status"] == "NoError"
+    assert not repair.self_intersecting_faces(v1, f1)[res.verified].any()

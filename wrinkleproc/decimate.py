@@ -21,9 +21,12 @@ layout: plinth and hollowing counted) under ``max_triangles`` and the STL size u
   0.107 mm measured at a 0.05 mm bound), so it is given ``deviation_frac`` (0.5) x the
   printer's layer height, and where the measured deviation exceeds the layer height (the
   printer's resolution; pymeshlab's denser sampling reads up to a quarter more, tests) the
-  vertices are kept (the simplifier's bound lowered too from the second time) and the
-  patch simplified again (in the first three rounds); every distance that reads above the
-  layer height is exact (refined), so a bound alone never locks a vertex.
+  vertices are kept and the patch simplified again (in up to ``DEVIATION_ROUNDS`` rounds);
+  every distance that reads above the layer height is exact (refined), so a bound alone
+  never locks a vertex.  The limit is hard (the service refuses the upload): where the
+  simplifier's bound holds the mesh above it while the measured deviation is below the
+  layer height, the bound is raised once to ``RAISED_FRAC`` (0.9) x the layer height and
+  the locking goes on from there.
 * **Proven.**  The result must be closed and consistently oriented (every edge twice, once
   each way) and no new face may cross another (the exact test on the new faces and every
   face that could touch them, on the mesh returned: its Embree scene then serves the
@@ -330,7 +333,8 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     active = np.zeros(n_tiles, dtype=bool)
     active[first] = True
     excluded = np.zeros(len(F), dtype=bool)
-    err = tol  # the simplifier's bound: lowered where its estimate proved short
+    err = tol  # the simplifier's bound: raised once when it holds the mesh above the limit
+    locked_for_deviation = 0  # rounds that locked vertices over the layer height
     tiles: dict[int, _Tile] = {}
     redo = set(np.flatnonzero(active).tolist())
     clean = np.zeros((0, 3), dtype=np.int64)  # faces a crossing test found crossing nothing
@@ -362,9 +366,11 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         faults = unique_ints(np.concatenate([x.folds for x in on]))
         over = unique_ints(np.concatenate([x.over for x in on]))
         what = "folded the surface"
-        if len(over) and attempt < DEVIATION_ROUNDS:
-            if attempt > 0:
-                err *= max(0.5, 0.9 * layer / max(x.deviation for x in on))
+        if len(over) and locked_for_deviation < DEVIATION_ROUNDS:
+            # locked where it was exceeded, the bound left as it is: a lower bound for the whole tile
+            # costs triangles everywhere, and once it binds the limit is missed (a wavy sphere: 49,314
+            # triangles against the limit 49,152, and still 0.111 mm after the rounds)
+            locked_for_deviation += 1
             what = (f"{what} or moved the surface more than the layer height ({layer:.3f} mm)" if len(faults)
                     else f"moved the surface more than the layer height ({layer:.3f} mm)")
             faults = union_ints(faults, over)
@@ -391,6 +397,18 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             crossing = np.flatnonzero(is_new & si)
             faults, what = unique_ints(F1[crossing]), "pushed a face through another"
         if len(faults) == 0:
+            dev = max(x.deviation for x in on)
+            if len(F1) > limit and err < RAISED_FRAC * layer and dev < layer and attempt < ROUNDS - 1:
+                # the printer's limit is hard and the layer height is the deviation that matters: the
+                # simplifier held the mesh above the limit at its bound while the measured deviation
+                # leaves room, so every active tile goes again with the raised bound (the measured
+                # deviation is still held below the layer height by locking)
+                res.notes.append(f"round {attempt + 1}: {len(F1)} triangles, over the limit {limit}, at the "
+                                 f"simplifier's bound {err:.3f} mm (measured {dev:.3f} mm): bound raised to "
+                                 f"{RAISED_FRAC * layer:.3f} mm")
+                err = RAISED_FRAC * layer
+                redo = set(np.flatnonzero(active).tolist())
+                continue
             break
         res.notes.append(f"round {attempt + 1}: {len(faults)} vertices where the simplifier {what}: locked")
         bad = np.zeros(len(V), dtype=bool)
@@ -406,7 +424,8 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         res.seconds = time.perf_counter() - t0
         return V, F, res
     if len(F1) > budget:
-        res.notes.append(f"held at the deviation bound {tol:.3f} mm: {len(F1)} triangles (budget {budget})")
+        res.notes.append(f"held at the deviation bound {err:.3f} mm: {len(F1)} triangles (budget {budget})")
+    res.max_deviation_mm = err
     res.hausdorff_mm = max(x.deviation for x in on)
     n_samples = sum(x.samples for x in on)
     res.hausdorff_mean_mm = sum(x.deviation_sum for x in on) / n_samples if n_samples else 0.0
@@ -462,10 +481,14 @@ class _Tile:
                    len(d), exact)
 
 
-#: lock-and-redo rounds before the undecimated mesh is kept; the deviation is enforced in the first
-#: DEVIATION_ROUNDS (later rounds lock folds, joined borders and crossings only, a few vertices each:
-#: a 4.2M head brought to 1M was proven in its fifth round)
-ROUNDS, DEVIATION_ROUNDS = 8, 3
+#: lock-and-redo rounds before the undecimated mesh is kept; the deviation is enforced in DEVIATION_ROUNDS
+#: of them (the rounds that lock vertices over the layer height: a wavy sphere took four, locking a few
+#: vertices each); the others lock folds, joined borders and crossings, a few vertices each (a 4.2M head
+#: brought to 1M was proven in its fifth round)
+ROUNDS, DEVIATION_ROUNDS = 10, 5
+
+#: the simplifier's bound (x the layer height) when ``deviation_frac``'s holds the mesh above the limit
+RAISED_FRAC = 0.9
 
 #: at most this many cells of the grid the free surface is simplified in, of about TILE_FACES faces
 #: each at least (a tile's locked border is ~2 % of its faces at 60k; see :func:`decimate`)
