@@ -361,8 +361,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
         is_new = np.concatenate([np.zeros(int(rest.sum()), dtype=bool)] + [x.is_new for x in on])
         # closed and consistently oriented: in each tile the new faces tile exactly the holes the
         # old ones leave; the deviation below the layer height (meshopt's error is a quadric
-        # estimate, not the distance: docs/printing.md; not enforced in the last round, and from
-        # the second time on the simplifier's bound is lowered as well)
+        # estimate, not the distance: docs/printing.md; enforced in DEVIATION_ROUNDS rounds)
         faults = unique_ints(np.concatenate([x.folds for x in on]))
         over = unique_ints(np.concatenate([x.over for x in on]))
         what = "folded the surface"
@@ -430,8 +429,8 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
     n_samples = sum(x.samples for x in on)
     res.hausdorff_mean_mm = sum(x.deviation_sum for x in on) / n_samples if n_samples else 0.0
     if res.hausdorff_mm > layer:
-        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the layer height {layer:.3f} mm after 3 rounds "
-                         "of locking where it was exceeded")
+        res.notes.append(f"deviation {res.hausdorff_mm:.3f} mm above the layer height {layer:.3f} mm after "
+                         f"{locked_for_deviation} rounds of locking where it was exceeded")
     if not all(x.exact for x in on):
         res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points in a tile)")
     res.mesh, res.verified = mesh, covered
