@@ -26,7 +26,7 @@ from wrinkleproc.carving.line import DEFAULT_TARGET, TARGETS, WrinkleLine
 from wrinkleproc.carving.refine import GrowWorkSet, VertexStore, initial_cells, refine
 from wrinkleproc.carving.result import CarveResult, WrinkleStats
 from wrinkleproc.carving.strokes import Wrinkle3D
-from wrinkleproc.meshops import edge_key, face_areas, union_ints, unique_ints, vertex_normals
+from wrinkleproc.meshops import edge_key, face_areas, union_ints, unique_ints, vertex_mark, vertex_normals
 
 
 class Incidence:
@@ -180,10 +180,8 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     F_out = np.concatenate([F[keep_face], new_tris])
 
     # displacement of every vertex of the work set
-    used = np.zeros(len(Vall), dtype=bool)  # a mark, not np.unique's sort (the same sorted indices)
-    used[F[work]] = True
-    used[new_tris] = True
-    work_verts = np.flatnonzero(used)
+    # a mark, not np.unique's sort (the same sorted indices)
+    work_verts = np.flatnonzero(vertex_mark(F[work], len(Vall)) | vertex_mark(new_tris, len(Vall)))
     P = Vall[work_verts]
     Nw = Nall[work_verts]
     neg = np.zeros(len(P))
