@@ -8,6 +8,7 @@ import trimesh
 
 from wrinkleproc import inspect, layout, repair
 from wrinkleproc.config import load_printers
+from wrinkleproc.meshops import union_ints, unique_ints
 
 
 def _head_with_nose(up=(0.0, 1.0, 0.0), forward=(1.0, 0.0, 0.0)) -> trimesh.Trimesh:
@@ -158,3 +159,16 @@ def test_closed_oriented_is_every_edge_twice_once_each_way():
     assert not closed_oriented(np.vstack([F[:1, ::-1], F[1:]]))        # one face flipped
     assert not closed_oriented(np.vstack([F, F[:1]]))                  # a face twice
     assert closed_oriented(np.vstack([F, F + F.max() + 1]))
+
+
+def test_unique_ints_is_np_unique_by_one_sort():
+    """The stages' distinct indices (numpy's hash-based np.unique is far slower on them): the same
+    sorted values and dtype as np.unique, for face corners in order and shuffled, wide keys with
+    negatives, 2-D input, one value, none."""
+    rng = np.random.default_rng(3)
+    F = np.asarray(trimesh.creation.icosphere(4).faces)
+    for a in (F, rng.permutation(F.ravel()), rng.integers(-2**40, 2**40, 5000), np.array([[3, 3], [1, 2]]),
+              np.array([5, 5, 5], dtype=np.int32), np.array([7]), np.zeros(0, dtype=np.int64)):
+        got, want = unique_ints(a), np.unique(a)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    assert np.array_equal(union_ints(F[:10], F[5:20]), np.union1d(F[:10], F[5:20]))
