@@ -245,8 +245,9 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
     W = float(width_mm)
     # the faces around the 9 points only (their box, by columns), each point's ball by distances to
     # those (a few thousand faces: cheaper than a KD-tree over them, and no tree over the mesh at all)
-    near = np.flatnonzero(in_box(np.asarray(mesh.triangles_center), q.min(axis=0) - 2.0 * W, q.max(axis=0) + 2.0 * W))
-    centres = np.asarray(mesh.triangles_center)[near]
+    centres = np.asarray(mesh.triangles_center)
+    near = np.flatnonzero(in_box(centres, q.min(axis=0) - 2.0 * W, q.max(axis=0) + 2.0 * W))
+    centres = centres[near]
     fn = np.asarray(mesh.face_normals)[near] * np.asarray(mesh.area_faces)[near, None]
     n = np.array([fn[((centres - x) ** 2).sum(axis=1) <= 4.0 * W * W].sum(axis=0) for x in q])  # 9 points, not faces
     n /= np.linalg.norm(n, axis=1, keepdims=True)
