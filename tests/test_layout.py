@@ -8,7 +8,7 @@ import trimesh
 
 from wrinkleproc import inspect, layout, repair
 from wrinkleproc.config import load_printers
-from wrinkleproc.meshops import union_ints, unique_ints
+from wrinkleproc.meshops import argsort_ints, union_ints, unique_ints
 
 
 def _head_with_nose(up=(0.0, 1.0, 0.0), forward=(1.0, 0.0, 0.0)) -> trimesh.Trimesh:
@@ -172,3 +172,18 @@ def test_unique_ints_is_np_unique_by_one_sort():
         got, want = unique_ints(a), np.unique(a)
         assert got.dtype == want.dtype and np.array_equal(got, want)
     assert np.array_equal(union_ints(F[:10], F[5:20]), np.union1d(F[:10], F[5:20]))
+
+
+def test_argsort_ints_is_the_stable_argsort():
+    """The crossing test's and the thin regions' groupings rely on the stable order (ties by
+    position): the same permutation as np.argsort(kind="stable") for face corners (many ties),
+    shuffled, small dtypes, and the cases that cannot be packed (negatives, values too wide for
+    the positions' bits, 64-bit hashes), which take the stable argsort itself."""
+    rng = np.random.default_rng(5)
+    F = np.asarray(trimesh.creation.icosphere(4).faces)
+    cases = (F.ravel(), rng.permutation(F.ravel()), F.ravel().astype(np.int32), F.ravel().astype(np.uint16),
+             rng.integers(0, 3, 10_000), rng.integers(-5, 5, 1000), rng.integers(0, 2**62, 1000),
+             rng.integers(0, 2**63, 1000, dtype=np.uint64), np.array([4, 4]), np.array([7]), np.zeros(0, dtype=np.int64))
+    for a in cases:
+        got, want = argsort_ints(a), np.argsort(a, kind="stable")
+        assert np.array_equal(got, want), a.dtype

@@ -525,6 +525,12 @@ def test_closure_faults_name_the_edges_a_closed_mesh_cannot_have():
     assert sorted(decimate._closure_faults(glued).tolist()) == sorted(edge)
     # an open mesh: the rim of the missing face
     assert sorted(decimate._closure_faults(f[1:]).tolist()) == sorted(set(f[0].tolist()))
+    # closed but one face turned over: its three edges are used twice the same way
+    flipped = f.copy()
+    flipped[3] = flipped[3, ::-1]
+    assert sorted(decimate._closure_faults(flipped).tolist()) == sorted(set(f[3].tolist()))
+    # the edge counts given by the caller (the decimation shares them with the crossing test)
+    assert sorted(decimate._closure_faults(glued, meshops.edge_counts(glued)).tolist()) == sorted(edge)
 
 
 def test_decimation_not_needed_or_off():

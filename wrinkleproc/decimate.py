@@ -59,8 +59,8 @@ from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import (any_of, compact, edge_key, edges_of, faces_in, faces_in_each_other, key_vertices,
-                                 keys_in, union_ints, unique_ints, vertex_mark)
+from wrinkleproc.meshops import (any_of, compact, edge_counts, edge_key, edges_of, faces_in, faces_in_each_other,
+                                 key_vertices, keys_in, union_ints, unique_ints, vertex_mark)
 from wrinkleproc.proximity import in_box, point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -275,10 +275,16 @@ def _patch_faults(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     return _fault_vertices(np.concatenate([dup, np.setxor1d(b_new, b_old)]))
 
 
-def _closure_faults(faces: np.ndarray) -> np.ndarray:
-    """Vertices of the directed edges of a mesh used more than once or without their reverse
-    (none in a closed, consistently oriented mesh)."""
-    return _fault_vertices(np.concatenate(_edge_faults(faces)))
+def _closure_faults(faces: np.ndarray, counts: tuple | None = None) -> np.ndarray:
+    """Vertices of the edges of a mesh not used by exactly two faces, once each way (none in a
+    closed, consistently oriented mesh; an edge from a vertex to itself is a fault too).
+    ``counts``: :func:`meshops.edge_counts` of ``faces`` when the caller has it (the crossing
+    test that follows shares it): no sort of its own (0.6 s at 1M faces)."""
+    edges, n, inv = edge_counts(faces) if counts is None else counts
+    d = edges_of(faces)
+    forward = np.bincount(inv[d[:, 0] < d[:, 1]], minlength=len(edges))
+    bad = (n != 2) | (forward != 1)
+    return unique_ints(edges[bad].ravel()) if bad.any() else np.zeros(0, dtype=np.int64)
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect: np.ndarray | None = None,
@@ -375,20 +381,24 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
             faults = union_ints(faults, over)
         if len(faults) == 0:
             # two tiles can each join the same two vertices of their common locked border (an edge
-            # then has four faces: a 4.2M head brought to 1M had six); their tiles are redone
-            faults, what = _closure_faults(F1), "joined two tiles' border vertices from both sides"
+            # then has four faces: a 4.2M head brought to 1M had six); their tiles are redone.  On
+            # the mesh to be returned (its vertices renumbered in order: the same edges), its edge
+            # counts then serve the crossing test
+            used, F1c = compact(F1, len(V))
+            counts = edge_counts(F1c)
+            faults, what = used[_closure_faults(F1c, counts)], "joined two tiles' border vertices from both sides"
         if len(faults) == 0:
             # a collapse can also push a patch through the surface nearby (a thin ear, a base
             # rim): new faces crossing another face are faults too (the exact test on the new
             # faces not proven in an earlier round and every face that could touch them, on the
             # mesh to be returned: its Embree scene serves the inspection and the report)
-            used, F1c = compact(F1, len(V))
             mesh = trimesh.Trimesh(V[used], F1c, process=False)
             # a face proven in an earlier round stays proven: its pairs with the faces of then were
             # tested, and those with every face new since are tested when that face is
             prev = faces_in(F1, clean, len(V))
             todo = is_new & ~prev
-            si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, todo, rays=intersector(mesh))
+            si, covered = self_intersecting_faces_near(mesh.vertices, mesh.faces, todo, rays=intersector(mesh),
+                                                         edges=counts)
             res.self_intersecting_faces = int(si.sum())
             ok = covered & ~si  # a full test proves every face, the old ones too
             clean = np.concatenate([clean, F1[ok & ~prev]])

@@ -30,7 +30,7 @@ from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.embree import ScaledScene, intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
-from wrinkleproc.meshops import edge_counts, to_manifold
+from wrinkleproc.meshops import argsort_ints, edge_counts, to_manifold
 from wrinkleproc.proximity import changed_faces, in_box
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -187,7 +187,7 @@ def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float,
         pos = (3 * idx[:, None] + np.arange(3)).ravel()  # the thin faces' edges (edges_of is face-major)
         pos = pos[counts[inv[pos]] == 2]
         e = inv[pos]
-        o = np.argsort(e, kind="stable")
+        o = argsort_ints(e)
         e, face = e[o], pos[o] // 3
         pair = np.flatnonzero(e[1:] == e[:-1])  # an edge both of whose faces are thin
         a = np.column_stack([face[pair], face[pair + 1]])

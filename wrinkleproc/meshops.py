@@ -39,6 +39,24 @@ def unique_ints(a: np.ndarray) -> np.ndarray:
     return s[keep]
 
 
+def argsort_ints(a: np.ndarray) -> np.ndarray:
+    """``np.argsort(a, kind="stable")`` of a 1-D array of non-negative integers: one sort of the
+    values packed with their positions (``value << bits | position``) where that fits in 63
+    bits, the stable argsort otherwise.  numpy sorts int64 values several times faster than it
+    argsorts them stably (a 1M mesh's 2.85M face corners: 0.13-0.20 -> 0.03-0.07 s, with and
+    without AVX-512); the permutation is the same."""
+    a = np.asarray(a)
+    n = len(a)
+    if n < 2 or a.ndim != 1 or a.dtype.kind not in "iu":
+        return np.argsort(a, kind="stable")
+    bits = (n - 1).bit_length()
+    if int(a.min()) < 0 or int(a.max()).bit_length() + bits > 63:
+        return np.argsort(a, kind="stable")
+    k = (a.astype(np.int64) << bits) | np.arange(n, dtype=np.int64)
+    k.sort()
+    return k & ((1 << bits) - 1)
+
+
 def union_ints(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.union1d(a, b)`` of integer arrays (:func:`unique_ints` of both)."""
     return unique_ints(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
@@ -300,8 +318,8 @@ def boundary_cycles(faces: np.ndarray, _counts: tuple | None = None) -> tuple[li
     e = local[good]
     m = len(e)
     # successor of edge (a -> b): pair the i-th incoming edge of b with its i-th outgoing edge
-    by_src = np.argsort(e[:, 0], kind="stable")
-    by_dst = np.argsort(e[:, 1], kind="stable")
+    by_src = argsort_ints(e[:, 0])
+    by_dst = argsort_ints(e[:, 1])
     succ = np.empty(m, dtype=np.int64)
     succ[by_dst] = by_src
     # cycles of the permutation ``succ``; rank within each cycle from its smallest edge
@@ -337,7 +355,7 @@ def _groups(idx: np.ndarray, lab: np.ndarray) -> list[np.ndarray]:
     """``idx`` grouped by ``lab[idx]`` (one sort, no per-group scan)."""
     if len(idx) == 0:
         return []
-    o = idx[np.argsort(lab[idx], kind="stable")]
+    o = idx[argsort_ints(lab[idx])]
     cut = np.flatnonzero(np.diff(lab[o])) + 1
     return np.split(o, cut)
 

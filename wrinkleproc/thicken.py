@@ -57,8 +57,8 @@ from wrinkleproc import layout
 from wrinkleproc.config import section, switch
 from wrinkleproc.boxunion import edge_scale, unite_locally, unite_whole
 from wrinkleproc.inspect import ray_scene, thickness_rays
-from wrinkleproc.meshops import (any_of, compact, face_components, face_normals_areas, faces_in, signed_volumes,
-                                 submesh, to_manifold64, union_ints, unique_ints)
+from wrinkleproc.meshops import (any_of, argsort_ints, compact, face_components, face_normals_areas, faces_in,
+                                 signed_volumes, submesh, to_manifold64, union_ints, unique_ints)
 from wrinkleproc.proximity import in_box, match_rows
 
 
@@ -173,7 +173,7 @@ def _grid(points: np.ndarray, cell: float) -> dict:
     ijk -= lo
     dims = _hi(ijk) + 2
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(key, kind="stable")
+    order = argsort_ints(key)
     uk, start, count = np.unique(key[order], return_index=True, return_counts=True)
     return {"cell": cell, "lo": lo, "dims": dims, "order": order, "keys": uk, "start": start, "count": count}
 

@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from wrinkleproc.embree import Scene
 from wrinkleproc.meshops import (
+    argsort_ints,
     boundary_loops,
     directed_edge_counts,
     duplicate_face_count,
@@ -137,8 +138,11 @@ def contact_tolerance(v: np.ndarray, f: np.ndarray) -> float:
 
 def _apart(f: np.ndarray, edges: np.ndarray, he: np.ndarray, hf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The hits (edge he[i] met face hf[i]) on faces that share no vertex with the edge."""
-    keep = ~((f[hf] == edges[he, :1]).any(axis=1) | (f[hf] == edges[he, 1:]).any(axis=1))
-    return he[keep], hf[keep]
+    fh, a, b = f[hf], edges[he, 0], edges[he, 1]
+    shared = np.zeros(len(hf), dtype=bool)
+    for c in range(3):  # by columns (numpy reduces a short last axis slowly: meshops.all_of)
+        shared |= (fh[:, c] == a) | (fh[:, c] == b)
+    return he[~shared], hf[~shared]
 
 
 def _near_pairs(v: np.ndarray, f: np.ndarray, A: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -236,9 +240,10 @@ def _with_coincident(v: np.ndarray, f: np.ndarray, he: np.ndarray, hf: np.ndarra
 
 def _members(labels: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Every position j with labels[j] == wanted[i], for each i, flat: (i, j) per member."""
-    order = np.argsort(labels, kind="stable")
-    first = np.searchsorted(labels[order], wanted, "left")
-    n = np.searchsorted(labels[order], wanted, "right") - first
+    order = argsort_ints(labels)
+    ls = labels[order]
+    first = np.searchsorted(ls, wanted, "left")
+    n = np.searchsorted(ls, wanted, "right") - first
     return _spread(order, first, n)
 
 
@@ -246,7 +251,7 @@ def _members_at(labels: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndar
     """:func:`_members` of ``labels[at]``: the values wanted given by where they are, so each one's
     run of equal labels is known from the sort, without a search (two binary searches of 0.9M
     values in 4.2M took 2 s)."""
-    order = np.argsort(labels, kind="stable")
+    order = argsort_ints(labels)  # 64-bit row hashes: by the stable argsort itself
     ls = labels[order]
     new = np.r_[True, ls[1:] != ls[:-1]]
     start = np.flatnonzero(new)
@@ -288,7 +293,8 @@ class _Rays:
 
     def ulp(self, p: np.ndarray) -> np.ndarray:
         """A safe step at points p (n, 3): a few float32 steps of the scaled coordinates."""
-        return 2e-5 * np.maximum(1.0, np.abs((p - self.origin) * self.scale).max(axis=1) / 100.0) / self.scale
+        q = np.abs((p - self.origin) * self.scale)
+        return 2e-5 * np.maximum(1.0, np.maximum(np.maximum(q[:, 0], q[:, 1]), q[:, 2]) / 100.0) / self.scale
 
     def cast(self, o: np.ndarray, d: np.ndarray, far: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Large batches in two threads (Embree's run releases the GIL: 2.5 -> 1.1 s for 2M rays)."""
