@@ -251,7 +251,7 @@ def _members_at(labels: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndar
     """:func:`_members` of ``labels[at]``: the values wanted given by where they are, so each one's
     run of equal labels is known from the sort, without a search (two binary searches of 0.9M
     values in 4.2M took 2 s)."""
-    order = argsort_ints(labels)  # 64-bit row hashes: by the stable argsort itself
+    order = argsort_ints(labels)  # vertex indices packed; 64-bit row hashes by the stable argsort
     ls = labels[order]
     new = np.r_[True, ls[1:] != ls[:-1]]
     start = np.flatnonzero(new)
