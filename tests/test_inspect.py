@@ -376,3 +376,29 @@ def test_thin_regions_from_the_edge_counts_equal_trimesh_adjacency():
         got = thin_regions(mesh, thickness, 1.0, edges=(counts, inv))
         assert len(want[1]) > 5
         assert np.array_equal(got[0], want[0]) and np.allclose(got[1], want[1])
+
+
+def test_a_groove_pushed_through_the_wall_names_its_wrinkle():
+    """A carving that pushes the skin through the wall behind it (a groove deeper than the wall
+    there, as over an ear) is the stroke's to change, not repair's: the crossing check names the
+    wrinkle, its carved depth and width, and says to draw it shallower or narrower; a wrinkle far
+    from the crossings is not named, and crossings with no wrinkle near still say to run repair."""
+    slab = trimesh.creation.box((40.0, 40.0, 2.0))
+    v, f = trimesh.remesh.subdivide_to_size(slab.vertices, slab.faces, 1.0)
+    v = np.array(v)
+    groove = (v[:, 2] > 0.99) & (np.abs(v[:, 1]) < 1.5) & (np.abs(v[:, 0]) < 10.0)
+    v[groove, 2] -= 3.0  # the top (z = 1) pushed to z = -2, through the bottom (z = -1)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    line = np.column_stack([np.linspace(-9.0, 9.0, 10), np.zeros(10), np.full(10, 1.0)])
+    far = line + [0.0, 15.0, 0.0]
+    items = [{"id": "forehead-1", "depth_mm": 3.0, "width_mm": 2.0, "points3d": line, "radius_mm": 3.0},
+             {"id": "forehead-2", "depth_mm": 0.4, "width_mm": 1.0, "points3d": far, "radius_mm": 1.5}]
+    prof = load_printers()["sandstone_color"]
+    rep = inspect.inspect_mesh(mesh, prof, wrinkles=items)
+    si = next(c for c in rep.checks if c.name == inspect.SELF_INTERSECTIONS)
+    assert si.status == "fail" and si.value > 0
+    assert "forehead-1" in si.message and "forehead-2" not in si.message
+    assert "3.00 mm deep, 2.00 mm wide" in si.message and "shallower or narrower" in si.message
+    assert "run repair" not in si.message
+    bare = next(c for c in inspect.inspect_mesh(mesh, prof).checks if c.name == inspect.SELF_INTERSECTIONS)
+    assert bare.value == si.value and bare.message == f"{si.value} triangles intersect others: run repair"

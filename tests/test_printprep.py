@@ -12,7 +12,7 @@ import pytest
 import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-from wrinkleproc import boxunion, decimate, embree, inspect, layout, meshio, meshops, relief, repair, thicken
+from wrinkleproc import boxunion, decimate, embree, inspect, layout, meshio, meshops, proximity, relief, repair, thicken
 from wrinkleproc.carving import Wrinkle3D, carve_mesh
 from wrinkleproc.config import load_printers
 from wrinkleproc.meshlab import hausdorff
@@ -417,7 +417,7 @@ def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=40.0)   # 20,480 faces
     v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
     line = np.array([[-10.0, 0, 38.7], [10.0, 0, 38.7]])
-    prot = decimate.protected_faces(v, f, [(line, 3.0)])
+    prot = proximity.faces_near_lines(v, f, [(line, 3.0)])
     prof = {"max_triangles": 15_000, "max_file_mb": 64, "layer_mm": 0.2}
     v1, f1, res = decimate.decimate(v, f, prof, protect=prot)
     assert res.changed and res.triangles_out <= res.budget == int(15_000 * 0.95)

@@ -45,7 +45,6 @@ Core: :func:`decimate` (arrays) and :func:`decimate_mesh` (trimesh).
 
 from __future__ import annotations
 
-import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
@@ -55,13 +54,12 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from wrinkleproc import shape
 from wrinkleproc.config import section, switch
 from wrinkleproc.embree import intersector
 from wrinkleproc.layout import apply_transform
-from wrinkleproc.meshops import (any_of, compact, edge_counts, edge_key, edges_of, faces_in, faces_in_each_other,
+from wrinkleproc.meshops import (compact, edge_counts, edge_key, edges_of, faces_in, faces_in_each_other,
                                  key_vertices, keys_in, union_ints, unique_ints, vertex_mark)
-from wrinkleproc.proximity import in_box, point_triangle_distance
+from wrinkleproc.proximity import faces_near_lines, point_triangle_distance
 from wrinkleproc.repair import self_intersecting_faces_near
 
 STL_HEADER, STL_PER_FACE = 84, 50  # binary STL: 80-byte header + count, 50 bytes a facet
@@ -125,43 +123,6 @@ class DecimateResult:
 
 def _m(n: int) -> str:
     return f"{n / 1e6:.2f}M" if n >= 100_000 else f"{n:,}"
-
-
-def protected_faces(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[np.ndarray, float]],
-                    edges: float = 2.0) -> np.ndarray:
-    """(m,) bool: faces with a vertex within ``radius`` (+ ``edges`` local edge lengths) of a
-    polyline.  ``lines`` = [(points (k, 3), radius)], same units as the mesh."""
-    V = np.asarray(vertices, dtype=np.float64)
-    F = np.asarray(faces, dtype=np.int64)
-    near_v = np.zeros(len(V), dtype=bool)
-    if len(F) == 0:
-        return np.zeros(0, dtype=bool)
-    lines = [(np.asarray(p, dtype=np.float64), float(r)) for p, r in lines]
-    lines = [(p, r) for p, r in lines if len(p) >= 2 and r > 0]
-    if not lines:
-        return np.zeros(len(F), dtype=bool)
-    # the vertices and faces inside the box around every line, once (the whole mesh once, not a
-    # pass over it per wrinkle); each wrinkle's own box is searched within them
-    lo = np.min([p.min(axis=0) - 3 * r for p, r in lines], axis=0)
-    hi = np.max([p.max(axis=0) + 3 * r for p, r in lines], axis=0)
-    in_all = np.flatnonzero(in_box(V, lo, hi))
-    V_all = V[in_all]
-    F_all = F[any_of(vertex_mark(in_all, len(V)), F)]
-    for p, radius in lines:  # a few wrinkles, not faces
-        box = in_all[in_box(V_all, p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius)]
-        if len(box) == 0:
-            continue
-        fb = F_all[any_of(vertex_mark(box, len(V)), F_all)]
-        e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
-        band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
-        step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
-        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        s = np.r_[0.0, np.cumsum(seg)]
-        ts = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step) + 1))
-        q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
-        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step, workers=2)
-        near_v[box[np.isfinite(d)]] = True
-    return any_of(near_v, F)
 
 
 def _surface_distance(P: np.ndarray, V: np.ndarray, F: np.ndarray, k: int = 4,
@@ -291,7 +252,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
              settings: dict | None = None, reserve: int = 0) -> tuple[np.ndarray, np.ndarray, DecimateResult]:
     """Bring a closed solid (print mm) under the profile's triangle and file-size limits.
 
-    protect : (m,) bool, faces never touched (see :func:`protected_faces`)
+    protect : (m,) bool, faces never touched (see :func:`for_print`: the faces near the wrinkles)
     reserve : triangles a later stage will add (kept free in the budget)
     Returns (vertices, faces, :class:`DecimateResult`); the input arrays unchanged when
     nothing is needed (or mode off) and when decimation could not be proven.
@@ -547,7 +508,6 @@ def for_print(printed: trimesh.Trimesh, wrinkles: list, lay, profile: dict,
     prot = None
     if st["mode"] != "off" and len(f) > triangle_limit(profile):
         k = float(lay.scale)
-        lines = [(apply_transform(w.points, lay.scan_to_print),
-                  float(shape.influence_radius(w.width_mm * k, w.width_mm * k, w.alpha))) for w in wrinkles]
-        prot = protected_faces(v, f, lines, float(st["protect_edges"]))
+        lines = [(apply_transform(w.points, lay.scan_to_print), w.reach_mm(k)) for w in wrinkles]
+        prot = faces_near_lines(v, f, lines, float(st["protect_edges"]))
     return decimate_mesh(printed, profile, protect=prot, settings=st)

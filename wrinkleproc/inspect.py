@@ -31,7 +31,7 @@ from wrinkleproc.embree import ScaledScene, intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
 from wrinkleproc.meshops import argsort_ints, edge_counts, to_manifold
-from wrinkleproc.proximity import changed_faces, in_box
+from wrinkleproc.proximity import changed_faces, faces_near_lines, in_box
 from wrinkleproc.repair import self_intersecting_faces_near
 
 IGNORE_AREA_MM2 = 1.0
@@ -281,7 +281,7 @@ def measure_groove(mesh: trimesh.Trimesh, points3d: np.ndarray, width_mm: float,
         level = -1e-3 * depths[-1]
         left = np.flatnonzero((r[:ic] >= level))
         right = np.flatnonzero((r[ic:] >= level))
-        if len(left) and len(right):
+        if depths[-1] > 0 and len(left) and len(right):  # no groove (a flat profile): no width either
             i0, i1 = left[-1], ic + right[0]
             x0 = offs[i0] + (offs[i0 + 1] - offs[i0]) * r[i0] / (r[i0] - r[i0 + 1])
             x1 = offs[i1 - 1] + (offs[i1] - offs[i1 - 1]) * r[i1 - 1] / (r[i1 - 1] - r[i1])
@@ -324,6 +324,37 @@ def self_intersecting_faces_since(vertices: np.ndarray, faces: np.ndarray, prove
     return self_intersecting_faces_near(v, f, todo, rays=rays, edges=edges)[0]
 
 
+def crossings_at_wrinkles(vertices: np.ndarray, crossing: np.ndarray, wrinkles: list[dict]) -> list[tuple[dict, int]]:
+    """(wrinkle, how many of the ``crossing`` faces (k, 3) lie in its region) for each wrinkle
+    of the inspection's items that has some, most first: the faces with a vertex within its
+    ``radius_mm`` (the carving's influence radius; twice the width without it) of its
+    ``points3d`` (:func:`proximity.faces_near_lines`)."""
+    out = []
+    for w in wrinkles:
+        pts = w.get("points3d")
+        if pts is None or len(pts) < 2 or len(crossing) == 0:
+            continue
+        r = float(w.get("radius_mm") or 2.0 * float(w["width_mm"]))
+        n = int(faces_near_lines(vertices, crossing, [(np.asarray(pts, dtype=np.float64), r)], 0.0).sum())
+        if n:
+            out.append((w, n))
+    return sorted(out, key=lambda x: -x[1])
+
+
+def crossing_message(n_si: int, at: list[tuple[dict, int]]) -> str:
+    """The crossing check's sentence: the wrinkles whose grooves hold crossing faces (the carving
+    pushed the surface through itself there: the stroke is the operator's to change), else repair."""
+    if not at:
+        return f"{n_si} triangles intersect others: run repair"
+    named = ", ".join(f"{w['id']} ({n}; carved {float(w['depth_mm']):.2f} mm deep, {float(w['width_mm']):.2f} mm wide)"
+                      for w, n in at)
+    rest = n_si - sum(n for _, n in at)
+    return (f"{n_si} triangles intersect others, at wrinkle(s) {named}"
+            + (f" and {rest} elsewhere" if rest > 0 else "")
+            + ": the groove pushes the surface through itself there; draw the wrinkle shallower or narrower "
+              "(strokes.json) or print larger (less gain)")
+
+
 def inspect_mesh(
     mesh: trimesh.Trimesh,
     profile: dict,
@@ -340,7 +371,9 @@ def inspect_mesh(
     """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
 
     wrinkles : items {id, depth_mm, width_mm (printed), optional points3d (k, 3) print coords,
-               optional A, B (the DAF's plateau, per cent of the length; default 20, 80)}
+               optional A, B (the DAF's plateau, per cent of the length; default 20, 80),
+               optional radius_mm (the carving's influence radius, printed: names a wrinkle whose
+               groove crosses the surface)}
     stl_path : the STL that will be sent (for the file-size check; estimated otherwise)
     proven : (vertices, faces) of an earlier state, same coordinates, free of self-intersections
              (the repaired solid): only what changed since is tested (:func:`self_intersecting_faces_since`)
@@ -378,10 +411,11 @@ def inspect_mesh(
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
     if self_intersections:
-        n_si = int(self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified,
-                                                 edges=edges).sum())
+        crossing = self_intersecting_faces_since(v, f, proven, rays=intersector(mesh), verified=verified, edges=edges)
+        n_si = int(crossing.sum())
         checks.append(_check(SELF_INTERSECTIONS, "pass" if n_si == 0 else "fail", n_si, 0,
-                             "no triangles cross each other" if n_si == 0 else f"{n_si} triangles intersect others: run repair"))
+                             "no triangles cross each other" if n_si == 0
+                             else crossing_message(n_si, crossings_at_wrinkles(v, f[crossing], wrinkles or []))))
 
     # wall thickness
     thickness = face_thickness(mesh)

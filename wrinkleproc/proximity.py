@@ -1,14 +1,16 @@
 """Distances and closest points on triangle meshes as arrays: point to triangle (exact,
 vectorised row by row), the closest surface point near a point, vertices matched between two
-states of a mesh (and within one, by a 64-bit hash of each row), the faces a change touched, and the faces that could touch a set of faces.
+states of a mesh (and within one, by a 64-bit hash of each row), the faces a change touched, the faces that could touch a set of faces, and the faces near polylines.
 Split from :mod:`wrinkleproc.meshops` (the topology and manifold3d conversions stay there)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-from wrinkleproc.meshops import all_of, faces_in, faces_touching, vertex_mark
+from wrinkleproc.meshops import all_of, any_of, faces_in, faces_touching, vertex_mark
 
 
 def in_box(P: np.ndarray, lo, hi, *, strict: bool = False) -> np.ndarray:
@@ -225,3 +227,41 @@ def boxes_meet(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> n
         code |= (vertices[:, k] > hi[k]).astype(np.uint8) << (2 * k + 1)
     c = code[faces]
     return (c[:, 0] & c[:, 1] & c[:, 2]) == 0
+
+
+def faces_near_lines(vertices: np.ndarray, faces: np.ndarray, lines: list[tuple[np.ndarray, float]],
+                     edges: float = 2.0) -> np.ndarray:
+    """(m,) bool: faces with a vertex within ``radius`` (+ ``edges`` local edge lengths) of a
+    polyline.  ``lines`` = [(points (k, 3), radius)], same units as the mesh (the wrinkles'
+    regions: locked by the decimation, named by the inspection's crossing check)."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces, dtype=np.int64)
+    near_v = np.zeros(len(V), dtype=bool)
+    if len(F) == 0:
+        return np.zeros(0, dtype=bool)
+    lines = [(np.asarray(p, dtype=np.float64), float(r)) for p, r in lines]
+    lines = [(p, r) for p, r in lines if len(p) >= 2 and r > 0]
+    if not lines:
+        return np.zeros(len(F), dtype=bool)
+    # the vertices and faces inside the box around every line, once (the whole mesh once, not a
+    # pass over it per wrinkle); each wrinkle's own box is searched within them
+    lo = np.min([p.min(axis=0) - 3 * r for p, r in lines], axis=0)
+    hi = np.max([p.max(axis=0) + 3 * r for p, r in lines], axis=0)
+    in_all = np.flatnonzero(in_box(V, lo, hi))
+    V_all = V[in_all]
+    F_all = F[any_of(vertex_mark(in_all, len(V)), F)]
+    for p, radius in lines:  # a few wrinkles, not faces
+        box = in_all[in_box(V_all, p.min(axis=0) - 3 * radius, p.max(axis=0) + 3 * radius)]
+        if len(box) == 0:
+            continue
+        fb = F_all[any_of(vertex_mark(box, len(V)), F_all)]
+        e = np.linalg.norm(V[fb[:, 0]] - V[fb[:, 1]], axis=1)
+        band = float(radius + edges * (np.percentile(e, 95) if len(e) else 0.0))
+        step = max(band / 8.0, 1e-9)  # polyline samples: distance to samples within step/2 of the true one
+        seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        s = np.r_[0.0, np.cumsum(seg)]
+        ts = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / step) + 1))
+        q = np.column_stack([np.interp(ts, s, p[:, j]) for j in range(3)])
+        d, _ = cKDTree(q).query(V[box], distance_upper_bound=band + step, workers=2)
+        near_v[box[np.isfinite(d)]] = True
+    return any_of(near_v, F)

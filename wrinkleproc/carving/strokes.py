@@ -51,6 +51,11 @@ class Wrinkle3D:
         """w0 in scan units."""
         return self.width_mm / self.mm_per_unit
 
+    def reach_mm(self, k: float = 1.0) -> float:
+        """The carving's influence radius at the full width (``shape.influence_radius``, method.md
+        §3), in mm on the face times ``k`` (the print scale: mm as printed)."""
+        return float(shape.influence_radius(self.width_mm * k, self.width_mm * k, self.alpha))
+
     @classmethod
     def from_json(cls, d: dict, defaults: dict | None = None, *, mm_per_unit: float = 1.0,
                   customer: str = "", file: str = "strokes3d.json") -> "Wrinkle3D":
