@@ -431,7 +431,9 @@ def test_decimation_meets_budget_protects_wrinkles_and_measures_deviation():
     old_keys = {tuple(sorted(map(tuple, t))) for t in v[f]}
     is_new = np.array([tuple(sorted(map(tuple, t))) not in old_keys for t in v1[f1]])
     assert is_new.sum() > 1000 and res.verified[is_new].all()
-    assert "verified" not in res.to_json() and "mesh" not in res.to_json()
+    assert "verified" not in res.to_json() and "mesh" not in res.to_json() and "edges" not in res.to_json()
+    # the edge counts it hands the inspection are the result's
+    assert all(np.array_equal(a, b) for a, b in zip(res.edges, meshops.edge_counts(f1)))
     # protected faces are in the output with the same vertices
     key = {tuple(sorted(map(tuple, t))) for t in v1[f1]}
     assert all(tuple(sorted(map(tuple, t))) in key for t in v[f[prot]])

@@ -110,6 +110,9 @@ class DecimateResult:
     #: the result as a trimesh (its Embree scene built by the last check); None when nothing changed.
     #: Not in the JSON.
     mesh: trimesh.Trimesh | None = field(default=None, repr=False)
+    #: the result's meshops.edge_counts (its closure check's, shared with the crossing test and then
+    #: the inspection's); None when nothing changed.  Not in the JSON.
+    edges: tuple | None = field(default=None, repr=False)
 
     def summary(self) -> str:
         if not self.changed:
@@ -118,7 +121,7 @@ class DecimateResult:
         return f"{_m(self.triangles_in)} to {_m(self.triangles_out)} triangles{h}"
 
     def to_json(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("verified", "mesh")}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("verified", "mesh", "edges")}
 
 
 def _m(n: int) -> str:
@@ -404,7 +407,7 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, profile: dict, *, protect:
                          f"{locked_for_deviation} rounds of locking where it was exceeded")
     if not all(x.exact for x in on):
         res.notes.append("deviation: an upper bound (the exact refinement stopped after 4,096 points in a tile)")
-    res.mesh, res.verified = mesh, covered
+    res.mesh, res.verified, res.edges = mesh, covered, counts
     V1, F1 = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     res.triangles_out = len(F1)
     res.changed = True

@@ -367,6 +367,7 @@ def inspect_mesh(
     proven: tuple | None = None,
     verified: np.ndarray | None = None,
     reference: trimesh.Trimesh | None = None,
+    edges: tuple | None = None,
 ) -> InspectionReport:
     """Check a mesh (print coordinates, mm, standing on z = 0) against a printer profile.
 
@@ -380,13 +381,14 @@ def inspect_mesh(
     verified : (m,) bool, faces of this mesh already proven to cross nothing (a decimation's new faces)
     reference : the surface before carving, same coordinates: the grooves are measured from it
              (:func:`measure_groove`; without it, from a fit of the skin beside each groove)
+    edges : the mesh's :func:`meshops.edge_counts` when the caller has them (a decimation's)
     Returns an :class:`InspectionReport`.
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     checks: list[Check] = []
 
-    edges = edge_counts(f)
+    edges = edge_counts(f) if edges is None else edges
     _, counts, edge_inv = edges
     bad_edges = int((counts != 2).sum())
     checks.append(_check(WATERTIGHT, "pass" if bad_edges == 0 else "fail", bad_edges, 0,

@@ -317,7 +317,7 @@ def stage_inspect(run: CustomerRun) -> None:
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid
     proven = ((apply_transform(solid.vertices, M), np.asarray(solid.faces))
               if solid is not None and (run.repair.after or {}).get("self_intersecting_faces") == 0 else None)
-    verified = run.decimate.verified if run.decimate is not None else None
+    verified, edges = (run.decimate.verified, run.decimate.edges) if run.decimate is not None else (None, None)
     # the final mesh's and the solid-before-carving's Embree scenes, built here before the budget
     # forks the inspection: the child inherits them (inspection's rays, the grooves measured from
     # the surface before carving) and this process keeps them (the report's previews)
@@ -326,7 +326,7 @@ def stage_inspect(run: CustomerRun) -> None:
         intersector(mesh).intersects_first(np.zeros((1, 3)), np.ones((1, 3)))
     with _budget(run, "inspect", len(run.printed.faces), run.stl_path.name).start(
             inspect_mesh, run.printed, run.profile, printer=run.printer, wrinkles=items, stl_path=run.stl_path,
-            proven=proven, verified=verified, reference=reference,
+            proven=proven, verified=verified, reference=reference, edges=edges,
             ignore_area_mm2=float(section(run.config, "print")["thin_ignore_area_mm2"])) as job:
         if not run.order.shade_wrinkles:  # the colour needs the inspection only to shade invisible wrinkles
             with run.timer.overlapped("colour"):
