@@ -402,3 +402,27 @@ def test_a_groove_pushed_through_the_wall_names_its_wrinkle():
     assert "run repair" not in si.message
     bare = next(c for c in inspect.inspect_mesh(mesh, prof).checks if c.name == inspect.SELF_INTERSECTIONS)
     assert bare.value == si.value and bare.message == f"{si.value} triangles intersect others: run repair"
+
+
+def test_restricted_crossing_test_tells_contacts_by_the_whole_mesh():
+    """The restricted test runs on a neighbourhood of the mesh; a contact (a face through another by
+    less than 2^-20 of the mesh's size: float resolution, no printer sees it) must stay a contact
+    there, not become a crossing by the neighbourhood's smaller size.  Two small tetrahedra inside
+    a 100 mm box, one's apex through the other's base by 10 nm (a contact at 95 nm tolerance) and
+    by 10 µm (a crossing): the restricted test around them answers as the full test."""
+    from wrinkleproc import repair
+
+    box = trimesh.creation.box((100.0, 100.0, 100.0))
+    bv, bf = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, 8.0)  # small faces, far away
+    base = trimesh.Trimesh([[-2, -2, 0], [2, -2, 0], [0, 2, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    for through, crossing in ((1e-5, False), (1e-2, True)):
+        poke = trimesh.Trimesh([[-1, -1, -1], [1, -1, -1], [0, 1, -1], [0, 0, through]],
+                               [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+        mesh = trimesh.util.concatenate([trimesh.Trimesh(bv, bf, process=False), base, poke])
+        v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        mask = np.zeros(len(f), dtype=bool)
+        mask[len(bf):] = True  # the tetrahedra's faces, as if just carved
+        full = repair.self_intersecting_faces(v, f)
+        near, covered = repair.self_intersecting_faces_near(v, f, mask)
+        assert not covered.all()  # the restricted path, not the full test
+        assert bool(full.any()) == crossing and np.array_equal(near, full)

@@ -39,7 +39,7 @@ _RAY_STEPS = 16
 
 
 def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=None,
-                            edges: tuple | None = None) -> np.ndarray:
+                            edges: tuple | None = None, contact: float | None = None) -> np.ndarray:
     """Mask (m,) of faces that cross a non-adjacent face (sharing no vertex), in float64.
 
     Two triangles cross exactly when an edge of one pierces the other, so a ray is cast
@@ -55,7 +55,9 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     far-away data does not cost the head its precision.  ``rays``: the Embree intersector
     of a mesh with exactly these vertices and faces (``embree.intersector``), to share its scene;
     ``edges``: :func:`meshops.edge_counts` of ``faces`` when the caller has it (a sort of the 3m
-    edges: 0.2 s at 384k faces)."""
+    edges: 0.2 s at 384k faces); ``contact``: the crossing depth below which two faces only touch,
+    for faces that are part of a larger mesh (its :func:`contact_tolerance`; these faces' own by
+    default)."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     out = np.zeros(len(f), dtype=bool)
@@ -70,7 +72,7 @@ def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray, *, rays=Non
     # the faces on each hit edge (two on a closed mesh) against the face its ray met
     rows, half_edges = _members(inv, he)
     pa, pb = half_edges // 3, hf[rows]
-    contact = contact_tolerance(v, f)
+    contact = contact_tolerance(v, f) if contact is None else float(contact)
     if len(rest):  # rays that met too many surfaces (stacked layers, an edge in a flat base): their faces
         on_rest = np.zeros(len(edges), dtype=bool)  # against the faces near them (planes, bounding spheres)
         on_rest[rest] = True
@@ -113,7 +115,9 @@ def self_intersecting_faces_near(vertices: np.ndarray, faces: np.ndarray, mask: 
     if sel is None or sel.mean() > limit:
         return self_intersecting_faces(v, f, rays=rays, edges=edges), np.ones(len(f), dtype=bool)
     used, inv = np.unique(f[sel], return_inverse=True)
-    out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3))
+    # contacts by the whole mesh's size, as the full test has them (the neighbourhood's own, smaller,
+    # made float-resolution contacts crossings: 1,703 faces for the full test's 1,681 on a 1M head)
+    out[sel] = self_intersecting_faces(v[used], inv.reshape(-1, 3), contact=contact_tolerance(v, f))
     return out, mask
 
 
