@@ -30,7 +30,7 @@ from wrinkleproc.config import load_config, load_printers
 from wrinkleproc.embree import ScaledScene, intersector
 from wrinkleproc.errors import EXIT_OK, EXIT_REJECTED, EXIT_UNPRINTABLE
 from wrinkleproc.fileio import atomic_path, to_jsonable
-from wrinkleproc.meshops import argsort_ints, edge_counts, to_manifold
+from wrinkleproc.meshops import argsort_ints, edge_counts, submesh, to_manifold
 from wrinkleproc.proximity import changed_faces, faces_near_lines, in_box
 from wrinkleproc.repair import self_intersecting_faces_near
 
@@ -330,12 +330,15 @@ def crossings_at_wrinkles(vertices: np.ndarray, crossing: np.ndarray, wrinkles: 
     ``radius_mm`` (the carving's influence radius; twice the width without it) of its
     ``points3d`` (:func:`proximity.faces_near_lines`)."""
     out = []
+    if len(crossing) == 0:
+        return out
+    vc, fc = submesh(vertices, crossing, slice(None))  # their own vertices: not the whole mesh's per wrinkle
     for w in wrinkles:
         pts = w.get("points3d")
-        if pts is None or len(pts) < 2 or len(crossing) == 0:
+        if pts is None or len(pts) < 2:
             continue
         r = float(w.get("radius_mm") or 2.0 * float(w["width_mm"]))
-        n = int(faces_near_lines(vertices, crossing, [(np.asarray(pts, dtype=np.float64), r)], 0.0).sum())
+        n = int(faces_near_lines(vc, fc, [(np.asarray(pts, dtype=np.float64), r)], 0.0).sum())
         if n:
             out.append((w, n))
     return sorted(out, key=lambda x: -x[1])
