@@ -238,6 +238,22 @@ def sphere_wrinkle(radius=20.0, subdiv=4, **kw):
     return ico, Wrinkle3D("equator", pts, **kw)
 
 
+def test_a_groove_deeper_than_the_surfaces_radius_is_counted_as_folded():
+    """Inward displacement along the normals of a convex surface turns it over where it passes
+    the centre of curvature: a 3 mm groove on a 2 mm sphere folds (and the carved surface then
+    crosses itself), 1.5 mm does not; the fold count is the wrinkle's."""
+    from wrinkleproc.repair import self_intersecting_faces
+
+    counts = {}
+    for depth in (3.0, 1.5):
+        ico, w = sphere_wrinkle(radius=2.0, subdiv=4, depth_mm=depth, width_mm=1.0)
+        out, res = carve_mesh(ico, [w])
+        crossing = int(self_intersecting_faces(np.asarray(out.vertices), np.asarray(out.faces)).sum())
+        counts[depth] = (res.wrinkles[0].folded_faces, crossing)
+    assert counts[3.0][0] > 20 and counts[3.0][1] > 0
+    assert counts[1.5] == (0, 0)
+
+
 @pytest.mark.parametrize("subdiv", [1, 4])
 def test_closed_input_stays_closed_manifold(subdiv):
     import manifold3d as m3d

@@ -404,6 +404,28 @@ def test_a_groove_pushed_through_the_wall_names_its_wrinkle():
     assert bare.value == si.value and bare.message == f"{si.value} triangles intersect others: run repair"
 
 
+def test_a_groove_that_folds_the_surface_says_so():
+    """A groove deeper than the surface's radius of curvature (3 mm into a 2 mm sphere) turns the
+    surface over; the carving counts the triangles turned over, and the crossing check names the
+    wrinkle with that count and says only a shallower stroke (or less gain) helps."""
+    from wrinkleproc.carving import Wrinkle3D, carve_mesh
+
+    ico = trimesh.creation.icosphere(subdivisions=4, radius=2.0)
+    th = np.linspace(-0.5, 0.5, 25)
+    w = Wrinkle3D("crowsfeet-l-1", 2.0 * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)]),
+                  depth_mm=3.0, width_mm=1.0)
+    out, res = carve_mesh(ico, [w])
+    folds = res.wrinkles[0].folded_faces
+    assert folds > 0
+    items = [{"id": w.id, "depth_mm": 3.0, "width_mm": 1.0, "points3d": w.points, "radius_mm": w.reach_mm(),
+              "folded_faces": folds}]
+    rep = inspect.inspect_mesh(out, load_printers()["mjf_pa12"], wrinkles=items)
+    si = next(c for c in rep.checks if c.name == inspect.SELF_INTERSECTIONS)
+    assert si.status == "fail"
+    assert f"crowsfeet-l-1 ({si.value}; carved 3.00 mm deep, 1.00 mm wide; {folds} triangles turned over)" in si.message
+    assert "folds it over" in si.message and "narrower" not in si.message
+
+
 def test_restricted_crossing_test_tells_contacts_by_the_whole_mesh():
     """The restricted test runs on a neighbourhood of the mesh; a contact (a face through another by
     less than 2^-20 of the mesh's size: float resolution, no printer sees it) must stay a contact

@@ -346,16 +346,27 @@ def crossings_at_wrinkles(vertices: np.ndarray, crossing: np.ndarray, wrinkles: 
 
 def crossing_message(n_si: int, at: list[tuple[dict, int]]) -> str:
     """The crossing check's sentence: the wrinkles whose grooves hold crossing faces (the carving
-    pushed the surface through itself there: the stroke is the operator's to change), else repair."""
+    pushed the surface through itself there: the stroke is the operator's to change), else repair.
+    A wrinkle item's ``folded_faces`` (the carving's count of its triangles turned over) says
+    the groove is deeper than the surface is round there: only a shallower stroke helps."""
     if not at:
         return f"{n_si} triangles intersect others: run repair"
-    named = ", ".join(f"{w['id']} ({n}; carved {float(w['depth_mm']):.2f} mm deep, {float(w['width_mm']):.2f} mm wide)"
-                      for w, n in at)
+
+    def one(w: dict, n: int) -> str:
+        folds = int(w.get("folded_faces") or 0)
+        return (f"{w['id']} ({n}; carved {float(w['depth_mm']):.2f} mm deep, {float(w['width_mm']):.2f} mm wide"
+                + (f"; {folds} triangles turned over" if folds else "") + ")")
+
+    named = ", ".join(one(w, n) for w, n in at)
     rest = n_si - sum(n for _, n in at)
-    return (f"{n_si} triangles intersect others, at wrinkle(s) {named}"
-            + (f" and {rest} elsewhere" if rest > 0 else "")
-            + ": the groove pushes the surface through itself there; draw the wrinkle shallower or narrower "
-              "(strokes.json) or print larger (less gain)")
+    if any(int(w.get("folded_faces") or 0) for w, _ in at):
+        advice = ("the groove is deeper than the surface is round there and folds it over; draw the wrinkle "
+                  "shallower or off that curve (strokes.json), or print larger (less gain)")
+    else:
+        advice = ("the groove pushes the surface through itself there; draw the wrinkle shallower or narrower "
+                  "(strokes.json) or print larger (less gain)")
+    return f"{n_si} triangles intersect others, at wrinkle(s) {named}" + (
+        f" and {rest} elsewhere" if rest > 0 else "") + ": " + advice
 
 
 def inspect_mesh(

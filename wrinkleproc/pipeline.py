@@ -310,8 +310,8 @@ def stage_inspect(run: CustomerRun) -> None:
     k, M = run.layout.scale, run.layout.scan_to_print
     items = [{"id": w.id, "depth_mm": w.depth_mm * k, "width_mm": w.width_mm * k, "A": w.A, "B": w.B,
               "points3d": apply_transform(w.points, M),
-              "radius_mm": w.reach_mm(k)}
-             for w in run.wrinkles3d]
+              "radius_mm": w.reach_mm(k), "folded_faces": st.folded_faces}
+             for w, st in zip(run.wrinkles3d, run.carve.wrinkles)]
     # the repaired solid was proven free of self-intersections: only what changed since is tested,
     # less a decimation's new faces (its last check proved they cross nothing)
     solid = run.solid_repaired if run.solid_repaired is not None else run.solid

@@ -57,6 +57,7 @@ def _wrinkle_rows(run: CustomerRun) -> list[dict]:
             "visible": bool(iw.get("visible", iw.get("status") in ("pass", "warn"))),
             "detail_status": iw.get("status"), "deepest_carved_mm": st.deepest_mm,
             "net_volume_mm3": st.net_volume_mm3, "triangles_added": st.triangles_added,
+            "folded_faces": st.folded_faces,
         }
         g = gains.get(w.id)
         if g is not None:  # issue 12: the gain and what it gave

@@ -232,8 +232,10 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     new_owner = owner_of_work[state.root[own[~unchanged]]]
     cn = np.bincount(new_owner, minlength=len(lines))
     co = np.bincount(best, minlength=len(lines))
+    folded = np.bincount(new_owner[folded_faces(Vall, V_out, new_tris)], minlength=len(lines))
     for i, st in enumerate(stats):
         st.triangles_added = int(cn[i] - co[i])
+        st.folded_faces = int(folded[i])
 
     res.vertices = V_out
     res.faces = F_out
@@ -247,6 +249,22 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def folded_faces(before: np.ndarray, after: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) bool: faces the displacement turned over (their normal after it points against
+    their normal before it, both of non-zero length).  A groove deeper than the surface's
+    radius of curvature at its scale (an ear's rims and folds, a nostril's wing) folds the
+    surface onto itself: the fold's triangles turn over, and the carved surface crosses
+    itself there (the bench head's groove over an ear: all 20,475 crossing pairs between two
+    displaced faces, 91 % of them within five rings of each other)."""
+    def normals(V):
+        a, b, c = V[faces[:, 0]], V[faces[:, 1]], V[faces[:, 2]]
+        return np.cross(b - a, c - a)
+    n0, n1 = normals(before), normals(after)
+    dot = np.einsum("ij,ij->i", n0, n1)
+    size = np.sqrt(np.einsum("ij,ij->i", n0, n0) * np.einsum("ij,ij->i", n1, n1))
+    return (size > 0) & (dot < -1e-9 * size)
 
 
 def carve_mesh(mesh, wrinkles, **kw):

@@ -29,6 +29,7 @@ class WrinkleStats:
     deepest_pct_of_d0: float = 0.0
     net_volume_mm3: float = 0.0      # measured: sum over vertices of S_i * vertex area
     net_volume_analytic_mm3: float = 0.0  # shape.net_volume (ends' caps excluded)
+    folded_faces: int = 0            # its triangles turned over by the displacement (carve.folded_faces)
 
     def to_json(self) -> dict:
         return asdict(self)
