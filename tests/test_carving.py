@@ -319,6 +319,26 @@ def test_crossing_wrinkles_no_spike_no_step():
     assert res.wrinkles[0].deepest_mm == pytest.approx(d0)
 
 
+def test_fanning_wrinkles_keep_each_furrows_depth():
+    """Crow's feet fan out of one point: near it each lies in the other's bulge.  Each furrow
+    keeps its full depth along its own line there (a bulge fades across a neighbour's furrow:
+    carve.combine), where ``N + P`` read up to 45 % shallower; a single wrinkle's bulge is
+    untouched, so the highest bulge stays the profile's."""
+    V, F = grid(120, 120, 24.0, 24.0)
+    d0, w0 = 0.4, 1.2
+    ws = [Wrinkle3D(f"cf{i}", np.array([[-10.0, 0, 0], [10.0, 10.0 * dy, 0]]), depth_mm=d0, width_mm=w0, A=0, B=30)
+          for i, dy in enumerate((-0.6, 0.6))]
+    res = carve(V, F, ws)
+    for w in ws:
+        a, b = w.points[0, :2], w.points[1, :2]
+        t = np.linspace(0.08, 0.25, 40)  # the plateau's first part: 1.8-5.6 mm from the shared start
+        xy = a + np.outer(t, b - a)
+        h = heights_on_mesh(res.vertices, res.faces, xy[:, 0], xy[:, 1])
+        assert h.max() <= -0.97 * d0 and h.min() >= -d0 - 1e-9
+    bulge = d0 * math.exp(-1.5) / 0.5
+    assert res.vertices[:, 2].max() == pytest.approx(bulge, rel=0.03)
+
+
 # ---------------------------------------------------------------------------------------
 # input file
 # ---------------------------------------------------------------------------------------

@@ -184,15 +184,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     work_verts = np.flatnonzero(vertex_mark(F[work], len(Vall)) | vertex_mark(new_tris, len(Vall)))
     P = Vall[work_verts]
     Nw = Nall[work_verts]
-    neg = np.zeros(len(P))
-    pos = np.zeros(len(P))
-    per = []
-    for ln in lines:
-        S, inside = ln.height(P, Nw)
-        per.append((S, inside))
-        neg = np.minimum(neg, np.minimum(S, 0.0))
-        pos = np.maximum(pos, np.maximum(S, 0.0))
-    disp = neg + pos
+    disp, per = combine([ln.height(P, Nw, with_depth=True) for ln in lines], len(P))
     V_out = Vall.copy()
     V_out[work_verts] = P + disp[:, None] * Nw
 
@@ -249,6 +241,27 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def combine(heights: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n: int
+            ) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """The displacement (n,) of points in the regions of several wrinkles, from each one's
+    (S_i, inside_i, D_i) (:meth:`WrinkleLine.height` ``with_depth``), and their (S_i, inside_i):
+    ``S = N + P (1 - r)`` with N = min_i min(S_i, 0) (the deepest furrow), P = max_i max(S_i, 0)
+    (the highest bulge) and r = max_i (-min(S_i, 0) / D_i) in [0, 1], how far into a furrow the
+    point lies (1 on its centre line).  A bulge fades out across a neighbour's furrow, so each
+    furrow keeps its full depth below the skin: crow's feet fanning out of one point lost up to
+    a fifth of their printed depth where one's bulge lay in the other's furrow under
+    ``N + P`` (docs/carving.md).  One wrinkle alone: r = 0 wherever its S > 0, so S = S_i.
+    Every term is continuous, so there are no steps, and S stays within the deepest furrow and
+    the highest bulge, so there are no spikes."""
+    neg, pos, r = np.zeros(n), np.zeros(n), np.zeros(n)
+    for S, _, D in heights:
+        furrow = np.minimum(S, 0.0)
+        neg = np.minimum(neg, furrow)
+        pos = np.maximum(pos, np.maximum(S, 0.0))
+        np.maximum(r, np.divide(-furrow, D, out=np.zeros(n), where=D > 0), out=r)
+    return neg + pos * (1.0 - np.minimum(r, 1.0)), [(S, inside) for S, inside, _ in heights]
 
 
 def folded_faces(before: np.ndarray, after: np.ndarray, faces: np.ndarray) -> np.ndarray:

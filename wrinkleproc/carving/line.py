@@ -182,15 +182,18 @@ class WrinkleLine:
         dist[dist > upper] = np.inf
         return dist, lp, C, seg, tt
 
-    def height(self, P: np.ndarray, N: np.ndarray):
+    def height(self, P: np.ndarray, N: np.ndarray, *, with_depth: bool = False):
         """Displacement S_i at points P (M,3) with unit normals N (M,3).
 
-        Returns (S (M,), inside (M,) bool) -- S = 0 outside the influence region."""
+        Returns (S (M,), inside (M,) bool) -- S = 0 outside the influence region; with
+        ``with_depth`` also the full depth D(l') there (M,) (0 outside), the furrow's depth
+        at its centre line at the same arc position."""
         S = np.zeros(len(P))
         inside = np.zeros(len(P), bool)
+        D = np.zeros(len(P))
         box = np.flatnonzero(self.near_box(P, self.r_max))
         if len(box) == 0:
-            return S, inside
+            return (S, inside, D) if with_depth else (S, inside)
         dist = np.full(len(P), np.inf)
         lp = np.zeros(len(P))
         C = np.zeros((len(P), 3))
@@ -200,7 +203,7 @@ class WrinkleLine:
         inside = np.isfinite(dist)
         inside[inside] = dist[inside] <= self.r(lp[inside])
         if not inside.any():
-            return S, inside
+            return (S, inside, D) if with_depth else (S, inside)
         ix = np.flatnonzero(inside)
         v = P[ix] - C[ix]
         n = N[ix]
@@ -216,5 +219,6 @@ class WrinkleLine:
                 frac = np.where((nv > 0) & (bn > 0), -proj[cap] / (nv * bn), 0.0)
             side[cap] = np.clip(frac, -1.0, 1.0)
         w = self.w
-        S[ix] = shape.cross_section(dist[ix], self.W(lp[ix]), self.D(lp[ix]), w.alpha, w.bulge, w.profile, side)
-        return S, inside
+        D[ix] = self.D(lp[ix])
+        S[ix] = shape.cross_section(dist[ix], self.W(lp[ix]), D[ix], w.alpha, w.bulge, w.profile, side)
+        return (S, inside, D) if with_depth else (S, inside)
