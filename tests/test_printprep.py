@@ -75,6 +75,39 @@ def test_cap_reports_the_size_at_which_it_would_show():
     assert g.shows_at_height_mm == pytest.approx(100.0 * g.shows_at_scale / 0.4)
 
 
+def test_a_gain_that_folds_the_surface_is_given_back():
+    """A 1 mm groove on a 2 mm sphere carves cleanly; gained x3 (3 mm, deeper than the sphere is
+    round) it turns the surface over.  relief.unfold carves again with the gain given back -- half,
+    then all -- until nothing folds, marks the wrinkle ``fold`` and lists what it gave back; on a
+    20 mm sphere the same gain folds nothing and the plan is carved once, as planned."""
+    th = np.linspace(-0.5, 0.5, 25)
+    prof = {**SAND, "min_engraved_depth_mm": 3.0 / 1.15, "min_engraved_width_mm": 0.1}
+    for radius, folds in ((2.0, True), (20.0, False)):
+        ico = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+        w = Wrinkle3D("equator", radius * np.column_stack([np.cos(th), np.sin(th), np.zeros_like(th)]),
+                      depth_mm=1.0, width_mm=1.0)
+        plan = relief.plan_relief([w], 1.0, prof, {"max_gain": 5.0})
+        assert plan.wrinkles[0].gain == pytest.approx(3.0)
+        calls = []
+
+        def carve(ws):
+            calls.append([x.depth_mm for x in ws])
+            return carve_mesh(ico, ws)
+
+        res, mesh, cres, given_back = relief.unfold(plan, [w], carve)
+        assert cres.wrinkles[0].folded_faces == 0
+        if folds:
+            assert calls[0] == [pytest.approx(3.0)] and len(calls) >= 2
+            assert given_back[0][:3] == ("equator", pytest.approx(3.0), plan.wrinkles[0].width_gain)
+            assert given_back[0][3] > 0
+            g = res.wrinkles[0]
+            assert g.limited_by == "fold" and 1.0 <= g.gain < 3.0
+            assert calls[-1] == [pytest.approx(g.carved_depth_mm)]
+            assert int(inspect.self_intersecting_faces_since(mesh.vertices, mesh.faces, None).sum()) == 0
+        else:
+            assert len(calls) == 1 and given_back == [] and res is plan
+
+
 def test_modes_off_and_fixed():
     ws = [Wrinkle3D(f"w{i}", np.array([[0.0, 0, 0], [20, 0, 0]]), depth_mm=d, width_mm=w)
           for i, (d, w) in enumerate(zip(FACE_D, FACE_W))]

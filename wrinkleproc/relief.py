@@ -92,7 +92,7 @@ class WrinkleGain:
     printed_width_mm: float         # s width_gain w0
     target_depth_mm: float          # printed depth the rule aimed at before the caps
     wall_mm: float | None           # thinnest wall under the wrinkle's line (print mm)
-    limited_by: str                 # "" | "max_gain" | "wall"
+    limited_by: str                 # "" | "max_gain" | "wall" | "fold" (see :func:`unfold`)
     shows: bool                     # printed depth and width reach the printer's minimum
     shows_at_height_mm: float | None = None  # print height at which it would (when it does not)
     shows_at_scale: float | None = None
@@ -156,6 +156,27 @@ class ReliefResult:
             g = by_id.get(w.id)
             out.append(w if g is None else replace(w, depth_mm=g.carved_depth_mm, width_mm=g.carved_width_mm))
         return out
+
+    def retreat(self, ids, keep: float) -> "ReliefResult":
+        """This plan with the gains of the wrinkles ``ids`` brought toward 1 (their depth and
+        width gains g -> 1 + keep (g - 1): keep 0 is the wrinkle as drawn), marked
+        ``limited_by = "fold"``; where one then no longer shows, the print height at which it
+        would as drawn (without gain).  The other wrinkles keep their gains."""
+        out = []
+        for g in self.wrinkles:
+            if g.id in ids:
+                gd, gw = 1.0 + keep * (g.gain - 1.0), 1.0 + keep * (g.width_gain - 1.0)
+                pd, pw = self.scale * gd * g.depth_mm, self.scale * gw * g.width_mm
+                shows = bool(pd >= self.min_depth_mm - 1e-9 and pw >= self.min_width_mm - 1e-9)
+                at_scale = at_height = None
+                if not shows and g.depth_mm > 0 and g.width_mm > 0:
+                    at_scale = max(self.min_depth_mm / g.depth_mm, self.min_width_mm / g.width_mm)
+                    at_height = self.print_height_mm * at_scale / self.scale if self.print_height_mm else None
+                g = replace(g, gain=gd, width_gain=gw, carved_depth_mm=gd * g.depth_mm,
+                            carved_width_mm=gw * g.width_mm, printed_depth_mm=pd, printed_width_mm=pw,
+                            limited_by="fold", shows=shows, shows_at_height_mm=at_height, shows_at_scale=at_scale)
+            out.append(g)
+        return replace(self, wrinkles=out)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -362,3 +383,39 @@ def for_order(solid: trimesh.Trimesh, wrinkles: list[Wrinkle3D], order: dict, pr
         height = float(np.ptp(np.asarray(solid.vertices) @ (axis / np.linalg.norm(axis)))) * s
     return plan_relief(wrinkles, s, profile, st, mesh=solid if st["mode"] != "off" else None,
                        print_height_mm=float(height))
+
+
+#: how much of a folding wrinkle's gain :func:`unfold` keeps each time it gives some back (the
+#: last: none, the wrinkle as drawn)
+UNFOLD_KEEP = (0.5, 0.0)
+
+
+def unfold(res: ReliefResult, wrinkles: list[Wrinkle3D], carve, carved=None) -> tuple:
+    """Carve ``res.apply(wrinkles)`` with ``carve`` (wrinkles -> (mesh, CarveResult)); where the
+    carving turned a gained wrinkle's triangles over (``folded_faces``: a groove deeper, or
+    reaching further, than the surface is round there -- a scan's eye socket, an ear -- so the
+    print would cross itself), carve again with that wrinkle's gains brought toward 1 (half of
+    the excess the first time, all of it the second: :data:`UNFOLD_KEEP`), until no gained
+    wrinkle folds.  The depth *and* the width gain go: on Nefertiti's empty eye socket a crow's
+    foot folded at the width the printer's minimum asked for at every depth gain, and not at the
+    width drawn.  A wrinkle that folds as drawn is the operator's (the inspection names it).
+    ``carved``: the first carving, when done already.  Returns (plan, mesh, CarveResult,
+    [(id, gain, width gain, triangles turned over) of each wrinkle given back, as planned])."""
+    mesh, cres = carved if carved is not None else carve(res.apply(wrinkles))
+    first: dict = {}
+    times: dict = {}
+    while True:
+        gains = {g.id: g for g in res.wrinkles}
+        folding = {st.id for st in cres.wrinkles if st.folded_faces and st.id in gains
+                   and (gains[st.id].gain > 1 + 1e-9 or gains[st.id].width_gain > 1 + 1e-9)}
+        if not folding:
+            break
+        for st in cres.wrinkles:
+            if st.id in folding and st.id not in first:
+                first[st.id] = (gains[st.id].gain, gains[st.id].width_gain, st.folded_faces)
+        for wid in folding:  # each wrinkle's own step: half, then none (so at most two rounds each)
+            keep = UNFOLD_KEEP[min(times.get(wid, 0), len(UNFOLD_KEEP) - 1)]
+            times[wid] = times.get(wid, 0) + 1
+            res = res.retreat({wid}, keep)
+        mesh, cres = carve(res.apply(wrinkles))
+    return res, mesh, cres, [(i, *v) for i, v in first.items()]

@@ -26,7 +26,7 @@ from wrinkleproc.carving.line import DEFAULT_TARGET, TARGETS, WrinkleLine
 from wrinkleproc.carving.refine import GrowWorkSet, VertexStore, initial_cells, refine
 from wrinkleproc.carving.result import CarveResult, WrinkleStats
 from wrinkleproc.carving.strokes import Wrinkle3D
-from wrinkleproc.meshops import edge_key, face_areas, union_ints, unique_ints, vertex_mark, vertex_normals
+from wrinkleproc.meshops import any_of, edge_key, face_areas, union_ints, unique_ints, vertex_mark, vertex_normals
 
 
 class Incidence:
@@ -224,7 +224,16 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     new_owner = owner_of_work[state.root[own[~unchanged]]]
     cn = np.bincount(new_owner, minlength=len(lines))
     co = np.bincount(best, minlength=len(lines))
-    folded = np.bincount(new_owner[folded_faces(Vall, V_out, new_tris)], minlength=len(lines))
+    # every face with a displaced corner, the work set's unrefined faces too (their corners move)
+    moved = np.zeros(len(Vall), bool)
+    moved[work_verts] = True
+    near = np.flatnonzero(any_of(moved, F_out))
+    turned = near[folded_faces(Vall, V_out, F_out[near])]
+    folded = np.zeros(len(lines), np.int64)
+    if len(turned):  # each to the nearest wrinkle (in units of its influence radius), as the changed faces
+        tc = Vall[F_out[turned]].mean(axis=1)
+        rel = np.array([ln.project(tc, np.inf)[0] / ln.r_max for ln in lines])
+        folded = np.bincount(np.argmin(rel, axis=0), minlength=len(lines))
     for i, st in enumerate(stats):
         st.triangles_added = int(cn[i] - co[i])
         st.folded_faces = int(folded[i])
