@@ -84,6 +84,28 @@ def test_sealed_void_fails():
     assert rep.check("shells").value == 1
 
 
+def test_a_flat_sliver_is_not_a_part_but_a_small_piece_is():
+    """manifold3d can split a zero-thickness pocket off a solid (a base cut's 4 triangles, 9e-24 mm³):
+    that is not a part that prints; a 0.5 mm tetrahedron beside the solid is."""
+    box = trimesh.creation.box((20.0, 20.0, 20.0))
+    prof = load_printers()["mjf_pa12"]
+
+    def with_tetra(height):
+        t = trimesh.Trimesh([[30.0, 0, 0], [30.5, 0, 0], [30.0, 0.5, 0], [30.1, 0.1, height]],
+                            [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], process=False)
+        both = trimesh.util.concatenate([box, t])
+        checks = {c.name: c for c in inspect.inspect_mesh(both, prof, self_intersections=False).checks}
+        return checks[inspect.SHELLS], checks[inspect.SEALED_VOIDS], abs(t.volume)
+
+    shells, voids, vol = with_tetra(1e-5)  # manifold3d keeps it (at 1e-6 its build drops it)
+    assert vol < inspect.PART_MIN_MM3
+    assert shells.status == "pass" and shells.value == 1 and "1 flat sliver" in shells.message
+    assert voids.status == "pass" and voids.value == 0
+    shells, _, vol = with_tetra(0.5)
+    assert vol > 100 * inspect.PART_MIN_MM3
+    assert shells.status == "fail" and shells.value == 2 and "sliver" not in shells.message
+
+
 def test_tiny_thin_speck_is_ignored():
     # a 0.3 mm sliver over < 1 mm² on an otherwise thick part
     part = m3.Manifold.cube((20, 20, 20)) + m3.Manifold.cube((0.4, 0.3, 0.4)).translate((5, 5, 20))

@@ -40,6 +40,10 @@ _ORDER = {"pass": 0, "warn": 1, "fail": 2}
 # the checks' names (summary.json "checks"[].name; the report and the batch read them)
 WATERTIGHT, MANIFOLD, VOLUME, SHELLS = "watertight", "manifold3d_status", "volume", "shells"
 SEALED_VOIDS, SELF_INTERSECTIONS, MIN_WALL = "sealed_voids", "self_intersections", "min_wall_thickness"
+
+#: a closed piece of less volume than this (mm³: a 0.01 mm cube, below every printer's resolution) is a
+#: flat sliver of the surface, not a part or a void (the shells and sealed-voids checks)
+PART_MIN_MM3 = 1e-6
 WRINKLE_DETAIL = "wrinkle_detail:"  # + the wrinkle's id
 BUILD_VOLUME, TRIANGLES, FILE_SIZE = "build_volume", "triangles", "file_size"
 OVERHANG, STABILITY = "overhang", "stability"
@@ -418,11 +422,16 @@ def inspect_mesh(
                          f"{vol:.0f} mm³" if vol > 0 else "no positive volume (inside-out or open): run repair"))
     parts = man.decompose() if ok else []
     vols = np.array([p.volume() for p in parts]) if parts else np.zeros(0)
-    n_shells = int((vols > 0).sum())
+    # parts below PART_MIN_MM3 are flat slivers, not parts: a zero-thickness pocket at a base cut
+    # (4 triangles, 9e-24 mm³ on Demosthenes at 100 mm) made a one-part bust "2 separate parts"
+    n_shells = int((vols > PART_MIN_MM3).sum())
     # a sealed void is a shell with negative volume (manifold3d decompose keeps its orientation)
-    n_voids = int((vols < 0).sum())
+    n_voids = int((vols < -PART_MIN_MM3).sum())
+    slivers = len(vols) - n_shells - n_voids
+    flat = f" (and {slivers} flat sliver(s) of no volume, which print as nothing)" if slivers else ""
     checks.append(_check(SHELLS, "pass" if n_shells == 1 else "fail", n_shells, 1,
-                         "one part" if n_shells == 1 else f"{n_shells} separate parts: print would come out in pieces"))
+                         ("one part" if n_shells == 1 else f"{n_shells} separate parts: print would come out in pieces")
+                         + flat))
     voids_ok = bool((profile.get("hollow") or {}).get("sealed_voids_ok", False))
     checks.append(_check(SEALED_VOIDS, "pass" if n_voids == 0 or voids_ok else "fail", n_voids, 0,
                          "no sealed cavities" if n_voids == 0 else f"{n_voids} sealed cavit(y/ies): trapped powder/resin; add escape holes"))
