@@ -40,13 +40,13 @@ _ORDER = {"pass": 0, "warn": 1, "fail": 2}
 # the checks' names (summary.json "checks"[].name; the report and the batch read them)
 WATERTIGHT, MANIFOLD, VOLUME, SHELLS = "watertight", "manifold3d_status", "volume", "shells"
 SEALED_VOIDS, SELF_INTERSECTIONS, MIN_WALL = "sealed_voids", "self_intersections", "min_wall_thickness"
+WRINKLE_DETAIL = "wrinkle_detail:"  # + the wrinkle's id
+BUILD_VOLUME, TRIANGLES, FILE_SIZE = "build_volume", "triangles", "file_size"
+OVERHANG, STABILITY = "overhang", "stability"
 
 #: a closed piece of less volume than this (mm³: a 0.01 mm cube, below every printer's resolution) is a
 #: flat sliver of the surface, not a part or a void (the shells and sealed-voids checks)
 PART_MIN_MM3 = 1e-6
-WRINKLE_DETAIL = "wrinkle_detail:"  # + the wrinkle's id
-BUILD_VOLUME, TRIANGLES, FILE_SIZE = "build_volume", "triangles", "file_size"
-OVERHANG, STABILITY = "overhang", "stability"
 
 
 @dataclass(frozen=True)

@@ -390,7 +390,7 @@ def for_order(solid: trimesh.Trimesh, wrinkles: list[Wrinkle3D], order: dict, pr
 UNFOLD_KEEP = (0.5, 0.0)
 
 
-def unfold(res: ReliefResult, wrinkles: list[Wrinkle3D], carve, carved=None) -> tuple:
+def unfold(res: ReliefResult, wrinkles: list[Wrinkle3D], carve) -> tuple:
     """Carve ``res.apply(wrinkles)`` with ``carve`` (wrinkles -> (mesh, CarveResult)); where the
     carving turned a gained wrinkle's triangles over (``folded_faces``: a groove deeper, or
     reaching further, than the surface is round there -- a scan's eye socket, an ear -- so the
@@ -399,9 +399,9 @@ def unfold(res: ReliefResult, wrinkles: list[Wrinkle3D], carve, carved=None) -> 
     wrinkle folds.  The depth *and* the width gain go: on Nefertiti's empty eye socket a crow's
     foot folded at the width the printer's minimum asked for at every depth gain, and not at the
     width drawn.  A wrinkle that folds as drawn is the operator's (the inspection names it).
-    ``carved``: the first carving, when done already.  Returns (plan, mesh, CarveResult,
-    [(id, gain, width gain, triangles turned over) of each wrinkle given back, as planned])."""
-    mesh, cres = carved if carved is not None else carve(res.apply(wrinkles))
+    Returns (plan, mesh, CarveResult, [(id, gain, width gain, triangles turned over) of each
+    wrinkle given back, as planned])."""
+    mesh, cres = carve(res.apply(wrinkles))
     first: dict = {}
     times: dict = {}
     while True:
