@@ -64,31 +64,10 @@ def real_head_customer(root: Path, target_tris: int) -> Path:
     rng = np.random.default_rng(0)
     photo = {n: (p + rng.normal(0, 1.0, 2)).round(2).tolist() for n, p in zip(names, px)}
     (folder / "landmarks.json").write_text(json.dumps({"photo": photo, "scan": scan}))
-    P = {n: np.asarray(p) for n, p in photo.items()}
-    eye = np.linalg.norm(P["exocanthion_l"] - P["exocanthion_r"])
-    ex_r, ex_l, gl = P["exocanthion_r"], P["exocanthion_l"], P["glabella"]
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from sweep_real_heads import strokes_from  # the same nine strokes as the real-head sweep
 
-    def line(a, b, n=8):
-        return [list(map(float, a + (b - a) * t)) for t in np.linspace(0, 1, n)]
-
-    up = np.array([0.0, -1.0])
-    strokes = []
-    for i, (h, half, d, w) in enumerate(((0.25, 0.35, 0.5, 1.4), (0.42, 0.32, 0.4, 1.2), (0.58, 0.28, 0.35, 1.1))):
-        mid = gl + up * h * eye
-        strokes.append({"id": f"forehead-{i + 1}", "points": line(mid - [half * eye, 0], mid + [half * eye, 0]),
-                        "depth_mm": d, "width_mm": w, "A": 20, "B": 80})
-    for side, ex in (("r", ex_r), ("l", ex_l)):
-        out = np.sign(ex[0] - gl[0])
-        for j, dy in enumerate((-0.08, 0.08)):
-            a = ex + [out * 0.05 * eye, 0]
-            strokes.append({"id": f"crowsfeet-{side}-{j + 1}", "points": line(a, a + [out * 0.12 * eye, dy * eye], 5),
-                            "depth_mm": 0.3, "width_mm": 0.8, "A": 0, "B": 30})
-    for side in ("r", "l"):
-        al, ch = P[f"alare_{side}"], P[f"cheilion_{side}"]
-        out = np.sign(al[0] - gl[0])
-        a, b = al + [out * 0.06 * eye, 0.02 * eye], ch + [out * 0.08 * eye, 0.02 * eye]
-        strokes.append({"id": f"nasolabial-{side}", "points": line(a, b, 6), "depth_mm": 0.7, "width_mm": 2.2,
-                        "alpha": 0.4, "A": 10, "B": 70, "bulge": "right" if side == "r" else "left"})
+    strokes = strokes_from({n: np.asarray(p) for n, p in photo.items()})
     (folder / "strokes.json").write_text(json.dumps({"wrinkles": strokes}))
     (folder / "order.yaml").write_text("printer: mjf_pa12\nheight_mm: 150\nbase: flat\n")
     (folder / "READY").write_text(json.dumps({"files": {p.name: sha256_file(p) for p in sorted(folder.iterdir())}}))
