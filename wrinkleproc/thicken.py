@@ -413,9 +413,12 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
             rays = len(around)
         res.rays += rays
         # later rounds measure only around the slabs, so the regions they see are cut short:
-        # there every reading below the target counts (the slabs are smooth, not sharp edges)
-        fix, thin_area, thinnest = _faces_to_fix(V, F, areas, t, s, target, min_wall, warn_wall,
-                                                 float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
+        # there every reading below the printer's minimum counts (the slabs are smooth, not sharp
+        # edges), and only those: a slab is the target thick, so its rims read a little below
+        # the target, and fixing those too never ended (Demosthenes at 100 mm: 79 faces to fix,
+        # then 905, 2,078, ... 60,572, every pass, 16k -> 266k triangles; now 7 passes, 130k)
+        fix, thin_area, thinnest = _faces_to_fix(V, F, areas, t, s, target if rnd == 0 else min_wall, min_wall,
+                                                 warn_wall, float(st["ignore_area_mm2"]) if rnd == 0 else 0.0)
         if rnd == 0:
             res.thin_area_mm2, res.thinnest_mm = thin_area, thinnest
         if len(fix):
@@ -451,6 +454,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         if max(pitches) > pitch0 * 1.01:
             res.notes.append(f"a large region used a {max(pitches) * s:.2f} mm grid (limit {int(st['max_voxels'])} voxels)")
         is_new = np.zeros(len(F), dtype=bool)
+        V_pass, F_pass, whole = V, F, False  # the solid this pass starts from
         failed = False
         filled_round = 0
         for slab, pitch in slabs:
@@ -466,6 +470,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                     break
                 Vn, Fn, gain, filled = step
                 is_new = any_of(match_rows(V, Vn) < 0, Fn)
+                whole = True
                 V, F = Vn, Fn
                 areas = face_normals_areas(V, F)[1]
                 centres = _centres(V, F)
@@ -492,7 +497,16 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
         if failed:
             res.notes.append(f"thickening round {rnd + 1} gave no single solid: kept the walls as they were before it")
             break
+        if whole:
+            # a whole-solid boolean renumbers everything and re-triangulates old vertices too: new is
+            # every face not in the solid this pass started from (by vertex positions); a face made of
+            # old vertices only was never measured again (Demosthenes at 100 mm: seven such faces of
+            # 0.17-1.8 mm walls left, and the print failed the wall check)
+            at = match_rows(V_pass, V)[F]
+            is_new = (at < 0).any(axis=1) | ~faces_in(np.maximum(at, 0), F_pass, len(V_pass))
         new_faces = np.flatnonzero(is_new)
+    else:
+        res.notes.append(f"after {int(st['passes'])} passes the last slabs were not measured again")
     if res.changed:
         # a cavity a slab closed beyond its box is a second shell the patch could not see:
         # one look at the whole mesh's components (cheaper than one whole-solid boolean)
