@@ -438,6 +438,26 @@ def test_real_heads_at_100mm_on_every_profile(shared_meshes, name, units, up, pr
         assert len(np.unique(np.vstack([vv, orig]), axis=0)) == len(vv)  # every kept vertex bit-exact in the output
 
 
+@pytest.mark.shared
+@pytest.mark.slow
+def test_thickening_a_coarse_bust_leaves_no_wall_below_the_minimum(shared_meshes):
+    """Demosthenes (16.7k triangles) at 100 mm, its base cut as the pipeline had it: the thickening
+    left 0.0-0.5 mm² of wall under the minimum on sandstone, SLA and PolyJet (faces a whole-solid
+    boolean re-triangulated from old vertices were never measured again; on sandstone all 8 passes
+    chased the slabs' own rims, 16k -> 106k triangles), and the wall check failed the print."""
+    mesh = meshio.load_mesh(shared_meshes / "demosthenes-low-res.obj")
+    mesh.vertices = np.asarray(mesh.vertices) * 162.794373  # tests/fixtures/suggest: units to mm
+    up = np.array([0.03980773, 0.98311828, -0.17858832])  # the up the pipeline found for it
+    solid, _ = repair.repair_mesh(mesh, customer="t", file="demosthenes", up=up)
+    for pname in ("sandstone_color", "sla_resin"):
+        prof = PRINTERS[pname]
+        thick, res = thicken.for_order(solid, {"height_mm": 100.0, "base": "flat"}, prof, {}, up)
+        assert res.changed and not any("passes" in n for n in res.notes), res.notes
+        out, _ = layout.layout_for_print(thick, height_mm=100.0, base="flat", profile=prof, up=up)
+        wall = inspect.inspect_mesh(out, prof, self_intersections=False).check("min_wall_thickness")
+        assert wall.status != "fail", (pname, wall.message)
+
+
 # --------------------------------------------------------------------------- decimation
 
 
