@@ -289,17 +289,14 @@ def stage_carve(run: CustomerRun) -> None:
         return _budget(run, "carve", len(run.solid.faces), "strokes3d.json").run(
             carve_mesh, run.solid, wrinkles, k=float(ccfg["k"]), floor_mm=floor, target=ccfg["target"])
 
-    if run.relief is None:
-        run.carved, run.carve = carve(run.wrinkles3d)
-    else:
-        run.relief, run.carved, run.carve, given_back = relief.unfold(run.relief, run.wrinkles_face, carve)
-        run.wrinkles3d = run.relief.apply(run.wrinkles_face)
-        now = {g.id: g for g in run.relief.wrinkles}
-        for wid, g, gw, folds in given_back:
-            run.warnings.append(
-                f"wrinkle {wid}: carved at depth x{now[wid].gain:.2f}, width x{now[wid].width_gain:.2f} instead of "
-                f"x{g:.2f}, x{gw:.2f}: the deeper, wider groove folded the surface over ({folds} triangles turned "
-                "over, the print would cross itself)")
+    run.relief, run.carved, run.carve, given_back = relief.unfold(run.relief, run.wrinkles_face, carve)
+    run.wrinkles3d = run.relief.apply(run.wrinkles_face)
+    now = {g.id: g for g in run.relief.wrinkles}
+    for wid, g, gw, folds in given_back:
+        run.warnings.append(
+            f"wrinkle {wid}: carved at depth x{now[wid].gain:.2f}, width x{now[wid].width_gain:.2f} instead of "
+            f"x{g:.2f}, x{gw:.2f}: the deeper, wider groove folded the surface over ({folds} triangles turned "
+            "over, the print would cross itself)")
     meshio.save_ply(run.carved, run.out_dir / "carved.ply")
     meshio.drop_caches(run.solid)  # the relief's wall rays are done (the previews cast at it in print coordinates)
 

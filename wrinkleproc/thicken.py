@@ -469,7 +469,7 @@ def thicken(vertices: np.ndarray, faces: np.ndarray, *, scale: float, profile: d
                     failed = True
                     break
                 Vn, Fn, gain, filled = step
-                is_new = any_of(match_rows(V, Vn) < 0, Fn)
+                is_new = np.zeros(len(Fn), dtype=bool)  # found after the pass, against its starting solid
                 whole = True
                 V, F = Vn, Fn
                 areas = face_normals_areas(V, F)[1]

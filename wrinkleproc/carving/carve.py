@@ -199,9 +199,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
 
     # attribute each changed input face (and the triangles that replace it) to the nearest wrinkle
     changed_idx = np.flatnonzero(changed_work)
-    rcen = V[F[work[changed_idx]]].mean(axis=1)
-    best = np.zeros(len(rcen), np.int64)
-    bd = np.full(len(rcen), np.inf)
+    best = nearest_line(lines, V[F[work[changed_idx]]].mean(axis=1))
     any_inside = np.zeros(len(P), bool)
     mpu3 = mpu ** 3
     for i, (ln, (S, inside), st) in enumerate(zip(lines, per, stats)):
@@ -214,11 +212,6 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
         st.net_volume_mm3 = float((S * vA).sum() * mpu3)
         st.net_volume_analytic_mm3 = shape.net_volume(ln.L, ln.d0, ln.w0, ln.w.alpha, ln.w.A, ln.w.B,
                                                       ln.w.profile, ln.w.bulge) * mpu3
-        if len(rcen):
-            d = ln.project(rcen, np.inf)[0] / ln.r_max
-            b = d < bd
-            best[b] = i
-            bd[b] = d[b]
     owner_of_work = np.full(len(work), -1, np.int64)
     owner_of_work[changed_idx] = best
     new_owner = owner_of_work[state.root[own[~unchanged]]]
@@ -229,11 +222,7 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     moved[work_verts] = True
     near = np.flatnonzero(any_of(moved, F_out))
     turned = near[folded_faces(Vall, V_out, F_out[near])]
-    folded = np.zeros(len(lines), np.int64)
-    if len(turned):  # each to the nearest wrinkle (in units of its influence radius), as the changed faces
-        tc = Vall[F_out[turned]].mean(axis=1)
-        rel = np.array([ln.project(tc, np.inf)[0] / ln.r_max for ln in lines])
-        folded = np.bincount(np.argmin(rel, axis=0), minlength=len(lines))
+    folded = np.bincount(nearest_line(lines, Vall[F_out[turned]].mean(axis=1)), minlength=len(lines))
     for i, st in enumerate(stats):
         st.triangles_added = int(cn[i] - co[i])
         st.folded_faces = int(folded[i])
@@ -250,6 +239,14 @@ def carve(vertices: np.ndarray, faces: np.ndarray, wrinkles: list[Wrinkle3D], k:
     res.max_displacement_mm = float(np.abs(disp).max() * mpu) if len(disp) else 0.0
     res.seconds = time.perf_counter() - t0
     return res
+
+
+def nearest_line(lines: list[WrinkleLine], points: np.ndarray) -> np.ndarray:
+    """(k,) index of the wrinkle nearest each point, in units of its influence radius (the first
+    on a tie): whose a changed or a folded face is."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    return np.argmin([ln.project(points, np.inf)[0] / ln.r_max for ln in lines], axis=0)
 
 
 def combine(heights: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n: int
