@@ -113,6 +113,29 @@ def test_tiny_thin_speck_is_ignored():
     assert rep.check("min_wall_thickness").status == "pass"
 
 
+def test_a_spot_below_the_minimum_smaller_than_the_artefact_area_is_fragile_not_a_failure():
+    """Inside a fragile wall (a 0.7 mm plate on MJF: minimum 0.5, fragile below 1.0), a dent that
+    leaves 0.3 mm over about 0.5 mm² (both sides of the dent read it) is an artefact-sized spot:
+    the wall warns, quoting the wall's thinnest, not the spot's; over about 5 mm² it fails."""
+    prof = PRINTERS["mjf_pa12"]
+
+    def wall(r_in, r_out):
+        plate = trimesh.creation.box((12.0, 12.0, 0.7))
+        v, f = trimesh.remesh.subdivide_to_size(plate.vertices, plate.faces, 0.12)
+        top = v[:, 2] > 0.34
+        v[top, 2] -= 0.4 * np.clip((r_out - np.hypot(v[top, 0], v[top, 1])) / (r_out - r_in), 0.0, 1.0)
+        rep = inspect.inspect_mesh(trimesh.Trimesh(v, f, process=False), prof, self_intersections=False)
+        return rep.check("min_wall_thickness"), float(np.nanmin(rep.thickness))
+
+    small, thinnest = wall(0.2, 0.5)
+    assert thinnest == pytest.approx(0.3, abs=0.02)  # the spot is there
+    assert small.status == "warn", small.message
+    assert prof["min_wall_mm"] <= small.value < 0.7 * 1.02
+    big, _ = wall(0.8, 1.1)
+    assert big.status == "fail", big.message
+    assert big.value == pytest.approx(0.3, abs=0.02)
+
+
 def test_build_volume_any_axis_order_and_open_mesh():
     bar = trimesh.creation.box((100, 370, 100))
     bar.apply_translation([0, 0, 50])

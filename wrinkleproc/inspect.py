@@ -204,6 +204,17 @@ def thin_regions(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float,
     return labels, areas
 
 
+def significant_thin(mesh: trimesh.Trimesh, thickness: np.ndarray, limit: float, ignore_area: float,
+                     edges: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Faces thinner than ``limit`` in a region (:func:`thin_regions`) of at least ``ignore_area``
+    mm², and those in a smaller one (sharp-edge artefacts, ignored): two (m,) bool."""
+    labels, areas = thin_regions(mesh, thickness, limit, edges=edges)
+    thin = labels >= 0
+    big = np.zeros(len(thickness), dtype=bool)
+    big[thin] = areas[labels[thin]] >= ignore_area
+    return big, thin & ~big
+
+
 def _heights(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray, lift: float) -> np.ndarray:
     """``lift`` less the distance to the first hit of each ray (NaN for a miss): heights of a
     surface along rays cast from ``lift`` above it (:func:`measure_groove`)."""
@@ -446,12 +457,14 @@ def inspect_mesh(
     thickness = face_thickness(mesh)
     min_wall = float(profile["min_wall_mm"])
     warn_wall = float(profile.get("warn_wall_mm") or min_wall)
-    labels, areas = thin_regions(mesh, thickness, warn_wall, edges=(counts, edge_inv))
-    sig = np.flatnonzero(areas >= ignore_area_mm2)
-    in_sig = np.isin(labels, sig) & (labels >= 0)
-    counted = ~((labels >= 0) & ~in_sig) & np.isfinite(thickness)  # drop ignored specks
+    in_sig, speck = significant_thin(mesh, thickness, warn_wall, ignore_area_mm2, edges=(counts, edge_inv))
+    # the same rule one level down: inside a fragile region, a spot below the minimum smaller than
+    # the artefact area is an artefact too (one face reading 0.23 mm among 0.55 mm readings, on the
+    # land between two fanned crow's feet of Nefertiti at 100 mm on MJF)
+    in_fail, speck_fail = significant_thin(mesh, thickness, min_wall, ignore_area_mm2, edges=(counts, edge_inv))
+    counted = ~speck & ~speck_fail & np.isfinite(thickness)  # drop ignored specks
     tmin = float(thickness[counted].min()) if counted.any() else None
-    thin_fail_area = float(mesh.area_faces[in_sig & (thickness < min_wall)].sum())
+    thin_fail_area = float(mesh.area_faces[in_fail].sum())
     thin_warn_area = float(mesh.area_faces[in_sig].sum())
     if tmin is None:
         st, msg = "fail", "no wall could be measured (open mesh?)"
