@@ -121,6 +121,30 @@ def test_photo_landmarks_on_a_real_photo(fm):
     assert all(0 < c <= 1 for c in res.confidence.values())
 
 
+def test_the_face_mesh_not_the_detectors_top_score_picks_the_face(fm, monkeypatch):
+    """A detector's best box can be no face (a bust's curls scored 0.75 over its face's 0.64):
+    with a decoy box over the astronaut's background scored above her face, the photo's
+    landmarks are still hers, trusted, from the face's box."""
+    import skimage.data
+
+    from wrinkleproc.autolandmarks import detect_photo
+    from wrinkleproc.facemesh import Detection
+
+    img = skimage.data.astronaut()
+    real = fm.detect(img)
+    assert real, "no face on the astronaut"
+    decoy = Detection(min(1.0, real[0].score + 0.05), np.array([300.0, 330.0, 480.0, 510.0]),
+                      np.array([[350, 380], [430, 380], [390, 420], [390, 460], [320, 390], [460, 390]], float))
+    monkeypatch.setattr(fm, "detect", lambda image, **kw: [decoy, *real])
+    res = detect_photo(img, fm=fm)
+    assert not res.problems, res.problems
+    assert res.trusted and res.info["presence"] > 0.9
+    assert res.info["detector_score"] == pytest.approx(real[0].score)
+    hand = _astronaut_truth()
+    eye = np.linalg.norm(hand["exocanthion_l"] - hand["exocanthion_r"])
+    assert np.median([100 * np.linalg.norm(res.points[n] - hand[n]) / eye for n in res.points]) < 5.0
+
+
 def test_photo_landmarks_follow_a_rotated_photo(fm):
     """Rotated 20 degrees (a tilted head): the points rotate with the photo, within 3 % of
     the eye distance (the crop is turned upright from the detector's eye keypoints)."""

@@ -31,6 +31,9 @@ PHOTO_INDEX: dict[str, int] = {
 }
 assert tuple(PHOTO_INDEX) == RECOMMENDED
 
+#: the detector's best boxes the face mesh is run on; the one it finds a face in wins (score x presence)
+FACES_TRIED = 3
+
 
 def auto_config(config: dict | None) -> dict:
     """The ``autolandmarks:`` section (defaults in config/config.yaml)."""
@@ -116,14 +119,19 @@ def _jitter_rois(roi: Roi) -> list[Roi]:
 def face_points(fm: FaceMesh, image: np.ndarray, *, roi: Roi | None = None, jitter: bool = True,
                 min_score: float = 0.5) -> tuple[FaceLandmarks | None, np.ndarray, np.ndarray, float]:
     """Face mesh with test-time jitter: (first result, mean points (468, 3), spread (468,) px,
-    detector score).  (None, ..) when no face is found."""
+    detector score).  Without ``roi``, on the one of the detector's best :data:`FACES_TRIED` boxes
+    with the highest score x face-mesh presence.  (None, ..) when no face is found."""
     det_score = 1.0
     if roi is None:
         dets = fm.detect(image, min_score=min_score)
         if not dets:
             return None, np.full((468, 3), np.nan), np.full(468, np.nan), 0.0
-        first = fm.landmarks(image, dets[0])
-        det_score = dets[0].score
+        # the detector's best box is not always the face: on a bust photographed from a little
+        # above (Demosthenes), its curls scored 0.75 and the face 0.64, and the face mesh found no
+        # face in the curls' crop (presence 0.01; 1.00 in the face's): the mesh's presence decides
+        found = [(d, fm.landmarks(image, d)) for d in dets[:FACES_TRIED]]
+        det, first = max(found, key=lambda t: t[0].score * t[1].presence)
+        det_score = det.score
     else:
         first = fm.landmarks(image, roi=roi)
     runs = [first.points]
