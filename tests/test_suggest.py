@@ -473,3 +473,27 @@ def test_astronaut_portrait(tmp_path):
     assert any("small in the photo" in n for n in res.notes)
     out = suggest.suggestions_png(img, res.strokes_json(), tmp_path / "a.png", regions=res.regions)
     assert out.stat().st_size > 10_000
+
+
+def test_suggestions_are_drawn_on_the_photo_as_displayed(tmp_path):
+    """A phone stores a portrait sideways with EXIF Orientation 6; the landmarks and strokes are
+    on the upright image a browser shows, so the drawing is too: upright, a stroke where its
+    points say (it was drawn across the sideways image)."""
+    from PIL import Image
+
+    shown = np.zeros((200, 100, 3), np.uint8)  # upright: 100 wide, 200 tall; red top, blue bottom
+    shown[:100] = (200, 30, 30)
+    shown[100:] = (30, 30, 200)
+    stored = Image.fromarray(shown).transpose(Image.Transpose.ROTATE_90)  # sideways, 200 x 100
+    exif = Image.Exif()
+    exif[0x0112] = 6  # rotate 90 degrees clockwise to display
+    path = tmp_path / "photo.jpg"
+    stored.save(path, quality=95, exif=exif.tobytes())
+    doc = {"wrinkles": [{"id": "forehead-1", "points": [[20.0, 50.0], [80.0, 50.0]], "depth_mm": 0.3,
+                         "width_mm": 1.0, "confidence": 0.9}]}
+    out = np.asarray(Image.open(suggest.suggestions_png(path, doc, tmp_path / "s.png")).convert("RGB")).astype(int)
+    assert out.shape[:2] == (1000, 500)  # upright, enlarged x5 for readable lines
+    assert out[30, 470, 0] > 150 and out[970, 30, 2] > 150  # red at the top, blue at the bottom
+    row = out[250]  # the stroke at y = 50 (x5), drawn from x = 20 to 80
+    stroke = np.flatnonzero(np.abs(row - [200, 30, 30]).sum(axis=1) > 120)
+    assert len(stroke) and 90 <= stroke.min() and stroke.max() <= 410

@@ -9,6 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from wrinkleproc.fileio import write_bytes
+from wrinkleproc.folder import load_photo
 from wrinkleproc.labels import place_labels
 from wrinkleproc.render import png_bytes
 from wrinkleproc.suggest.regions import Region
@@ -31,8 +32,10 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
     Small photos are enlarged so lines stay readable.  Written atomically.
     """
 
-    im = Image.open(photo_path).convert("RGB") if not isinstance(photo_path, np.ndarray) \
-        else Image.fromarray(np.asarray(photo_path)[..., :3])
+    # the photo as displayed (EXIF orientation applied): the landmarks and strokes are on that image
+    # (a phone's sideways-stored portrait with Orientation 6 had its strokes drawn across the face)
+    rgb = photo_path if isinstance(photo_path, np.ndarray) else load_photo(photo_path)
+    im = Image.fromarray(np.asarray(rgb)[..., :3])
     s = 1.0
     if max(im.size) < 1000:
         s = float(math.ceil(1000 / max(im.size)))
