@@ -173,6 +173,7 @@ suggest:                      # wrinkleproc suggest: wrinkle lines from the phot
   eye_distance_mm: 92.0       # outer eye corners, for the px -> mm scale when landmarks.json has no scan eye corners
   widths_mm: [0.6, 0.9, 1.3, 1.9, 2.8, 4.0]  # wrinkle widths on the face the filter scales are matched to
   sigma_per_width: 0.3        # Hessian scale (px) per wrinkle width (px)
+  max_px_per_mm: 6.0          # a photo finer than this (px per mm of face, from the eye distance) is searched shrunk to it
   method: hessian             # hessian (hybrid Sato magnitude x Frangi blob suppression) | sato | frangi
   beta: 0.5                   # blob suppression (Frangi's beta)
   flatten_mm: 6.0             # local-mean window (Gaussian sigma, mm) for relative contrast

@@ -497,3 +497,38 @@ def test_suggestions_are_drawn_on_the_photo_as_displayed(tmp_path):
     row = out[250]  # the stroke at y = 50 (x5), drawn from x = 20 to 80
     stroke = np.flatnonzero(np.abs(row - [200, 30, 30]).sum(axis=1) > 120)
     assert len(stroke) and 90 <= stroke.min() and stroke.max() <= 410
+
+
+def test_a_finer_photo_is_searched_at_the_working_resolution_and_answers_in_its_own_pixels(tmp_path):
+    """alice's photo (3.9 px per mm of face) enlarged 2.5x: searched shrunk to max_px_per_mm (set
+    to the original's), it finds the same lines, in the enlarged photo's pixels (within 0.5 mm of
+    the original's, scaled); the drawing of a large photo is capped at PHOTO_MAX_SIDE."""
+    from PIL import Image
+
+    from wrinkleproc.folder import load_photo
+    from wrinkleproc.overlay import PHOTO_MAX_SIDE
+
+    src = ROOT / "samples" / "queue" / "alice-frontal"
+    img = load_photo(src / "photo.jpg")
+    lm = json.loads((src / "landmarks.json").read_text())["photo"]
+    base = suggest.suggest_strokes(img, lm)
+    e = np.linalg.norm(np.subtract(lm["exocanthion_l"], lm["exocanthion_r"]))
+    native = e / 92.0  # px per mm at the configured eye distance
+    k = 2.5
+    big = np.asarray(Image.fromarray(img).resize((img.shape[1] * 5 // 2, img.shape[0] * 5 // 2), Image.BICUBIC))
+    big_lm = {n: [(c + 0.5) * k - 0.5 for c in p] for n, p in lm.items()}
+    res = suggest.suggest_strokes(big, big_lm, config={"suggest": {"max_px_per_mm": native * 1.001}})
+    assert res.work_scale == pytest.approx(1 / k, rel=0.01)
+    assert any("px per mm" in n for n in res.notes)
+    assert res.mm_per_px == pytest.approx(base.mm_per_px / k, rel=1e-6)
+    fore = lambda r: sorted((w for w in r.wrinkles if w["region"] == "forehead"),  # noqa: E731
+                            key=lambda w: np.mean(np.asarray(w["points"])[:, 1]))
+    a, b = fore(base), fore(res)
+    assert len(a) == len(b) >= 2
+    for wa, wb in zip(a, b):
+        pa, pb = np.asarray(wa["points"]), (np.asarray(wb["points"]) + 0.5) / k - 0.5
+        gap = np.min(np.linalg.norm(pb[:, None] - pa[None], axis=-1), axis=1)  # each point to the original line
+        assert np.median(gap) * base.mm_per_px < 0.5, (wa["id"], np.median(gap))
+        assert wb["width_mm"] == pytest.approx(wa["width_mm"], rel=0.25)
+    out = suggest.suggestions_png(big, res.strokes_json(), tmp_path / "s.png", regions=res.regions)
+    assert max(Image.open(out).size) == PHOTO_MAX_SIDE

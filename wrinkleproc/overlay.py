@@ -46,8 +46,12 @@ def scan_outline(mesh, alignment, *, max_side: int = 360) -> list[np.ndarray]:
     return [(c.reshape(-1, 2).astype(float) + 0.5) / f - 0.5 for c in contours if len(c) >= 3]
 
 
+#: the long side (px) of the report's drawings over the photo (overlay.png, suggestions.png)
+PHOTO_MAX_SIDE = 1600
+
+
 def draw_overlay(image: np.ndarray, alignment, mesh=None, wrinkles: list[dict] | None = None, projection=None,
-                 *, max_side: int = 1600, sources: dict | None = None) -> np.ndarray:
+                 *, max_side: int = PHOTO_MAX_SIDE, sources: dict | None = None) -> np.ndarray:
     """(h, w, 3) uint8 RGB photo -> (h', w', 3) uint8 overlay, downscaled to ``max_side``.
 
     ``sources`` ({landmark name: "operator" | "auto"}): automatic photo landmarks are drawn

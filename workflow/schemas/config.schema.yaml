@@ -239,6 +239,7 @@ properties:
       eye_distance_mm: {$ref: "#/$defs/pos"}
       widths_mm: {type: array, items: {$ref: "#/$defs/pos"}, minItems: 1}
       sigma_per_width: {$ref: "#/$defs/pos"}
+      max_px_per_mm: {$ref: "#/$defs/pos"}
       method: {enum: [hessian, sato, frangi]}
       beta: {$ref: "#/$defs/pos"}
       flatten_mm: {$ref: "#/$defs/pos"}

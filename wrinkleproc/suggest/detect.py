@@ -10,6 +10,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 from skimage.color import rgb2lab
 
@@ -40,7 +41,8 @@ class SuggestResult:
     seconds: float = 0.0
     stats: dict = field(default_factory=dict)
     candidates: list = field(default_factory=list, repr=False)  # every traced line (crop px) with its fate
-    offset: tuple = (0.0, 0.0)  # photo px of the crop's origin
+    offset: tuple = (0.0, 0.0)  # photo px of the crop's origin (in the searched image)
+    work_scale: float = 1.0  # searched image px per photo px (< 1: the photo was shrunk, ``max_px_per_mm``)
 
     def strokes_json(self) -> dict:
         """The strokes.suggested.json document (strokes.json format)."""
@@ -112,6 +114,8 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     the face mesh); config : the configuration (its ``suggest`` section is used) or the
     section itself; eye_distance_mm : the subject's outer eye corner distance (from the
     scan) to convert px to mm, else ``suggest.eye_distance_mm``.
+    A photo with more than ``suggest.max_px_per_mm`` pixels per mm of face is searched shrunk
+    to that (area averaging); the strokes and regions come back in the photo's pixels.
     Raises ValueError when the landmarks cannot define the face frame.
     """
     t0 = time.perf_counter()
@@ -121,8 +125,34 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         raise ValueError("photo_rgb must be (h, w, 3)")
     h, w = img.shape[:2]
     outline: FaceOutline = as_outline(landmarks_photo)
-    e = outline.frame().e
     eye_mm = float(eye_distance_mm or cfg["eye_distance_mm"])
+    # the filters' cost grows with the cube of the face's pixels per mm (area x scale): a 48 MP
+    # phone portrait of alice (26 px/mm) took 118 s and 4.9 GB; its narrowest filter width (0.6 mm)
+    # is resolved from 3.9 px/mm, and the real-head benchmark finds as well at 6 as at 4 px/mm
+    f = float(cfg["max_px_per_mm"]) * eye_mm / outline.frame().e
+    if f >= 1.0:
+        return _suggest(img, outline, cfg, eye_mm, t0)
+    nw, nh = max(1, int(round(w * f))), max(1, int(round(h * f)))
+    k = np.array([nw / w, nh / h])
+    small = cv2.resize(np.ascontiguousarray(img[..., :3]), (nw, nh), interpolation=cv2.INTER_AREA)
+    res = _suggest(small, outline.scaled(k), cfg, eye_mm, t0)
+    back = 1.0 / k
+    for wr in res.wrinkles:
+        pts = (np.asarray(wr["points"], float) + 0.5) * back - 0.5
+        wr["points"] = np.round(np.clip(pts, 0, [w, h]), 1).tolist()
+    res.regions = [r.scaled(back) for r in res.regions]
+    res.mm_per_px = eye_mm / outline.frame().e  # of the photo's pixels, as the strokes now are
+    res.notes.append(f"searched at {float(cfg['max_px_per_mm']):g} px per mm of face (the photo has "
+                     f"{float(cfg['max_px_per_mm']) / f:.1f}): finer pixels resolve no narrower wrinkle.")
+    res.work_scale = float(k.mean())
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def _suggest(img: np.ndarray, outline: FaceOutline, cfg: dict, eye_mm: float, t0: float) -> SuggestResult:
+    """:func:`suggest_strokes` on the photo as it is searched (pixels are this image's)."""
+    h, w = img.shape[:2]
+    e = outline.frame().e
     mm_per_px = eye_mm / e
     px_per_mm = 1.0 / mm_per_px
     regions = face_regions(outline)

@@ -11,6 +11,7 @@ from PIL import Image, ImageDraw, ImageFont
 from wrinkleproc.fileio import write_bytes
 from wrinkleproc.folder import load_photo
 from wrinkleproc.labels import place_labels
+from wrinkleproc.overlay import PHOTO_MAX_SIDE
 from wrinkleproc.render import png_bytes
 from wrinkleproc.suggest.regions import Region
 
@@ -29,7 +30,7 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
     beside them (over no stroke or other label); a dot marks each stroke's first point.
     ``regions`` (list of :class:`Region` or their to_json()) are outlined in light blue;
     ``existing`` strokes (strokes.json) are drawn in thin white.
-    Small photos are enlarged so lines stay readable.  Written atomically.
+    Small photos are enlarged so lines stay readable, large ones shrunk to ``PHOTO_MAX_SIDE``.  Written atomically.
     """
 
     # the photo as displayed (EXIF orientation applied): the landmarks and strokes are on that image
@@ -40,6 +41,9 @@ def suggestions_png(photo_path, suggested: dict, out_png, *, regions: list | Non
     if max(im.size) < 1000:
         s = float(math.ceil(1000 / max(im.size)))
         im = im.resize((int(im.width * s), int(im.height * s)), Image.LANCZOS)
+    elif max(im.size) > PHOTO_MAX_SIDE:  # as the overlay (a 48 MP photo: a 16 MB PNG, 13 s)
+        s = PHOTO_MAX_SIDE / max(im.size)
+        im = im.resize((max(1, round(im.width * s)), max(1, round(im.height * s))), Image.BOX)
     draw = ImageDraw.Draw(im)
     lw = max(2, int(round(max(im.size) / 500)))
     for r in regions or []:

@@ -116,6 +116,18 @@ class FaceOutline:
                            None if self.face_top is None else self.face_top - off, self.source)
 
 
+    def scaled(self, k) -> FaceOutline:
+        """The same outline on the photo resized by ``k`` ((2,) x / y: new size / old size), pixel
+        centres kept (``(p + 0.5) k - 0.5``)."""
+        k = np.asarray(k, float)
+
+        def f(p):
+            return None if p is None else (np.asarray(p, float) + 0.5) * k - 0.5
+
+        return FaceOutline({n: f(p) for n, p in self.points.items()}, {s: f(b) for s, b in self.brows.items()},
+                           f(self.hairline), f(self.face_top), self.source)
+
+
 def outline_from_landmarks(landmarks_photo: dict) -> FaceOutline:
     """The outline from the ``photo`` half of landmarks.json (name -> [x, y]).
 

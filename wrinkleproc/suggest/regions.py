@@ -64,6 +64,18 @@ class Region:
         """The same region in a crop whose origin is ``off`` (px)."""
         return replace(self, polygon=self.polygon - off, center=self.center - off)
 
+    def scaled(self, k) -> Region:
+        """The same region on the photo resized by ``k`` ((2,) new size / old size), pixel centres
+        kept; its unit directions turned with the resize's stretch (none when x and y agree)."""
+        k = np.asarray(k, float)
+
+        def unit(v):
+            v = np.asarray(v, float) * k
+            return v / max(float(np.linalg.norm(v)), 1e-12)
+
+        return replace(self, polygon=(self.polygon + 0.5) * k - 0.5, center=(self.center + 0.5) * k - 0.5,
+                       direction=unit(self.direction), walk=unit(self.walk), lateral=unit(self.lateral))
+
     def to_json(self) -> dict:
         return {"name": self.name, "side": self.side, "polygon": np.round(self.polygon, 2).tolist(), "kind": self.kind}
 
