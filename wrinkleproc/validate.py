@@ -123,8 +123,14 @@ def _pick_one(pl: ProblemList, folder: Path, entries: dict[str, Path], names: tu
     if not present:
         near = [n for n in entries if (k := "".join(n.lower().split())) in names or k.startswith(kind + ".")]
         if near:
-            pl.error(near[0], f"is not a recognised {what} name.",
-                     f"rename it to one of {', '.join(names)} (lower case).", f"misnamed-{kind}")
+            suffix = Path("".join(near[0].lower().split())).suffix
+            if suffix in {Path(n).suffix for n in names}:  # only the case or a space is off
+                pl.error(near[0], f"is not a recognised {what} name.",
+                         f"rename it to one of {', '.join(names)} (lower case).", f"misnamed-{kind}")
+            else:  # another format (an iPhone's HEIC photo, a LiDAR app's USDZ scan): renaming would not do
+                pl.error(near[0], f"is a {suffix.lstrip('.').upper() or 'typeless'} file, a format that is not read.",
+                         f"export the {what} as one of {', '.join(names)} (a renamed file is still the old format).",
+                         f"unsupported-{kind}-format")
         else:
             pl.error(names[0], f"the {what} is missing.", f"add the {what} as one of {', '.join(names)}.",
                      f"missing-{kind}")
