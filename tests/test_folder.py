@@ -128,3 +128,18 @@ def test_backup_then_write_and_withdraw_ready(tmp_path):
     (f / ".backup").write_text("not a folder")
     with pytest.raises(folder.BackupBlocked):
         folder.backup(f, "strokes.json", folder.backup_stamp())
+
+
+def test_a_16_bit_grey_png_loads_as_its_8_bit_greys_not_white(tmp_path):
+    """Pillow opens a 16-bit grey PNG as mode I;16 and its own RGB conversion clips it to 255:
+    the portrait came out white. Its greys / 257 instead; 8-bit photos as before."""
+    rng = np.random.default_rng(3)
+    grey8 = rng.integers(0, 256, (60, 40)).astype(np.uint8)
+    Image.fromarray(grey8.astype(np.uint16) * 257).save(tmp_path / "photo.png")
+    with Image.open(tmp_path / "photo.png") as im:
+        assert im.mode.startswith("I")
+    got = folder.load_photo(tmp_path / "photo.png")
+    assert got.shape == (60, 40, 3) and got.dtype == np.uint8
+    assert np.array_equal(got[..., 0], grey8) and np.array_equal(got[..., 2], grey8)
+    Image.fromarray(grey8).save(tmp_path / "photo8.png")
+    assert np.array_equal(folder.load_photo(tmp_path / "photo8.png")[..., 1], grey8)

@@ -98,9 +98,16 @@ def photo_size(path: str | os.PathLike) -> tuple[int, int]:
 
 
 def load_photo(path: str | os.PathLike) -> np.ndarray:
-    """RGB uint8 (h, w, 3) photo with its EXIF orientation applied (as browsers show it)."""
+    """RGB uint8 (h, w, 3) photo with its EXIF orientation applied (as browsers show it).
+    A 16-bit grey PNG (Pillow's mode ``I;16``/``I``) is brought to 8 bits first: Pillow's own
+    conversion to RGB clips it, and a portrait came out white."""
     with Image.open(path) as im:
-        return np.asarray(ImageOps.exif_transpose(im).convert("RGB"))
+        im = ImageOps.exif_transpose(im)
+        if im.mode.startswith("I"):
+            grey = np.asarray(im, dtype=np.float64)
+            grey = grey / 257.0 if grey.max(initial=0.0) > 255 else grey
+            return np.repeat(np.clip(np.rint(grey), 0, 255).astype(np.uint8)[..., None], 3, axis=2)
+        return np.asarray(im.convert("RGB"))
 
 
 def load_scan(path: str | os.PathLike, mm_per_unit: float = 1.0) -> trimesh.Trimesh:
