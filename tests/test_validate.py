@@ -252,3 +252,34 @@ def test_cli_mixed_exit_code_and_lines(folder):
     assert "cust-01: OK" in r.stdout
     assert "cust-02/scan.ply: is empty (0 bytes). Fix: copy the scan again" in r.stdout
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_an_obj_whose_texture_is_not_in_the_folder_warns_and_says_which(folder):
+    """A textured OBJ needs its MTL and the MTL's texture beside it; without them the scan's colour
+    is silently lost. The check names the missing file (a case slip: the file to rename); the
+    folder stays valid (it prints, coloured from the photo)."""
+    import trimesh
+
+    mesh = trimesh.load(folder / "scan.ply", process=False)
+    (folder / "scan.ply").unlink()
+    (folder / "scan.obj").write_text("mtllib scan.mtl\nusemtl skin\n" + trimesh.exchange.obj.export_obj(
+        mesh, include_normals=False, include_color=False, include_texture=False, header=None))
+    (folder / "scan.mtl").write_text("newmtl skin\nKd 1 1 1\nmap_Kd -s 1 1 1 head texture.png\n")
+
+    def texture_warnings():
+        write_manifest(folder)
+        r = check_folder(folder)
+        assert r.valid, [p.line() for p in r.problems if p.severity == "error"]
+        return [p for p in r.problems if p.code == "missing-texture"]
+
+    (w,) = texture_warnings()
+    assert w.severity == "warning" and w.file == "scan.obj" and "head texture.png" in w.message
+    assert "copy head texture.png" in w.fix
+    (folder / "Head Texture.PNG").write_bytes(b"\x89PNG\r\n\x1a\n")
+    (w,) = texture_warnings()
+    assert "rename Head Texture.PNG to head texture.png" in w.fix
+    (folder / "Head Texture.PNG").rename(folder / "head texture.png")
+    assert texture_warnings() == []
+    (folder / "scan.mtl").unlink()
+    (w,) = texture_warnings()
+    assert "the material file scan.mtl" in w.message
