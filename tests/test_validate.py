@@ -283,3 +283,24 @@ def test_an_obj_whose_texture_is_not_in_the_folder_warns_and_says_which(folder):
     (folder / "scan.mtl").unlink()
     (w,) = texture_warnings()
     assert "the material file scan.mtl" in w.message
+
+
+def test_a_scan_in_inches_is_named_and_accepted_with_scan_units_inch(folder):
+    """A scan exported in inches (some US scanner software): the check says so and which order
+    field fixes it, and that field is accepted (it was not a value scan_units allowed)."""
+    import trimesh
+
+    mesh = trimesh.load(folder / "scan.ply", process=False)
+    mesh.apply_scale(1 / 25.4)
+    mesh.export(folder / "scan.ply")
+    edit_json(folder / "landmarks.json",
+              lambda d: d.update(scan={n: [c / 25.4 for c in p] for n, p in d["scan"].items()}))
+    write_manifest(folder)
+    (bad,) = [p for p in check_folder(folder).problems if p.code == "implausible-scale"]
+    assert "set `scan_units: inch` in order.yaml" in bad.fix
+    with open(folder / "order.yaml", "a") as fh:
+        fh.write("\nscan_units: inch\n")
+    write_manifest(folder)
+    r = check_folder(folder)
+    assert r.valid, [p.line() for p in r.problems if p.severity == "error"]
+    assert r.customer_data.mm_per_unit == pytest.approx(25.4)

@@ -301,7 +301,7 @@ def _units_warning(names, scan, cfg, customer) -> Problem | None:
     if lo / tol <= d <= hi * tol:
         return None
     nominal = 0.5 * (lo + hi)
-    factors = {"cm": 10.0, "m": 1000.0, "inch": 25.4, "dm": 100.0}
+    factors = {u: f for u, f in folder.UNITS_MM.items() if f != 1.0}
     guess = [u for u, f in factors.items() if lo / tol <= d * f <= hi * tol]
     if d > hi * tol:
         guess = [f"1/{int(f)} of the declared unit" for u, f in factors.items() if lo / tol <= d / f <= hi * tol][:1]
@@ -309,7 +309,7 @@ def _units_warning(names, scan, cfg, customer) -> Problem | None:
     return Problem(customer, "scan",
                    f"the scan's outer eye corners are {d:.1f} mm apart in the declared units (adults: "
                    f"{lo:g}-{hi:g} mm, ~{nominal:g}); the declared scan units look wrong.{hint}",
-                   "set the scan's units in the order (mm, cm, m, inch) and run again", "scan-units-suspect",
+                   f"set the scan's units in the order (scan_units: {', '.join(folder.UNITS_MM)}) and run again", "scan-units-suspect",
                    "warning")
 
 

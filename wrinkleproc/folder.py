@@ -44,7 +44,7 @@ LANDMARKS, STROKES, ORDER, READY = "landmarks.json", "strokes.json", "order.yaml
 SUGGESTED = "strokes.suggested.json"
 BACKUP_DIR, PREVIEW_DIR = ".backup", ".preview"
 #: ``order.yaml: scan_units`` -> millimetres per scan unit
-UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+UNITS_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4}
 #: EXIF orientations that swap width and height (transposed / rotated by 90 degrees)
 _EXIF_ORIENTATION = 0x0112
 _SWAPS_AXES = (5, 6, 7, 8)

@@ -44,7 +44,6 @@ from wrinkleproc.landmarks import EYE_PAIR, MIRROR, NAMES
 from wrinkleproc.meshio import MeshFileError, load_scan
 
 # Units an eye distance may betray (inch included: some scanners export it).
-_UNIT_GUESS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4}
 
 
 # --------------------------------------------------------------------------- results
@@ -436,12 +435,10 @@ def check_scale(pl: ProblemList, landmarks: dict, mesh, mm_per_unit: float, unit
     d_mm = d * mm_per_unit
     if lo * 0.8 <= d_mm <= hi * 1.2:
         return
-    guesses = [u for u, f in _UNIT_GUESS.items() if lo * 0.8 <= d * f <= hi * 1.2]
+    guesses = [u for u, f in UNITS_MM.items() if lo * 0.8 <= d * f <= hi * 1.2]
     unit_now = {v: k for k, v in UNITS_MM.items()}.get(mm_per_unit, f"{mm_per_unit} mm")
-    if guesses and guesses[0] in UNITS_MM:
+    if guesses:
         fix = f"the scan is most likely in {guesses[0]}: set `scan_units: {guesses[0]}` in order.yaml."
-    elif guesses:
-        fix = f"the scan is most likely in {guesses[0]}es: re-export it in millimetres."
     else:
         fix = "check the scan's scale in the scanner software (expected 85-100 mm between the outer eye corners)."
     file = ORDER if units_given else LANDMARKS
