@@ -309,8 +309,8 @@ def _units_warning(names, scan, cfg, customer) -> Problem | None:
     return Problem(customer, "scan",
                    f"the scan's outer eye corners are {d:.1f} mm apart in the declared units (adults: "
                    f"{lo:g}-{hi:g} mm, ~{nominal:g}); the declared scan units look wrong.{hint}",
-                   f"set the scan's units in the order (scan_units: {', '.join(folder.UNITS_MM)}) and run again", "scan-units-suspect",
-                   "warning")
+                   f"set the scan's units in the order (scan_units: {', '.join(folder.UNITS_MM)}) and run again",
+                   "scan-units-suspect", "warning")
 
 
 # --------------------------------------------------------------------------------------

@@ -43,9 +43,6 @@ from wrinkleproc.folder import entries as list_entries
 from wrinkleproc.landmarks import EYE_PAIR, MIRROR, NAMES
 from wrinkleproc.meshio import MeshFileError, load_scan
 
-# Units an eye distance may betray (inch included: some scanners export it).
-
-
 # --------------------------------------------------------------------------- results
 
 
@@ -307,10 +304,14 @@ def _mtl_files(text: str, key: str) -> list[str]:
         rest = words[1:]
         while len(rest) > 1 and rest[0].startswith("-"):  # map_Kd -s 1 1 1 -bm 0.5 tex.png: options first
             rest = rest[1:]
-            while len(rest) > 1 and not rest[0].startswith("-") and _is_number(rest[0]):
+            while len(rest) > 1 and not rest[0].startswith("-") and (_is_number(rest[0]) or rest[0] in _MTL_WORDS):
                 rest = rest[1:]
         out.append(" ".join(rest))
     return out
+
+
+#: the non-numeric values of MTL texture options (``-clamp on``, ``-imfchan l``)
+_MTL_WORDS = {"on", "off", "r", "g", "b", "m", "l", "z"}
 
 
 def _is_number(word: str) -> bool:

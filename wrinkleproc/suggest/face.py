@@ -115,7 +115,6 @@ class FaceOutline:
                            None if self.hairline is None else self.hairline - off,
                            None if self.face_top is None else self.face_top - off, self.source)
 
-
     def scaled(self, k) -> FaceOutline:
         """The same outline on the photo resized by ``k`` ((2,) x / y: new size / old size), pixel
         centres kept (``(p + 0.5) k - 0.5``)."""
