@@ -157,3 +157,63 @@ def save_3mf(mesh: trimesh.Trimesh, path: str | os.PathLike) -> Path:
     path = Path(path)
     write_bytes(path, trimesh.exchange.threemf.export_3MF(mesh))
     return path
+
+
+def obj_missing_files(path: str | os.PathLike, head_bytes: int = 1 << 20) -> list[tuple[str, str, str, str | None]]:
+    """The material files (``mtllib``, read from the OBJ's first ``head_bytes``: exporters write them
+    at the top) and their textures (``map_Kd``) an OBJ names that are not beside it: (named in, "the
+    material file" | "the texture", name, a file of that name in another case or None)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(head_bytes).decode("utf-8", "replace")
+    except OSError:
+        return []
+    here = {p.name.lower(): p.name for p in path.parent.iterdir()}
+    out: list[tuple[str, str, str, str | None]] = []
+
+    def absent(name: str, what: str, named_in: str) -> bool:
+        if (path.parent / name).is_file():
+            return False
+        out.append((named_in, what, name, here.get(Path(name).name.lower())))
+        return True
+
+    for lib in _mtl_files(head, "mtllib"):
+        if absent(lib, "the material file", path.name):
+            continue
+        try:
+            mtl = (path.parent / lib).read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            continue
+        for tex in dict.fromkeys(_mtl_files(mtl, "map_Kd")):
+            absent(tex, "the texture", lib)
+    return out
+
+
+def _mtl_files(text: str, key: str) -> list[str]:
+    """The file named on each ``key`` line (``mtllib`` of an OBJ, ``map_Kd`` of an MTL): the rest of
+    the line after any ``-option value`` pairs (names may hold spaces)."""
+    out = []
+    for line in text.splitlines():
+        words = line.strip().split()
+        if len(words) < 2 or words[0].lower() != key.lower():
+            continue
+        rest = words[1:]
+        while len(rest) > 1 and rest[0].startswith("-"):  # map_Kd -s 1 1 1 -bm 0.5 tex.png: options first
+            rest = rest[1:]
+            while len(rest) > 1 and not rest[0].startswith("-") and (_is_number(rest[0]) or rest[0] in _MTL_WORDS):
+                rest = rest[1:]
+        out.append(" ".join(rest))
+    return out
+
+
+#: the non-numeric values of MTL texture options (``-clamp on``, ``-imfchan l``)
+_MTL_WORDS = {"on", "off", "r", "g", "b", "m", "l", "z"}
+
+
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True

@@ -41,7 +41,7 @@ from wrinkleproc.folder import (
 )
 from wrinkleproc.folder import entries as list_entries
 from wrinkleproc.landmarks import EYE_PAIR, MIRROR, NAMES
-from wrinkleproc.meshio import MeshFileError, load_scan
+from wrinkleproc.meshio import MeshFileError, load_scan, obj_missing_files
 
 # --------------------------------------------------------------------------- results
 
@@ -293,65 +293,15 @@ def check_scan(pl: ProblemList, path: Path, limits: dict, *, colour: bool = Fals
     return mesh, scan_colour
 
 
-def _mtl_files(text: str, key: str) -> list[str]:
-    """The file named on each ``key`` line (``mtllib`` of an OBJ, ``map_Kd`` of an MTL): the rest of
-    the line after any ``-option value`` pairs (names may hold spaces)."""
-    out = []
-    for line in text.splitlines():
-        words = line.strip().split()
-        if len(words) < 2 or words[0].lower() != key.lower():
-            continue
-        rest = words[1:]
-        while len(rest) > 1 and rest[0].startswith("-"):  # map_Kd -s 1 1 1 -bm 0.5 tex.png: options first
-            rest = rest[1:]
-            while len(rest) > 1 and not rest[0].startswith("-") and (_is_number(rest[0]) or rest[0] in _MTL_WORDS):
-                rest = rest[1:]
-        out.append(" ".join(rest))
-    return out
-
-
-#: the non-numeric values of MTL texture options (``-clamp on``, ``-imfchan l``)
-_MTL_WORDS = {"on", "off", "r", "g", "b", "m", "l", "z"}
-
-
-def _is_number(word: str) -> bool:
-    try:
-        float(word)
-    except ValueError:
-        return False
-    return True
-
-
-def check_obj_texture(pl: ProblemList, path: Path, head_bytes: int = 1 << 20) -> None:
-    """An OBJ's material file and its textures are in the folder (a warning otherwise: the scan's
-    colour is lost, and a colour print is coloured from the photo and a skin tone).  The ``mtllib``
-    lines are read from the first ``head_bytes`` of the OBJ (exporters write them at the top)."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(head_bytes).decode("utf-8", "replace")
-    except OSError:
-        return
-    here = {p.name.lower(): p.name for p in path.parent.iterdir()}
-
-    def missing(name: str, what: str, named_in: str) -> bool:
-        if (path.parent / name).is_file():
-            return False
-        other = here.get(Path(name).name.lower())
+def check_obj_texture(pl: ProblemList, path: Path) -> None:
+    """A warning for each material file or texture an OBJ names that is not in the folder
+    (:func:`meshio.obj_missing_files`): the scan's colour is lost, and a colour print is then
+    coloured from the photo and a skin tone."""
+    for named_in, what, name, other in obj_missing_files(path):
         fix = (f"rename {other} to {name} (the names must match exactly)" if other else
                f"copy {name} into the customer folder beside {path.name}")
         pl.warn(path.name, f"{named_in} names {what} {name}, which is not in the folder: the scan's colour is "
                 "lost (a colour print is then coloured from the photo and a skin tone).", fix, "missing-texture")
-        return True
-
-    for lib in _mtl_files(head, "mtllib"):
-        if missing(lib, "the material file", path.name):
-            continue
-        try:
-            mtl = (path.parent / lib).read_text(encoding="utf-8", errors="replace")
-        except OSError:
-            continue
-        for tex in dict.fromkeys(_mtl_files(mtl, "map_Kd")):
-            missing(tex, "the texture", lib)
 
 
 # --------------------------------------------------------------------------- content
