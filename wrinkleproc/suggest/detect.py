@@ -127,7 +127,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     outline: FaceOutline = as_outline(landmarks_photo)
     eye_mm = float(eye_distance_mm or cfg["eye_distance_mm"])
     # the filters' cost grows with the cube of the face's pixels per mm (area x scale): a 48 MP
-    # phone portrait of alice (26 px/mm) took 118 s and 4.9 GB; its narrowest filter width (0.6 mm)
+    # phone portrait of alice (24 px/mm) took 118 s and 4.9 GB; its narrowest filter width (0.6 mm)
     # is resolved from 3.9 px/mm, and the real-head benchmark finds as well at 6 as at 4 px/mm
     f = float(cfg["max_px_per_mm"]) * eye_mm / outline.frame().e
     if f >= 1.0:
