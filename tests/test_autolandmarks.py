@@ -145,6 +145,28 @@ def test_the_face_mesh_not_the_detectors_top_score_picks_the_face(fm, monkeypatc
     assert np.median([100 * np.linalg.norm(res.points[n] - hand[n]) / eye for n in res.points]) < 5.0
 
 
+def test_an_upside_down_photo_is_read_turned_and_answered_in_its_own_pixels(fm):
+    """A photo upside down (its EXIF orientation lost): the face mesh reads no face that way up
+    (unstable), so the photo is tried turned; the points come back in the photo's own pixels,
+    where the upright photo's points land when turned the same way."""
+    from PIL import Image
+
+    from wrinkleproc.autolandmarks import detect_photo
+    from wrinkleproc.folder import load_photo
+
+    img = load_photo(Path(__file__).resolve().parents[1] / "samples" / "queue" / "alice-frontal" / "photo.jpg")
+    h, w = img.shape[:2]
+    upright = detect_photo(img, fm=fm)
+    flipped = detect_photo(np.asarray(Image.fromarray(img).transpose(Image.Transpose.ROTATE_180)), fm=fm)
+    assert upright.trusted and "turned_deg" not in upright.info
+    assert flipped.trusted, flipped.problems
+    assert flipped.info["turned_deg"] == 180
+    for n, p in upright.points.items():
+        assert np.linalg.norm(flipped.points[n] - [w - 1 - p[0], h - 1 - p[1]]) < 1.0, n
+    cx, cy = flipped.info["roi"]["center"]
+    assert abs(cx - (w - 1 - upright.info["roi"]["center"][0])) < 1.0
+
+
 def test_photo_landmarks_follow_a_rotated_photo(fm):
     """Rotated 20 degrees (a tilted head): the points rotate with the photo, within 3 % of
     the eye distance (the crop is turned upright from the detector's eye keypoints)."""

@@ -8,7 +8,7 @@ is each point's uncertainty (px).  Also the result type both sides share,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -146,9 +146,39 @@ def face_points(fm: FaceMesh, image: np.ndarray, *, roi: Roi | None = None, jitt
 
 def detect_photo(image: np.ndarray, *, fm: FaceMesh | None = None, customer: str = "",
                  file: str = "photo", config: dict | None = None) -> AutoLandmarks:
-    """Our 13 landmarks on an RGB photo (pixels, origin top-left, y down)."""
+    """Our 13 landmarks on an RGB photo (pixels, origin top-left, y down).  When the photo as it
+    is gives no trusted face, it is tried turned by 180, 90 and 270 degrees (a photo whose EXIF
+    orientation was lost: the face mesh reads a face turned 90 degrees, not one upside down), and
+    the first trusted result is carried back to the photo's pixels (``info["turned_deg"]``)."""
     cfg = auto_config(config)
     fm = fm or shared()
+    upright = _detect_photo(image, fm, customer, file, cfg)
+    if upright.trusted:
+        return upright
+    for k in (2, 1, 3):
+        turned = _detect_photo(np.ascontiguousarray(np.rot90(image, k)), fm, customer, file, cfg)
+        if turned.trusted:
+            return _turned_back(turned, k, image.shape[1], image.shape[0])
+    return upright
+
+
+def _unturn(xy: np.ndarray, k: int, w: int, h: int) -> np.ndarray:
+    """Pixels (..., 2) of ``np.rot90(photo, k)`` -> the photo's own (w x h) pixels."""
+    x, y = xy[..., 0], xy[..., 1]
+    out = {1: (w - 1 - y, x), 2: (w - 1 - x, h - 1 - y), 3: (y, h - 1 - x)}[k]
+    return np.stack(out, axis=-1)
+
+
+def _turned_back(res: AutoLandmarks, k: int, w: int, h: int) -> AutoLandmarks:
+    """A result found on the photo turned by ``k`` x 90 degrees (np.rot90) in the photo's own pixels."""
+    roi = dict(res.info["roi"], center=_unturn(np.asarray(res.info["roi"]["center"], float), k, w, h).tolist(),
+               angle_deg=float((res.info["roi"]["angle_deg"] + 90.0 * k + 180.0) % 360.0 - 180.0))
+    return replace(res, points={n: _unturn(p, k, w, h) for n, p in res.points.items()},
+                   dense=_unturn(res.dense, k, w, h), info={**res.info, "roi": roi, "turned_deg": 90 * k})
+
+
+def _detect_photo(image: np.ndarray, fm: FaceMesh, customer: str, file: str, cfg: dict) -> AutoLandmarks:
+    """:func:`detect_photo` on the photo as it is."""
     first, mean, spread, det = face_points(fm, image, min_score=float(cfg["min_face_score"]))
     if first is None:
         return AutoLandmarks("photo", {}, {}, {}, mean[:, :2], spread, 0.0,
