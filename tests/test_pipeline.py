@@ -34,6 +34,28 @@ def test_head_frame_from_sample_landmarks():
     assert np.degrees(np.arccos(up @ [0, 1, 0])) < 20
 
 
+def test_head_frame_ignores_the_up_of_a_photo_that_was_not_upright():
+    """A landscape shot whose EXIF orientation was lost (the camera's up along the eye line) or a
+    photo upside down: the head stands on its neck all the same (the mouth-to-eyes direction);
+    an upright photo's up is kept (the figurine laid on its side came out 75 x 117 mm, not 57 x 71)."""
+    from wrinkleproc.camera import Camera
+
+    truth = json.loads((REPO / "samples" / "truth" / "alice-frontal.json").read_text())
+    cam = Camera.from_json(truth["camera"])
+    upright, _ = head_frame(truth["landmarks_mm"], camera_up=cam.up)
+    anatomical, _ = head_frame(truth["landmarks_mm"])
+    left = np.asarray(truth["landmarks_mm"]["exocanthion_l"]) - truth["landmarks_mm"]["exocanthion_r"]
+    left /= np.linalg.norm(left)
+    for camera_up in (left, -left, -np.asarray(cam.up), 0.3 * np.asarray(cam.up) + left):
+        up, fwd = head_frame(truth["landmarks_mm"], camera_up=camera_up)
+        assert np.allclose(up, anatomical) and np.degrees(np.arccos(up @ [0, 1, 0])) < 20
+        assert fwd @ [0, 0, 1] > 0.9  # the face still looks forward, not into the head
+    # a head tilted 30 degrees in an upright photo: the photo's up is still the one used
+    tilt = np.cos(np.radians(30)) * np.asarray(cam.up) + np.sin(np.radians(30)) * left
+    up, _ = head_frame(truth["landmarks_mm"], camera_up=tilt)
+    assert np.allclose(up, upright, atol=1e-9)
+
+
 def test_carving_floor_follows_print_scale():
     import trimesh
 

@@ -99,26 +99,41 @@ def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarr
     direction (``camera_up``, from the alignment: portraits are taken upright) made
     orthogonal to left, or without it the direction from the mouth to the eyes (tilted
     back by the face's profile, ~10-15 degrees); forward = left x up (x left, y up,
-    z forward is right-handed).  None without both outer eye corners.
+    z forward is right-handed).  The photo's up is not taken when it is more than
+    :data:`UPRIGHT_DEG` from the mouth-to-eyes direction or within 30 degrees of the eye
+    line: the photo was not upright (a landscape shot whose EXIF orientation was lost laid
+    the figurine on its side, 75 x 117 mm instead of 57 x 71 at 100 mm).  None without both
+    outer eye corners.
     """
     s = {k: np.asarray(v, float) for k, v in landmarks_mm.items()}
     if "exocanthion_r" not in s or "exocanthion_l" not in s:
         return None
     left = s["exocanthion_l"] - s["exocanthion_r"]
     left /= np.linalg.norm(left)
+
+    def across(v):  # orthogonal to left, unit; None when (nearly) along it
+        v = np.asarray(v, float) - np.dot(v, left) * left
+        n = float(np.linalg.norm(v))
+        return v / n if n > 1e-9 else None
+
+    low = [s[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "subnasale",
+                          "pogonion") if n in s]
+    anatomical = across(0.5 * (s["exocanthion_l"] + s["exocanthion_r"]) - np.mean(low, axis=0)) if low else None
+    up = None
     if camera_up is not None:
-        up = np.asarray(camera_up, float).copy()
-    else:
-        low = [s[n] for n in ("cheilion_r", "cheilion_l", "labrale_superius", "labrale_inferius", "subnasale",
-                              "pogonion") if n in s]
-        if not low:
-            return None
-        up = 0.5 * (s["exocanthion_l"] + s["exocanthion_r"]) - np.mean(low, axis=0)
-    up -= np.dot(up, left) * left
-    if np.linalg.norm(up) < 1e-9:
+        cam = np.asarray(camera_up, float) / max(float(np.linalg.norm(camera_up)), 1e-300)
+        up = across(cam) if abs(float(np.dot(cam, left))) < np.cos(np.radians(30.0)) else None
+        if up is not None and anatomical is not None and np.dot(up, anatomical) < np.cos(np.radians(UPRIGHT_DEG)):
+            up = None
+    up = up if up is not None else anatomical
+    if up is None:
         return None
-    up /= np.linalg.norm(up)
     return up, np.cross(left, up)
+
+
+#: the photo's up beyond this angle (degrees) from the face's mouth-to-eyes direction: the photo
+#: was not taken upright, and the head's own axis is used (:func:`head_frame`)
+UPRIGHT_DEG = 45.0
 
 
 def frame(up: np.ndarray, forward: np.ndarray | None) -> np.ndarray:
