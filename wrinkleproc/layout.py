@@ -92,6 +92,12 @@ def infer_up(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return -_unit(normal)
 
 
+#: the photo's up beyond UPRIGHT_DEG from the face's mouth-to-eyes direction, or within
+#: ALONG_EYES_DEG of the eye line: the photo was not taken upright, and the head's own axis is
+#: used (:func:`head_frame`)
+UPRIGHT_DEG, ALONG_EYES_DEG = 45.0, 30.0
+
+
 def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarray] | None:
     """(up, forward) unit vectors of the head in scan coordinates, from the scan landmarks.
 
@@ -100,8 +106,8 @@ def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarr
     orthogonal to left, or without it the direction from the mouth to the eyes (tilted
     back by the face's profile, ~10-15 degrees); forward = left x up (x left, y up,
     z forward is right-handed).  The photo's up is not taken when it is more than
-    :data:`UPRIGHT_DEG` from the mouth-to-eyes direction or within 30 degrees of the eye
-    line: the photo was not upright (a landscape shot whose EXIF orientation was lost laid
+    :data:`UPRIGHT_DEG` from the mouth-to-eyes direction or within :data:`ALONG_EYES_DEG` of the
+    eye line: the photo was not upright (a landscape shot whose EXIF orientation was lost laid
     the figurine on its side, 75 x 117 mm instead of 57 x 71 at 100 mm).  None without both
     outer eye corners.
     """
@@ -122,18 +128,13 @@ def head_frame(landmarks_mm: dict, camera_up=None) -> tuple[np.ndarray, np.ndarr
     up = None
     if camera_up is not None:
         cam = np.asarray(camera_up, float) / max(float(np.linalg.norm(camera_up)), 1e-300)
-        up = across(cam) if abs(float(np.dot(cam, left))) < np.cos(np.radians(30.0)) else None
+        up = across(cam) if abs(float(np.dot(cam, left))) < np.cos(np.radians(ALONG_EYES_DEG)) else None
         if up is not None and anatomical is not None and np.dot(up, anatomical) < np.cos(np.radians(UPRIGHT_DEG)):
             up = None
     up = up if up is not None else anatomical
     if up is None:
         return None
     return up, np.cross(left, up)
-
-
-#: the photo's up beyond this angle (degrees) from the face's mouth-to-eyes direction: the photo
-#: was not taken upright, and the head's own axis is used (:func:`head_frame`)
-UPRIGHT_DEG = 45.0
 
 
 def frame(up: np.ndarray, forward: np.ndarray | None) -> np.ndarray:

@@ -129,7 +129,8 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
     # the filters' cost grows with the cube of the face's pixels per mm (area x scale): a 48 MP
     # phone portrait of alice (24 px/mm) took 118 s and 4.9 GB; its narrowest filter width (0.6 mm)
     # is resolved from 3.9 px/mm, and the real-head benchmark finds as well at 6 as at 4 px/mm
-    f = float(cfg["max_px_per_mm"]) * eye_mm / outline.frame().e
+    e = outline.frame().e
+    f = float(cfg["max_px_per_mm"]) * eye_mm / e
     if f >= 1.0:
         return _suggest(img, outline, cfg, eye_mm, t0)
     nw, nh = max(1, int(round(w * f))), max(1, int(round(h * f)))
@@ -141,7 +142,7 @@ def suggest_strokes(photo_rgb: np.ndarray, landmarks_photo, *, config: dict | No
         pts = (np.asarray(wr["points"], float) + 0.5) * back - 0.5
         wr["points"] = np.round(np.clip(pts, 0, [w, h]), 1).tolist()
     res.regions = [r.scaled(back) for r in res.regions]
-    res.mm_per_px = eye_mm / outline.frame().e  # of the photo's pixels, as the strokes now are
+    res.mm_per_px = eye_mm / e  # of the photo's pixels, as the strokes now are
     res.notes.append(f"searched at {float(cfg['max_px_per_mm']):g} px per mm of face (the photo has "
                      f"{float(cfg['max_px_per_mm']) / f:.1f}): finer pixels resolve no narrower wrinkle.")
     res.work_scale = float(k.mean())
